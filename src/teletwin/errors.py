@@ -1,0 +1,71 @@
+"""The project's exception hierarchy.
+
+Every error that crosses a boundary (a file, a message, a click, a solver that could not
+answer) is a :class:`TeletwinError` subclass whose message says what was wrong, where, and
+what would be valid.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "CalibrationError",
+    "CameraError",
+    "CloudFileError",
+    "FitError",
+    "GeometryError",
+    "LinkError",
+    "MissionError",
+    "PerceptionError",
+    "RenderError",
+    "SceneError",
+    "SimError",
+    "TeletwinError",
+]
+
+
+class TeletwinError(Exception):
+    """Base class of every error teletwin raises on purpose."""
+
+
+class GeometryError(TeletwinError):
+    """A pose or rotation could not be built from the values given."""
+
+
+class SceneError(TeletwinError):
+    """A scene or world file is malformed; the message names the file and the field."""
+
+
+class CameraError(TeletwinError):
+    """A camera model is invalid, or a point cannot be projected."""
+
+
+class RenderError(TeletwinError):
+    """An overlay or superimposition could not be drawn."""
+
+
+class CalibrationError(TeletwinError):
+    """Model-based image measurement could not run on the input given."""
+
+
+class PerceptionError(TeletwinError):
+    """The RGB-D pipeline could not run on the input given."""
+
+
+class FitError(PerceptionError):
+    """A primitive could not be fitted (too few points, degenerate sample, nothing found)."""
+
+
+class CloudFileError(PerceptionError):
+    """A point-cloud file is malformed; the message names the file and the line."""
+
+
+class SimError(TeletwinError):
+    """The site simulator could not be built or run."""
+
+
+class LinkError(TeletwinError):
+    """A message or transport problem on the link between master and site."""
+
+
+class MissionError(TeletwinError):
+    """A mission could not be set up or run."""
