@@ -1,0 +1,50 @@
+import math
+
+import pytest
+
+from teletwin.errors import LinkError
+from teletwin.link.clock import Clock, SimClock, WallClock
+
+
+def test_sim_clock_advances_and_sets():
+    clock = SimClock(1.5)
+    assert clock.now_s() == 1.5
+    assert clock.advance(0.25) == 1.75
+    clock.set(10.0)
+    assert clock.now_s() == 10.0
+    clock.set(10.0)  # setting to the same time is not going backwards
+    assert clock.now_s() == 10.0
+
+
+@pytest.mark.parametrize("bad", [-1e-9, math.nan, math.inf])
+def test_sim_clock_rejects_bad_advance(bad):
+    clock = SimClock()
+    with pytest.raises(LinkError, match="dt_s"):
+        clock.advance(bad)
+    assert clock.now_s() == 0.0
+
+
+def test_sim_clock_rejects_going_backwards():
+    clock = SimClock(5.0)
+    with pytest.raises(LinkError, match="monotonic"):
+        clock.set(4.999)
+    assert clock.now_s() == 5.0
+
+
+def test_sim_clock_rejects_non_finite_start():
+    with pytest.raises(LinkError, match="start_s"):
+        SimClock(math.nan)
+
+
+def test_wall_clock_starts_near_start_and_is_monotonic():
+    clock = WallClock(100.0)
+    a = clock.now_s()
+    b = clock.now_s()
+    # Constructed a moment ago: well under a second has passed even on a loaded machine.
+    assert 100.0 <= a < 101.0
+    assert b >= a
+
+
+def test_both_satisfy_the_protocol():
+    assert isinstance(SimClock(), Clock)
+    assert isinstance(WallClock(), Clock)
