@@ -28,7 +28,7 @@ def look_at(
     if n < 1e-9:
         raise CameraError("look_at: eye and target are the same point")
     z = z / n
-    x = np.cross(z, -np.asarray(up_world, dtype=np.float64))
+    x = np.cross(z, np.asarray(up_world, dtype=np.float64))
     if np.linalg.norm(x) < 1e-9:
         raise CameraError("look_at: view direction is parallel to the up vector")
     x = x / np.linalg.norm(x)

@@ -1,0 +1,196 @@
+"""The scene model: objects with named parameters, cameras, the robot — one source of truth.
+
+A :class:`Scene` is immutable; :meth:`Scene.with_values` returns a new scene with some named
+parameters changed (how a world applies its errors and a calibration its estimate).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+from types import MappingProxyType
+
+import numpy as np
+
+from teletwin.camera import Camera
+from teletwin.errors import SceneError
+from teletwin.geometry import SE3
+from teletwin.scene.params import LOCAL_PARAMETERS, Kind, Parameter, closest_names, split_name
+from teletwin.scene.primitives import (
+    Edge,
+    Expanded,
+    Feature,
+    Geom,
+    Joint,
+    expand_object,
+    pose_from_values,
+)
+from teletwin.scene.robot import RobotSpec
+
+__all__ = ["Scene", "SceneObject"]
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """One object of the site.
+
+    Attributes:
+        name: unique object name, the prefix of its parameters and features.
+        kind: primitive kind.
+        values: local parameter name → nominal value (m, rad); complete for the kind.
+        sigma: local parameter name → prior sigma (same units).
+        rgba: colour, 0–1.
+        mass_kg, friction, stiffness_n_per_m: physical properties (contact stiffness K).
+        parent: parent object (buttons: the box they sit on).
+        face: the parent's face (``"+x"`` … ``"-z"``), buttons only.
+        joint_rad: articulation state for drawing (lever handle angle, rad).
+        joint_range: articulation range (rad for hinges, m for slides).
+        fixed: True for objects bolted to the site; False for free bodies (the ball).
+    """
+
+    name: str
+    kind: Kind
+    values: Mapping[str, float]
+    sigma: Mapping[str, float]
+    rgba: tuple[float, float, float, float]
+    mass_kg: float = 1.0
+    friction: float = 0.8
+    stiffness_n_per_m: float = 2.0e4
+    parent: str | None = None
+    face: str | None = None
+    joint_rad: float = 0.0
+    joint_range: tuple[float, float] = (0.0, 0.0)
+    fixed: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
+        object.__setattr__(self, "sigma", MappingProxyType(dict(self.sigma)))
+
+    def parameter_names(self) -> list[str]:
+        return [f"{self.name}.{local}" for local in LOCAL_PARAMETERS[self.kind]]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A site's design data: objects, cameras (by name) and the robot."""
+
+    name: str
+    objects: Mapping[str, SceneObject]
+    cameras: Mapping[str, Camera]
+    robot: RobotSpec
+    source: str = "<memory>"
+    _cache: dict[str, object] = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "objects", MappingProxyType(dict(self.objects)))
+        object.__setattr__(self, "cameras", MappingProxyType(dict(self.cameras)))
+
+    # ----------------------------------------------------------------- parameters
+    @cached_property
+    def parameters(self) -> Mapping[str, Parameter]:
+        """All named parameters, ``<object>.<local>`` → :class:`Parameter`."""
+        out: dict[str, Parameter] = {}
+        for obj in self.objects.values():
+            for local in LOCAL_PARAMETERS[obj.kind]:
+                name = f"{obj.name}.{local}"
+                out[name] = Parameter(name, obj.values[local], obj.sigma[local])
+        return MappingProxyType(out)
+
+    def check_parameter(self, name: str, *, where: str = "") -> None:
+        """Raise :class:`SceneError` naming the nearest valid names if ``name`` is unknown."""
+        if name not in self.parameters:
+            near = closest_names(name, list(self.parameters))
+            at = f"{where}: " if where else ""
+            raise SceneError(f"{at}unknown parameter {name!r}; nearest valid names: {near}")
+
+    def value(self, name: str) -> float:
+        self.check_parameter(name)
+        obj, local = split_name(name)
+        return self.objects[obj].values[local]
+
+    def with_values(self, values: Mapping[str, float], *, where: str = "") -> Scene:
+        """A new scene with the named parameters set to ``values`` (absolute, m or rad)."""
+        changed: dict[str, dict[str, float]] = {}
+        for name, v in values.items():
+            self.check_parameter(name, where=where)
+            if not np.isfinite(v):
+                raise SceneError(f"{where or 'with_values'}: {name} must be finite, got {v}")
+            obj, local = split_name(name)
+            changed.setdefault(obj, dict(self.objects[obj].values))[local] = float(v)
+        objects = dict(self.objects)
+        for obj, vals in changed.items():
+            objects[obj] = replace(objects[obj], values=vals)
+        return replace(self, objects=objects, _cache={})
+
+    def with_offsets(self, offsets: Mapping[str, float], *, where: str = "") -> Scene:
+        """A new scene with ``offsets`` added to the named parameters' current values."""
+        for name in offsets:
+            self.check_parameter(name, where=where)
+        return self.with_values(
+            {n: self.value(n) + float(d) for n, d in offsets.items()}, where=where
+        )
+
+    def with_joint(self, obj: str, joint_rad: float) -> Scene:
+        objects = dict(self.objects)
+        objects[obj] = replace(objects[obj], joint_rad=float(joint_rad))
+        return replace(self, objects=objects, _cache={})
+
+    # ----------------------------------------------------------------- geometry
+    def T_world_object(self, name: str) -> SE3:
+        obj = self.objects[name]
+        if obj.kind == "button":
+            return self.expand(name).joints[0].T_world_joint
+        return pose_from_values(obj.values)
+
+    def expand(self, name: str) -> Expanded:
+        """Geoms, features, edges and joints of one object (cached per scene value)."""
+        key = f"expand:{name}"
+        hit = self._cache.get(key)
+        if isinstance(hit, Expanded):
+            return hit
+        obj = self.objects[name]
+        parent_T = None
+        if obj.parent is not None:
+            parent_T = pose_from_values(self.objects[obj.parent].values)
+        out = expand_object(
+            obj.name,
+            obj.kind,
+            obj.values,
+            rgba=obj.rgba,
+            T_world_parent=parent_T,
+            face=obj.face,
+            joint_rad=obj.joint_rad,
+            joint_range=obj.joint_range,
+        )
+        self._cache[key] = out
+        return out
+
+    def _all(self) -> Iterable[Expanded]:
+        return (self.expand(n) for n in self.objects)
+
+    def geoms(self) -> list[Geom]:
+        return [g for e in self._all() for g in e.geoms]
+
+    def edges(self) -> list[Edge]:
+        return [g for e in self._all() for g in e.edges]
+
+    def joints(self) -> list[Joint]:
+        return [g for e in self._all() for g in e.joints]
+
+    def features(self) -> dict[str, Feature]:
+        return {f.name: f for e in self._all() for f in e.features}
+
+    def feature(self, name: str) -> Feature:
+        obj = name.partition(".")[0]
+        if obj in self.objects:
+            for f in self.expand(obj).features:
+                if f.name == name:
+                    return f
+        near = closest_names(name, list(self.features()))
+        raise SceneError(f"unknown feature {name!r}; nearest valid names: {near}")
+
+    def camera(self, name: str) -> Camera:
+        if name not in self.cameras:
+            raise SceneError(f"unknown camera {name!r}; valid: {sorted(self.cameras)}")
+        return self.cameras[name]
