@@ -14,6 +14,7 @@ __all__ = [
     "FitError",
     "GeometryError",
     "LinkError",
+    "MessageError",
     "MissionError",
     "PerceptionError",
     "RenderError",
@@ -65,6 +66,21 @@ class SimError(TeletwinError):
 
 class LinkError(TeletwinError):
     """A message or transport problem on the link between master and site."""
+
+
+class MessageError(LinkError):
+    """A link message failed to decode or validate.
+
+    Attributes:
+        reason: short tag used to count drops (``"not_msgpack"``, ``"unknown_kind"``,
+            ``"bad_version"``, ``"missing_field"``, ``"unknown_field"``, ``"bad_field"`` …).
+        field: the offending field's name, or None when the message as a whole is bad.
+    """
+
+    def __init__(self, message: str, *, reason: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.field = field
 
 
 class MissionError(TeletwinError):

@@ -1,0 +1,243 @@
+"""Safe binary encoding of link messages: msgpack maps, numpy arrays as (dtype, shape, bytes).
+
+Never pickle: a message from the link is data, not code. The wire form of a message is a
+msgpack map ``{"kind": …, "version": …, <field>: <value>, …}``; arrays travel as
+``[dtype_str, shape, raw_bytes]`` with a whitelisted little-endian dtype, poses as 7 floats
+``wxyz_xyz``. :func:`decode` checks the kind, the version, that exactly the expected fields
+are present, and then builds the message, whose constructor validates every field; any
+failure is a :class:`~teletwin.errors.MessageError` naming the field. :class:`Decoder` wraps
+that for receive loops: it never raises, it counts drops by reason and logs them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import fields
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from teletwin.errors import GeometryError, MessageError
+from teletwin.geometry import SE3
+from teletwin.link.messages import CameraImage, Command, Event, Message, RgbdFrame, SiteState
+
+__all__ = ["DEFAULT_MAX_MESSAGE_BYTES", "Decoder", "decode", "encode"]
+
+DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+"""Largest message :func:`decode` accepts (a raw 640×480 RGB-D frame is about 2.2 MB)."""
+
+_LOG = logging.getLogger("teletwin.link")
+
+_CLASSES: dict[str, type[Any]] = {
+    cls.kind: cls for cls in (SiteState, CameraImage, RgbdFrame, Command, Event)
+}
+_DTYPES = {np.dtype(t).str: np.dtype(t) for t in (np.float64, np.float32, np.uint8, np.uint16)}
+_QUATERNION_NORM_TOL = 1e-6
+_POSE_FIELDS = {"T_world_ee", "T_world_sensor", "T_world_ee_target"}
+_ARRAY_FIELDS = {
+    "q_rad",
+    "qd_rad_per_s",
+    "finger_force_n",
+    "wrist_wrench_n_nm",
+    "pixels",
+    "rgb",
+    "depth",
+    "K",
+}
+
+
+def encode(msg: Message) -> bytes:
+    """Encode a message as msgpack bytes.
+
+    Raises:
+        MessageError: if ``msg`` is not a link message.
+    """
+    if type(msg) not in _CLASSES.values():
+        raise MessageError(
+            f"encode: {type(msg).__name__} is not a link message; valid: "
+            f"{sorted(c.__name__ for c in _CLASSES.values())}",
+            reason="unknown_kind",
+        )
+    wire: dict[str, Any] = {"kind": msg.kind, "version": msg.version}
+    for f in fields(msg):
+        wire[f.name] = _to_wire(f.name, getattr(msg, f.name))
+    packed = msgpack.packb(wire, use_bin_type=True)
+    assert isinstance(packed, bytes)  # packb returns bytes unless given an autoreset Packer
+    return packed
+
+
+def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Message:
+    """Decode and validate msgpack bytes from the link.
+
+    Args:
+        data: the bytes received.
+        max_bytes: larger inputs are rejected before parsing.
+
+    Raises:
+        MessageError: with ``reason`` and ``field`` set, if anything is malformed.
+    """
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise MessageError(f"decode: expected bytes, got {type(data).__name__}", reason="not_bytes")
+    if len(data) > max_bytes:
+        raise MessageError(
+            f"decode: message of {len(data)} bytes exceeds max_bytes={max_bytes}",
+            reason="too_large",
+        )
+    try:
+        wire = msgpack.unpackb(data, raw=False, strict_map_key=True)
+    except (ValueError, TypeError, OverflowError, msgpack.UnpackException) as exc:
+        raise MessageError(
+            f"decode: not a msgpack message ({type(exc).__name__}: {exc})", reason="not_msgpack"
+        ) from exc
+    if not isinstance(wire, dict):
+        raise MessageError(
+            f"decode: top level must be a map, got {type(wire).__name__}", reason="not_a_map"
+        )
+    kind = wire.pop("kind", None)
+    cls = _CLASSES.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise MessageError(
+            f"decode: unknown kind {kind!r}; valid: {sorted(_CLASSES)}",
+            reason="unknown_kind",
+            field="kind",
+        )
+    version = wire.pop("version", None)
+    if version != cls.version:
+        raise MessageError(
+            f"decode: {kind} version {version!r} is not supported; valid: {cls.version}",
+            reason="bad_version",
+            field="version",
+        )
+    names = [f.name for f in fields(cls)]
+    missing = [n for n in names if n not in wire]
+    if missing:
+        raise MessageError(
+            f"decode: {kind} is missing field(s) {missing}",
+            reason="missing_field",
+            field=missing[0],
+        )
+    extra = sorted(str(k) for k in wire if k not in names)
+    if extra:
+        raise MessageError(
+            f"decode: {kind} has unknown field(s) {extra}; valid: {names}",
+            reason="unknown_field",
+            field=extra[0],
+        )
+    kwargs = {n: _from_wire(kind, n, wire[n]) for n in names}
+    try:
+        return cls(**kwargs)
+    except MessageError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise MessageError(f"decode: {kind}: {exc}", reason="bad_field") from exc
+
+
+class Decoder:
+    """Decode messages in a receive loop: a bad message is dropped, counted and logged.
+
+    Drops are logged at WARNING on the 1st, 10th, 100th … drop of each reason so that a
+    flood of garbage cannot flood the log; every drop is counted in :attr:`dropped`.
+    """
+
+    def __init__(self, *, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, name: str = "link") -> None:
+        self._max_bytes = max_bytes
+        self._name = name
+        self.accepted = 0
+        self.dropped: dict[str, int] = {}
+
+    def __call__(self, data: bytes) -> Message | None:
+        """The decoded message, or None if it was dropped."""
+        try:
+            msg = decode(data, max_bytes=self._max_bytes)
+        except MessageError as exc:
+            n = self.dropped.get(exc.reason, 0) + 1
+            self.dropped[exc.reason] = n
+            if _is_power_of_ten(n):
+                _LOG.warning("%s: dropped message #%d for %s: %s", self._name, n, exc.reason, exc)
+            return None
+        self.accepted += 1
+        return msg
+
+    @property
+    def dropped_total(self) -> int:
+        """Number of messages dropped, all reasons."""
+        return sum(self.dropped.values())
+
+
+# --------------------------------------------------------------------------- wire forms
+def _to_wire(name: str, value: Any) -> Any:
+    if isinstance(value, SE3):
+        return [float(v) for v in value.wxyz_xyz]
+    if isinstance(value, np.ndarray):
+        arr = np.ascontiguousarray(value)
+        return [arr.dtype.str, list(arr.shape), arr.tobytes()]
+    if name in ("task_state", "data") and not isinstance(value, bytes):
+        return dict(value)
+    return value
+
+
+def _from_wire(kind: str, name: str, value: Any) -> Any:
+    if name in _POSE_FIELDS:
+        return _pose_from_wire(kind, name, value)
+    if name in _ARRAY_FIELDS:
+        if value is None and name == "pixels":
+            return None
+        return _array_from_wire(kind, name, value)
+    return value
+
+
+def _pose_from_wire(kind: str, name: str, value: Any) -> SE3:
+    bad = _field_error(kind, name)
+    if not isinstance(value, list) or len(value) != 7:
+        raise bad("must be a list of 7 numbers wxyz_xyz")
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+        raise bad("must contain only numbers")
+    if not all(math.isfinite(v) for v in value):
+        raise bad("has NaN or inf entries")
+    # A sender sends unit quaternions; anything far off is corruption, not rounding.
+    norm = math.sqrt(sum(float(v) * float(v) for v in value[:4]))
+    if abs(norm - 1.0) > _QUATERNION_NORM_TOL:
+        raise bad(f"quaternion norm is {norm!r}; must be 1 within {_QUATERNION_NORM_TOL}")
+    try:
+        return SE3(np.array(value, dtype=np.float64))
+    except GeometryError as exc:
+        raise bad(f"is not a valid pose: {exc}") from exc
+
+
+def _array_from_wire(kind: str, name: str, value: Any) -> np.ndarray:
+    bad = _field_error(kind, name)
+    if not (isinstance(value, list) and len(value) == 3):
+        raise bad("must be an array triple [dtype, shape, bytes]")
+    dtype_str, shape, raw = value
+    dtype = _DTYPES.get(dtype_str) if isinstance(dtype_str, str) else None
+    if dtype is None:
+        raise bad(f"has dtype {dtype_str!r}; valid: {sorted(_DTYPES)}")
+    if not (
+        isinstance(shape, list)
+        and len(shape) <= 3
+        and all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape)
+    ):
+        raise bad(f"has shape {shape!r}; must be a list of at most 3 integers >= 0")
+    if not isinstance(raw, bytes):
+        raise bad("array data must be bytes")
+    expected = dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+    if len(raw) != expected:
+        raise bad(f"has {len(raw)} data bytes; shape {shape} of {dtype} needs {expected}")
+    arr = np.frombuffer(raw, dtype=dtype).reshape(shape)
+    return arr  # read-only view of the received bytes: no copy, cannot be mutated
+
+
+def _field_error(kind: str, name: str) -> Callable[[str], MessageError]:
+    def make(what: str) -> MessageError:
+        return MessageError(f"decode: {kind} field {name!r} {what}", reason="bad_field", field=name)
+
+    return make
+
+
+def _is_power_of_ten(n: int) -> bool:
+    while n % 10 == 0:
+        n //= 10
+    return n == 1

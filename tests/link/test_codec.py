@@ -1,0 +1,247 @@
+import logging
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from teletwin.errors import MessageError
+from teletwin.geometry import SE3, SO3
+from teletwin.link.codec import Decoder, decode, encode
+from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
+
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+times = st.floats(0.0, 1e6, allow_nan=False)
+seqs = st.integers(0, 2**63 - 1)
+scalars = st.one_of(st.booleans(), st.integers(-(2**62), 2**62), finite, st.text(max_size=8))
+mappings = st.dictionaries(st.text(min_size=1, max_size=8), scalars, max_size=4)
+
+
+@st.composite
+def poses(draw):
+    rpy = [draw(st.floats(-3.0, 3.0)) for _ in range(3)]
+    xyz = [draw(finite) for _ in range(3)]
+    return SE3.from_rotation_and_translation(SO3.from_rpy_radians(*rpy), xyz)
+
+
+@st.composite
+def site_states(draw):
+    n = draw(st.integers(0, 7))
+    vec = st.lists(finite, min_size=n, max_size=n)
+    return SiteState(
+        seq=draw(seqs),
+        t_s=draw(times),
+        q_rad=np.array(draw(vec)),
+        qd_rad_per_s=np.array(draw(vec)),
+        T_world_ee=draw(poses()),
+        gripper_opening_m=draw(st.floats(0.0, 0.2)),
+        finger_force_n=np.array(draw(st.lists(finite, min_size=2, max_size=2))),
+        wrist_wrench_n_nm=np.array(draw(st.lists(finite, min_size=6, max_size=6))),
+        task_state=draw(mappings),
+        executed_command_seq=draw(st.none() | seqs),
+        executed_command_t_s=draw(st.none() | times),
+        holding=draw(st.booleans()),
+    )
+
+
+@st.composite
+def commands(draw):
+    t = draw(times)
+    return Command(
+        seq=draw(seqs),
+        t_s=t,
+        expires_s=t + draw(st.floats(0.0, 100.0)),
+        T_world_ee_target=draw(poses()),
+        gripper_target_m=draw(st.floats(0.0, 0.2)),
+        mode=draw(st.sampled_from(["move", "hold"])),
+    )
+
+
+@st.composite
+def rgbd_frames(draw):
+    h, w = draw(st.integers(1, 4)), draw(st.integers(1, 4))
+    rng = np.random.default_rng(draw(st.integers(0, 1000)))
+    if draw(st.booleans()):
+        depth = rng.uniform(0.0, 5.0, (h, w)).astype(np.float32)
+    else:
+        depth = rng.integers(0, 65536, (h, w)).astype(np.uint16)
+    return RgbdFrame(
+        seq=draw(seqs),
+        t_s=draw(times),
+        sensor="kinect",
+        rgb=rng.integers(0, 256, (h, w, 3)).astype(np.uint8),
+        depth=depth,
+        K=np.array([[525.0, 0.0, 2.0], [0.0, 525.0, 2.0], [0.0, 0.0, 1.0]]),
+        T_world_sensor=draw(poses()),
+    )
+
+
+events = st.builds(Event, seq=seqs, t_s=times, name=st.text(min_size=1, max_size=12), data=mappings)
+raw_images = st.builds(
+    lambda seq, t, h, w: CameraImage.raw(seq, t, "left", np.full((h, w, 3), 7, np.uint8)),
+    seqs,
+    times,
+    st.integers(1, 5),
+    st.integers(1, 5),
+)
+messages = st.one_of(site_states(), commands(), rgbd_frames(), events, raw_images)
+
+
+def assert_same(a, b):
+    assert type(a) is type(b)
+    for name, va in vars(a).items():
+        vb = getattr(b, name)
+        if isinstance(va, SE3):
+            # Decoding re-normalises the quaternion: equal to rounding, not bit for bit.
+            np.testing.assert_allclose(vb.wxyz_xyz, va.wxyz_xyz, rtol=0, atol=1e-12)
+        elif isinstance(va, np.ndarray):
+            assert vb.dtype == va.dtype
+            np.testing.assert_array_equal(vb, va)
+        else:
+            assert vb == va, name
+
+
+@settings(max_examples=150, deadline=None)
+@given(messages)
+def test_encode_decode_round_trip(msg):
+    assert_same(decode(encode(msg)), msg)
+
+
+def test_encoding_is_not_pickle():
+    data = encode(Event(seq=0, t_s=0.0, name="x"))
+    assert not data.startswith(b"\x80")  # pickle protocol 2+ opcode
+    assert msgpack.unpackb(data)["kind"] == "event"
+
+
+def wire(msg):
+    return msgpack.unpackb(encode(msg), raw=False)
+
+
+def repack(w):
+    return msgpack.packb(w, use_bin_type=True)
+
+
+CMD = Command(
+    seq=5, t_s=1.0, expires_s=2.0, T_world_ee_target=SE3.identity(), gripper_target_m=0.02
+)
+FRAME = RgbdFrame(
+    seq=1,
+    t_s=0.0,
+    sensor="kinect",
+    rgb=np.zeros((2, 2, 3), np.uint8),
+    depth=np.ones((2, 2), np.float32),
+    K=np.array([[525.0, 0.0, 1.0], [0.0, 525.0, 1.0], [0.0, 0.0, 1.0]]),
+    T_world_sensor=SE3.identity(),
+)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason", "field"),
+    [
+        (lambda w: w.update(kind="teleport"), "unknown_kind", "kind"),
+        (lambda w: w.update(version=2), "bad_version", "version"),
+        (lambda w: w.pop("expires_s"), "missing_field", "expires_s"),
+        (lambda w: w.update(colour="red"), "unknown_field", "colour"),
+        (lambda w: w.update(expires_s=float("nan")), "bad_field", "expires_s"),
+        (lambda w: w.update(expires_s="soon"), "bad_field", "expires_s"),
+        (
+            lambda w: w.update(T_world_ee_target=[0, 0, 0, 0, 0, 0, 0]),
+            "bad_field",
+            "T_world_ee_target",
+        ),
+        (
+            lambda w: w.update(T_world_ee_target=[2, 0, 0, 0, 0, 0, 0]),
+            "bad_field",
+            "T_world_ee_target",
+        ),
+        (lambda w: w.update(T_world_ee_target=[1, 0, 0]), "bad_field", "T_world_ee_target"),
+        (lambda w: w.update(mode="fly"), "bad_field", "mode"),
+        (lambda w: w.update(seq=-3), "bad_field", "seq"),
+    ],
+)
+def test_decode_names_what_is_wrong_in_a_command(mutate, reason, field):
+    w = wire(CMD)
+    mutate(w)
+    with pytest.raises(MessageError) as info:
+        decode(repack(w))
+    assert info.value.reason == reason
+    if field is not None:
+        assert info.value.field == field
+
+
+@pytest.mark.parametrize(
+    "depth",
+    [
+        ["<f8", [2, 2], b"\x00" * 32],  # float64 depth is not a valid depth dtype
+        ["<f4", [2, 2], b"\x00" * 15],  # too few bytes for the shape
+        ["O", [2, 2], b"\x00" * 16],  # object arrays never cross the link
+        [">f4", [2, 2], b"\x00" * 16],  # big-endian is not whitelisted
+        ["<f4", [2, 2, 1, 1], b"\x00" * 16],  # too many axes
+        ["<f4", [2, -2], b"\x00" * 16],
+        ["<f4", [2, 2], np.full(4, np.nan, np.float32).tobytes()],  # NaN depth
+        ["<f4", [2, 2]],
+    ],
+)
+def test_decode_rejects_malformed_arrays(depth):
+    w = wire(FRAME)
+    w["depth"] = depth
+    with pytest.raises(MessageError) as info:
+        decode(repack(w))
+    assert info.value.field == "depth"
+
+
+def test_decoded_arrays_are_read_only():
+    frame = decode(encode(FRAME))
+    assert isinstance(frame, RgbdFrame)
+    with pytest.raises(ValueError):
+        frame.depth[0, 0] = 2.0
+
+
+@pytest.mark.parametrize(
+    ("data", "reason"),
+    [
+        (b"", "not_msgpack"),
+        (b"\xc1", "not_msgpack"),  # 0xc1 is never used in msgpack
+        (repack([1, 2, 3]), "not_a_map"),
+        (repack({1: 2}), "not_msgpack"),  # strict_map_key: only str or bytes keys parse
+        ("a string", "not_bytes"),
+    ],
+)
+def test_decode_rejects_garbage(data, reason):
+    with pytest.raises(MessageError) as info:
+        decode(data)
+    assert info.value.reason == reason
+
+
+def test_decode_rejects_oversized_input_before_parsing():
+    with pytest.raises(MessageError) as info:
+        decode(encode(FRAME), max_bytes=10)
+    assert info.value.reason == "too_large"
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=64), st.integers(0, 200), st.integers(0, 255))
+def test_corrupted_bytes_only_ever_raise_message_error(prefix, position, byte):
+    data = bytearray(encode(CMD))
+    data[position % len(data)] = byte
+    for candidate in (bytes(data), prefix, prefix + bytes(data)):
+        try:
+            msg = decode(candidate)
+        except MessageError:
+            continue
+        assert isinstance(msg, Command)  # a flip that lands in a value may still be valid
+
+
+def test_decoder_counts_and_logs_drops(caplog):
+    decoder = Decoder(name="site")
+    good = encode(CMD)
+    with caplog.at_level(logging.WARNING, logger="teletwin.link"):
+        results = [decoder(b"\xc1") for _ in range(12)] + [decoder(good)]
+    assert results[:12] == [None] * 12
+    assert isinstance(results[12], Command)
+    assert decoder.accepted == 1
+    assert decoder.dropped == {"not_msgpack": 12}
+    assert decoder.dropped_total == 12
+    # Logged on the 1st and 10th drop only, so a flood of garbage cannot flood the log.
+    assert len([r for r in caplog.records if "not_msgpack" in r.getMessage()]) == 2

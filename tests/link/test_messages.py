@@ -1,0 +1,133 @@
+import math
+
+import numpy as np
+import pytest
+
+from teletwin.errors import LinkError, MessageError
+from teletwin.geometry import SE3, SO3
+from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
+
+POSE = SE3.from_rotation_and_translation(SO3.from_rpy_radians(0.1, -0.2, 0.3), [0.4, 0.0, 0.2])
+
+
+def site_state(**overrides):
+    kwargs = dict(
+        seq=3,
+        t_s=1.25,
+        q_rad=np.zeros(4),
+        qd_rad_per_s=np.zeros(4),
+        T_world_ee=POSE,
+        gripper_opening_m=0.05,
+        finger_force_n=np.array([1.0, 2.0]),
+        wrist_wrench_n_nm=np.zeros(6),
+    )
+    kwargs.update(overrides)
+    return SiteState(**kwargs)
+
+
+def test_site_state_freezes_its_arrays():
+    q = np.arange(4.0)
+    msg = site_state(q_rad=q)
+    q[0] = 99.0  # the caller's array is copied, so the message does not change
+    assert msg.q_rad[0] == 0.0
+    with pytest.raises(ValueError):
+        msg.q_rad[0] = 1.0
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"seq": -1}, "seq"),
+        ({"seq": True}, "seq"),
+        ({"t_s": math.nan}, "t_s"),
+        ({"qd_rad_per_s": np.zeros(3)}, "qd_rad_per_s"),
+        ({"finger_force_n": np.array([1.0, math.inf])}, "finger_force_n"),
+        ({"gripper_opening_m": -0.001}, "gripper_opening_m"),
+        ({"T_world_ee": np.zeros(7)}, "T_world_ee"),
+        ({"task_state": {"lever.angle_rad": math.nan}}, "task_state"),
+        ({"task_state": {"x": [1, 2]}}, "task_state"),
+        ({"holding": 1}, "holding"),
+    ],
+)
+def test_site_state_rejects_bad_fields_by_name(overrides, field):
+    with pytest.raises(MessageError, match=field) as info:
+        site_state(**overrides)
+    assert info.value.field == field
+    assert info.value.reason == "bad_field"
+    assert isinstance(info.value, LinkError)
+
+
+def test_command_expiry_must_not_precede_issue_time():
+    Command(seq=0, t_s=2.0, expires_s=2.0, T_world_ee_target=POSE, gripper_target_m=0.0)
+    with pytest.raises(MessageError, match="expires_s"):
+        Command(seq=0, t_s=2.0, expires_s=1.9, T_world_ee_target=POSE, gripper_target_m=0.0)
+    with pytest.raises(MessageError, match="mode"):
+        Command(
+            seq=0,
+            t_s=2.0,
+            expires_s=3.0,
+            T_world_ee_target=POSE,
+            gripper_target_m=0.0,
+            mode="run",  # type: ignore[arg-type]
+        )
+
+
+def test_camera_image_raw_and_png_give_the_same_pixels():
+    rng = np.random.default_rng(0)
+    pixels = rng.integers(0, 256, size=(12, 16, 3), dtype=np.uint8)
+    raw = CameraImage.raw(0, 0.0, "left", pixels)
+    png = CameraImage.compress(0, 0.0, "left", pixels, encoding="png")
+    assert png.data.startswith(b"\x89PNG")
+    # PNG is lossless, so decoding must give back exactly the RGB pixels (not BGR).
+    np.testing.assert_array_equal(png.to_array(), pixels)
+    np.testing.assert_array_equal(raw.to_array(), pixels)
+
+
+def test_camera_image_rejects_wrong_payloads():
+    with pytest.raises(MessageError, match="pixels"):
+        CameraImage(0, 0.0, "left", "raw")
+    with pytest.raises(MessageError, match="magic"):
+        CameraImage(0, 0.0, "left", "jpeg", data=b"\x89PNG\r\n\x1a\nxxxx")
+    with pytest.raises(MessageError, match="pixels"):
+        CameraImage.raw(0, 0.0, "left", np.zeros((4, 4, 4), np.uint8))
+    with pytest.raises(MessageError, match="dtype"):
+        CameraImage.raw(0, 0.0, "left", np.zeros((4, 4, 3), np.float32))
+
+
+def test_rgbd_depth_in_millimetres_reads_as_metres():
+    frame = RgbdFrame(
+        seq=0,
+        t_s=0.0,
+        sensor="kinect",
+        rgb=np.zeros((2, 3, 3), np.uint8),
+        depth=np.array([[0, 1000, 1500], [2, 3, 65535]], np.uint16),
+        K=np.array([[525.0, 0, 1.5], [0, 525.0, 1.0], [0, 0, 1]]),
+        T_world_sensor=POSE,
+    )
+    np.testing.assert_allclose(frame.depth_m()[0], [0.0, 1.0, 1.5], rtol=1e-7)
+    assert frame.depth_m().dtype == np.float32
+
+
+def test_rgbd_rejects_mismatched_depth_and_negative_depth():
+    base = dict(
+        seq=0,
+        t_s=0.0,
+        sensor="kinect",
+        rgb=np.zeros((2, 3, 3), np.uint8),
+        K=np.array([[525.0, 0, 1.5], [0, 525.0, 1.0], [0, 0, 1]]),
+        T_world_sensor=POSE,
+    )
+    with pytest.raises(MessageError, match="depth"):
+        RgbdFrame(depth=np.zeros((3, 2), np.float32), **base)
+    with pytest.raises(MessageError, match="depth"):
+        RgbdFrame(depth=-np.ones((2, 3), np.float32), **base)
+    with pytest.raises(MessageError, match="depth"):
+        RgbdFrame(depth=np.zeros((2, 3), np.float64), **base)
+
+
+def test_event_data_is_read_only():
+    event = Event(seq=1, t_s=4.0, name="button.beep", data={"duration_s": 0.2})
+    with pytest.raises(TypeError):
+        event.data["duration_s"] = 1.0  # type: ignore[index]
+    with pytest.raises(MessageError, match="name"):
+        Event(seq=1, t_s=4.0, name="")
