@@ -1,0 +1,143 @@
+"""Fit primitives to clouds: RANSAC (MSAC, adaptive, LO) then a final geometric refinement.
+
+Each ``fit_*`` returns a frozen result from :mod:`teletwin.perception.results` or raises
+:class:`~teletwin.errors.FitError` with a message that says what was found and what was needed
+("no sphere found: 3 points, need ≥ 4").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.errors import FitError, PerceptionError
+from teletwin.perception.cloud import Cloud
+from teletwin.perception.ransac import RansacOptions, run_msac
+from teletwin.perception.results import SphereFit
+from teletwin.perception.sphere import NoiseModel, SphereModel, refine_sphere
+
+__all__ = ["as_cloud", "fit_sphere"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def as_cloud(points: Cloud | npt.ArrayLike, what: str) -> Cloud:
+    """A :class:`Cloud` from a cloud or an (N, 3) array, with NaN/inf reported as a FitError."""
+    if isinstance(points, Cloud):
+        return points
+    p = np.asarray(points, dtype=np.float64)
+    if p.size == 0:
+        raise FitError(f"no {what} found: 0 points (empty cloud)")
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise FitError(f"no {what} found: points must be (N, 3), got shape {p.shape}")
+    bad = ~np.all(np.isfinite(p), axis=1)
+    if np.any(bad):
+        raise FitError(
+            f"no {what} found: {int(bad.sum())} of {len(p)} points have NaN or inf coordinates"
+        )
+    return Cloud.from_points(p)
+
+
+def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
+    """Largest angle, seen from the centre, between an inlier and the inliers' mean direction."""
+    v = points - center
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    m = v.mean(axis=0)
+    m /= max(float(np.linalg.norm(m)), 1e-300)
+    return float(np.degrees(np.arccos(np.clip(np.min(v @ m), -1.0, 1.0))))
+
+
+def fit_sphere(
+    cloud: Cloud | npt.ArrayLike,
+    *,
+    threshold_m: float,
+    rng: np.random.Generator,
+    radius_min_m: float = 0.0,
+    radius_max_m: float = np.inf,
+    confidence: float = 0.99,
+    noise: NoiseModel = "kinect-v1",
+    origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+    refine_cloud: Cloud | None = None,
+    min_coverage_deg: float = 20.0,
+    options: RansacOptions | None = None,
+) -> SphereFit:
+    """Fit a sphere: MSAC with 4-point samples, then the ray-aligned refinement.
+
+    Args:
+        cloud: the points to search (sensor frame, metres), a :class:`Cloud` or (N, 3).
+        threshold_m: inlier distance to the sphere's surface, metres.
+        rng: random generator for the samples.
+        radius_min_m, radius_max_m: radius limits, metres.
+        confidence: probability of drawing at least one all-inlier sample.
+        noise: ``"kinect-v1"`` (ray-aligned σ_z-weighted refinement) or ``"none"``.
+        origin_m: sensor origin (start of the rays), same frame as the points.
+        refine_cloud: point-for-point the same pixels as ``cloud`` but unfiltered; when given the
+            final refinement uses these points (smoothing correlates the noise and flattens
+            the cap, which biases the radius), while the search uses ``cloud``.
+        min_coverage_deg: the inliers must span at least this angle seen from the centre;
+            a patch of a plane fitted by a huge sphere does not.
+        options: RANSAC options (threshold and confidence above override theirs).
+
+    Returns:
+        The fitted sphere.
+
+    Raises:
+        FitError: too few or non-finite points, no valid sample, no sphere within the limits,
+            or inliers consistent with a plane rather than a sphere.
+    """
+    if not 0 <= radius_min_m <= radius_max_m:
+        raise FitError(
+            f"radius limits must satisfy 0 <= min <= max, got {radius_min_m}, {radius_max_m}"
+        )
+    c = as_cloud(cloud, "sphere")
+    n = len(c)
+    if n < 4:
+        raise FitError(f"no sphere found: {n} points, need ≥ 4")
+    if refine_cloud is not None and len(refine_cloud) != n:
+        raise PerceptionError(f"refine_cloud has {len(refine_cloud)} points, the cloud has {n}")
+    base = options or RansacOptions(threshold_m=threshold_m)
+    opts = RansacOptions(
+        threshold_m=threshold_m,
+        confidence=confidence,
+        max_iterations=base.max_iterations,
+        batch=base.batch,
+        preview_points=base.preview_points,
+        lo_rounds=base.lo_rounds,
+    )
+    model = SphereModel(c.points, radius_min_m=radius_min_m, radius_max_m=radius_max_m)
+    found = run_msac(model, n, opts, rng)
+    inl = np.flatnonzero(found.inliers)
+    if len(inl) < 4:
+        raise FitError(f"no sphere found: best model has {len(inl)} inliers, need ≥ 4")
+    src = refine_cloud if refine_cloud is not None else c
+    ref = refine_sphere(
+        src.points[inl],
+        found.params,
+        sigma_z_m=src.sigma_z_m[inl],
+        origin_m=origin_m,
+        noise=noise,
+    )
+    center, radius = ref.params[:3], float(ref.params[3])
+    if not radius_min_m <= radius <= radius_max_m:
+        raise FitError(
+            f"no sphere found: refined radius {radius * 1e3:.2f} mm is outside the limits "
+            f"[{radius_min_m * 1e3:.2f}, {radius_max_m * 1e3:.2f}] mm"
+        )
+    coverage = _coverage_deg(c.points[inl], center)
+    if coverage < min_coverage_deg:
+        raise FitError(
+            f"no sphere found: the {len(inl)} inliers span only {coverage:.1f}° of a "
+            f"{radius * 1e3:.0f} mm sphere (need ≥ {min_coverage_deg:.0f}°); the points look "
+            "planar — fit a plane instead or set a radius limit"
+        )
+    sig = np.sqrt(np.maximum(np.diag(ref.covariance), 0.0))
+    return SphereFit(
+        center_m=center,
+        radius_m=radius,
+        center_sigma_m=sig[:3],
+        radius_sigma_m=float(sig[3]),
+        covariance=ref.covariance,
+        inliers=found.inliers,
+        rms_m=float(np.sqrt(np.mean(ref.surface_residuals_m**2))),
+        iterations=found.iterations,
+    )

@@ -1,0 +1,194 @@
+"""Batched MSAC: random minimal samples, many hypotheses scored at once, adaptive stopping.
+
+The pieces are small functions, each testable alone (as scikit-image's ``measure/fit.py``):
+
+- :func:`required_iterations` — the stopping rule, ``k = log(1 − p) / log(1 − wˢ)``
+  (Fischler & Bolles 1981) for confidence p, inlier ratio w and sample size s;
+- :func:`msac_cost` — MSAC score ``Σ min(e², t²)`` (Torr & Zisserman 2000);
+- :func:`run_msac` — the loop. Hypotheses come in batches; each batch is first scored on a
+  fixed random preview subset of the points (cheap), and only the best of the batch is scored
+  on all points. A new best model is locally optimised (LO-RANSAC, Chum et al. 2003): refit
+  on its inliers, re-select, repeat while the cost falls. The iteration count adapts to the
+  best model's inlier ratio.
+
+A model plugs in through :class:`SacModel`: a minimal solver over index samples, a batched
+residual, and a non-minimal least-squares refit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.errors import FitError
+
+__all__ = [
+    "RansacOptions",
+    "RansacResult",
+    "SacModel",
+    "msac_cost",
+    "required_iterations",
+    "run_msac",
+    "sample_indices",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+class SacModel(Protocol):
+    """A geometric model bound to its data (points, and normals where it needs them)."""
+
+    name: str
+    sample_size: int
+
+    def minimal(self, samples: IntArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        """(M, s) point indices → (M, P) parameters and (M,) whether each is valid."""
+        ...
+
+    def residuals(self, params: FloatArray, idx: IntArray | None) -> FloatArray:
+        """(M, P) parameters → (M, n) signed distances, metres, of points ``idx`` (all if None)."""
+        ...
+
+    def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
+        """Least-squares parameters (P,) from the points ``idx``, starting at ``params``."""
+        ...
+
+
+@dataclass(frozen=True)
+class RansacOptions:
+    """Options of :func:`run_msac`.
+
+    Attributes:
+        threshold_m: inlier threshold t on the residual, metres.
+        confidence: probability p of drawing at least one all-inlier sample.
+        max_iterations: hard cap on the number of samples.
+        batch: hypotheses drawn and scored together.
+        preview_points: size of the subset each batch is pre-scored on.
+        lo_rounds: local-optimisation rounds on each new best model.
+    """
+
+    threshold_m: float
+    confidence: float = 0.99
+    max_iterations: int = 20_000
+    batch: int = 64
+    preview_points: int = 256
+    lo_rounds: int = 4
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.threshold_m) and self.threshold_m > 0):
+            raise FitError(f"RANSAC threshold must be a positive distance, got {self.threshold_m}")
+        if not 0 < self.confidence < 1:
+            raise FitError(f"RANSAC confidence must be in (0, 1), got {self.confidence}")
+        if self.max_iterations < 1 or self.batch < 1 or self.preview_points < 1:
+            raise FitError("RANSAC max_iterations, batch and preview_points must be ≥ 1")
+
+
+@dataclass(frozen=True)
+class RansacResult:
+    """Best model found: parameters (P,), inlier mask (N,), MSAC cost, samples drawn."""
+
+    params: FloatArray
+    inliers: npt.NDArray[np.bool_]
+    cost: float
+    iterations: int
+
+
+def required_iterations(inlier_ratio: float, sample_size: int, confidence: float) -> int:
+    """Samples needed to draw one all-inlier sample with probability ``confidence``.
+
+    ``k = log(1 − p) / log(1 − wˢ)``; 0 inliers gives ``sys.maxsize``-like ∞ (returned as a
+    very large int), all inliers gives 1.
+    """
+    w = min(max(inlier_ratio, 0.0), 1.0)
+    good = w**sample_size
+    if good >= 1.0:
+        return 1
+    if good <= 0.0:
+        return 2**62
+    return max(1, math.ceil(math.log(1.0 - confidence) / math.log1p(-good)))
+
+
+def msac_cost(residuals: FloatArray, threshold_m: float) -> FloatArray:
+    """MSAC cost ``Σ min(e², t²)`` along the last axis (Torr & Zisserman 2000)."""
+    return np.minimum(residuals * residuals, threshold_m * threshold_m).sum(axis=-1)
+
+
+def sample_indices(rng: np.random.Generator, n: int, m: int, s: int) -> IntArray:
+    """(m, s) random indices in [0, n), distinct within each row (needs n ≥ s)."""
+    if n < s:
+        raise FitError(f"cannot draw samples of {s} from {n} points")
+    idx = rng.integers(0, n, size=(m, s))
+    while True:
+        srt = np.sort(idx, axis=1)
+        dup = np.any(srt[:, 1:] == srt[:, :-1], axis=1)
+        if not np.any(dup):
+            return idx
+        idx[dup] = rng.integers(0, n, size=(int(dup.sum()), s))
+
+
+def _local_optimise(
+    model: SacModel, params: FloatArray, cost: float, t: float, rounds: int
+) -> tuple[FloatArray, float]:
+    for _ in range(rounds):
+        inl = np.flatnonzero(np.abs(model.residuals(params[None], None)[0]) < t)
+        if len(inl) < model.sample_size:
+            break
+        new = model.refit(params, inl)
+        if new is None:
+            break
+        new_cost = float(msac_cost(model.residuals(new[None], None)[0], t))
+        if not new_cost < cost:
+            break
+        params, cost = new, new_cost
+    return params, cost
+
+
+def run_msac(
+    model: SacModel, n_points: int, options: RansacOptions, rng: np.random.Generator
+) -> RansacResult:
+    """Find the model with the lowest MSAC cost over ``n_points`` points.
+
+    Raises:
+        FitError: fewer points than the minimal sample, or no valid hypothesis at all.
+    """
+    s = model.sample_size
+    if n_points < s:
+        raise FitError(f"no {model.name} found: {n_points} points, need ≥ {s}")
+    t = options.threshold_m
+    preview = (
+        None
+        if n_points <= options.preview_points
+        else np.sort(rng.choice(n_points, options.preview_points, replace=False))
+    )
+    best_params: FloatArray | None = None
+    best_cost = math.inf
+    needed = options.max_iterations
+    drawn = 0
+    while drawn < min(needed, options.max_iterations):
+        m = min(options.batch, options.max_iterations - drawn)
+        samples = sample_indices(rng, n_points, m, s)
+        drawn += m
+        params, ok = model.minimal(samples)
+        if not np.any(ok):
+            continue
+        params = params[ok]
+        pre_cost = msac_cost(model.residuals(params, preview), t)
+        cand = params[int(np.argmin(pre_cost))]
+        cost = float(msac_cost(model.residuals(cand[None], None)[0], t))
+        if cost < best_cost:
+            cand, cost = _local_optimise(model, cand, cost, t, options.lo_rounds)
+            best_params, best_cost = cand, cost
+            n_in = int(np.count_nonzero(np.abs(model.residuals(cand[None], None)[0]) < t))
+            needed = required_iterations(n_in / n_points, s, options.confidence)
+    if best_params is None:
+        raise FitError(
+            f"no {model.name} found: all {drawn} samples of {s} points were degenerate "
+            "or outside the parameter limits"
+        )
+    inliers = np.abs(model.residuals(best_params[None], None)[0]) < t
+    return RansacResult(best_params, inliers, best_cost, drawn)

@@ -1,0 +1,254 @@
+"""Sphere: 4-point minimal solver, MSAC model, and the final ray-aligned refinement.
+
+Minimal solver. For samples p₀…p₃ and qᵢ = pᵢ − p₀ the centre c = p₀ + x solves
+``2 qᵢ·x = |qᵢ|²`` (i = 1, 2, 3), in closed form (Cramer, with triple products)::
+
+    x = (|q₁|² (q₂ × q₃) + |q₂|² (q₃ × q₁) + |q₃|² (q₁ × q₂)) / (2 q₁·(q₂ × q₃))
+
+Working relative to p₀ keeps it well conditioned far from the origin; a sample is rejected
+when the normalised volume ``|q₁·(q₂ × q₃)| / (|q₁||q₂||q₃|)`` is below 1e-3 (nearly coplanar)
+or the radius |x| is outside the limits.
+
+Final refinement (``noise="kinect-v1"``). Kinect depth noise lies along each pixel ray, so the
+residual is measured along the ray: with the ray's unit direction u from the sensor origin,
+the measured range t, b = u·c and D = r² − |c|² + b², the model predicts the range
+``t̂ = b − √D`` (the first intersection) and the residual is ``(t − t̂)/σ_t`` with
+``σ_t = σ_z(z) · t/z``. Near the silhouette (√D < κ r, incidence cosine below κ) the
+intersection is ill-conditioned and the first-order form ``(|p − c| − r)/(κ σ_t)`` takes over.
+Gauss–Newton with Huber weights; σ of each parameter from ``(JᵀWJ)⁻¹`` scaled by the reduced
+χ². A point-to-surface fit on the same points (``noise="none"``) treats all points as equally
+precise across the surface, which they are not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.errors import FitError
+
+__all__ = [
+    "SphereModel",
+    "SphereRefinement",
+    "fit_sphere_algebraic",
+    "refine_sphere",
+    "sphere_from_four",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+NoiseModel = Literal["kinect-v1", "none"]
+
+_MIN_VOLUME = 1e-3
+_KAPPA = 0.3
+_HUBER = 3.0
+
+
+def sphere_from_four(
+    p: FloatArray, *, radius_min_m: float = 0.0, radius_max_m: float = np.inf
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Spheres through batches of 4 points.
+
+    Args:
+        p: (M, 4, 3) points, metres.
+        radius_min_m, radius_max_m: radius limits, metres.
+
+    Returns:
+        (M, 4) rows (cx, cy, cz, r) and (M,) validity (well-conditioned and within limits).
+    """
+    q = p[:, 1:, :] - p[:, :1, :]
+    q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2]
+    c23, c31, c12 = np.cross(q2, q3), np.cross(q3, q1), np.cross(q1, q2)
+    det = np.einsum("ij,ij->i", q1, c23)
+    nq = np.einsum("mij,mij->mi", q, q)
+    scale = np.sqrt(nq[:, 0] * nq[:, 1] * nq[:, 2])
+    ok = np.abs(det) > _MIN_VOLUME * scale
+    safe = np.where(ok, 2.0 * det, 1.0)
+    x = (nq[:, 0:1] * c23 + nq[:, 1:2] * c31 + nq[:, 2:3] * c12) / safe[:, None]
+    r = np.linalg.norm(x, axis=1)
+    ok &= (r >= radius_min_m) & (r <= radius_max_m) & np.isfinite(r)
+    return np.concatenate([p[:, 0] + x, r[:, None]], axis=1), ok
+
+
+def fit_sphere_algebraic(points: FloatArray) -> FloatArray | None:
+    """Least-squares sphere ``|p|² = 2 c·p + k``, r² = k + |c|² (Kåsa). None if degenerate."""
+    if len(points) < 4:
+        return None
+    mu = points.mean(axis=0)
+    q = points - mu
+    scale = float(np.sqrt(np.mean(np.sum(q * q, axis=1))))
+    if not scale > 0:
+        return None
+    q = q / scale
+    A = np.column_stack([2.0 * q, np.ones(len(q))])
+    sol, *_ = np.linalg.lstsq(A, np.sum(q * q, axis=1), rcond=None)
+    r2 = sol[3] + sol[:3] @ sol[:3]
+    if not (np.all(np.isfinite(sol)) and r2 > 0):
+        return None
+    return np.array([*(mu + scale * sol[:3]), scale * np.sqrt(r2)])
+
+
+def _geometric_step(points: FloatArray, params: FloatArray, iterations: int) -> FloatArray:
+    """Unweighted Gauss–Newton on point-to-surface distances |p − c| − r (normal equations)."""
+    for _ in range(iterations):
+        d = points - params[:3]
+        n = np.sqrt(np.einsum("ij,ij->i", d, d))
+        if np.any(n <= 0):
+            break
+        J = np.empty((len(n), 4))
+        J[:, :3] = -d / n[:, None]
+        J[:, 3] = -1.0
+        try:
+            step = np.linalg.solve(J.T @ J, -(J.T @ (n - params[3])))
+        except np.linalg.LinAlgError:
+            break
+        params = params + step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    return params
+
+
+@dataclass(frozen=True)
+class SphereModel:
+    """:class:`~teletwin.perception.ransac.SacModel` for a sphere over (N, 3) points."""
+
+    points: FloatArray
+    radius_min_m: float = 0.0
+    radius_max_m: float = np.inf
+    name: str = "sphere"
+    sample_size: int = 4
+
+    def minimal(self, samples: IntArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        return sphere_from_four(
+            self.points[samples], radius_min_m=self.radius_min_m, radius_max_m=self.radius_max_m
+        )
+
+    def residuals(self, params: FloatArray, idx: IntArray | None) -> FloatArray:
+        p = self.points if idx is None else self.points[idx]
+        c = params[:, :3]
+        # |p − c|² = |p|² − 2 c·p + |c|² for all hypotheses at once (one matrix product).
+        d2 = np.sum(p * p, axis=1)[None, :] - 2.0 * (c @ p.T) + np.sum(c * c, axis=1)[:, None]
+        return np.sqrt(np.maximum(d2, 0.0)) - params[:, 3:4]
+
+    def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
+        new = _geometric_step(self.points[idx], params, 3)
+        if not (np.all(np.isfinite(new)) and self.radius_min_m <= new[3] <= self.radius_max_m):
+            return None
+        return new
+
+
+@dataclass(frozen=True)
+class SphereRefinement:
+    """Result of :func:`refine_sphere`: parameters (cx, cy, cz, r), 4×4 covariance, residuals."""
+
+    params: FloatArray
+    covariance: FloatArray
+    surface_residuals_m: FloatArray
+    iterations: int
+
+
+def _ray_residuals(
+    params: FloatArray, u: FloatArray, t: FloatArray, p: FloatArray, sig: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    c, r = params[:3], params[3]
+    b = u @ c
+    D = r * r - c @ c + b * b
+    sq = np.sqrt(np.maximum(D, 0.0))
+    exact = sq >= _KAPPA * r
+    res = np.empty(len(t))
+    J = np.empty((len(t), 4))
+    safe = np.where(exact, sq, 1.0)
+    res[exact] = (t[exact] - (b[exact] - sq[exact])) / sig[exact]
+    # ∂t̂/∂c = u + (c − b u)/√D,  ∂t̂/∂r = −r/√D; the residual's Jacobian is −∂t̂/σ.
+    dc = u + (c[None, :] - b[:, None] * u) / safe[:, None]
+    J[:, :3] = -dc / sig[:, None]
+    J[:, 3] = r / safe / sig
+    g = ~exact
+    if np.any(g):
+        d = p[g] - c
+        n = np.linalg.norm(d, axis=1)
+        w = 1.0 / (_KAPPA * sig[g])
+        res[g] = (n - r) * w
+        J[g, :3] = -(d / n[:, None]) * w[:, None]
+        J[g, 3] = -w
+    return res, J
+
+
+def refine_sphere(
+    points: FloatArray,
+    params0: FloatArray,
+    *,
+    sigma_z_m: FloatArray,
+    origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+    noise: NoiseModel = "kinect-v1",
+    iterations: int = 20,
+) -> SphereRefinement:
+    """Final least-squares sphere on inlier points (ray-aligned and σ-weighted for Kinect).
+
+    Args:
+        points: (N, 3) inlier points, metres, sensor frame.
+        params0: (4,) starting (cx, cy, cz, r).
+        sigma_z_m: (N,) depth σ of each point, metres.
+        origin_m: (3,) sensor origin (where the rays start), same frame.
+        noise: ``"kinect-v1"`` for ray-aligned σ-weighted residuals, ``"none"`` for
+            unweighted point-to-surface distances.
+        iterations: Gauss–Newton iteration cap.
+
+    Returns:
+        The refined sphere with covariance.
+
+    Raises:
+        FitError: fewer than 4 points, or the normal equations are singular.
+    """
+    n = len(points)
+    if n < 4:
+        raise FitError(f"no sphere found: {n} points, need ≥ 4")
+    o = np.asarray(origin_m, dtype=np.float64)
+    rel = points - o
+    params = np.asarray(params0, dtype=np.float64).copy()
+    params[:3] -= o
+    t = np.linalg.norm(rel, axis=1)
+    u = rel / t[:, None]
+    cos_axis = np.abs(rel[:, 2]) / t
+    sig = np.asarray(sigma_z_m, dtype=np.float64) / np.maximum(cos_axis, 1e-3)
+    if noise == "none":
+        sig = np.ones(n)
+    it = 0
+    w = np.ones(n)
+    JtWJ = np.eye(4)
+    res = np.zeros(n)
+    for it in range(1, iterations + 1):  # noqa: B007 — the count is reported
+        if noise == "kinect-v1":
+            res, J = _ray_residuals(params, u, t, rel, sig)
+        else:
+            d = rel - params[:3]
+            nd = np.linalg.norm(d, axis=1)
+            res = nd - params[3]
+            J = np.column_stack([-d / np.maximum(nd, 1e-12)[:, None], -np.ones(n)])
+        scale = 1.4826 * float(np.median(np.abs(res))) if noise == "none" else 1.0
+        k = _HUBER * max(scale, 1e-12)
+        a = np.abs(res)
+        w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-300))
+        JtW = J.T * w
+        JtWJ = JtW @ J
+        try:
+            step = np.linalg.solve(JtWJ, -(JtW @ res))
+        except np.linalg.LinAlgError as exc:
+            raise FitError("sphere refinement: singular normal equations") from exc
+        params = params + step
+        if not np.all(np.isfinite(params)):
+            raise FitError("sphere refinement diverged (non-finite parameters)")
+        if np.max(np.abs(step)) < 1e-9:
+            break
+    dof = max(n - 4, 1)
+    chi2 = float(np.sum(w * res * res)) / dof
+    try:
+        cov = np.asarray(np.linalg.inv(JtWJ), dtype=np.float64) * chi2
+    except np.linalg.LinAlgError as exc:
+        raise FitError("sphere refinement: singular covariance") from exc
+    params[:3] += o
+    surf = np.linalg.norm(points - params[:3], axis=1) - params[3]
+    return SphereRefinement(params, cov, surf, it)
