@@ -14,6 +14,7 @@ __all__ = [
     "FitError",
     "GeometryError",
     "LinkError",
+    "MasterError",
     "MessageError",
     "MissionError",
     "PerceptionError",
@@ -81,6 +82,10 @@ class MessageError(LinkError):
         super().__init__(message)
         self.reason = reason
         self.field = field
+
+
+class MasterError(TeletwinError):
+    """The master side (phantom robot, virtual force, hand controller) got unusable input."""
 
 
 class MissionError(TeletwinError):
