@@ -59,6 +59,7 @@ class Intrinsics:
         if d.shape != (5,) or not np.all(np.isfinite(d)):
             raise CameraError(f"distortion must be 5 finite numbers k1 k2 p1 p2 k3, got {d}")
         object.__setattr__(self, "distortion", _ro(d))
+        object.__setattr__(self, "_distorted", bool(np.any(d != 0.0)))
 
     @staticmethod
     def from_fov(width: int, height: int, fovy_rad: float) -> Intrinsics:
@@ -66,12 +67,12 @@ class Intrinsics:
         return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
 
     @property
-    def K(self) -> FloatArray:  # noqa: N802 — the conventional name of the matrix
+    def K(self) -> FloatArray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.distortion != 0.0))
+        return self._distorted  # type: ignore[attr-defined]
 
     def distort(self, xy: FloatArray) -> FloatArray:
         """Normalised (..., 2) → distorted normalised (..., 2)."""
@@ -95,11 +96,10 @@ class Intrinsics:
     def project_camera(self, p_camera: npt.ArrayLike) -> FloatArray:
         """Points in the camera frame (..., 3), metres → pixels (..., 2). z must be > 0."""
         p = np.asarray(p_camera, dtype=np.float64)
-        z = p[..., 2:3]
-        xy = p[..., :2] / z
-        if self.has_distortion:
+        xy = p[..., :2] / p[..., 2:3]
+        if self._distorted:  # type: ignore[attr-defined]
             xy = self.distort(xy)
-        return np.stack([self.fx * xy[..., 0] + self.cx, self.fy * xy[..., 1] + self.cy], axis=-1)
+        return xy * np.array([self.fx, self.fy]) + np.array([self.cx, self.cy])
 
     def rays(self, pixels: npt.ArrayLike) -> FloatArray:
         """Pixels (..., 2) → camera-frame ray directions (..., 3) with z = 1."""

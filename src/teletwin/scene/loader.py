@@ -119,7 +119,9 @@ def _number(raw: Any, where: str, *, positive: bool = False) -> float:
         raise SceneError(f"{where}: expected a number, got {raw!r}")
     v = float(raw)
     if not np.isfinite(v) or (positive and v <= 0):
-        raise SceneError(f"{where}: expected a {'positive ' if positive else ''}number, got {raw!r}")
+        raise SceneError(
+            f"{where}: expected a {'positive ' if positive else ''}number, got {raw!r}"
+        )
     return v
 
 
@@ -165,20 +167,20 @@ def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
     locals_ = LOCAL_PARAMETERS[kind]
     values: dict[str, float] = {}
     pos = _vector(raw.get("position", [0.0, 0.0, 0.0]), 3, f"{where}.position")
-    values.update(zip(("position.x", "position.y", "position.z"), pos.tolist()))
+    values.update(zip(("position.x", "position.y", "position.z"), pos.tolist(), strict=True))
     if "roll" in locals_:
         if "rpy_deg" in raw:
             rpy = np.deg2rad(_vector(raw["rpy_deg"], 3, f"{where}.rpy_deg"))
         else:
             rpy = _vector(raw.get("rpy", [0.0, 0.0, 0.0]), 3, f"{where}.rpy")
-        values.update(zip(("roll", "pitch", "yaw"), rpy.tolist()))
+        values.update(zip(("roll", "pitch", "yaw"), rpy.tolist(), strict=True))
     elif "rpy" in raw or "rpy_deg" in raw:
         raise SceneError(f"{where}: a {kind} has no orientation parameters (rpy)")
     if "size.x" in locals_:
         size = _vector(raw.get("size"), 3, f"{where}.size")
         if np.any(size <= 0):
             raise SceneError(f"{where}.size: sizes must be > 0 m, got {size.tolist()}")
-        values.update(zip(("size.x", "size.y", "size.z"), size.tolist()))
+        values.update(zip(("size.x", "size.y", "size.z"), size.tolist(), strict=True))
     for key in ("radius", "length"):
         if key in locals_:
             if key not in raw:
@@ -196,7 +198,9 @@ def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
                 f"{where}.sigma.{k}: not a parameter of a {kind}; valid: {list(locals_)}"
             )
         sigma[k] = _number(v, f"{where}.sigma.{k}", positive=True)
-    colour = _vector(raw.get("color", [0.6, 0.6, 0.6]), len(raw.get("color", [0] * 3)), f"{where}.color")
+    colour = _vector(
+        raw.get("color", [0.6, 0.6, 0.6]), len(raw.get("color", [0] * 3)), f"{where}.color"
+    )
     if colour.shape not in ((3,), (4,)) or np.any(colour < 0) or np.any(colour > 1):
         raise SceneError(f"{where}.color: expected 3 or 4 numbers in 0–1, got {colour.tolist()}")
     if np.allclose(colour[:3], _KEY_COLOUR):
@@ -261,7 +265,8 @@ def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
     if not isinstance(cameras_raw, Mapping):
         raise SceneError(f"{source}: cameras: must be a mapping of name → camera")
     cameras = {
-        str(n): _parse_camera(str(n), raw, f"{source}: cameras.{n}") for n, raw in cameras_raw.items()
+        str(n): _parse_camera(str(n), raw, f"{source}: cameras.{n}")
+        for n, raw in cameras_raw.items()
     }
     robot = parse_robot(data.get("robot"), f"{source}: robot")
     name = str(data.get("name", Path(source).stem))

@@ -98,7 +98,9 @@ class Expanded:
 
 def box_corner_name(signs: tuple[int, int, int]) -> str:
     """``(+1, +1, -1)`` → ``"corner_pxpymz"``."""
-    return "corner_" + "".join(("p" if s > 0 else "m") + a for s, a in zip(signs, "xyz"))
+    return "corner_" + "".join(
+        ("p" if s > 0 else "m") + a for s, a in zip(signs, "xyz", strict=True)
+    )
 
 
 def _box_parts(
@@ -108,7 +110,8 @@ def _box_parts(
     R = T_world_box.rotation().as_matrix()
     features: list[Feature] = []
     corners: dict[tuple[int, int, int], FloatArray] = {}
-    for signs in itertools.product((1, -1), repeat=3):
+    for sx, sy, sz in itertools.product((1, -1), repeat=3):
+        signs = (sx, sy, sz)
         p = T_world_box.apply(np.array(signs) * half)
         corners[signs] = p
         normals = np.stack([R[:, i] * signs[i] for i in range(3)])
@@ -168,8 +171,13 @@ def _size(values: Mapping[str, float]) -> FloatArray:
 
 
 _FACE_AXES: dict[str, tuple[int, float]] = {
-    "+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0), "+z": (2, 1.0), "-z": (2, -1.0),
-}  # fmt: skip
+    "+x": (0, 1.0),
+    "-x": (0, -1.0),
+    "+y": (1, 1.0),
+    "-y": (1, -1.0),
+    "+z": (2, 1.0),
+    "-z": (2, -1.0),
+}
 
 
 def face_rotation(face: str) -> SO3:
@@ -209,7 +217,8 @@ def expand_object(
     if kind == "button":
         assert T_world_parent is not None and face is not None
         T = T_world_parent @ SE3.from_rotation_and_translation(
-            face_rotation(face), np.array([values["position.x"], values["position.y"], values["position.z"]])
+            face_rotation(face),
+            np.array([values["position.x"], values["position.y"], values["position.z"]]),
         )
     else:
         T = pose_from_values(values)
@@ -262,7 +271,9 @@ def expand_object(
         geoms.append(Geom(name, name, "cap", "cylinder", T_cyl, (r, r, length), rgba))
         f, e = _cylinder_parts(name, "", T_cyl, r, length)
         features += [ft for ft in f if "bottom" not in ft.name and "top_center" not in ft.name]
-        features.append(Feature(f"{name}.center", name, T_cyl.apply(np.array([0, 0, 0.5 * length]))))
+        features.append(
+            Feature(f"{name}.center", name, T_cyl.apply(np.array([0, 0, 0.5 * length])))
+        )
         edges += e
         joints.append(Joint(name, "cap", "slide", T, joint_range))
     elif kind == "fan":

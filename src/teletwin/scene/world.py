@@ -55,7 +55,9 @@ def _default_world_path(scene_name: str) -> Path | None:
 def parse_world(data: Mapping[str, Any], *, source: str, base_dir: Path | None = None) -> World:
     extra = sorted(set(data) - {"scene", "errors", "description"})
     if extra:
-        raise SceneError(f"{source}: unknown field(s) {extra}; valid: ['description', 'errors', 'scene']")
+        raise SceneError(
+            f"{source}: unknown field(s) {extra}; valid: ['description', 'errors', 'scene']"
+        )
     ref = data.get("scene")
     if not isinstance(ref, str):
         raise SceneError(f"{source}: scene: required, a built-in name or a path")
