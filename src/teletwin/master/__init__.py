@@ -1,5 +1,40 @@
 """The master side: phantom robot, virtual interaction force, hand-controller interface."""
 
+from teletwin.master.force import (
+    BallContact,
+    Box,
+    ContactCase,
+    Cylinder,
+    PenaltyContact,
+    Shape,
+    Sphere,
+    VirtualBall,
+    ball_contact,
+    grasp_threshold_m,
+    penalty_contact,
+    penalty_force_n,
+    saturate,
+)
+from teletwin.master.haptics import ForceRecord, HandController, SimulatedHandController
 from teletwin.master.phantom import PhantomEstimate, PhantomPredictor
 
-__all__ = ["PhantomEstimate", "PhantomPredictor"]
+__all__ = [
+    "BallContact",
+    "Box",
+    "ContactCase",
+    "Cylinder",
+    "ForceRecord",
+    "HandController",
+    "PenaltyContact",
+    "PhantomEstimate",
+    "PhantomPredictor",
+    "Shape",
+    "SimulatedHandController",
+    "Sphere",
+    "VirtualBall",
+    "ball_contact",
+    "grasp_threshold_m",
+    "penalty_contact",
+    "penalty_force_n",
+    "saturate",
+]
