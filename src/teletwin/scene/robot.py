@@ -19,7 +19,7 @@ gripper points straight down).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -69,8 +69,12 @@ class RobotSpec:
     forearm_m: float = 0.40
     hand_m: float = 0.16
     gripper_max_opening_m: float = 0.10
-    joint_lower_rad: tuple[float, float, float, float] = (-170 * _DEG, -100 * _DEG, -10 * _DEG, -120 * _DEG)  # fmt: skip
-    joint_upper_rad: tuple[float, float, float, float] = (170 * _DEG, 110 * _DEG, 150 * _DEG, 120 * _DEG)  # fmt: skip
+    joint_lower_rad: tuple[float, float, float, float] = (
+        -170 * _DEG, -100 * _DEG, -10 * _DEG, -120 * _DEG,
+    )  # fmt: skip
+    joint_upper_rad: tuple[float, float, float, float] = (
+        170 * _DEG, 110 * _DEG, 150 * _DEG, 120 * _DEG,
+    )  # fmt: skip
     joint_speed_limit_rad_s: tuple[float, float, float, float] = (1.5, 1.5, 2.0, 3.0)
     joint_torque_limit_nm: tuple[float, float, float, float] = (40.0, 90.0, 50.0, 15.0)
     link_mass_kg: tuple[float, float, float, float] = (2.0, 1.2, 0.5, 0.4)
@@ -110,8 +114,8 @@ class RobotSpec:
         return self.T_world_base.apply(np.array([0.0, 0.0, self.shoulder_height_m]))
 
     def home_tcp_world(self) -> FloatArray:
-        """(3,) TCP position of :meth:`home_q`: 0.5 m in front of the base, 0.45 m up."""
-        return self.T_world_base.apply(np.array([0.50, 0.0, 0.45]))
+        """(3,) TCP position of :meth:`home_q`: 0.45 m in front of the base, 0.65 m up."""
+        return self.T_world_base.apply(np.array([0.45, 0.0, 0.65]))
 
     def home_q(self) -> FloatArray:
         """(4,) a comfortable posture: elbow up, hand pointing down in front of the base."""
@@ -224,4 +228,4 @@ def parse_robot(raw: Mapping[str, Any] | None, where: str) -> RobotSpec:
     if not (np.all(np.isfinite(p)) and np.isfinite(yaw)):
         raise SceneError(f"{where}: robot base_position/base_yaw must be finite")
     T = SE3.from_rotation_and_translation(SO3.from_z_radians(yaw), p)
-    return RobotSpec(T_world_base=T, **values)
+    return replace(RobotSpec(T_world_base=T), **values)

@@ -1,0 +1,269 @@
+"""Compile a scene (usually a world's true scene) to MJCF — the only copy of the geometry.
+
+Every solid comes from :meth:`teletwin.scene.Scene.expand`; nothing is hand-written twice.
+Articulated parts get real joints: the lever handle a limited hinge (its detent torque is
+applied by :mod:`teletwin.sim.tasks`), the button a sprung slide, the fan rotor a motorised
+hinge, a non-fixed object (the ball) a free joint. Cameras become MJCF cameras whose
+``fovy`` reproduces the scene's pinhole model (square pixels, centred principal point).
+
+Contact stiffness: MuJoCo's direct ``solref = (−k, −b)`` with impedance d gives a contact
+whose static stiffness is ``k m / (1 − d)`` for an effective mass m (measured). A free body
+(the ball) uses ``k = K (1 − d) / m_body``, so against a fixed surface it has exactly its
+``stiffness_n_per_m`` K; it has contact priority, so its K and μ also rule its contacts with
+the fingers. A fixed object uses the same rule for a 1 kg effective mass (the arm's order),
+and is critically damped.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+from teletwin.camera import Camera
+from teletwin.errors import SimError
+from teletwin.geometry import SE3, SO3
+from teletwin.scene import Scene
+from teletwin.scene.primitives import Geom
+from teletwin.sim.robot_mjcf import robot_mjcf
+
+__all__ = [
+    "BUTTON_PRELOAD_N",
+    "BUTTON_SPRING_N_PER_M",
+    "CompiledWorld",
+    "compile_scene",
+    "fovy_deg",
+    "joint_name",
+]
+
+BUTTON_SPRING_N_PER_M = 1500.0
+"""Return-spring rate of a push button (the scene's K is its contact stiffness), N/m."""
+BUTTON_PRELOAD_N = 2.0
+"""Spring force holding a released button against its stop, N."""
+_SOLIMP_D = 0.9
+_FIXED_SOLREF = "0.004 1"  # the floor: stiff, critically damped
+_FIXED_REF_MASS_KG = 1.0
+_FLIP_X = SO3.from_x_radians(np.pi)  # OpenCV camera (z forward, y down) → MuJoCo (−z, y up)
+
+
+@dataclass(frozen=True)
+class CompiledWorld:
+    """MJCF text plus the names the site needs to find things in the compiled model.
+
+    Attributes:
+        xml: the MJCF document.
+        cameras: scene camera name → camera (the MJCF camera has the same name).
+        free_bodies: object name → body name of objects with a free joint.
+        joints: ``"<object>.<part>"`` → MJCF joint name (lever handle, button cap, fan rotor).
+        kinds: object name → kind.
+    """
+
+    xml: str
+    cameras: dict[str, Camera]
+    free_bodies: dict[str, str]
+    joints: dict[str, str]
+    kinds: dict[str, str]
+
+
+def joint_name(obj: str, part: str) -> str:
+    return f"{obj}/{part}"
+
+
+def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
+    return ET.SubElement(parent, tag, attrs)
+
+
+def _f(*values: float) -> str:
+    return " ".join(f"{v:.9g}" for v in values)
+
+
+def _pose_attrs(T: SE3) -> dict[str, str]:
+    v = T.wxyz_xyz
+    return {"pos": _f(*v[4:]), "quat": _f(*v[:4])}
+
+
+def fovy_deg(camera: Camera) -> float:
+    """Vertical field of view (degrees) that reproduces ``camera``'s pinhole model in MuJoCo.
+
+    Raises:
+        SimError: the intrinsics are not square-pixel, centred and distortion-free.
+    """
+    k = camera.intrinsics
+    centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
+    if (
+        abs(k.fx - k.fy) > 1e-6 * k.fx
+        or abs(k.cx - centre[0]) > 1e-3
+        or abs(k.cy - centre[1]) > 1e-3
+    ):
+        raise SimError(
+            f"camera {camera.name!r}: MuJoCo renders square pixels with the principal point at "
+            f"the image centre; need fx == fy and (cx, cy) == {centre}, got fx={k.fx}, "
+            f"fy={k.fy}, cx={k.cx}, cy={k.cy}"
+        )
+    if k.has_distortion:
+        raise SimError(
+            f"camera {camera.name!r}: the simulator renders distortion-free images; "
+            f"set distortion to zeros (got {k.distortion.tolist()})"
+        )
+    return float(np.degrees(2.0 * np.arctan(0.5 * k.height / k.fy)))
+
+
+def _geom(parent: ET.Element, g: Geom, T_world_parent: SE3, **attrs: str) -> ET.Element:
+    T = T_world_parent.inverse() @ g.T_world_geom
+    if g.shape == "box":
+        size = _f(*(0.5 * np.asarray(g.size)))
+    elif g.shape == "cylinder":
+        size = _f(g.size[0], 0.5 * g.size[2])
+    else:
+        size = _f(g.size[0])
+    return _sub(
+        parent, "geom", name=g.name, type=g.shape, size=size, rgba=_f(*g.rgba),
+        **_pose_attrs(T), **attrs,
+    )  # fmt: skip
+
+
+def _contact(mass_kg: float, stiffness: float, friction: float, *, free: bool) -> dict[str, str]:
+    """Contact attributes giving static stiffness ``stiffness`` for a body of ``mass_kg``."""
+    d = _SOLIMP_D
+    k = stiffness * (1.0 - d) / mass_kg
+    b = 2.0 * np.sqrt(stiffness * mass_kg) * (1.0 - d) / mass_kg
+    out = {
+        "solref": _f(-k, -b),
+        "solimp": _f(d, d, 0.001),
+        "friction": _f(friction, 0.005, 0.0001),
+    }
+    if free:
+        out |= {"priority": "1", "condim": "4"}
+    return out
+
+
+def compile_scene(scene: Scene) -> str:
+    """MJCF text of ``scene`` with the robot; see :func:`compile_world_parts` for names."""
+    return compile_world_parts(scene).xml
+
+
+def compile_world_parts(scene: Scene) -> CompiledWorld:
+    """Compile ``scene`` (objects, robot, cameras) to MJCF.
+
+    Raises:
+        SimError: a camera cannot be rendered faithfully (see :func:`fovy_deg`).
+    """
+    cams = dict(scene.cameras)
+    width = max([c.intrinsics.width for c in cams.values()] + [640])
+    height = max([c.intrinsics.height for c in cams.values()] + [480])
+    root = ET.Element("mujoco", model=scene.name)
+    _sub(root, "compiler", angle="radian", autolimits="true")
+    _sub(
+        root, "option", timestep="0.001", integrator="implicitfast", cone="elliptic",
+        impratio="10", noslip_iterations="3",
+    )  # fmt: skip
+    _sub(root, "statistic", extent="2", center="0.5 0 0.5")
+    visual = _sub(root, "visual")
+    _sub(visual, "global", offwidth=str(width), offheight=str(height))
+    _sub(visual, "map", znear="0.01", zfar="5")
+    _sub(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.4 0.4 0.4")
+    world = _sub(root, "worldbody")
+    _sub(
+        world, "light", name="ceiling", pos="0.5 0 3", dir="0 0 -1", directional="true",
+        diffuse="0.5 0.5 0.5", castshadow="false",
+    )  # fmt: skip
+    _sub(
+        world, "geom", name="floor", type="plane", size="5 5 0.1", rgba="0.42 0.42 0.40 1",
+        solref=_FIXED_SOLREF,
+    )  # fmt: skip
+    robot = robot_mjcf(scene.robot)
+    world.append(robot.body)
+    actuators = list(robot.actuators)
+    excludes: list[tuple[str, str]] = list(robot.excludes)
+    free_bodies: dict[str, str] = {}
+    joints: dict[str, str] = {}
+    kinds = {name: obj.kind for name, obj in scene.objects.items()}
+    for name, obj in scene.objects.items():
+        rest = scene.with_joint(name, 0.0) if obj.kind == "lever" else scene
+        ex = rest.expand(name)
+        fixed_attrs = _contact(_FIXED_REF_MASS_KG, obj.stiffness_n_per_m, obj.friction, free=False)
+        if obj.kind in ("box", "cylinder", "sphere") and obj.fixed:
+            T = scene.T_world_object(name)
+            body = _sub(world, "body", name=name, **_pose_attrs(T))
+            for g in ex.geoms:
+                _geom(body, g, T, **fixed_attrs)
+        elif obj.kind in ("box", "cylinder", "sphere"):
+            T = scene.T_world_object(name)
+            body = _sub(world, "body", name=name, **_pose_attrs(T))
+            _sub(body, "freejoint", name=joint_name(name, "free"))
+            contact = _contact(obj.mass_kg, obj.stiffness_n_per_m, obj.friction, free=True)
+            for g in ex.geoms:
+                _geom(body, g, T, mass=_f(obj.mass_kg / len(ex.geoms)), **contact)
+            free_bodies[name] = name
+        elif obj.kind in ("lever", "fan"):
+            T = scene.T_world_object(name)
+            body = _sub(world, "body", name=name, **_pose_attrs(T))
+            moving = "handle" if obj.kind == "lever" else "rotor"
+            for g in ex.geoms:
+                if g.part != moving:
+                    _geom(body, g, T, **fixed_attrs)
+            j = ex.joints[0]
+            jname = joint_name(name, moving)
+            T_body_joint = T.inverse() @ j.T_world_joint
+            part = _sub(body, "body", name=jname, **_pose_attrs(T_body_joint))
+            if obj.kind == "lever":
+                _sub(
+                    part, "joint", name=jname, type="hinge", axis="0 0 1",
+                    range=_f(*j.range), damping="0.05", armature="0.002",
+                )  # fmt: skip
+                for g in ex.geoms:
+                    if g.part == moving:
+                        _geom(part, g, j.T_world_joint, mass=_f(obj.mass_kg), **fixed_attrs)
+            else:
+                _sub(
+                    part, "joint", name=jname, type="hinge", axis="0 0 1", damping="0.02",
+                    armature="0.005",
+                )  # fmt: skip
+                for g in ex.geoms:
+                    if g.part == moving:
+                        _geom(part, g, j.T_world_joint, mass="0.3", contype="0", conaffinity="0")
+                r = obj.values["radius"]
+                for k, angle in enumerate((0.0, np.pi / 2)):
+                    _sub(
+                        part, "geom", name=f"{jname}_blade{k}", type="box",
+                        size=_f(0.9 * r, 0.12 * r, 0.004), pos="0 0 0.006",
+                        euler=_f(0, 0, angle), rgba="0.15 0.15 0.15 1", contype="0",
+                        conaffinity="0", mass="0.05",
+                    )  # fmt: skip
+                actuators.append(
+                    ET.Element("motor", name=f"{jname}_motor", joint=jname, ctrlrange="-2 2")
+                )
+            joints[f"{name}.{moving}"] = jname
+        elif obj.kind == "button":
+            j = ex.joints[0]
+            assert obj.parent is not None
+            body = _sub(world, "body", name=name, **_pose_attrs(j.T_world_joint))
+            jname = joint_name(name, "cap")
+            _sub(
+                body, "joint", name=jname, type="slide", axis="0 0 -1", range=_f(*j.range),
+                stiffness=_f(BUTTON_SPRING_N_PER_M),
+                springref=_f(-BUTTON_PRELOAD_N / BUTTON_SPRING_N_PER_M), damping="5",
+            )  # fmt: skip
+            for g in ex.geoms:
+                _geom(body, g, j.T_world_joint, mass="0.02", **fixed_attrs)
+            excludes.append((name, obj.parent))
+            joints[f"{name}.cap"] = jname
+    for cam in cams.values():
+        T = cam.T_world_camera @ SE3.from_rotation(_FLIP_X)
+        _sub(world, "camera", name=cam.name, fovy=_f(fovy_deg(cam)), **_pose_attrs(T))
+    if excludes:
+        contact = _sub(root, "contact")
+        for a, b in excludes:
+            _sub(contact, "exclude", body1=a, body2=b)
+    act = _sub(root, "actuator")
+    act.extend(actuators)
+    _sub(root, "sensor").extend(robot.sensors)
+    ET.indent(root)
+    return CompiledWorld(
+        xml=ET.tostring(root, encoding="unicode"),
+        cameras=cams,
+        free_bodies=free_bodies,
+        joints=joints,
+        kinds=kinds,
+    )
