@@ -336,12 +336,15 @@ def penalty_force_n(
 
 
 def saturate(force_n: npt.ArrayLike, max_norm_n: float) -> FloatArray:
-    """Scale a force down to norm ``max_norm_n`` if it is larger (direction kept)."""
-    f = np.asarray(force_n, dtype=np.float64)
-    norm = float(np.linalg.norm(f))
-    if not math.isfinite(norm):
-        raise MasterError(f"saturate: force {f.tolist()} is not finite")
-    return f * (max_norm_n / norm) if norm > max_norm_n else f.copy()
+    """(3,) force scaled down to norm ``max_norm_n`` if it is larger (direction kept).
+
+    Raises:
+        MasterError: if the force is not a finite 3-vector.
+    """
+    x, y, z = _v3(force_n, "force_n")
+    norm = math.sqrt(x * x + y * y + z * z)
+    k = max_norm_n / norm if norm > max_norm_n else 1.0
+    return np.array((x * k, y * k, z * k))
 
 
 def _depth(p: _V3, r: float, shape: Shape) -> tuple[float, _V3]:
@@ -412,13 +415,20 @@ def _unit(v: _V3, fallback: _V3) -> _V3:
 
 
 def _v3(value: npt.ArrayLike, name: str) -> _V3:
-    if isinstance(value, tuple) and len(value) == 3:  # fast path for internal tuples
-        x, y, z = (float(v) for v in cast(_V3, value))
+    """A finite 3-vector as floats; fast paths for tuples and (3,) arrays (1 kHz loop)."""
+    if type(value) is tuple and len(value) == 3:
+        a, b, c = cast(_V3, value)
+    elif type(value) is np.ndarray and value.shape == (3,):
+        a, b, c = value.tolist()
     else:
-        a = np.asarray(value, dtype=np.float64)
-        if a.shape != (3,):
-            raise MasterError(f"{name} must be a 3-vector, got shape {a.shape}")
-        x, y, z = float(a[0]), float(a[1]), float(a[2])
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != (3,):
+            raise MasterError(f"{name} must be a 3-vector, got shape {arr.shape}")
+        a, b, c = arr.tolist()
+    try:
+        x, y, z = float(a), float(b), float(c)
+    except (TypeError, ValueError) as exc:
+        raise MasterError(f"{name}={value!r} is not a vector of numbers") from exc
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise MasterError(f"{name}={(x, y, z)} has NaN or inf entries")
     return (x, y, z)

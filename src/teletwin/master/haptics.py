@@ -98,6 +98,7 @@ class SimulatedHandController:
         self._clock = clock
         self._max_force_n = float(max_force_n)
         self._script = script
+        self._polled_at_s = math.nan
         self._position = np.zeros(3)
         self._gripper = 0.0
         self.set_position(position_m)
@@ -109,10 +110,15 @@ class SimulatedHandController:
         return self._max_force_n
 
     def set_position(self, position_m: npt.ArrayLike) -> None:
-        """Move the handle (what the operator's hand does)."""
-        p = np.array(position_m, dtype=np.float64)
-        if p.shape != (3,) or not bool(np.all(np.isfinite(p))):
-            raise MasterError(f"set_position: need a finite (3,) position, got {p!r}")
+        """Move the handle (what the operator's hand does).
+
+        Raises:
+            MasterError: unless a finite (3,) position.
+        """
+        try:
+            p = saturate(position_m, math.inf)  # validates a finite 3-vector, copies
+        except MasterError as exc:
+            raise MasterError(f"set_position: {exc}") from exc
         self._position = p
 
     def set_gripper(self, gripper_m: float) -> None:
@@ -130,10 +136,14 @@ class SimulatedHandController:
         return self._gripper
 
     def _poll(self) -> None:
+        # The script is evaluated once per clock time, however many reads there are.
         if self._script is not None:
-            position, gripper = self._script(self._clock.now_s())
-            self.set_position(position)
-            self.set_gripper(gripper)
+            now = self._clock.now_s()
+            if now != self._polled_at_s:
+                position, gripper = self._script(now)
+                self.set_position(position)
+                self.set_gripper(gripper)
+                self._polled_at_s = now
 
     def send_force(self, f_xyz_n: npt.ArrayLike, *, grip_force_n: float = 0.0) -> None:
         """Saturate to :attr:`max_force_n` and record.
@@ -142,9 +152,12 @@ class SimulatedHandController:
             MasterError: for a non-finite or wrongly shaped force (a real device must
                 never be sent NaN).
         """
-        f = np.array(f_xyz_n, dtype=np.float64)
-        if f.shape != (3,) or not bool(np.all(np.isfinite(f))) or not math.isfinite(grip_force_n):
-            raise MasterError(f"send_force: need a finite (3,) force and grip, got {f!r}")
+        if not math.isfinite(grip_force_n):
+            raise MasterError(f"send_force: grip_force_n={grip_force_n!r} is not finite")
+        try:
+            f = saturate(f_xyz_n, math.inf)  # validates a finite 3-vector, copies
+        except MasterError as exc:
+            raise MasterError(f"send_force: {exc}") from exc
         rendered = saturate(f, self._max_force_n)
         grip = min(max(float(grip_force_n), 0.0), self._max_force_n)
         self.records.append(ForceRecord(self._clock.now_s(), f, rendered, grip))

@@ -123,7 +123,7 @@ class PhantomPredictor:
         Raises:
             MasterError: if ``t_s`` is before the previous command or a value is not finite.
         """
-        px, py, pz = (float(v) for v in np.asarray(position_m, dtype=np.float64).reshape(3))
+        px, py, pz = _xyz(position_m)
         raw = (px, py, pz, float(gripper_m))
         q = _unit4(wxyz) if wxyz is not None else (1.0, 0.0, 0.0, 0.0)
         if not all(math.isfinite(v) for v in raw):
@@ -179,7 +179,7 @@ class PhantomPredictor:
             self._round_trips.append(arrival_s - executed_command_t_s)
         if self._ghost is not None and site_t_s < self._ghost[0]:
             return
-        px, py, pz = (float(v) for v in np.asarray(position_m, dtype=np.float64).reshape(3))
+        px, py, pz = _xyz(position_m)
         x2 = (px, py, pz, float(gripper_m))
         q2 = _unit4(wxyz) if wxyz is not None else (1.0, 0.0, 0.0, 0.0)
         self._ghost = (float(site_t_s), x2, q2, executed_command_t_s)
@@ -298,6 +298,13 @@ class PhantomPredictor:
         cut = bisect_right(self._t, self._t[-1] - self.history_s) - 1
         if cut > 1024:
             del self._t[:cut], self._x[:cut], self._q[:cut]
+
+
+def _xyz(value: npt.ArrayLike) -> tuple[float, float, float]:
+    a = value.tolist() if type(value) is np.ndarray else np.asarray(value, np.float64).tolist()
+    if len(a) != 3 or isinstance(a[0], list):
+        raise MasterError(f"phantom: a position must be a 3-vector, got {value!r}")
+    return float(a[0]), float(a[1]), float(a[2])
 
 
 def _unit4(wxyz: npt.ArrayLike) -> _Vec4:
