@@ -80,13 +80,15 @@ def bilateral_depth_roi(
         (H, W) float32 depth, filtered inside the padded box of ``mask``.
     """
     _check(diameter_px, sigma_depth_m, sigma_space_px)
-    d = sanitize_depth(depth_m)
+    d = np.asarray(depth_m, dtype=np.float32)
+    if d.ndim != 2:
+        raise PerceptionError(f"depth image must be (H, W), got shape {d.shape}")
     m = np.asarray(mask, dtype=bool)
     if m.shape != d.shape:
         raise PerceptionError(f"mask must be {d.shape}, got {m.shape}")
     rows = np.flatnonzero(np.any(m, axis=1))
     if len(rows) == 0:
-        return d
+        return sanitize_depth(d)
     cols = np.flatnonzero(np.any(m, axis=0))
     # Two radii: the output box needs a radius of context, and OpenCV's border handling at the
     # crop edge must not reach the output box.
@@ -99,7 +101,9 @@ def bilateral_depth_roi(
         sigma_depth_m=sigma_depth_m,
         sigma_space_px=sigma_space_px,
     )
-    out = d.copy()
+    out = sanitize_depth(d)
+    if np.shares_memory(out, np.asarray(depth_m)):
+        out = out.copy()  # never write into the caller's image
     b0, b1, e0, e1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     out[b0:b1, e0:e1] = crop[b0 - r0 : b1 - r0, e0 - c0 : e1 - c0]
     return out

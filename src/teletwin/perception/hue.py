@@ -72,6 +72,7 @@ def rgb_to_hsl(rgb: npt.ArrayLike) -> tuple[F32, F32, F32]:
     light = (vmax + vmin) * np.float32(0.5)  # Zhu eq. 3
     denom = np.where(light <= 0.5, 2.0 * light, 2.0 - 2.0 * light).astype(np.float32)
     sat = np.where((delta > 0) & (denom > 0), delta / np.where(denom > 0, denom, 1.0), 0.0)
+    sat = np.minimum(sat, 1.0)  # float32 rounding near white can give 1 + 1e-5
     return _hue_deg(r, g, b, vmax, delta), sat.astype(np.float32), light  # Zhu eqs. 2, 4
 
 

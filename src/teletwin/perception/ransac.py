@@ -132,20 +132,24 @@ def sample_indices(rng: np.random.Generator, n: int, m: int, s: int) -> IntArray
 
 
 def _local_optimise(
-    model: SacModel, params: FloatArray, cost: float, t: float, rounds: int
-) -> tuple[FloatArray, float]:
+    model: SacModel, params: FloatArray, t: float, rounds: int
+) -> tuple[FloatArray, float, FloatArray]:
+    """LO-RANSAC: refit on the inliers while the MSAC cost falls; returns |residuals| too."""
+    res = np.abs(model.residuals(params[None], None)[0])
+    cost = float(msac_cost(res, t))
     for _ in range(rounds):
-        inl = np.flatnonzero(np.abs(model.residuals(params[None], None)[0]) < t)
+        inl = np.flatnonzero(res < t)
         if len(inl) < model.sample_size:
             break
         new = model.refit(params, inl)
         if new is None:
             break
-        new_cost = float(msac_cost(model.residuals(new[None], None)[0], t))
+        new_res = np.abs(model.residuals(new[None], None)[0])
+        new_cost = float(msac_cost(new_res, t))
         if not new_cost < cost:
             break
-        params, cost = new, new_cost
-    return params, cost
+        params, cost, res = new, new_cost, new_res
+    return params, cost, res
 
 
 def run_msac(
@@ -166,6 +170,7 @@ def run_msac(
         else np.sort(rng.choice(n_points, options.preview_points, replace=False))
     )
     best_params: FloatArray | None = None
+    best_res = np.zeros(0)
     best_cost = math.inf
     needed = options.max_iterations
     drawn = 0
@@ -179,16 +184,14 @@ def run_msac(
         params = params[ok]
         pre_cost = msac_cost(model.residuals(params, preview), t)
         cand = params[int(np.argmin(pre_cost))]
-        cost = float(msac_cost(model.residuals(cand[None], None)[0], t))
-        if cost < best_cost:
-            cand, cost = _local_optimise(model, cand, cost, t, options.lo_rounds)
-            best_params, best_cost = cand, cost
-            n_in = int(np.count_nonzero(np.abs(model.residuals(cand[None], None)[0]) < t))
+        res = np.abs(model.residuals(cand[None], None)[0])
+        if float(msac_cost(res, t)) < best_cost:
+            best_params, best_cost, best_res = _local_optimise(model, cand, t, options.lo_rounds)
+            n_in = int(np.count_nonzero(best_res < t))
             needed = required_iterations(n_in / n_points, s, options.confidence)
     if best_params is None:
         raise FitError(
             f"no {model.name} found: all {drawn} samples of {s} points were degenerate "
             "or outside the parameter limits"
         )
-    inliers = np.abs(model.residuals(best_params[None], None)[0]) < t
-    return RansacResult(best_params, inliers, best_cost, drawn)
+    return RansacResult(best_params, best_res < t, best_cost, drawn)

@@ -22,7 +22,7 @@ precise across the surface, which they are not.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -47,6 +47,15 @@ _KAPPA = 0.3
 _HUBER = 3.0
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of (M, 3) arrays (np.cross's axis handling costs more here)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def sphere_from_four(
     p: FloatArray, *, radius_min_m: float = 0.0, radius_max_m: float = np.inf
 ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
@@ -61,7 +70,7 @@ def sphere_from_four(
     """
     q = p[:, 1:, :] - p[:, :1, :]
     q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2]
-    c23, c31, c12 = np.cross(q2, q3), np.cross(q3, q1), np.cross(q1, q2)
+    c23, c31, c12 = _cross(q2, q3), _cross(q3, q1), _cross(q1, q2)
     det = np.einsum("ij,ij->i", q1, c23)
     nq = np.einsum("mij,mij->mi", q, q)
     scale = np.sqrt(nq[:, 0] * nq[:, 1] * nq[:, 2])
@@ -83,8 +92,13 @@ def fit_sphere_algebraic(points: FloatArray) -> FloatArray | None:
     if not scale > 0:
         return None
     q = q / scale
-    A = np.column_stack([2.0 * q, np.ones(len(q))])
-    sol, *_ = np.linalg.lstsq(A, np.sum(q * q, axis=1), rcond=None)
+    A = np.empty((len(q), 4))
+    A[:, :3] = 2.0 * q
+    A[:, 3] = 1.0
+    try:
+        sol = np.linalg.solve(A.T @ A, A.T @ np.einsum("ij,ij->i", q, q))
+    except np.linalg.LinAlgError:
+        return None
     r2 = sol[3] + sol[:3] @ sol[:3]
     if not (np.all(np.isfinite(sol)) and r2 > 0):
         return None
@@ -120,21 +134,38 @@ class SphereModel:
     radius_max_m: float = np.inf
     name: str = "sphere"
     sample_size: int = 4
+    _pT: FloatArray = field(init=False, repr=False)
+    _sq: FloatArray = field(init=False, repr=False)
 
     def minimal(self, samples: IntArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
         return sphere_from_four(
             self.points[samples], radius_min_m=self.radius_min_m, radius_max_m=self.radius_max_m
         )
 
+    def __post_init__(self) -> None:
+        pT = np.ascontiguousarray(np.asarray(self.points, dtype=np.float64).T)
+        object.__setattr__(self, "_pT", pT)  # (3, N): row-wise maths is much faster
+        object.__setattr__(self, "_sq", np.einsum("ij,ij->j", pT, pT))
+
     def residuals(self, params: FloatArray, idx: IntArray | None) -> FloatArray:
-        p = self.points if idx is None else self.points[idx]
+        pT = self._pT if idx is None else self._pT[:, idx]
+        if len(params) == 1:
+            d = pT - params[0, :3, None]
+            return (np.sqrt(np.einsum("ij,ij->j", d, d)) - params[0, 3])[None]
+        sq = self._sq if idx is None else self._sq[idx]
         c = params[:, :3]
         # |p − c|² = |p|² − 2 c·p + |c|² for all hypotheses at once (one matrix product).
-        d2 = np.sum(p * p, axis=1)[None, :] - 2.0 * (c @ p.T) + np.sum(c * c, axis=1)[:, None]
+        d2 = sq[None, :] - 2.0 * (c @ pT) + np.einsum("ij,ij->i", c, c)[:, None]
         return np.sqrt(np.maximum(d2, 0.0)) - params[:, 3:4]
 
     def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
-        new = _geometric_step(self.points[idx], params, 3)
+        # Kåsa on (at most 1024 evenly strided) inliers, then one geometric step: LO only has
+        # to land in the right basin, the final refinement does the rest.
+        pts = self.points[idx[:: max(1, len(idx) // 1024)]]
+        start = fit_sphere_algebraic(pts)
+        if start is None:
+            return None
+        new = _geometric_step(pts, start, 1)
         if not (np.all(np.isfinite(new)) and self.radius_min_m <= new[3] <= self.radius_max_m):
             return None
         return new
@@ -153,27 +184,28 @@ class SphereRefinement:
 def _ray_residuals(
     params: FloatArray, u: FloatArray, t: FloatArray, p: FloatArray, sig: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
+    """Ray residuals (N,) and their Jacobian (4, N); u and p are (3, N) (rows are contiguous)."""
     c, r = params[:3], params[3]
-    b = u @ c
+    b = c @ u
     D = r * r - c @ c + b * b
     sq = np.sqrt(np.maximum(D, 0.0))
     exact = sq >= _KAPPA * r
-    res = np.empty(len(t))
-    J = np.empty((len(t), 4))
-    safe = np.where(exact, sq, 1.0)
-    res[exact] = (t[exact] - (b[exact] - sq[exact])) / sig[exact]
-    # ∂t̂/∂c = u + (c − b u)/√D,  ∂t̂/∂r = −r/√D; the residual's Jacobian is −∂t̂/σ.
-    dc = u + (c[None, :] - b[:, None] * u) / safe[:, None]
-    J[:, :3] = -dc / sig[:, None]
-    J[:, 3] = r / safe / sig
-    g = ~exact
-    if np.any(g):
-        d = p[g] - c
-        n = np.linalg.norm(d, axis=1)
+    inv = 1.0 / (np.where(exact, sq, 1.0) * sig)
+    # t̂ = b − √D;  ∂t̂/∂c = u + (c − b u)/√D,  ∂t̂/∂r = −r/√D; the residual's Jacobian is −∂t̂/σ.
+    res = (t - b + sq) / sig
+    J = np.empty((4, len(t)))
+    k = b * inv - 1.0 / sig
+    for i in range(3):
+        J[i] = u[i] * k - c[i] * inv
+    J[3] = r * inv
+    if not np.all(exact):
+        g = ~exact
+        d = p[:, g] - c[:, None]
+        n = np.sqrt(np.einsum("ij,ij->j", d, d))
         w = 1.0 / (_KAPPA * sig[g])
         res[g] = (n - r) * w
-        J[g, :3] = -(d / n[:, None]) * w[:, None]
-        J[g, 3] = -w
+        J[:3, g] = -(d / n) * w
+        J[3, g] = -w
     return res, J
 
 
@@ -207,15 +239,12 @@ def refine_sphere(
     if n < 4:
         raise FitError(f"no sphere found: {n} points, need ≥ 4")
     o = np.asarray(origin_m, dtype=np.float64)
-    rel = points - o
+    rel = np.ascontiguousarray((points - o).T)  # (3, N): row-wise maths is much faster
     params = np.asarray(params0, dtype=np.float64).copy()
     params[:3] -= o
-    t = np.linalg.norm(rel, axis=1)
-    u = rel / t[:, None]
-    cos_axis = np.abs(rel[:, 2]) / t
-    sig = np.asarray(sigma_z_m, dtype=np.float64) / np.maximum(cos_axis, 1e-3)
-    if noise == "none":
-        sig = np.ones(n)
+    t = np.sqrt(np.einsum("ij,ij->j", rel, rel))
+    u = rel / t
+    sig = np.asarray(sigma_z_m, dtype=np.float64) * t / np.maximum(np.abs(rel[2]), 1e-3 * t)
     it = 0
     w = np.ones(n)
     JtWJ = np.eye(4)
@@ -223,17 +252,19 @@ def refine_sphere(
     for it in range(1, iterations + 1):  # noqa: B007 — the count is reported
         if noise == "kinect-v1":
             res, J = _ray_residuals(params, u, t, rel, sig)
+            k = _HUBER  # residuals are in σ units
         else:
-            d = rel - params[:3]
-            nd = np.linalg.norm(d, axis=1)
+            d = rel - params[:3, None]
+            nd = np.sqrt(np.einsum("ij,ij->j", d, d))
             res = nd - params[3]
-            J = np.column_stack([-d / np.maximum(nd, 1e-12)[:, None], -np.ones(n)])
-        scale = 1.4826 * float(np.median(np.abs(res))) if noise == "none" else 1.0
-        k = _HUBER * max(scale, 1e-12)
+            J = np.empty((4, n))
+            J[:3] = -d / np.maximum(nd, 1e-12)
+            J[3] = -1.0
+            k = _HUBER * max(1.4826 * float(np.median(np.abs(res))), 1e-12)
         a = np.abs(res)
         w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-300))
-        JtW = J.T * w
-        JtWJ = JtW @ J
+        JtW = J * w
+        JtWJ = JtW @ J.T
         try:
             step = np.linalg.solve(JtWJ, -(JtW @ res))
         except np.linalg.LinAlgError as exc:
@@ -241,7 +272,7 @@ def refine_sphere(
         params = params + step
         if not np.all(np.isfinite(params)):
             raise FitError("sphere refinement diverged (non-finite parameters)")
-        if np.max(np.abs(step)) < 1e-9:
+        if np.max(np.abs(step)) < 1e-8:  # 10 nm: far below any σ
             break
     dof = max(n - 4, 1)
     chi2 = float(np.sum(w * res * res)) / dof
@@ -249,6 +280,7 @@ def refine_sphere(
         cov = np.asarray(np.linalg.inv(JtWJ), dtype=np.float64) * chi2
     except np.linalg.LinAlgError as exc:
         raise FitError("sphere refinement: singular covariance") from exc
+    d = rel - params[:3, None]
+    surf = np.sqrt(np.einsum("ij,ij->j", d, d)) - params[3]
     params[:3] += o
-    surf = np.linalg.norm(points - params[:3], axis=1) - params[3]
     return SphereRefinement(params, cov, surf, it)
