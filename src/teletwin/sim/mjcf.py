@@ -243,7 +243,8 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
             _sub(
                 body, "joint", name=jname, type="slide", axis="0 0 -1", range=_f(*j.range),
                 stiffness=_f(BUTTON_SPRING_N_PER_M),
-                springref=_f(-BUTTON_PRELOAD_N / BUTTON_SPRING_N_PER_M), damping="5",
+                springref=_f(-BUTTON_PRELOAD_N / BUTTON_SPRING_N_PER_M),
+                solreflimit="0.004 1", damping="5",
             )  # fmt: skip
             for g in ex.geoms:
                 _geom(body, g, j.T_world_joint, mass="0.02", **fixed_attrs)

@@ -162,7 +162,7 @@ def robot_mjcf(spec: RobotSpec) -> RobotXml:
             gear="1",
             ctrllimited="true",
             ctrlrange=_f(-tau, tau),
-        )  # fmt: skip
+        )
         for name, j, tau in zip(ARM_ACTUATORS, JOINT_NAMES, spec.joint_torque_limit_nm, strict=True)
     ]
     f_max = spec.finger_force_limit_n

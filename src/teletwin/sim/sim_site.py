@@ -297,6 +297,14 @@ class SimSite:
         """Noise-free camera-z depth (H, W) in metres of any camera (for tests and tools)."""
         return self._renderer.depth(self.data, camera)
 
+    def segmentation(self, camera: str) -> np.ndarray:
+        """(H, W) MuJoCo geom id seen at each pixel of ``camera``, −1 for none (tools, tests)."""
+        return self._renderer.segmentation(self.data, camera)
+
+    def geom_id(self, name: str) -> int:
+        """MuJoCo id of the geom compiled from the scene geom ``name`` (e.g. ``ball``)."""
+        return int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, name))
+
     def rgbd(self) -> RgbdFrame:
         """RGB-D frame of the depth sensor: smoke on the RGB, Kinect noise and drop-outs."""
         name = self._rgbd_camera

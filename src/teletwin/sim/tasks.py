@@ -111,8 +111,11 @@ class TaskMechanics:
         """Detect state changes after a step; return the events they raise."""
         events: list[SiteEvent] = []
         for name, (qadr, _) in self._buttons.items():
-            pressed = float(data.qpos[qadr]) >= BUTTON_TRIGGER_M
-            if pressed and not self._pressed[name]:
+            depth = float(data.qpos[qadr])
+            # Hysteresis: a press counts again only after the button came back 1 mm.
+            was = self._pressed[name]
+            pressed = depth >= BUTTON_TRIGGER_M or (was and depth > BUTTON_TRIGGER_M - 0.001)
+            if pressed and not was:
                 events.append(SiteEvent("button_pressed", stamp_s, name))
                 for fan in self._fans:
                     if not self._fan_on[fan]:
