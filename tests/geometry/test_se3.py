@@ -86,5 +86,7 @@ def test_values_are_read_only_and_validated() -> None:
         t.wxyz_xyz[0] = 2.0
     with pytest.raises(GeometryError, match="NaN"):
         SE3(np.array([1, 0, 0, 0, np.nan, 0, 0]))
+    with pytest.raises(GeometryError, match="overflows"):
+        SO3(np.array([1e300, 1e300, 0.0, 0.0]))
     with pytest.raises(GeometryError, match="reflection"):
         SO3.from_matrix(np.diag([1.0, 1.0, -1.0]))

@@ -46,8 +46,8 @@ class SO3:
         if not np.all(np.isfinite(q)):
             raise GeometryError("SO3 quaternion has NaN or inf entries")
         norm = np.linalg.norm(q, axis=-1, keepdims=True)
-        if np.any(norm < _EPS):
-            raise GeometryError("SO3 quaternion has zero norm")
+        if np.any(norm < _EPS) or not np.all(np.isfinite(norm)):
+            raise GeometryError("SO3 quaternion norm is zero or overflows; expected near 1")
         object.__setattr__(self, "wxyz", _frozen(q / norm))
 
     # ----------------------------------------------------------------- constructors
