@@ -45,7 +45,8 @@ class SO3:
             raise GeometryError(f"SO3 needs a (..., 4) quaternion wxyz, got shape {q.shape}")
         if not np.all(np.isfinite(q)):
             raise GeometryError("SO3 quaternion has NaN or inf entries")
-        norm = np.linalg.norm(q, axis=-1, keepdims=True)
+        with np.errstate(over="ignore"):
+            norm = np.linalg.norm(q, axis=-1, keepdims=True)
         if np.any(norm < _EPS) or not np.all(np.isfinite(norm)):
             raise GeometryError("SO3 quaternion norm is zero or overflows; expected near 1")
         object.__setattr__(self, "wxyz", _frozen(q / norm))
