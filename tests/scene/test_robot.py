@@ -53,7 +53,7 @@ def test_inverse_kinematics_round_trips(r: float, heading: float, dz: float, pit
 
 
 def test_unreachable_target_returns_none() -> None:
-    assert inverse_kinematics(SPEC, SPEC.shoulder_world + [3.0, 0.0, 0.0], 0.0) is None
+    assert inverse_kinematics(SPEC, SPEC.shoulder_world + np.array([3.0, 0.0, 0.0]), 0.0) is None
 
 
 def test_parse_robot_rejects_unknown_fields_and_nan() -> None:

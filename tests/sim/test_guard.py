@@ -56,10 +56,10 @@ def test_old_and_expired_commands_are_dropped(scene) -> None:
     site = SimSite(scene, clock=clock)
     p0 = _tcp(site)
     assert site.apply(ArmCommand(stamp_s=1.0, p_world=p0)).accepted
-    assert not site.apply(ArmCommand(stamp_s=0.5, p_world=p0 + [0.05, 0, 0])).accepted
+    assert not site.apply(ArmCommand(stamp_s=0.5, p_world=p0 + np.array([0.05, 0, 0]))).accepted
     clock.advance(2.0)
     site.step()
-    late = ArmCommand(stamp_s=1.5, p_world=p0 + [0.05, 0, 0], expires_s=1.9)
+    late = ArmCommand(stamp_s=1.5, p_world=p0 + np.array([0.05, 0, 0]), expires_s=1.9)
     assert site.apply(late).reason == "expired"
 
 
@@ -67,7 +67,7 @@ def test_watchdog_holds_when_the_command_expires(scene) -> None:
     clock = SimClock()
     site = SimSite(scene, clock=clock)
     p0 = _tcp(site)
-    site.apply(ArmCommand(stamp_s=0.0, p_world=p0 + [0.2, 0, 0], expires_s=0.2))
+    site.apply(ArmCommand(stamp_s=0.0, p_world=p0 + np.array([0.2, 0, 0]), expires_s=0.2))
     clock.advance(1.0)
     site.step()
     moved = _tcp(site)[0] - p0[0]
@@ -79,7 +79,7 @@ def test_step_command_is_rate_limited_not_a_jump(scene) -> None:
     clock = SimClock()
     site = SimSite(scene, clock=clock, limits=GuardLimits(max_speed_m_s=0.2))
     p0 = _tcp(site)
-    site.apply(ArmCommand(stamp_s=0.0, p_world=p0 + [0.0, 0.25, -0.1]))
+    site.apply(ArmCommand(stamp_s=0.0, p_world=p0 + np.array([0.0, 0.25, -0.1])))
     speeds = []
     prev = p0
     for _ in range(100):  # 2 s: the 0.27 m ramp takes 1.35 s
@@ -89,7 +89,7 @@ def test_step_command_is_rate_limited_not_a_jump(scene) -> None:
         speeds.append(np.linalg.norm(p - prev) / 0.02)
         prev = p
     assert max(speeds) < 0.2 * 1.15  # 15 %: tracking lag catching up at the end of the ramp
-    assert np.linalg.norm(prev - (p0 + [0.0, 0.25, -0.1])) < 0.005
+    assert np.linalg.norm(prev - (p0 + np.array([0.0, 0.25, -0.1]))) < 0.005
 
 
 def test_target_slightly_outside_is_clamped_onto_the_workspace(scene) -> None:

@@ -37,7 +37,14 @@ def test_scripted_pull_from_the_true_handle_pose_shuts_the_lever() -> None:
     root = true.feature("lever.handle_root").p_world
     r = 0.20
     grasp = root + np.array([0.0, 0.0, r])
-    _go(site, clock, grasp + [-0.15, 0.0, 0.0], 0.0, GripperCommand("position", 0.08, 15.0), 2.0)
+    _go(
+        site,
+        clock,
+        grasp + np.array([-0.15, 0.0, 0.0]),
+        0.0,
+        GripperCommand("position", 0.08, 15.0),
+        2.0,
+    )
     _go(site, clock, grasp, 0.0, None, 1.5)
     _go(site, clock, grasp, 0.0, GripperCommand("position", 0.0, 15.0), 0.7)
     # The handle tips towards the robot (world −x) about the hinge; follow its arc.
@@ -83,12 +90,19 @@ def test_ball_rests_with_its_contact_stiffness_and_is_grasped_and_held() -> None
     sink = world.scene.value("ball.position.z") - b[2]
     # Resting on the table the ball sinks m g / K (the scene's K): 0.33 mm for K = 3000 N/m.
     assert sink == pytest.approx(ball.mass_kg * 9.81 / ball.stiffness_n_per_m, rel=0.10)
-    _go(site, clock, b + [0, 0, 0.12], math.pi / 2, GripperCommand("position", 0.09, 10.0), 1.5)
+    _go(
+        site,
+        clock,
+        b + np.array([0, 0, 0.12]),
+        math.pi / 2,
+        GripperCommand("position", 0.09, 10.0),
+        1.5,
+    )
     _go(site, clock, b, math.pi / 2, None, 1.5)
     _go(site, clock, b, math.pi / 2, GripperCommand("position", 0.0, 8.0), 1.0)
     obs = site.observe()
     np.testing.assert_allclose(obs.finger_force_n, [8.0, 8.0], rtol=0.05)  # pads feel the grip
-    _go(site, clock, b + [0, 0, 0.05], math.pi / 2, None, 1.0)
+    _go(site, clock, b + np.array([0, 0, 0.05]), math.pi / 2, None, 1.0)
     lifted = site.observe().ground_truth.T_world_object["ball"].translation()
     clock.advance(2.0)
     site.step()
