@@ -157,7 +157,15 @@ def levenberg_marquardt(
             lam *= nu
             nu *= 2.0
         if not improved:
-            reason, converged = "no step lowers the cost (at a minimum)", True
+            # At a minimum when even the undamped Gauss–Newton step predicts no decrease;
+            # otherwise (e.g. every trial step non-finite) this is a failure, not convergence.
+            try:
+                gn = np.linalg.solve(A + 1e-12 * np.diag(diag), -g)
+                predicted = float(-g @ gn)
+            except np.linalg.LinAlgError:
+                predicted = np.inf
+            converged = predicted <= 1e-8 * max(cost, 1.0)
+            reason = "no step lowers the cost" + (" (at a minimum)" if converged else "")
             break
         if converged:
             break

@@ -239,6 +239,7 @@ class Command:
         expires_s: time after which the site must not act on it, seconds, >= ``t_s``.
         T_world_ee_target: target end-effector pose in the world frame.
         gripper_target_m: target finger opening, m, >= 0.
+        gripper_force_n: the most each finger may push to reach that opening, N, > 0.
         mode: ``"move"`` to track the target, ``"hold"`` to hold the current pose.
     """
 
@@ -250,6 +251,7 @@ class Command:
     expires_s: float
     T_world_ee_target: SE3
     gripper_target_m: float
+    gripper_force_n: float = 10.0
     mode: Literal["move", "hold"] = "move"
 
     def __post_init__(self) -> None:
@@ -257,6 +259,7 @@ class Command:
         _real(self, "expires_s", self.expires_s, minimum=self.t_s)
         _pose(self, "T_world_ee_target", self.T_world_ee_target)
         _real(self, "gripper_target_m", self.gripper_target_m, minimum=0.0)
+        _real(self, "gripper_force_n", self.gripper_force_n, minimum=0.0)
         if self.mode not in ("move", "hold"):
             raise _bad(self, "mode", f"{self.mode!r} is not one of move, hold")
 
