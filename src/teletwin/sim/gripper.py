@@ -36,4 +36,4 @@ def finger_forces(q_m: npt.ArrayLike, qd_m_s: npt.ArrayLike, command: GripperCom
         # Close with the set force; a little damping keeps the free fingers from slamming.
         return np.full(2, -f_max) - FINGER_KD_NS_PER_M * 0.25 * qd
     f = FINGER_KP_N_PER_M * (0.5 * command.opening_m - q) - FINGER_KD_NS_PER_M * qd
-    return np.clip(f, -f_max, f_max)
+    return np.minimum(np.maximum(f, -f_max), f_max)

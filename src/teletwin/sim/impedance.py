@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.errors import SimError
-from teletwin.scene.robot import RobotSpec, hand_pitch_rad
+from teletwin.scene.robot import RobotSpec
 from teletwin.sim._mj import MjData, MjModel, mujoco
 from teletwin.sim.arm_model import ArmModel
 
@@ -129,11 +129,15 @@ class InertiaTerms:
         damping: (m,) task damping (3 translational, then pitch when used).
         null_space: (4, 4) projector N.
         brake: (4,) joint-speed brake gains, N·m·s/rad.
+        speed_limit: (4,) joint speed limits, rad/s (the spec's, as an array).
+        torque_limit: (4,) actuator torque limits, N·m (the spec's, as an array).
     """
 
     damping: FloatArray
     null_space: FloatArray
     brake: FloatArray
+    speed_limit: FloatArray
+    torque_limit: FloatArray
 
 
 def _jacobians(model: MjModel, data: MjData, arm: ArmModel) -> tuple[FloatArray, FloatArray]:
@@ -145,7 +149,7 @@ def _jacobians(model: MjModel, data: MjData, arm: ArmModel) -> tuple[FloatArray,
 
 
 def inertia_terms(
-    model: MjModel, data: MjData, arm: ArmModel, gains: ImpedanceGains
+    model: MjModel, data: MjData, arm: ArmModel, spec: RobotSpec, gains: ImpedanceGains
 ) -> InertiaTerms:
     """Critical damping, null-space projector and brake gains at the current posture."""
     full = np.zeros((model.nv, model.nv))
@@ -169,7 +173,13 @@ def inertia_terms(
         damping = np.append(damping, d_psi)
     lam = np.linalg.inv(J @ M_inv @ J.T + _EPS * np.eye(J.shape[0]))
     null_space = np.eye(4) - J.T @ lam @ J @ M_inv
-    return InertiaTerms(damping=damping, null_space=null_space, brake=np.diag(M) / _BRAKE_TIME_S)
+    return InertiaTerms(
+        damping=damping,
+        null_space=null_space,
+        brake=np.diag(M) / _BRAKE_TIME_S,
+        speed_limit=np.asarray(spec.joint_speed_limit_rad_s, dtype=np.float64),
+        torque_limit=np.asarray(spec.joint_torque_limit_nm, dtype=np.float64),
+    )
 
 
 def impedance_torques(
@@ -188,7 +198,7 @@ def impedance_torques(
     site refreshes it every 10 ms); None computes it now.
     """
     if inertia is None:
-        inertia = inertia_terms(model, data, arm, gains)
+        inertia = inertia_terms(model, data, arm, spec, gains)
     q = data.qpos[arm.qpos]
     qd = data.qvel[arm.dof]
     Jp, j_pitch = _jacobians(model, data, arm)
@@ -201,17 +211,16 @@ def impedance_torques(
     D = inertia.damping
     tau = Jp.T @ (spring - D[:3] * (Jp @ qd))
     if D.shape[0] == 4:
-        d = target.pitch_rad - hand_pitch_rad(q)
+        d = target.pitch_rad - (float(q[1] + q[2] + q[3]) - math.pi / 2)  # hand_pitch_rad(q)
         psi_err = math.atan2(math.sin(d), math.cos(d))
         moment = gains.pitch_stiffness_nm_per_rad * psi_err - D[3] * float(j_pitch @ qd)
         tau = tau + j_pitch * moment
     posture = gains.posture_stiffness_nm_per_rad * (target.q_posture - q)
     tau = tau + inertia.null_space @ (posture - gains.posture_damping_nms_per_rad * qd)
     tau = tau + data.qfrc_bias[arm.dof]
-    limit = np.asarray(spec.joint_speed_limit_rad_s)
-    excess = np.sign(qd) * np.maximum(np.abs(qd) - limit, 0.0)
+    excess = np.sign(qd) * np.maximum(np.abs(qd) - inertia.speed_limit, 0.0)
     tau = tau - inertia.brake * excess
-    tau_max = np.asarray(spec.joint_torque_limit_nm)
+    tau_max = inertia.torque_limit
     return ImpedanceOutput(
         tau=np.minimum(np.maximum(tau, -tau_max), tau_max),
         force_world_n=spring,

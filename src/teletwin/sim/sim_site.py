@@ -144,7 +144,7 @@ class SimSite:
             self._hold()
             self._expires_s = math.inf
         if self._inertia is None or self._steps % _INERTIA_PERIOD_STEPS == 0:
-            self._inertia = inertia_terms(m, d, arm, self._gains)
+            self._inertia = inertia_terms(m, d, arm, self.spec, self._gains)
         self._ref_p = step_toward(
             self._ref_p, self._goal_p, self._limits.max_speed_m_s * TIMESTEP_S
         )

@@ -13,8 +13,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from teletwin.sim._mj import MjData, MjModel, mujoco
 from teletwin.sim.mjcf import CompiledWorld
 
@@ -105,7 +103,7 @@ class TaskMechanics:
             data.qfrc_applied[dadr] = lever_detent_torque(float(data.qpos[qadr]))
         for name, (_, dadr, act) in self._fans.items():
             target = FAN_SPEED_RAD_S if self._fan_on[name] else 0.0
-            data.ctrl[act] = float(np.clip(_FAN_GAIN * (target - data.qvel[dadr]), -2.0, 2.0))
+            data.ctrl[act] = max(-2.0, min(2.0, _FAN_GAIN * (target - float(data.qvel[dadr]))))
 
     def update(self, data: MjData, stamp_s: float) -> list[SiteEvent]:
         """Detect state changes after a step; return the events they raise."""
