@@ -52,7 +52,9 @@ def bilateral_depth(
     d = sanitize_depth(depth_m)
     if not np.any(d > 0):
         return d
-    out = cv2.bilateralFilter(d, diameter_px, sigma_depth_m, sigma_space_px)
+    out = np.asarray(
+        cv2.bilateralFilter(d, diameter_px, sigma_depth_m, sigma_space_px), dtype=np.float32
+    )
     out[d == 0] = 0.0
     return out
 

@@ -132,14 +132,14 @@ def hue_mask(
     vmin = cv2.min(cv2.min(r8, g8), b8)
     total = cv2.add(vmax, vmin, dtype=cv2.CV_32F)  # 510 · l
     delta = cv2.subtract(vmax, vmin, dtype=cv2.CV_32F)
-    denom = cv2.min(total, cv2.subtract(510.0, total))  # 2·255·l or 2·255·(1 − l)
+    denom = cv2.min(total, np.float32(510.0) - np.asarray(total))  # 2·255·l or 2·255·(1 − l)
     keep = cv2.compare(delta, cv2.multiply(denom, min_saturation - 1e-4), cv2.CMP_GE)
     keep = cv2.bitwise_and(keep, cv2.inRange(total, 510.0 * l_lo - 1.0, 510.0 * l_hi + 1.0))
     pts = cv2.findNonZero(keep)
     out = np.zeros(a.shape[:2], dtype=bool)
     if pts is None:
         return out
-    xy = np.asarray(pts).reshape(-1, 2)
+    xy = np.asarray(pts).reshape(-1, 2).astype(np.intp)
     cols, rows = xy[:, 0], xy[:, 1]
     out[rows, cols] = exact(a[rows, cols])
     return out

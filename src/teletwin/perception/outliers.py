@@ -1,6 +1,6 @@
 """Radius outlier removal: drop points with fewer than k neighbours within r (Zhu §3.3).
 
-Two paths with the same result. The KD-tree path (scipy ``cKDTree``) works on any cloud. The
+Two paths with the same result. The KD-tree path (scipy ``KDTree``) works on any cloud. The
 organised path searches the pixel grid instead: a neighbour Q of P (depth z') within r in 3-D
 lands at most ``Δu ≤ f · r · sqrt(1 + x_n²) / z'`` px from P, where x_n = X/z is P's normalised
 image coordinate (from ``u_P − u_Q = f (x_n Δz − ΔX)/z'`` and Cauchy–Schwarz). A window of that
@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from teletwin.errors import PerceptionError
 from teletwin.perception.cloud import Cloud
@@ -52,9 +52,11 @@ def organised_window_px(cloud: Cloud, radius_m: float) -> tuple[int, int]:
 
 
 def _count_kdtree(points: npt.NDArray[np.float64], radius_m: float, k: int) -> BoolArray:
-    tree = cKDTree(points)
-    counts = tree.query_ball_point(points, r=radius_m, return_length=True)
-    return np.asarray(counts) - 1 >= k  # the point itself is within r of itself
+    # "k others within r" is "the (k+1)-th nearest (the point itself is the first) is within
+    # r": a bounded k-NN query, much cheaper than counting every neighbour on a dense surface.
+    tree = KDTree(points)
+    dist, _ = tree.query(points, k=[k + 1], distance_upper_bound=radius_m * (1 + 1e-12))
+    return np.asarray(dist[:, 0] <= radius_m)
 
 
 def _count_organised(cloud: Cloud, radius_m: float, k: int, half: tuple[int, int]) -> BoolArray:

@@ -113,8 +113,8 @@ def ball_from_mask(
     mask: npt.ArrayLike,
     *,
     rng: np.random.Generator,
-    options: BallPipelineOptions = BallPipelineOptions(),  # noqa: B008 — frozen value
-    T_world_sensor: SE3 | None = None,  # noqa: N803 — frame name
+    options: BallPipelineOptions = BallPipelineOptions(),
+    T_world_sensor: SE3 | None = None,
     clock: Clock = time.perf_counter,
     timings_s: dict[str, float] | None = None,
 ) -> PerceptionResult:
@@ -194,8 +194,8 @@ def perceive_ball(
     intrinsics: Intrinsics,
     *,
     rng: np.random.Generator,
-    options: BallPipelineOptions = BallPipelineOptions(),  # noqa: B008 — frozen value
-    T_world_sensor: SE3 | None = None,  # noqa: N803 — frame name
+    options: BallPipelineOptions = BallPipelineOptions(),
+    T_world_sensor: SE3 | None = None,
     clock: Clock = time.perf_counter,
 ) -> PerceptionResult:
     """Run the whole pipeline on one registered RGB-D frame.

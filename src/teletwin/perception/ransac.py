@@ -43,8 +43,15 @@ IntArray = npt.NDArray[np.int64]
 class SacModel(Protocol):
     """A geometric model bound to its data (points, and normals where it needs them)."""
 
-    name: str
-    sample_size: int
+    @property
+    def name(self) -> str:
+        """What is fitted, for messages ("sphere")."""
+        ...
+
+    @property
+    def sample_size(self) -> int:
+        """Points in a minimal sample."""
+        ...
 
     def minimal(self, samples: IntArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
         """(M, s) point indices → (M, P) parameters and (M,) whether each is valid."""

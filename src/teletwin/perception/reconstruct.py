@@ -56,7 +56,7 @@ class BallEstimate:
             object.__setattr__(self, name, _ro(getattr(self, name)))
 
 
-def ball_estimate(fit: SphereFit, T_world_sensor: SE3) -> BallEstimate:  # noqa: N803 — frame name
+def ball_estimate(fit: SphereFit, T_world_sensor: SE3) -> BallEstimate:
     """Express a sphere fitted in the sensor frame as a ball in the world frame.
 
     Args:

@@ -45,6 +45,8 @@ NoiseModel = Literal["kinect-v1", "none"]
 _MIN_VOLUME = 1e-3
 _KAPPA = 0.3
 _HUBER = 3.0
+_TUKEY = 4.685  # 95 % efficiency at the Gaussian
+_HUBER_ITERATIONS = 2
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -249,10 +251,10 @@ def refine_sphere(
     w = np.ones(n)
     JtWJ = np.eye(4)
     res = np.zeros(n)
-    for it in range(1, iterations + 1):  # noqa: B007 — the count is reported
+    for it in range(1, iterations + 1):
         if noise == "kinect-v1":
             res, J = _ray_residuals(params, u, t, rel, sig)
-            k = _HUBER  # residuals are in σ units
+            scale = 1.0  # residuals are in σ units
         else:
             d = rel - params[:3, None]
             nd = np.sqrt(np.einsum("ij,ij->j", d, d))
@@ -260,26 +262,37 @@ def refine_sphere(
             J = np.empty((4, n))
             J[:3] = -d / np.maximum(nd, 1e-12)
             J[3] = -1.0
-            k = _HUBER * max(1.4826 * float(np.median(np.abs(res))), 1e-12)
-        a = np.abs(res)
-        w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-300))
+            scale = max(1.4826 * float(np.median(np.abs(res))), 1e-12)
+        a = np.abs(res) / scale
+        if it <= _HUBER_ITERATIONS:  # convex start, then redescending: far points weigh 0
+            w = np.where(a <= _HUBER, 1.0, _HUBER / np.maximum(a, 1e-300))
+        else:
+            w = np.where(a < _TUKEY, (1.0 - (a / _TUKEY) ** 2) ** 2, 0.0)
+        if np.count_nonzero(w) < 4:
+            raise FitError(
+                f"no sphere found: only {np.count_nonzero(w)} of {n} points agree with the "
+                "refined sphere, need ≥ 4"
+            )
         JtW = J * w
         JtWJ = JtW @ J.T
         try:
             step = np.linalg.solve(JtWJ, -(JtW @ res))
         except np.linalg.LinAlgError as exc:
-            raise FitError("sphere refinement: singular normal equations") from exc
+            raise FitError(
+                "no sphere found: the refinement's normal equations are singular "
+                "(too few points agree with the sphere, or they are degenerate)"
+            ) from exc
         params = params + step
         if not np.all(np.isfinite(params)):
-            raise FitError("sphere refinement diverged (non-finite parameters)")
-        if np.max(np.abs(step)) < 1e-8:  # 10 nm: far below any σ
+            raise FitError("no sphere found: the refinement diverged (non-finite parameters)")
+        if it > _HUBER_ITERATIONS and np.max(np.abs(step)) < 1e-8:  # 10 nm: far below any σ
             break
-    dof = max(n - 4, 1)
+    dof = max(int(np.count_nonzero(w > 0)) - 4, 1)  # points the redescending weights kept
     chi2 = float(np.sum(w * res * res)) / dof
     try:
         cov = np.asarray(np.linalg.inv(JtWJ), dtype=np.float64) * chi2
     except np.linalg.LinAlgError as exc:
-        raise FitError("sphere refinement: singular covariance") from exc
+        raise FitError("no sphere found: the refinement's covariance is singular") from exc
     d = rel - params[:3, None]
     surf = np.sqrt(np.einsum("ij,ij->j", d, d)) - params[3]
     params[:3] += o
