@@ -150,10 +150,14 @@ def _read_pcd(path: Path, data: bytes) -> CloudFile:
             raise _err(
                 path, len(lines) + 1 + bad, f"row has {len(rows[bad].split())} values"
             ) from exc
-        if flat.ndim != 2 or flat.shape[1] != width_vals:
+        flat = flat.reshape(len(rows), -1) if len(rows) else np.zeros((0, width_vals))
+        if flat.shape[1] != width_vals:
             raise _err(path, len(lines) + 1, f"rows must have {width_vals} values")
         offsets = np.cumsum([0] + [int(c) for c in counts[1]])
-        pts = np.column_stack([flat[:, offsets[fields.index(a)]] for a in "xyz"])
+        # Values are of the declared type (float32 for TYPE F SIZE 4), as PCL reads them.
+        pts = np.column_stack(
+            [flat[:, offsets[fields.index(a)]].astype(dt[a].base).astype(np.float64) for a in "xyz"]
+        ).reshape(-1, 3)
     elif kind == "binary":
         need = n * dt.itemsize
         if len(data) - body < need:
@@ -161,13 +165,15 @@ def _read_pcd(path: Path, data: bytes) -> CloudFile:
                 path, d_ln, f"binary body has {len(data) - body} bytes, {n} points need {need}"
             )
         rec = np.frombuffer(data, dtype=dt, count=n, offset=body)
-        pts = np.column_stack([rec[a].astype(np.float64) for a in "xyz"])
+        pts = np.column_stack([rec[a].astype(np.float64) for a in "xyz"]).reshape(-1, 3)
     else:
         raise _err(path, d_ln, f"DATA {kind!r} is not supported; valid: ascii, binary")
     return CloudFile(pts, viewpoint[:3], viewpoint[3:], width, height)
 
 
 def _read_ply(path: Path, data: bytes) -> CloudFile:
+    if data.split(b"\n", 1)[0].strip() != b"ply":
+        raise _err(path, 1, "a PLY file must start with 'ply'")
     lines, body = _split_header(path, data, b"end_header")
     if not lines or lines[0].strip() != "ply":
         raise _err(path, 1, "a PLY file must start with 'ply'")

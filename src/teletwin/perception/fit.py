@@ -12,11 +12,12 @@ import numpy.typing as npt
 
 from teletwin.errors import FitError, PerceptionError
 from teletwin.perception.cloud import Cloud
+from teletwin.perception.plane import PlaneModel, refine_plane
 from teletwin.perception.ransac import RansacOptions, run_msac
-from teletwin.perception.results import SphereFit
+from teletwin.perception.results import PlaneFit, SphereFit
 from teletwin.perception.sphere import NoiseModel, SphereModel, refine_sphere
 
-__all__ = ["as_cloud", "fit_sphere"]
+__all__ = ["as_cloud", "fit_plane", "fit_sphere"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -36,6 +37,18 @@ def as_cloud(points: Cloud | npt.ArrayLike, what: str) -> Cloud:
             f"no {what} found: {int(bad.sum())} of {len(p)} points have NaN or inf coordinates"
         )
     return Cloud.from_points(p)
+
+
+def _options(base: RansacOptions | None, threshold_m: float, confidence: float) -> RansacOptions:
+    b = base or RansacOptions(threshold_m=threshold_m)
+    return RansacOptions(
+        threshold_m=threshold_m,
+        confidence=confidence,
+        max_iterations=b.max_iterations,
+        batch=b.batch,
+        preview_points=b.preview_points,
+        lo_rounds=b.lo_rounds,
+    )
 
 
 def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
@@ -95,15 +108,7 @@ def fit_sphere(
         raise FitError(f"no sphere found: {n} points, need ≥ 4")
     if refine_cloud is not None and len(refine_cloud) != n:
         raise PerceptionError(f"refine_cloud has {len(refine_cloud)} points, the cloud has {n}")
-    base = options or RansacOptions(threshold_m=threshold_m)
-    opts = RansacOptions(
-        threshold_m=threshold_m,
-        confidence=confidence,
-        max_iterations=base.max_iterations,
-        batch=base.batch,
-        preview_points=base.preview_points,
-        lo_rounds=base.lo_rounds,
-    )
+    opts = _options(options, threshold_m, confidence)
     model = SphereModel(c.points, radius_min_m=radius_min_m, radius_max_m=radius_max_m)
     found = run_msac(model, n, opts, rng)
     inl = np.flatnonzero(found.inliers)
@@ -139,5 +144,44 @@ def fit_sphere(
         covariance=ref.covariance,
         inliers=found.inliers,
         rms_m=float(np.sqrt(np.mean(ref.surface_residuals_m**2))),
+        iterations=found.iterations,
+    )
+
+
+def fit_plane(
+    cloud: Cloud | npt.ArrayLike,
+    *,
+    threshold_m: float,
+    rng: np.random.Generator,
+    confidence: float = 0.99,
+    origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+    options: RansacOptions | None = None,
+) -> PlaneFit:
+    """Fit a plane: MSAC with 3-point samples, then total least squares on the inliers.
+
+    Args:
+        cloud: the points (metres), a :class:`Cloud` or (N, 3).
+        threshold_m: inlier distance to the plane, metres.
+        rng: random generator for the samples.
+        confidence: probability of drawing at least one all-inlier sample.
+        origin_m: sensor origin; the normal is oriented toward it.
+        options: RANSAC options (threshold and confidence above override theirs).
+
+    Raises:
+        FitError: too few or non-finite points, or all samples collinear.
+    """
+    c = as_cloud(cloud, "plane")
+    n = len(c)
+    if n < 3:
+        raise FitError(f"no plane found: {n} points, need ≥ 3")
+    found = run_msac(PlaneModel(c.points), n, _options(options, threshold_m, confidence), rng)
+    ref = refine_plane(c.points[found.inliers], origin_m=origin_m)
+    return PlaneFit(
+        normal=ref.params[:3],
+        d_m=float(ref.params[3]),
+        normal_sigma=ref.normal_sigma,
+        d_sigma_m=ref.d_sigma_m,
+        inliers=found.inliers,
+        rms_m=float(np.sqrt(np.mean(ref.residuals_m**2))),
         iterations=found.iterations,
     )

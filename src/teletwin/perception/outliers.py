@@ -55,8 +55,8 @@ def _count_kdtree(points: npt.NDArray[np.float64], radius_m: float, k: int) -> B
     # "k others within r" is "the (k+1)-th nearest (the point itself is the first) is within
     # r": a bounded k-NN query, much cheaper than counting every neighbour on a dense surface.
     tree = KDTree(points)
-    dist, _ = tree.query(points, k=[k + 1], distance_upper_bound=radius_m * (1 + 1e-12))
-    return np.asarray(dist[:, 0] <= radius_m)
+    dist, _ = tree.query(points, k=k + 1, distance_upper_bound=radius_m * (1 + 1e-12))
+    return np.asarray(dist).reshape(len(points), -1)[:, -1] <= radius_m  # k ≥ 1 here
 
 
 def _count_organised(cloud: Cloud, radius_m: float, k: int, half: tuple[int, int]) -> BoolArray:

@@ -1,0 +1,40 @@
+import numpy as np
+import pytest
+
+from teletwin.errors import FitError
+from teletwin.perception.fit import fit_plane
+from teletwin.perception.plane import plane_from_three, refine_plane
+
+
+def test_three_points_give_their_plane_and_collinear_ones_are_rejected() -> None:
+    p = np.array([[[0, 0, 1.0], [1, 0, 1], [0, 1, 1]], [[0, 0, 0], [1, 1, 1], [2, 2, 2.0]]])
+    params, ok = plane_from_three(p)
+    assert ok[0] and not ok[1]
+    assert np.allclose(np.abs(params[0]), [0, 0, 1, 1])
+
+
+def test_fits_a_tilted_table_among_outliers() -> None:
+    rng = np.random.default_rng(0)
+    n = np.array([0.0, -0.5, -1.0]) / np.sqrt(1.25)
+    d = 0.9
+    xy = rng.uniform(-0.3, 0.3, (600, 2))
+    z = (-d - n[0] * xy[:, 0] - n[1] * xy[:, 1]) / n[2]
+    pts = np.column_stack([xy, z]) + 0.001 * rng.standard_normal((600, 3))
+    pts = np.vstack([pts, rng.uniform(-0.3, 0.3, (400, 3)) + np.array([0, 0, 0.9])])
+    fit = fit_plane(pts, threshold_m=0.004, rng=rng)
+    # The normal faces the sensor at the origin, so n·0 + d > 0.
+    assert fit.d_m > 0 and np.allclose(fit.normal, n, atol=5e-3)
+    assert fit.d_m == pytest.approx(d, abs=1e-3)
+    assert fit.inliers[:600].mean() > 0.99 and fit.rms_m == pytest.approx(0.001, rel=0.3)
+    assert np.all(fit.normal_sigma < 5e-3) and 0 < fit.d_sigma_m < 1e-3
+    assert fit.to_dict()["model"] == "plane"
+
+
+def test_plane_failures_are_typed() -> None:
+    with pytest.raises(FitError, match="2 points, need ≥ 3"):
+        fit_plane(np.ones((2, 3)), threshold_m=0.01, rng=np.random.default_rng())
+    line = np.outer(np.linspace(0, 1, 20), [1.0, 2.0, 3.0])
+    with pytest.raises(FitError, match="collinear"):
+        refine_plane(line)
+    with pytest.raises(FitError, match="degenerate"):
+        fit_plane(line, threshold_m=0.01, rng=np.random.default_rng())
