@@ -1,0 +1,396 @@
+"""Issue 4, RGB-D perception: accuracy and speed of the ball fit, side by side with PCL 1.13
+and pyransac3d on identical cloud files.
+
+Inputs (all generated here, reproducible from the seeds):
+
+* frames — seeds 0–99: ``render_ball_scene(default_rng(seed), distance_m=U(0.6, 1.0))``, a
+  red 35 mm ball on a table with 4 clutter objects, 640×480 Kinect v1 (f = 580 px) with the
+  Nguyen σ_z model and 1/8 px disparity quantisation.
+* full pipeline (ours only, it needs the RGB-D frame): hue (340°–20°, s ≥ 0.5, 0.1 ≤ l ≤ 0.9)
+  → bilateral → cloud → radius outliers (r = 1 cm, k = 8) → MSAC sphere (t = 5 mm,
+  r ∈ [10, 200] mm, p = 0.99) → ray-aligned refinement on raw depth.
+* 70 % outliers — the hue-selected pixels plus random valid non-ball pixels from a window of
+  3× the ball's box (table, clutter), 7/3 as many as the ball's: 70 % of what RANSAC sees.
+  Success: |Δr| ≤ 1 mm and |Δc| ≤ 2 mm.
+* cloud files (what PCL and pyransac3d get, and ours from the same file): the raw,
+  unfiltered hue-selected points of each frame as binary PCD, clean and with 70 % outliers;
+  each tool runs radius outlier removal (r = 1 cm, k = 8) then its sphere RANSAC at
+  t = 5 mm, radius limits [10, 200] mm. PCL: ``SACSegmentation`` SACMODEL_SPHERE, SAC_RANSAC,
+  probability 0.99 (adaptive), optimised coefficients. pyransac3d (no adaptive stop, no ROR):
+  the ROR-filtered points, ``maxIteration`` = the 0.99-confidence count for the file's true
+  inlier ratio after ROR.
+* 3,000 points — 20 frames (seeds 1000–1019) at 0.65 m: 3,000 of the ball's raw points, and
+  900 ball + 2,100 outlier points (70 %).
+
+Timing: ``time.perf_counter``, single thread, median over repeats; PCL times itself in-process
+(file reading excluded). Rerun on a quiet machine: the 2 cores here are shared.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Single thread, set before numpy is imported (a bench run alone in its process).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import json
+import platform
+import random
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.errors import FitError
+from teletwin.perception.cloud import Cloud
+from teletwin.perception.cloud_io import read_cloud, write_cloud
+from teletwin.perception.fit import fit_sphere
+from teletwin.perception.hue import hue_mask
+from teletwin.perception.outliers import radius_outlier_mask
+from teletwin.perception.pipeline import BallPipelineOptions, ball_from_mask, perceive_ball
+from teletwin.perception.ransac import required_iterations
+from teletwin.perception.synthetic import SyntheticFrame, render_ball_scene
+
+HERE = Path(__file__).parent
+RESULT = HERE / "results" / "perception.json"
+SEEDS = range(100)
+SPEED_SEEDS = range(1000, 1020)
+OUTLIER_FRACTION = 0.7
+THRESHOLD_M = 0.005
+RADIUS_LIMITS_M = (0.01, 0.2)
+ROR = (0.01, 8)
+OPTS = BallPipelineOptions()
+SUCCESS = (0.001, 0.002)  # |Δr|, |Δc| in metres
+
+
+def _median_time(fn: Any, repeats: int) -> tuple[float, Any]:
+    out, ts = None, []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)), out
+
+
+def _outlier_mask(frame: SyntheticFrame, selected: npt.NDArray[np.bool_], rng: np.random.Generator):
+    rows, cols = np.nonzero(frame.ball_mask)
+    h, w = selected.shape
+    r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
+    hr, hc = r1 - r0 + 1, c1 - c0 + 1
+    box = np.zeros_like(selected)
+    box[max(r0 - hr, 0) : min(r1 + hr + 1, h), max(c0 - hc, 0) : min(c1 + hc + 1, w)] = True
+    pool = np.flatnonzero((box & ~frame.ball_mask & ~selected & (frame.depth_m > 0)).ravel())
+    n_sel = int(np.count_nonzero(selected & (frame.depth_m > 0)))
+    n_out = min(len(pool), int(np.ceil(n_sel * OUTLIER_FRACTION / (1 - OUTLIER_FRACTION))))
+    extra = np.zeros(selected.size, dtype=bool)
+    extra[rng.choice(pool, n_out, replace=False)] = True
+    return selected | extra.reshape(selected.shape)
+
+
+def _raw_points(frame: SyntheticFrame, mask: npt.NDArray[np.bool_]):
+    K = frame.intrinsics
+    rows, cols = np.nonzero(mask & (frame.depth_m > 0))
+    z = frame.depth_m[rows, cols].astype(np.float64)
+    pts = np.column_stack([(cols - K.cx) / K.fx * z, (rows - K.cy) / K.fy * z, z])
+    return pts, frame.ball_mask[rows, cols]
+
+
+def _errors(center, radius, frame: SyntheticFrame) -> tuple[float, float]:
+    return abs(radius - frame.ball_radius_m), float(
+        np.linalg.norm(center - frame.ball_center_sensor)
+    )
+
+
+def _stats(errs: list[tuple[float, float] | None]) -> dict[str, Any]:
+    ok = [e for e in errs if e is not None]
+    succ = [e for e in ok if e[0] <= SUCCESS[0] and e[1] <= SUCCESS[1]]
+    out: dict[str, Any] = {"n": len(errs), "success_rate": len(succ) / len(errs)}
+    if ok:
+        r = np.array([e[0] for e in ok]) * 1e3
+        c = np.array([e[1] for e in ok]) * 1e3
+        out |= {
+            "radius_err_mm_median": float(np.median(r)),
+            "radius_err_mm_p95": float(np.percentile(r, 95)),
+            "center_err_mm_median": float(np.median(c)),
+            "center_err_mm_p95": float(np.percentile(c, 95)),
+        }
+    return out
+
+
+def _ours_on_points(pts: npt.NDArray[np.float64], seed: int):
+    cloud = Cloud.from_points(pts)
+    keep = radius_outlier_mask(cloud, radius_m=ROR[0], min_neighbours=ROR[1])
+    kept = cloud.select(keep)
+    return fit_sphere(
+        kept,
+        threshold_m=THRESHOLD_M,
+        rng=np.random.default_rng(seed),
+        radius_min_m=RADIUS_LIMITS_M[0],
+        radius_max_m=RADIUS_LIMITS_M[1],
+    )
+
+
+def _pyransac3d(pts: npt.NDArray[np.float64], on_ball: npt.NDArray[np.bool_], seed: int):
+    import pyransac3d
+
+    cloud = Cloud.from_points(pts)
+    keep = radius_outlier_mask(cloud, radius_m=ROR[0], min_neighbours=ROR[1])
+    p = pts[keep]
+    iters = min(required_iterations(float(np.mean(on_ball[keep])), 4, 0.99), 100_000)
+    random.seed(seed)  # pyransac3d samples with the random module
+    t0 = time.perf_counter()
+    res = pyransac3d.Sphere().fit(p, thresh=THRESHOLD_M, maxIteration=iters)
+    dt = time.perf_counter() - t0
+    center, radius = (res.center, res.radius) if hasattr(res, "center") else (res[0], res[1])
+    return np.asarray(center, dtype=np.float64), float(radius), dt, iters
+
+
+def _build_pcl() -> tuple[Path | None, str]:
+    if shutil.which("cmake") is None or not Path("/usr/include/pcl-1.13").exists():
+        return None, "skipped: PCL 1.13 (Debian libpcl-dev) or cmake is not installed"
+    build = HERE / "pcl" / "build"
+    build.mkdir(parents=True, exist_ok=True)
+    for cmd in (["cmake", "-S", str(HERE / "pcl"), "-B", str(build)], ["make", "-C", str(build)]):
+        r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if r.returncode != 0:
+            return None, f"skipped: {' '.join(cmd[:2])} failed: {r.stderr.strip()[-300:]}"
+    return build / "pcl_sphere", "PCL " + _pcl_version()
+
+
+def _pcl_version() -> str:
+    r = subprocess.run(
+        ["dpkg-query", "-W", "-f=${Version}", "libpcl-dev"], capture_output=True, text=True
+    )
+    return r.stdout.strip() or "1.13"
+
+
+def _run_pcl(exe: Path, files: list[Path], repeats: int, tmp: Path) -> dict[str, dict]:
+    lst = tmp / f"list_{len(files)}_{files[0].stem}.txt"
+    lst.write_text("\n".join(str(f) for f in files) + "\n")
+    args = [
+        str(exe),
+        str(lst),
+        str(THRESHOLD_M),
+        *map(str, RADIUS_LIMITS_M),
+        str(ROR[0]),
+        str(ROR[1]),
+        str(repeats),
+        "1",
+    ]
+    r = subprocess.run(args, capture_output=True, text=True, check=True)
+    out = {}
+    for line in r.stdout.splitlines():
+        d = json.loads(line)
+        out[d["file"]] = d
+    return out
+
+
+def main() -> dict[str, Any]:
+    cv2.setNumThreads(1)
+    tmp = Path(tempfile.mkdtemp(prefix="teletwin_bench_perception_"))
+    exe, pcl_note = _build_pcl()
+    print(f"  PCL: {pcl_note}", flush=True)
+    acc: dict[str, list] = {k: [] for k in ("pipeline", "pipeline_outliers")}
+    t_frame: list[float] = []
+    t_frame_out: list[float] = []
+    files: dict[str, list[Path]] = {"clean": [], "outliers": []}
+    truth: dict[str, tuple[SyntheticFrame, npt.NDArray[np.bool_]]] = {}
+    distances = []
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        dist = float(rng.uniform(0.6, 1.0))
+        distances.append(dist)
+        f = render_ball_scene(rng, distance_m=dist)
+
+        def run(f=f, seed=seed):
+            return perceive_ball(f.rgb, f.depth_m, f.intrinsics, rng=np.random.default_rng(seed))
+
+        dt, res = _median_time(run, 5)
+        t_frame.append(dt)
+        acc["pipeline"].append(
+            None if res.fit is None else _errors(res.fit.center_m, res.fit.radius_m, f)
+        )
+        sel = hue_mask(
+            f.rgb,
+            hue_deg=OPTS.hue_deg,
+            min_saturation=OPTS.min_saturation,
+            lightness=OPTS.lightness,
+        )
+        noisy = _outlier_mask(f, sel, np.random.default_rng(10_000 + seed))
+
+        def run_out(f=f, seed=seed, noisy=noisy):
+            return ball_from_mask(f.depth_m, f.intrinsics, noisy, rng=np.random.default_rng(seed))
+
+        dt, res = _median_time(run_out, 3)
+        t_frame_out.append(dt)
+        acc["pipeline_outliers"].append(
+            None if res.fit is None else _errors(res.fit.center_m, res.fit.radius_m, f)
+        )
+        for kind, m in (("clean", sel), ("outliers", noisy)):
+            pts, on_ball = _raw_points(f, m)
+            path = write_cloud(tmp / f"{kind}_{seed:03d}.pcd", pts)
+            files[kind].append(path)
+            truth[str(path)] = (f, on_ball)
+    print("  frames done", flush=True)
+
+    peers: dict[str, Any] = {}
+    for kind in ("clean", "outliers"):
+        ours_err, ours_t, py_err, py_t, py_iters = [], [], [], [], []
+        for path in files[kind]:
+            f, on_ball = truth[str(path)]
+            pts = read_cloud(path).points
+            seed = int(path.stem.split("_")[1])
+            try:
+                dt, fit = _median_time(lambda pts=pts, seed=seed: _ours_on_points(pts, seed), 3)
+                ours_err.append(_errors(fit.center_m, fit.radius_m, f))
+                ours_t.append(dt)
+            except FitError:  # a failure counts as such
+                ours_err.append(None)
+            c, r, dt, iters = _pyransac3d(pts, on_ball, seed)
+            py_err.append(_errors(c, r, f))
+            py_t.append(dt)
+            py_iters.append(iters)
+        entry: dict[str, Any] = {
+            "ours": _stats(ours_err) | {"time_ms_median": float(np.median(ours_t)) * 1e3},
+            "pyransac3d": _stats(py_err)
+            | {
+                "time_ms_median": float(np.median(py_t)) * 1e3,
+                "max_iterations_median": float(np.median(py_iters)),
+            },
+        }
+        if exe is not None:
+            pcl = _run_pcl(exe, files[kind], 5 if kind == "clean" else 3, tmp)
+            pe, pt = [], []
+            for path in files[kind]:
+                d = pcl.get(str(path), {})
+                if "radius" in d:
+                    pe.append(_errors(np.array(d["center"]), d["radius"], truth[str(path)][0]))
+                    pt.append(d["total_s"])
+                else:
+                    pe.append(None)
+            entry["pcl"] = _stats(pe) | {
+                "time_ms_median": float(np.median(pt)) * 1e3 if pt else None
+            }
+        o = entry["ours"]
+        entry["ratios"] = {
+            "pyransac3d_time_over_ours": entry["pyransac3d"]["time_ms_median"]
+            / o["time_ms_median"],
+            "ours_radius_err_over_pyransac3d": o["radius_err_mm_median"]
+            / entry["pyransac3d"]["radius_err_mm_median"],
+        }
+        if "pcl" in entry and entry["pcl"].get("time_ms_median"):
+            entry["ratios"] |= {
+                "pcl_time_over_ours": entry["pcl"]["time_ms_median"] / o["time_ms_median"],
+                "ours_radius_err_over_pcl": o["radius_err_mm_median"]
+                / entry["pcl"]["radius_err_mm_median"],
+            }
+        peers[kind] = entry
+        print(f"  peers {kind} done", flush=True)
+
+    speed: dict[str, Any] = {}
+    sets: dict[str, list[tuple[Path, SyntheticFrame]]] = {"3000_clean": [], "3000_outliers": []}
+    for seed in SPEED_SEEDS:
+        rng = np.random.default_rng(seed)
+        f = render_ball_scene(rng, distance_m=0.65)
+        sel = hue_mask(
+            f.rgb,
+            hue_deg=OPTS.hue_deg,
+            min_saturation=OPTS.min_saturation,
+            lightness=OPTS.lightness,
+        )
+        ball_pts, _ = _raw_points(f, sel & f.ball_mask)
+        other, _ = _raw_points(f, _outlier_mask(f, sel, rng) & ~f.ball_mask)
+        clean = ball_pts[rng.choice(len(ball_pts), 3000, replace=len(ball_pts) < 3000)]
+        mixed = np.vstack(
+            [
+                ball_pts[rng.choice(len(ball_pts), 900, replace=False)],
+                other[rng.choice(len(other), 2100, replace=len(other) < 2100)],
+            ]
+        )
+        for kind, pts in (("3000_clean", clean), ("3000_outliers", mixed)):
+            sets[kind].append((write_cloud(tmp / f"{kind}_{seed}.pcd", pts), f))
+    for kind, items in sets.items():
+        ts, errs = [], []
+        for path, f in items:
+            pts = read_cloud(path).points
+            cloud = Cloud.from_points(pts)
+
+            seed = len(ts)
+
+            def fit(cloud=cloud, seed=seed):
+                return fit_sphere(
+                    cloud,
+                    threshold_m=THRESHOLD_M,
+                    rng=np.random.default_rng(seed),
+                    radius_min_m=RADIUS_LIMITS_M[0],
+                    radius_max_m=RADIUS_LIMITS_M[1],
+                )
+
+            dt, res = _median_time(fit, 7)
+            ts.append(dt)
+            errs.append(_errors(res.center_m, res.radius_m, f))
+        entry = {"ours_ransac_refine_ms_median": float(np.median(ts)) * 1e3} | {
+            f"ours_{k}": v for k, v in _stats(errs).items()
+        }
+        if exe is not None:
+            pcl = _run_pcl(exe, [p for p, _ in items], 5, tmp)
+            sac = [pcl[str(p)]["sac_s"] for p, _ in items if "sac_s" in pcl.get(str(p), {})]
+            entry["pcl_sac_ms_median"] = float(np.median(sac)) * 1e3 if sac else None
+        speed[kind] = entry
+    shutil.rmtree(tmp, ignore_errors=True)
+
+    result = {
+        "issue": 4,
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "opencv": cv2.__version__,
+            "cpu_count": os.cpu_count(),
+            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+        },
+        "inputs": {
+            "seeds": [SEEDS.start, SEEDS.stop - 1],
+            "distances_m": {"min": min(distances), "max": max(distances), "draw": "U(0.6, 1.0)"},
+            "ball_radius_m": 0.035,
+            "sensor": "640x480, f=580 px, Kinect v1 sigma_z + 1/8 px disparity quantisation",
+            "outlier_fraction": OUTLIER_FRACTION,
+            "threshold_m": THRESHOLD_M,
+            "radius_limits_m": list(RADIUS_LIMITS_M),
+            "radius_outlier_removal": {"radius_m": ROR[0], "min_neighbours": ROR[1]},
+            "success": {"radius_err_m_max": SUCCESS[0], "center_err_m_max": SUCCESS[1]},
+            "speed_seeds": [SPEED_SEEDS.start, SPEED_SEEDS.stop - 1],
+            "pcl": pcl_note,
+        },
+        "pipeline": {
+            "clean": _stats(acc["pipeline"]) | {"frame_ms_median": float(np.median(t_frame)) * 1e3},
+            "outliers_70pct": _stats(acc["pipeline_outliers"])
+            | {"after_hue_ms_median": float(np.median(t_frame_out)) * 1e3},
+        },
+        "files": peers,
+        "speed": speed,
+        "goals": {
+            "radius_err_mm_median": 0.1,
+            "radius_err_mm_p95": 0.3,
+            "center_err_mm_p95": 1.0,
+            "success_rate_70pct_outliers": 0.99,
+            "frame_ms_median": 10.0,
+            "ransac_refine_3000_ms": 2.0,
+            "pcl": "time <= PCL, radius error <= PCL/2",
+            "pyransac3d": ">= 20x faster, better accuracy",
+        },
+    }
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps({"pipeline": result["pipeline"], "speed": speed}, indent=1))
+    return result
+
+
+if __name__ == "__main__":
+    main()
