@@ -125,16 +125,25 @@ def _stats(errs: list[tuple[float, float] | None]) -> dict[str, Any]:
 
 
 def _ours_on_points(pts: npt.NDArray[np.float64], seed: int):
-    cloud = Cloud.from_points(pts)
-    keep = radius_outlier_mask(cloud, radius_m=ROR[0], min_neighbours=ROR[1])
-    kept = cloud.select(keep)
-    return fit_sphere(
-        kept,
-        threshold_m=THRESHOLD_M,
-        rng=np.random.default_rng(seed),
-        radius_min_m=RADIUS_LIMITS_M[0],
-        radius_max_m=RADIUS_LIMITS_M[1],
-    )
+    """(fit, ROR seconds, fit seconds), each the median of 3 runs."""
+
+    def ror():
+        cloud = Cloud.from_points(pts)
+        return cloud.select(radius_outlier_mask(cloud, radius_m=ROR[0], min_neighbours=ROR[1]))
+
+    t_ror, kept = _median_time(ror, 3)
+
+    def fit():
+        return fit_sphere(
+            kept,
+            threshold_m=THRESHOLD_M,
+            rng=np.random.default_rng(seed),
+            radius_min_m=RADIUS_LIMITS_M[0],
+            radius_max_m=RADIUS_LIMITS_M[1],
+        )
+
+    t_fit, result = _median_time(fit, 3)
+    return result, t_ror, t_fit
 
 
 def _pyransac3d(pts: npt.NDArray[np.float64], on_ball: npt.NDArray[np.bool_], seed: int):
@@ -242,15 +251,16 @@ def main() -> dict[str, Any]:
 
     peers: dict[str, Any] = {}
     for kind in ("clean", "outliers"):
-        ours_err, ours_t, py_err, py_t, py_iters = [], [], [], [], []
+        ours_err, ours_t, ours_fit_t, py_err, py_t, py_iters = [], [], [], [], [], []
         for path in files[kind]:
             f, on_ball = truth[str(path)]
             pts = read_cloud(path).points
             seed = int(path.stem.split("_")[1])
             try:
-                dt, fit = _median_time(lambda pts=pts, seed=seed: _ours_on_points(pts, seed), 3)
+                fit, t_ror, t_fit = _ours_on_points(pts, seed)
                 ours_err.append(_errors(fit.center_m, fit.radius_m, f))
-                ours_t.append(dt)
+                ours_t.append(t_ror + t_fit)
+                ours_fit_t.append(t_fit)
             except FitError:  # a failure counts as such
                 ours_err.append(None)
             c, r, dt, iters = _pyransac3d(pts, on_ball, seed)
@@ -258,7 +268,11 @@ def main() -> dict[str, Any]:
             py_t.append(dt)
             py_iters.append(iters)
         entry: dict[str, Any] = {
-            "ours": _stats(ours_err) | {"time_ms_median": float(np.median(ours_t)) * 1e3},
+            "ours": _stats(ours_err)
+            | {
+                "time_ms_median": float(np.median(ours_t)) * 1e3,
+                "fit_ms_median": float(np.median(ours_fit_t)) * 1e3,
+            },
             "pyransac3d": _stats(py_err)
             | {
                 "time_ms_median": float(np.median(py_t)) * 1e3,
@@ -267,20 +281,24 @@ def main() -> dict[str, Any]:
         }
         if exe is not None:
             pcl = _run_pcl(exe, files[kind], 5 if kind == "clean" else 3, tmp)
-            pe, pt = [], []
+            pe, pt, ps = [], [], []
             for path in files[kind]:
                 d = pcl.get(str(path), {})
                 if "radius" in d:
                     pe.append(_errors(np.array(d["center"]), d["radius"], truth[str(path)][0]))
                     pt.append(d["total_s"])
+                    ps.append(d["sac_s"])
                 else:
                     pe.append(None)
             entry["pcl"] = _stats(pe) | {
-                "time_ms_median": float(np.median(pt)) * 1e3 if pt else None
+                "time_ms_median": float(np.median(pt)) * 1e3 if pt else None,
+                "sac_ms_median": float(np.median(ps)) * 1e3 if ps else None,
             }
         o = entry["ours"]
         entry["ratios"] = {
-            "pyransac3d_time_over_ours": entry["pyransac3d"]["time_ms_median"]
+            "pyransac3d_fit_time_over_ours_fit": entry["pyransac3d"]["time_ms_median"]
+            / o["fit_ms_median"],
+            "pyransac3d_fit_time_over_ours_total": entry["pyransac3d"]["time_ms_median"]
             / o["time_ms_median"],
             "ours_radius_err_over_pyransac3d": o["radius_err_mm_median"]
             / entry["pyransac3d"]["radius_err_mm_median"],
@@ -288,6 +306,7 @@ def main() -> dict[str, Any]:
         if "pcl" in entry and entry["pcl"].get("time_ms_median"):
             entry["ratios"] |= {
                 "pcl_time_over_ours": entry["pcl"]["time_ms_median"] / o["time_ms_median"],
+                "pcl_sac_time_over_ours_fit": entry["pcl"]["sac_ms_median"] / o["fit_ms_median"],
                 "ours_radius_err_over_pcl": o["radius_err_mm_median"]
                 / entry["pcl"]["radius_err_mm_median"],
             }

@@ -41,3 +41,15 @@ def test_fit_failures_are_one_line_errors(tmp_path, capsys) -> None:
     (tmp_path / "bad.pcd").write_text("FIELDS x y z\nSIZE 4 4\n")
     assert run(["sphere", str(tmp_path / "bad.pcd")]) == 2
     assert "bad.pcd:" in capsys.readouterr().err
+
+
+def test_fit_cylinder_json(tmp_path, capsys) -> None:
+    rng = np.random.default_rng(2)
+    ang = rng.uniform(-1.2, 1.2, 1500)
+    y = rng.uniform(-0.15, 0.15, 1500)
+    pts = np.column_stack([0.05 * np.sin(ang), y, 0.8 - 0.05 * np.cos(ang)])
+    path = write_cloud(tmp_path / "pipe.ply", pts + 0.0003 * rng.standard_normal(pts.shape))
+    assert run(["cylinder", str(path), "--threshold", "0.002", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["model"] == "cylinder" and abs(out["radius"] - 0.05) < 5e-4
+    assert abs(abs(out["axis_direction"][1]) - 1.0) < 1e-3

@@ -1,8 +1,9 @@
-"""``teletwin fit sphere|plane CLOUD``: fit a primitive to a point-cloud file.
+"""``teletwin fit sphere|plane|cylinder CLOUD``: fit a primitive to a point-cloud file.
 
 The points are taken to be in the sensor's frame with its origin at the PCD ``VIEWPOINT`` (or
 ``--origin X Y Z``); ``--noise kinect-v1`` (default) selects the ray-aligned, σ_z-weighted
-sphere refinement, ``--noise none`` a point-to-surface fit. Rows with NaN or inf (organised
+sphere refinement, ``--noise none`` a point-to-surface fit. Cylinder normals come from the
+k nearest neighbours (the file is not organised). Rows with NaN or inf (organised
 PCD files mark missing pixels that way) are dropped and counted.
 """
 
@@ -18,9 +19,9 @@ import numpy as np
 from teletwin.errors import TeletwinError
 from teletwin.perception.cloud import Cloud
 from teletwin.perception.cloud_io import read_cloud
-from teletwin.perception.fit import fit_plane, fit_sphere
+from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
 from teletwin.perception.kinect import sigma_z_total_m
-from teletwin.perception.results import PlaneFit, SphereFit
+from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
 
 __all__ = ["main", "register", "run"]
 
@@ -29,11 +30,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``fit`` command to the ``teletwin`` sub-parsers."""
     p = subparsers.add_parser(
         "fit",
-        help="fit a sphere or plane to a cloud file (PCD, PLY, XYZ, NPY)",
+        help="fit a sphere, plane or cylinder to a cloud file (PCD, PLY, XYZ, NPY)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("model", choices=["sphere", "plane"], help="primitive to fit")
+    p.add_argument("model", choices=["sphere", "plane", "cylinder"], help="primitive to fit")
     p.add_argument("cloud", help="cloud file: .pcd (ascii/binary), .ply, .xyz/.txt, .npy")
     p.add_argument(
         "--threshold",
@@ -42,9 +43,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="M",
         help="RANSAC inlier distance, metres (default 0.005)",
     )
-    p.add_argument("--radius-min", type=float, default=0.0, metavar="M", help="sphere radius ≥ M")
     p.add_argument(
-        "--radius-max", type=float, default=float("inf"), metavar="M", help="sphere radius ≤ M"
+        "--radius-min", type=float, default=0.0, metavar="M", help="sphere/cylinder radius ≥ M"
+    )
+    p.add_argument(
+        "--radius-max",
+        type=float,
+        default=float("inf"),
+        metavar="M",
+        help="sphere/cylinder radius ≤ M",
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
     p.add_argument(
@@ -83,8 +90,17 @@ def handle(args: argparse.Namespace) -> int:
             noise=args.noise,
             origin_m=origin,
         )
-    else:
+    elif args.model == "plane":
         fit = fit_plane(pts, threshold_m=args.threshold, rng=rng, origin_m=origin)
+    else:
+        fit = fit_cylinder(
+            pts,
+            threshold_m=args.threshold,
+            rng=rng,
+            radius_min_m=args.radius_min,
+            radius_max_m=args.radius_max,
+            origin_m=origin,
+        )
     out = fit.to_dict()
     dropped = int(np.count_nonzero(~finite))
     if args.json:
@@ -101,6 +117,10 @@ def handle(args: argparse.Namespace) -> int:
         elif isinstance(fit, PlaneFit):
             print("  normal  " + " ".join(f"{v:+.6f}" for v in fit.normal))
             print(f"  d       {fit.d_m:+.6f} m")
+        elif isinstance(fit, CylinderFit):
+            print("  axis through " + " ".join(f"{v:+.6f}" for v in fit.axis_point_m) + " m")
+            print("  axis along   " + " ".join(f"{v:+.6f}" for v in fit.axis_direction))
+            print(f"  radius  {fit.radius_m:.6f} ± {fit.radius_sigma_m:.6f} m")
         print(f"  inliers {fit.n_inliers}, rms {fit.rms_m * 1e3:.3f} mm")
     return 0
 

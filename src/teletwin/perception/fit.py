@@ -12,12 +12,14 @@ import numpy.typing as npt
 
 from teletwin.errors import FitError, PerceptionError
 from teletwin.perception.cloud import Cloud
+from teletwin.perception.cylinder import CylinderModel, refine_cylinder
+from teletwin.perception.normals import estimate_normals
 from teletwin.perception.plane import PlaneModel, refine_plane
 from teletwin.perception.ransac import RansacOptions, run_msac
-from teletwin.perception.results import PlaneFit, SphereFit
+from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
 from teletwin.perception.sphere import NoiseModel, SphereModel, refine_sphere
 
-__all__ = ["as_cloud", "fit_plane", "fit_sphere"]
+__all__ = ["as_cloud", "fit_cylinder", "fit_plane", "fit_sphere"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -182,6 +184,76 @@ def fit_plane(
         normal_sigma=ref.normal_sigma,
         d_sigma_m=ref.d_sigma_m,
         inliers=found.inliers,
+        rms_m=float(np.sqrt(np.mean(ref.residuals_m**2))),
+        iterations=found.iterations,
+    )
+
+
+def fit_cylinder(
+    cloud: Cloud | npt.ArrayLike,
+    *,
+    threshold_m: float,
+    rng: np.random.Generator,
+    radius_min_m: float = 0.0,
+    radius_max_m: float = np.inf,
+    confidence: float = 0.99,
+    origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+    normals: npt.ArrayLike | None = None,
+    options: RansacOptions | None = None,
+) -> CylinderFit:
+    """Fit a cylinder: MSAC with samples of 2 points + normals, then a geometric refinement.
+
+    Args:
+        cloud: the points (metres), a :class:`Cloud` or (N, 3); organised clouds get their
+            normals from the pixel grid, others from k-NN PCA.
+        threshold_m: inlier distance to the surface, metres.
+        rng: random generator for the samples.
+        radius_min_m, radius_max_m: radius limits, metres.
+        confidence: probability of drawing at least one all-inlier sample.
+        origin_m: sensor origin (normals are oriented toward it).
+        normals: optional (N, 3) unit normals to use instead of estimating them.
+        options: RANSAC options (threshold and confidence above override theirs).
+
+    Raises:
+        FitError: too few or non-finite points, no usable normals, or no cylinder found.
+    """
+    if not 0 <= radius_min_m <= radius_max_m:
+        raise FitError(
+            f"radius limits must satisfy 0 <= min <= max, got {radius_min_m}, {radius_max_m}"
+        )
+    c = as_cloud(cloud, "cylinder")
+    if len(c) < 5:
+        raise FitError(f"no cylinder found: {len(c)} points, need ≥ 5")
+    if normals is None:
+        nrm, ok = estimate_normals(c, origin_m=origin_m)
+    else:
+        nrm = np.asarray(normals, dtype=np.float64)
+        if nrm.shape != c.points.shape or not np.all(np.isfinite(nrm)):
+            raise FitError(f"normals must be finite and {c.points.shape}, got {nrm.shape}")
+        ok = np.ones(len(c), dtype=bool)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 5:
+        raise FitError(f"no cylinder found: only {len(idx)} points have a normal, need ≥ 5")
+    model = CylinderModel(
+        c.points[idx], nrm[idx], radius_min_m=radius_min_m, radius_max_m=radius_max_m
+    )
+    found = run_msac(model, len(idx), _options(options, threshold_m, confidence), rng)
+    ref = refine_cylinder(model.points[found.inliers], found.params)
+    radius = float(ref.params[6])
+    if not radius_min_m <= radius <= radius_max_m:
+        raise FitError(
+            f"no cylinder found: refined radius {radius * 1e3:.2f} mm is outside the limits"
+        )
+    inliers = np.zeros(len(c), dtype=bool)
+    inliers[idx[found.inliers]] = True
+    return CylinderFit(
+        axis_point_m=ref.params[:3],
+        axis_direction=ref.params[3:6],
+        radius_m=radius,
+        axis_point_sigma_m=ref.axis_point_sigma_m,
+        axis_direction_sigma=ref.axis_direction_sigma,
+        radius_sigma_m=ref.radius_sigma_m,
+        inliers=inliers,
         rms_m=float(np.sqrt(np.mean(ref.residuals_m**2))),
         iterations=found.iterations,
     )

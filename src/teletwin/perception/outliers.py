@@ -1,6 +1,7 @@
 """Radius outlier removal: drop points with fewer than k neighbours within r (Zhu §3.3).
 
-Two paths with the same result. The KD-tree path (scipy ``KDTree``) works on any cloud. The
+Two paths with the same result. The KD-tree path (scipy ``KDTree``, after a voxel pre-pass
+that settles points in crowded cells without any search) works on any cloud. The
 organised path searches the pixel grid instead: a neighbour Q of P (depth z') within r in 3-D
 lands at most ``Δu ≤ f · r · sqrt(1 + x_n²) / z'`` px from P, where x_n = X/z is P's normalised
 image coordinate (from ``u_P − u_Q = f (x_n Δz − ΔX)/z'`` and Cauchy–Schwarz). A window of that
@@ -52,11 +53,22 @@ def organised_window_px(cloud: Cloud, radius_m: float) -> tuple[int, int]:
 
 
 def _count_kdtree(points: npt.NDArray[np.float64], radius_m: float, k: int) -> BoolArray:
+    # Pre-pass: any two points in one cube of side r/√3 are within r of each other, so every
+    # point of a cube holding ≥ k + 1 points has ≥ k neighbours. Only the rest are searched:
     # "k others within r" is "the (k+1)-th nearest (the point itself is the first) is within
-    # r": a bounded k-NN query, much cheaper than counting every neighbour on a dense surface.
-    tree = KDTree(points)
-    dist, _ = tree.query(points, k=k + 1, distance_upper_bound=radius_m * (1 + 1e-12))
-    return np.asarray(dist).reshape(len(points), -1)[:, -1] <= radius_m  # k ≥ 1 here
+    # r", a bounded k-NN query, much cheaper than counting every neighbour on a surface.
+    side = radius_m / np.sqrt(3.0) * (1.0 - 1e-9)
+    cell = np.floor((points - points.min(axis=0)) / side).astype(np.int64)
+    span = cell.max(axis=0) + 1
+    key = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    keep = counts[inverse.reshape(-1)] >= k + 1
+    rest = np.flatnonzero(~keep)
+    if len(rest):
+        tree = KDTree(points)
+        dist, _ = tree.query(points[rest], k=k + 1, distance_upper_bound=radius_m * (1 + 1e-12))
+        keep[rest] = np.asarray(dist).reshape(len(rest), -1)[:, -1] <= radius_m  # k ≥ 1 here
+    return keep
 
 
 def _count_organised(cloud: Cloud, radius_m: float, k: int, half: tuple[int, int]) -> BoolArray:

@@ -285,7 +285,7 @@ def refine_sphere(
         params = params + step
         if not np.all(np.isfinite(params)):
             raise FitError("no sphere found: the refinement diverged (non-finite parameters)")
-        if it > _HUBER_ITERATIONS and np.max(np.abs(step)) < 1e-8:  # 10 nm: far below any σ
+        if it > _HUBER_ITERATIONS and np.max(np.abs(step)) < 1e-7:  # 0.1 µm: far below any σ
             break
     dof = max(int(np.count_nonzero(w > 0)) - 4, 1)  # points the redescending weights kept
     chi2 = float(np.sum(w * res * res)) / dof

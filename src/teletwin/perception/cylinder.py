@@ -1,0 +1,193 @@
+"""Cylinder: 2 points + normals minimal solver, MSAC model, and geometric refinement.
+
+Minimal solver (as PCL's ``SampleConsensusModelCylinder``): a point on a cylinder and its
+normal define a line that meets the axis at a right angle. For samples (p₁, n₁), (p₂, n₂) the
+closest points of the lines ``p₁ + s n₁`` and ``p₂ + t n₂`` are both on the axis, so the axis
+runs along ``n₁ × n₂`` through ``a = p₁ + s n₁`` and the radius is |s| (unit n₁)::
+
+    w = p₁ − p₂,  b = n₁·n₂,  d = n₁·w,  e = n₂·w,
+    s = (b e − d) / (1 − b²)
+
+A sample is degenerate when the normals are within ~3° of parallel. The residual is the
+distance to the surface, ``|(p − a) × u| − r`` for the unit axis u. The refinement is
+Gauss–Newton on that residual with 5 local parameters (axis tilt δ₁ δ₂, axis shift ε₁ ε₂
+perpendicular to u, radius) and Tukey weights; σ comes from ``(JᵀWJ)⁻¹`` scaled by the residual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.errors import FitError
+
+__all__ = ["CylinderModel", "CylinderRefinement", "cylinder_from_two", "refine_cylinder"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+_MIN_SINE = 0.05
+_TUKEY = 4.685
+
+
+def cylinder_from_two(
+    p: FloatArray, n: FloatArray, *, radius_min_m: float = 0.0, radius_max_m: float = np.inf
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Cylinders from batches of 2 points with unit normals.
+
+    Args:
+        p: (M, 2, 3) points, metres.
+        n: (M, 2, 3) unit normals.
+        radius_min_m, radius_max_m: radius limits, metres.
+
+    Returns:
+        (M, 7) rows (ax, ay, az, ux, uy, uz, r) and (M,) validity.
+    """
+    p1, p2, n1, n2 = p[:, 0], p[:, 1], n[:, 0], n[:, 1]
+    axis = np.cross(n1, n2)
+    sine = np.linalg.norm(axis, axis=1)
+    ok = sine > _MIN_SINE
+    axis = axis / np.where(ok, sine, 1.0)[:, None]
+    w = p1 - p2
+    b = np.einsum("ij,ij->i", n1, n2)
+    d = np.einsum("ij,ij->i", n1, w)
+    e = np.einsum("ij,ij->i", n2, w)
+    s = (b * e - d) / np.where(ok, 1.0 - b * b, 1.0)
+    a = p1 + s[:, None] * n1
+    r = np.abs(s)
+    ok &= (r >= radius_min_m) & (r <= radius_max_m) & np.isfinite(r)
+    return np.column_stack([a, axis, r]), ok
+
+
+def _distances(params: FloatArray, p: FloatArray) -> FloatArray:
+    """(M, 7) cylinders, (N, 3) points → (M, N) signed distances to the surfaces."""
+    a, u, r = params[:, None, :3], params[:, None, 3:6], params[:, 6:7]
+    v = p[None, :, :] - a
+    along = np.einsum("mnk,mnk->mn", v, u)
+    perp2 = np.einsum("mnk,mnk->mn", v, v) - along * along
+    return np.sqrt(np.maximum(perp2, 0.0)) - r
+
+
+@dataclass(frozen=True)
+class CylinderModel:
+    """:class:`~teletwin.perception.ransac.SacModel` for a cylinder over points and normals."""
+
+    points: FloatArray
+    normals: FloatArray
+    radius_min_m: float = 0.0
+    radius_max_m: float = np.inf
+    name: str = "cylinder"
+    sample_size: int = 2
+
+    def minimal(self, samples: IntArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        return cylinder_from_two(
+            self.points[samples],
+            self.normals[samples],
+            radius_min_m=self.radius_min_m,
+            radius_max_m=self.radius_max_m,
+        )
+
+    def residuals(self, params: FloatArray, idx: IntArray | None) -> FloatArray:
+        return _distances(params, self.points if idx is None else self.points[idx])
+
+    def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
+        try:
+            new = refine_cylinder(self.points[idx], params, iterations=3).params
+        except FitError:
+            return None
+        return new if self.radius_min_m <= new[6] <= self.radius_max_m else None
+
+
+@dataclass(frozen=True)
+class CylinderRefinement:
+    """Refined cylinder (a, u, r) (7,), σ of a (3,), of u (3,), of r, and residuals (N,)."""
+
+    params: FloatArray
+    axis_point_sigma_m: FloatArray
+    axis_direction_sigma: FloatArray
+    radius_sigma_m: float
+    residuals_m: FloatArray
+
+
+def _basis(u: FloatArray) -> tuple[FloatArray, FloatArray]:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(u, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def _apply(params: FloatArray, x: FloatArray, e1: FloatArray, e2: FloatArray) -> FloatArray:
+    a, u = params[:3], params[3:6]
+    u_new = u + x[0] * e1 + x[1] * e2
+    u_new /= np.linalg.norm(u_new)
+    return np.array([*(a + x[2] * e1 + x[3] * e2), *u_new, params[6] + x[4]])
+
+
+def refine_cylinder(
+    points: FloatArray, params0: FloatArray, *, iterations: int = 15
+) -> CylinderRefinement:
+    """Gauss–Newton (numerical Jacobian in 5 local parameters) with Tukey weights.
+
+    The returned axis point is the point of the axis closest to the points' centroid.
+
+    Raises:
+        FitError: fewer than 5 points, or singular normal equations.
+    """
+    n = len(points)
+    if n < 5:
+        raise FitError(f"no cylinder found: {n} points, need ≥ 5 for the refinement")
+    params = np.asarray(params0, dtype=np.float64).copy()
+    h = 1e-6
+    w = np.ones(n)
+    JtWJ = np.eye(5)
+    res = _distances(params[None], points)[0]
+    for it in range(iterations):
+        e1, e2 = _basis(params[3:6])
+        res = _distances(params[None], points)[0]
+        steps = np.eye(5) * h
+        J = np.stack(
+            [(_distances(_apply(params, s, e1, e2)[None], points)[0] - res) / h for s in steps],
+            axis=1,
+        )
+        scale = max(1.4826 * float(np.median(np.abs(res))), 1e-9)
+        a = np.abs(res) / scale
+        w = np.where(a <= 3.0, 1.0, 3.0 / np.maximum(a, 1e-300))  # Huber, then Tukey
+        if it >= 2:
+            w = np.where(a < _TUKEY, (1.0 - (a / _TUKEY) ** 2) ** 2, 0.0)
+        JtW = J.T * w
+        JtWJ = JtW @ J
+        try:
+            x = np.linalg.solve(JtWJ, -(JtW @ res))
+        except np.linalg.LinAlgError as exc:
+            raise FitError(
+                "no cylinder found: singular normal equations in the refinement"
+            ) from exc
+        params = _apply(params, x, e1, e2)
+        if not np.all(np.isfinite(params)):
+            raise FitError("no cylinder found: the refinement diverged")
+        if np.max(np.abs(x)) < 1e-9:
+            break
+    e1, e2 = _basis(params[3:6])
+    res = _distances(params[None], points)[0]
+    dof = max(int(np.count_nonzero(w > 0)) - 5, 1)
+    s2 = float(np.sum(w * res * res)) / dof
+    try:
+        cov = np.linalg.inv(JtWJ) * s2
+    except np.linalg.LinAlgError as exc:
+        raise FitError("no cylinder found: singular covariance") from exc
+    Bu = np.column_stack([e1, e2])
+    cov_u = Bu @ cov[:2, :2] @ Bu.T
+    cov_a = Bu @ cov[2:4, 2:4] @ Bu.T
+    # Report the axis point nearest the centroid (the free slide along u carries no σ).
+    u = params[3:6]
+    centroid = points.mean(axis=0)
+    a = params[:3] + ((centroid - params[:3]) @ u) * u
+    params[:3] = a
+    return CylinderRefinement(
+        params=params,
+        axis_point_sigma_m=np.sqrt(np.maximum(np.diag(cov_a), 0.0)),
+        axis_direction_sigma=np.sqrt(np.maximum(np.diag(cov_u), 0.0)),
+        radius_sigma_m=float(np.sqrt(max(cov[4, 4], 0.0))),
+        residuals_m=res,
+    )

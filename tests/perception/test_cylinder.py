@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+
+from teletwin.errors import FitError
+from teletwin.perception.cloud import Cloud, depth_to_cloud
+from teletwin.perception.cylinder import cylinder_from_two
+from teletwin.perception.fit import fit_cylinder
+from teletwin.perception.kinect import add_kinect_noise
+from teletwin.perception.normals import estimate_normals
+from teletwin.perception.synthetic import kinect_v1_intrinsics
+
+Z0, R = 0.8, 0.05  # a vertical pipe (axis along the image's y) 0.8 m ahead, 5 cm radius
+
+
+def _pipe_depth(noise: bool, seed: int = 0) -> np.ndarray:
+    K = kinect_v1_intrinsics()
+    v, u = np.mgrid[0 : K.height, 0 : K.width]
+    x = (u - K.cx) / K.fx  # ray (x, y, 1) t; the pipe is x² + (z − Z0)² = R²
+    a = x * x + 1.0
+    disc = Z0 * Z0 - a * (Z0 * Z0 - R * R)
+    t = np.where(disc >= 0, (Z0 - np.sqrt(np.maximum(disc, 0))) / a, 0.0)
+    t[np.abs((v - K.cy) / K.fy * t) > 0.15] = 0.0  # 30 cm long
+    depth = t.astype(np.float32)
+    return add_kinect_noise(depth, np.random.default_rng(seed)) if noise else depth
+
+
+def test_two_points_with_normals_give_the_cylinder() -> None:
+    ang = np.array([0.3, 1.9])
+    p = np.column_stack([R * np.sin(ang), [0.0, 0.1], Z0 - R * np.cos(ang)])
+    n = np.column_stack([np.sin(ang), [0.0, 0.0], -np.cos(ang)])
+    params, ok = cylinder_from_two(p[None], n[None])
+    assert ok[0] and params[0, 6] == pytest.approx(R)
+    assert np.allclose(np.abs(params[0, 3:6]), [0, 1, 0])
+    assert np.allclose(params[0, [0, 2]], [0.0, Z0])
+    parallel = np.stack([n[0], n[0]])
+    assert not cylinder_from_two(p[None], parallel[None])[1][0]
+
+
+def test_organised_normals_on_exact_pipe_are_radial() -> None:
+    cloud = depth_to_cloud(_pipe_depth(False), kinect_v1_intrinsics())
+    n, ok = estimate_normals(cloud)
+    radial = cloud.points - [0.0, 0.0, Z0]
+    radial[:, 1] = 0.0
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    # Central differences on an exact surface: within 1° except near the silhouette.
+    assert ok.mean() > 0.9
+    assert np.median(np.einsum("ij,ij->i", n[ok], radial[ok])) > np.cos(np.radians(1))
+
+
+def test_fits_a_noisy_pipe_from_a_depth_image() -> None:
+    cloud = depth_to_cloud(_pipe_depth(True), kinect_v1_intrinsics())
+    fit = fit_cylinder(cloud, threshold_m=0.005, rng=np.random.default_rng(0), radius_max_m=0.2)
+    # ~20 000 points at σ ≈ 1.7 mm: radius within 1 mm (Kinect noise along the rays biases a
+    # point-to-surface fit by a fraction of a millimetre), axis within 1°.
+    assert fit.radius_m == pytest.approx(R, abs=1e-3)
+    assert abs(fit.axis_direction[1]) > np.cos(np.radians(1))
+    assert np.allclose(fit.axis_point_m[[0, 2]], [0.0, Z0 + 0.0], atol=1.5e-3)
+    assert fit.n_inliers > 0.9 * len(cloud) and 0 < fit.radius_sigma_m < 1e-3
+    assert set(fit.to_dict()) >= {"axis_point", "axis_direction", "radius", "sigma"}
+
+
+def test_unorganised_pipe_uses_pca_normals() -> None:
+    pts = depth_to_cloud(_pipe_depth(False), kinect_v1_intrinsics()).points[::7]
+    fit = fit_cylinder(Cloud.from_points(pts), threshold_m=0.002, rng=np.random.default_rng(1))
+    assert fit.radius_m == pytest.approx(R, abs=2e-4)
+
+
+def test_cylinder_failures_are_typed() -> None:
+    with pytest.raises(FitError, match="4 points, need ≥ 5"):
+        fit_cylinder(np.ones((4, 3)), threshold_m=0.01, rng=np.random.default_rng())
+    flat = np.column_stack([np.random.default_rng(0).uniform(-1, 1, (200, 2)), np.ones(200)])
+    with pytest.raises(FitError, match="no cylinder found"):
+        fit_cylinder(flat, threshold_m=0.002, rng=np.random.default_rng(0))
