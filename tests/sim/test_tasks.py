@@ -110,3 +110,13 @@ def test_ball_rests_with_its_contact_stiffness_and_is_grasped_and_held() -> None
     # 5 cm lift less the impedance sag under the ball's weight (m g / K_arm ≈ 1.2 mm).
     assert held[2] - b[2] > 0.045
     assert np.linalg.norm(held - lifted) < 0.002  # held for 2 s without slipping
+
+
+def test_gripper_design_data_matches_the_simulated_gripper() -> None:
+    # The master's twin models the grip from RobotSpec; the site must build the same hand.
+    from teletwin.scene.robot import RobotSpec
+    from teletwin.sim.gripper import FINGER_KP_N_PER_M
+    from teletwin.sim.robot_mjcf import FINGER_LENGTH_M, TCP_FROM_PALM_M
+
+    assert RobotSpec.finger_stiffness_n_per_m == FINGER_KP_N_PER_M
+    assert RobotSpec.finger_tip_m == pytest.approx(FINGER_LENGTH_M - TCP_FROM_PALM_M)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -61,6 +62,10 @@ class RobotSpec:
         link_mass_kg: (4,) masses of the upper arm, forearm, hand and gripper.
         finger_force_limit_n: largest force a finger actuator applies.
         finger_speed_m_s: finger travel speed in position mode.
+        finger_stiffness_n_per_m: position-mode servo stiffness per finger: in series with
+            a grasped object's contact stiffness, it sets the grip force of a commanded
+            opening (the twin's virtual force uses it).
+        finger_tip_m: how far the fingertips reach beyond the TCP along the approach axis.
     """
 
     T_world_base: SE3
@@ -80,6 +85,8 @@ class RobotSpec:
     link_mass_kg: tuple[float, float, float, float] = (2.0, 1.2, 0.5, 0.4)
     finger_force_limit_n: float = 20.0
     finger_speed_m_s: float = 0.10
+    finger_stiffness_n_per_m: float = 2000.0
+    finger_tip_m: float = 0.025
 
     def __post_init__(self) -> None:
         for name in ("shoulder_height_m", "upper_arm_m", "forearm_m", "hand_m"):
@@ -97,6 +104,11 @@ class RobotSpec:
             v = np.asarray(getattr(self, name), dtype=np.float64)
             if v.shape != (4,) or not np.all(np.isfinite(v) & (v > 0)):
                 raise SceneError(f"robot.{name} must be 4 positive numbers, got {v}")
+
+    @cached_property
+    def base_matrix(self) -> FloatArray:
+        """(4, 4) ``T_world_base`` as a matrix, computed once (for 1 kHz loops)."""
+        return self.T_world_base.as_matrix()
 
     @property
     def link_lengths_m(self) -> FloatArray:

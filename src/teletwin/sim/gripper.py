@@ -10,14 +10,15 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from teletwin.scene.robot import RobotSpec
 from teletwin.sim.command import GripperCommand
 
 __all__ = ["FINGER_KD_NS_PER_M", "FINGER_KP_N_PER_M", "finger_forces"]
 
 FloatArray = npt.NDArray[np.float64]
 
-FINGER_KP_N_PER_M = 2000.0
-"""Position-mode stiffness per finger, N/m (10 N at 5 mm)."""
+FINGER_KP_N_PER_M = RobotSpec.finger_stiffness_n_per_m
+"""Position-mode stiffness per finger, N/m (10 N at 5 mm): the robot's design value."""
 FINGER_KD_NS_PER_M = 40.0
 """Position-mode damping per finger, N·s/m (about critical for a 0.05 kg finger + load)."""
 

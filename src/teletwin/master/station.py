@@ -1,0 +1,252 @@
+"""The master station: link in and out, phantom and ghost, virtual force at 1 kHz.
+
+Each :meth:`MasterStation.tick` (1 kHz on the master clock) takes what the link delivered —
+site states for the ghost and the phantom's correction (Zhu eq. 7), camera images, RGB-D
+frames, events — then computes the virtual interaction force between the phantom's fingers
+and the twin (Zhu eqs. 8–13 for the ball, penalty contact for the fixed solids), sends it to
+the hand controller, and logs one row. Commands go out through :meth:`command`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.link.clock import Clock
+from teletwin.link.delay import Endpoint
+from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
+from teletwin.master.force import ContactCase, penalty_force_n, saturate
+from teletwin.master.haptics import HandController
+from teletwin.master.phantom import PhantomEstimate, PhantomPredictor
+from teletwin.master.twin import Twin
+from teletwin.scene.tcp import closing_axis_world, tcp_pose
+
+__all__ = ["ForceSample", "MasterLog", "MasterStation", "compliant_pads"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ForceSample:
+    """The virtual force at one tick.
+
+    Attributes:
+        finger_n: (2,) |F| per finger against the ball (Zhu eq. 8), N.
+        total_n: (3,) net force on the hand sent to the hand controller (saturated), N.
+        case: Zhu's contact case with the ball (1–4), or None without a ball.
+    """
+
+    finger_n: FloatArray
+    total_n: FloatArray
+    case: ContactCase | None
+
+
+@dataclass
+class MasterLog:
+    """Time series recorded at every tick (lists; converted to arrays for reports)."""
+
+    t_s: list[float] = field(default_factory=list)
+    command_m: list[FloatArray] = field(default_factory=list)
+    phantom_m: list[FloatArray] = field(default_factory=list)
+    ghost_m: list[FloatArray] = field(default_factory=list)
+    virtual_finger_n: list[FloatArray] = field(default_factory=list)
+    measured_finger_n: list[FloatArray] = field(default_factory=list)
+    measured_t_s: list[float] = field(default_factory=list)
+    case: list[int] = field(default_factory=list)
+    tau_s: list[float] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, FloatArray]:
+        return {k: np.asarray(v, dtype=np.float64) for k, v in vars(self).items()}
+
+
+def compliant_pads(
+    p1: FloatArray,
+    p2: FloatArray,
+    centre_m: FloatArray,
+    radius_m: float,
+    k_ball_n_per_m: float,
+    k_finger_n_per_m: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Where position-servoed pads commanded to ``p1``, ``p2`` really stop on a ball.
+
+    A pad commanded δ into the ball is a servo spring k_f in series with the contact
+    stiffness K: it stops at Δl = δ k_f / (K + k_f), so F = K Δl is what the pad feels.
+    """
+    out = []
+    for p in (p1, p2):
+        d = float(np.linalg.norm(p - centre_m))
+        delta = radius_m - d
+        if delta > 0.0 and d > 1e-9:
+            dl = delta * k_finger_n_per_m / (k_ball_n_per_m + k_finger_n_per_m)
+            p = centre_m + (p - centre_m) * ((radius_m - dl) / d)
+        out.append(p)
+    return out[0], out[1]
+
+
+class MasterStation:
+    """The operator's side.
+
+    Args:
+        twin: the twin (scene, virtual ball, penalty shapes).
+        endpoint: master side of the link.
+        clock: master clock.
+        device: hand controller receiving the virtual force.
+        phantom: the predictor (Zhu eq. 7).
+        command_lifetime_s: a command expires this long after it is issued; it must cover
+            the one-way delay or the site drops everything.
+    """
+
+    def __init__(
+        self,
+        twin: Twin,
+        endpoint: Endpoint,
+        clock: Clock,
+        device: HandController,
+        *,
+        phantom: PhantomPredictor | None = None,
+        command_lifetime_s: float = 5.0,
+        finger_probe_m: float = 0.008,
+        log_every: int = 1,
+    ) -> None:
+        self.twin = twin
+        self.endpoint = endpoint
+        self.clock = clock
+        self.device = device
+        self.phantom = phantom or PhantomPredictor()
+        self.command_lifetime_s = command_lifetime_s
+        self.finger_probe_m = finger_probe_m
+        self.log = MasterLog()
+        self._log_every = max(1, log_every)
+        self._ticks = 0
+        self._seq = 0
+        self._event_seq = 0
+        self.images: dict[str, tuple[float, CameraImage]] = {}
+        self.rgbd: tuple[float, RgbdFrame] | None = None
+        self.events: list[Event] = []
+        self.state: SiteState | None = None
+        self.last_command: Command | None = None
+        self._pitch_rad = math.pi / 2
+        self._shapes = twin.penalty_shapes(exclude=(twin.ball_name,) if twin.ball_name else ())
+        self.estimate: PhantomEstimate | None = None
+        self.force: ForceSample | None = None
+
+    def refresh_twin(self) -> None:
+        """Call after the twin's scene changed (new penalty shapes)."""
+        self._shapes = self.twin.penalty_shapes(
+            exclude=(self.twin.ball_name,) if self.twin.ball_name else ()
+        )
+
+    # ----------------------------------------------------------------- outbound
+    def command(
+        self,
+        p_world: npt.ArrayLike,
+        pitch_rad: float,
+        *,
+        gripper_m: float,
+        gripper_force_n: float = 10.0,
+        mode: str = "move",
+    ) -> Command:
+        """Send a Cartesian target (position + hand pitch) and a gripper target."""
+        now = self.clock.now_s()
+        p = np.asarray(p_world, dtype=np.float64)
+        T = tcp_pose(self.twin.scene.robot, p, pitch_rad)
+        cmd = Command(
+            seq=self._seq,
+            t_s=now,
+            expires_s=now + self.command_lifetime_s,
+            T_world_ee_target=T,
+            gripper_target_m=float(gripper_m),
+            gripper_force_n=float(gripper_force_n),
+            mode="hold" if mode == "hold" else "move",
+        )
+        self._seq += 1
+        self._pitch_rad = pitch_rad
+        self.phantom.record_command(now, p, gripper_m, wxyz=T.rotation().wxyz)
+        self.endpoint.send(cmd)
+        self.last_command = cmd
+        return cmd
+
+    def request(self, name: str, **data: float | str) -> None:
+        """Ask the site for something (``request.image``, ``request.rgbd``, ``set.smoke``)."""
+        self.endpoint.send(
+            Event(seq=self._event_seq, t_s=self.clock.now_s(), name=name, data=dict(data))
+        )
+        self._event_seq += 1
+
+    # ----------------------------------------------------------------- loop
+    def tick(self) -> None:
+        now = self.clock.now_s()
+        for rec in self.endpoint.receive():
+            msg = rec.message
+            if isinstance(msg, SiteState):
+                self.phantom.record_state(msg, rec.arrival_s)
+                self.state = msg
+            elif isinstance(msg, CameraImage):
+                self.images[msg.camera] = (rec.arrival_s, msg)
+            elif isinstance(msg, RgbdFrame):
+                self.rgbd = (rec.arrival_s, msg)
+            elif isinstance(msg, Event):
+                self.events.append(msg)
+        if self.last_command is None:
+            return
+        est = self.phantom.predict(now)
+        self.estimate = est
+        self.force = self._virtual_force(est)
+        self.device.send_force(self.force.total_n)
+        self._ticks += 1
+        if self._ticks % self._log_every == 0:
+            self._record(now, est, self.force)
+
+    def finger_points(
+        self, position_m: FloatArray, opening_m: float, pitch_rad: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The two pad centres of a gripper at ``position_m`` (the TCP) with ``opening_m``."""
+        # The closing axis does not depend on the pitch of a yaw-pitch arm.
+        del pitch_rad
+        y = closing_axis_world(self.twin.scene.robot, position_m)
+        half = 0.5 * max(opening_m, 0.0)
+        return position_m + half * y, position_m - half * y
+
+    def _virtual_force(self, est: PhantomEstimate) -> ForceSample:
+        # The fingers are where the phantom hand is (Zhu eq. 7) with the *commanded* opening,
+        # on compliant pads (see compliant_pads).
+        cmd = self.last_command
+        opening = cmd.gripper_target_m if cmd is not None else est.gripper_m
+        p1, p2 = self.finger_points(est.position_m, opening, self._pitch_rad)
+        total = np.zeros(3)
+        finger = np.zeros(2)
+        case: ContactCase | None = None
+        ball = self.twin.ball
+        if ball is not None:
+            k_ball = self.twin.scene.objects[self.twin.ball_name or ""].stiffness_n_per_m
+            kf = self.twin.scene.robot.finger_stiffness_n_per_m
+            q1, q2 = compliant_pads(p1, p2, ball.centre_m, ball.radius_m, k_ball, kf)
+            contact = ball.update(q1, q2)
+            finger = contact.finger_force_norm_n
+            # The hand feels the reaction of what the fingers push on.
+            total -= contact.net_force_n
+            case = contact.case
+        k = 2.0e4
+        for p in (p1, p2):
+            total += penalty_force_n(p, self.finger_probe_m, self._shapes, stiffness_n_per_m=k)
+        return ForceSample(finger, saturate(total, self.device.max_force_n), case)
+
+    def _record(self, now: float, est: PhantomEstimate, force: ForceSample) -> None:
+        lg = self.log
+        cmd = self.last_command
+        assert cmd is not None
+        lg.t_s.append(now)
+        lg.command_m.append(cmd.T_world_ee_target.translation())
+        lg.phantom_m.append(est.position_m)
+        lg.ghost_m.append(
+            est.ghost_position_m if est.ghost_position_m is not None else np.full(3, np.nan)
+        )
+        lg.virtual_finger_n.append(force.finger_n)
+        st = self.state
+        lg.measured_finger_n.append(st.finger_force_n if st is not None else np.full(2, np.nan))
+        lg.measured_t_s.append(st.t_s if st is not None else np.nan)
+        lg.case.append(int(force.case) if force.case is not None else 0)
+        lg.tau_s.append(est.tau_s if est.tau_s is not None else np.nan)

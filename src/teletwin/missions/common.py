@@ -1,0 +1,81 @@
+"""What every mission shares: its settings, link counters, a parking move."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from teletwin.errors import MissionError
+from teletwin.master.plans import Plan, Waypoint
+from teletwin.missions.runtime import Session
+
+__all__ = ["MissionSettings", "link_counters", "park_plan"]
+
+Mode = Literal["stream", "rehearse"]
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """Settings of one mission run.
+
+    Attributes:
+        seed: reproduces the run (sensor noise, link jitter, the operator's clicks).
+        delay_s: one-way link delay τ, s (None: the mission's default).
+        smoke_beta_per_m: smoke density when it rises, 1/m (None: the mission's "thick").
+        mode: ``stream`` or ``rehearse`` (Zhu §6).
+        calibrate: run the calibration step (smoke-lever).
+        out_dir: where figures go (None: no figures).
+    """
+
+    seed: int = 0
+    delay_s: float | None = None
+    smoke_beta_per_m: float | None = None
+    mode: Mode = "stream"
+    calibrate: bool = True
+    out_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.delay_s is not None and not (
+            math.isfinite(self.delay_s) and 0 <= self.delay_s <= 30
+        ):
+            raise MissionError(f"delay must be between 0 and 30 s, got {self.delay_s}")
+        if self.smoke_beta_per_m is not None and not (
+            math.isfinite(self.smoke_beta_per_m) and 0 <= self.smoke_beta_per_m <= 50
+        ):
+            raise MissionError(
+                f"smoke density must be between 0 and 50 per metre, got {self.smoke_beta_per_m}"
+            )
+        if self.mode not in ("stream", "rehearse"):
+            raise MissionError(f"mode must be stream or rehearse, got {self.mode!r}")
+
+
+def link_counters(session: Session) -> dict[str, Any]:
+    """Link and guard counters of a session, for metrics.json."""
+    g = session.server.guard.stats()
+    up, down = session.link.uplink.stats(), session.link.downlink.stats()
+    return {
+        "commands_accepted": g.accepted,
+        "commands_dropped": dict(g.dropped),
+        "watchdog_trips": g.watchdog_trips,
+        "site_rejected": dict(session.server.rejected),
+        "site_guard": {
+            "accepted": session.site.stats.accepted,
+            "clamped": session.site.stats.clamped,
+            "rejected": session.site.stats.rejected,
+        },
+        "uplink": asdict(up),
+        "downlink": asdict(down),
+        "master_decoder_dropped": dict(session.link.master.decoder.dropped),
+        "site_decoder_dropped": dict(session.link.site.decoder.dropped),
+    }
+
+
+def park_plan(
+    session: Session, *, p_world: tuple[float, float, float], duration_s: float = 2.5
+) -> Plan:
+    """Move the arm out of the cameras' way, hand down, gripper half open."""
+    p, pitch, g = session.current_target()
+    wp = Waypoint("park", p_world, math.pi / 2, 0.05, duration_s)
+    return Plan((float(p[0]), float(p[1]), float(p[2])), pitch, g, (wp,))

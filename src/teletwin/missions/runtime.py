@@ -1,0 +1,189 @@
+"""One teleoperation session on the embedded default: site, link, master on one SimClock.
+
+:class:`Session` wires a :class:`~teletwin.sim.sim_site.SimSite` behind a
+:class:`~teletwin.missions.site_server.SiteServer`, an in-process delayed link and a
+:class:`~teletwin.master.station.MasterStation` over the twin, and advances them together in
+1 ms steps. It also keeps an *evaluation* record of the site's ground truth (the TCP, the
+finger forces, the wrist force, object poses) — that record judges success and is never
+given to the master.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.link.clock import SimClock
+from teletwin.link.delay import InProcessLink, LinkConfig
+from teletwin.master.haptics import SimulatedHandController
+from teletwin.master.operator import ScriptedOperator
+from teletwin.master.phantom import PhantomPredictor
+from teletwin.master.plans import Plan
+from teletwin.master.station import MasterStation
+from teletwin.master.twin import Twin
+from teletwin.missions.site_server import SiteServer, SiteServerConfig
+from teletwin.scene import World
+from teletwin.scene.robot import hand_pitch_rad
+from teletwin.scene.tcp import tcp_pitch_rad
+from teletwin.sim.sim_site import TIMESTEP_S, SimSite
+
+__all__ = ["Session", "SessionConfig", "TruthLog"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Link and site settings of a session.
+
+    Attributes:
+        delay_s: one-way delay τ in each direction, s.
+        jitter_s: delay jitter (standard deviation), s.
+        loss_prob: message loss probability per direction.
+        bandwidth_bytes_per_s: link rate; None = unlimited.
+        site_lag_s: the site's tracking time constant assumed by the phantom (Zhu eq. 7
+            plus a first-order lag model of the impedance-controlled arm).
+        truth_period_s: how often the evaluation record samples the site.
+        hand_max_force_n: the hand controller's force saturation.
+    """
+
+    delay_s: float = 0.1
+    jitter_s: float = 0.0
+    loss_prob: float = 0.0
+    bandwidth_bytes_per_s: float | None = None
+    site_lag_s: float = 0.0
+    truth_period_s: float = 0.01
+    hand_max_force_n: float = 10.0
+    watchdog_s: float = 0.5
+
+
+@dataclass
+class TruthLog:
+    """Site ground truth sampled for evaluation (never shown to the master)."""
+
+    t_s: list[float] = field(default_factory=list)
+    tcp_m: list[FloatArray] = field(default_factory=list)
+    finger_n: list[FloatArray] = field(default_factory=list)
+    wrist_force_n: list[float] = field(default_factory=list)
+    objects: dict[str, list[FloatArray]] = field(default_factory=dict)
+    lever_angle_rad: list[float] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, FloatArray]:
+        out = {
+            "t_s": np.asarray(self.t_s),
+            "tcp_m": np.asarray(self.tcp_m),
+            "finger_n": np.asarray(self.finger_n),
+            "wrist_force_n": np.asarray(self.wrist_force_n),
+            "lever_angle_rad": np.asarray(self.lever_angle_rad),
+        }
+        for name, v in self.objects.items():
+            out[f"object.{name}"] = np.asarray(v)
+        return out
+
+
+class Session:
+    """Site + link + master advancing together on a simulated clock."""
+
+    def __init__(
+        self,
+        world: World,
+        *,
+        seed: int,
+        config: SessionConfig | None = None,
+        server: SiteServerConfig | None = None,
+    ) -> None:
+        self.config = cfg = config or SessionConfig()
+        self.world = world
+        self.clock = SimClock()
+        rng = np.random.default_rng(seed)
+        link_rng, site_seed = rng.spawn(1)[0], int(rng.integers(2**31))
+        link_cfg = LinkConfig(
+            delay_s=cfg.delay_s,
+            jitter_s=cfg.jitter_s,
+            loss_prob=cfg.loss_prob,
+            allow_reorder=False,
+            bandwidth_bytes_per_s=cfg.bandwidth_bytes_per_s,
+        )
+        self.link = InProcessLink.symmetric(self.clock, link_rng, link_cfg)
+        self.site = SimSite(world, clock=self.clock, seed=site_seed)
+        server_cfg = server or SiteServerConfig(watchdog_s=max(cfg.watchdog_s, 0.1))
+        self.server = SiteServer(self.site, self.link.site, self.clock, server_cfg)
+        self.twin = Twin(world.scene)
+        self.device = SimulatedHandController(
+            self.clock, max_force_n=cfg.hand_max_force_n, max_records=1
+        )
+        self.station = MasterStation(
+            self.twin,
+            self.link.master,
+            self.clock,
+            self.device,
+            phantom=PhantomPredictor(
+                site_lag_s=cfg.site_lag_s, history_s=max(30.0, 6 * cfg.delay_s)
+            ),
+            command_lifetime_s=cfg.delay_s + 2.0,
+        )
+        self.operator: ScriptedOperator | None = None
+        self.truth = TruthLog()
+        self._next_truth_s = -math.inf
+
+    @property
+    def now_s(self) -> float:
+        return self.clock.now_s()
+
+    def perform(self, plan: Plan) -> ScriptedOperator:
+        """Start streaming ``plan`` now."""
+        self.operator = ScriptedOperator(self.station, plan, start_s=self.now_s)
+        return self.operator
+
+    def current_target(self) -> tuple[FloatArray, float, float]:
+        """Where the operator's hand is (the last command), or the site's home pose."""
+        cmd = self.station.last_command
+        spec = self.world.scene.robot
+        if cmd is None:
+            home = spec.home_tcp_world()
+            return home, hand_pitch_rad(spec.home_q()), 0.8 * spec.gripper_max_opening_m
+        T = cmd.T_world_ee_target
+        return T.translation().copy(), tcp_pitch_rad(spec, T), cmd.gripper_target_m
+
+    def step(self) -> None:
+        """One millisecond: site side, then master side, then the operator's hand."""
+        self.clock.advance(TIMESTEP_S)
+        self.server.tick()
+        if self.operator is not None:
+            self.operator.tick()
+        self.station.tick()
+        if self.now_s >= self._next_truth_s:
+            self._next_truth_s = self.now_s + self.config.truth_period_s
+            self._record_truth()
+
+    def run_for(self, duration_s: float) -> None:
+        end = self.now_s + duration_s
+        while self.now_s < end - 1e-9:
+            self.step()
+
+    def run_until(self, done: Callable[[], bool], *, timeout_s: float) -> bool:
+        """Step until ``done()`` or ``timeout_s`` passes; True if done."""
+        end = self.now_s + timeout_s
+        while self.now_s < end:
+            if done():
+                return True
+            self.step()
+        return done()
+
+    def _record_truth(self) -> None:
+        obs = self.server.last_observation
+        if obs is None or obs.stamp_s < self.site.time_s - 1e-9:
+            obs = self.site.observe()
+        tr = self.truth
+        tr.t_s.append(obs.stamp_s)
+        tr.tcp_m.append(obs.T_world_tcp.translation().copy())
+        tr.finger_n.append(obs.finger_force_n.copy())
+        tr.wrist_force_n.append(float(np.linalg.norm(obs.wrist_force_world_n)))
+        angles = obs.task.lever_angle_rad
+        tr.lever_angle_rad.append(float(next(iter(angles.values()))) if angles else math.nan)
+        for name, T in obs.ground_truth.T_world_object.items():
+            tr.objects.setdefault(name, []).append(T.translation().copy())

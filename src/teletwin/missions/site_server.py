@@ -1,0 +1,200 @@
+"""The site side of the link: commands in (guarded), sensor reports out.
+
+:class:`SiteServer` owns nothing of the master: it decodes what arrives, passes commands
+through the link guard (stale, expired, duplicate, out-of-order → dropped and counted) and
+then the site's own guard (NaN, range, workspace), holds on the watchdog, steps the site,
+and publishes site state, events, camera images and RGB-D frames at their rates. Requests
+from the master (an image, an RGB-D frame, a smoke density for the simulated site) arrive
+as :class:`~teletwin.link.messages.Event` messages.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from teletwin.link.clock import Clock
+from teletwin.link.delay import Endpoint
+from teletwin.link.guard import CommandGuard
+from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
+from teletwin.scene.tcp import tcp_pitch_rad
+from teletwin.sim.command import ArmCommand, GripperCommand
+from teletwin.sim.sim_site import SimSite
+from teletwin.sim.site import Observation
+
+__all__ = ["SiteServer", "SiteServerConfig"]
+
+
+@dataclass(frozen=True)
+class SiteServerConfig:
+    """Rates and safety settings of the site side.
+
+    Attributes:
+        state_rate_hz: site-state reports per second.
+        image_rate_hz: camera frames per second per streamed camera (0 = on request only).
+        stream_cameras: cameras streamed at ``image_rate_hz``.
+        watchdog_s: hold the arm when no valid command came for this long.
+        image_encoding: ``"png"`` (lossless; calibration clicks) or ``"jpeg"``.
+    """
+
+    state_rate_hz: float = 100.0
+    image_rate_hz: float = 0.0
+    stream_cameras: tuple[str, ...] = ()
+    watchdog_s: float = 0.5
+    image_encoding: str = "png"
+
+
+class SiteServer:
+    """Runs a site behind a link endpoint (site side)."""
+
+    def __init__(
+        self,
+        site: SimSite,
+        endpoint: Endpoint,
+        clock: Clock,
+        config: SiteServerConfig | None = None,
+    ) -> None:
+        self.site = site
+        self.endpoint = endpoint
+        self.clock = clock
+        self.config = config or SiteServerConfig()
+        self.guard = CommandGuard(watchdog_s=self.config.watchdog_s)
+        self.rejected: Counter[str] = Counter()
+        self._seq: Counter[str] = Counter()
+        self._next_state_s = -math.inf
+        self._next_image_s = -math.inf
+        self._holding = True
+        self._executed: Command | None = None
+        self._pending_images: list[str] = []
+        self._pending_rgbd = False
+        self.last_observation: Observation | None = None
+
+    def _next_seq(self, kind: str) -> int:
+        self._seq[kind] += 1
+        return self._seq[kind] - 1
+
+    # ----------------------------------------------------------------- inbound
+    def _handle(self, msg: object, now_s: float) -> None:
+        if isinstance(msg, Command):
+            if self.guard.accept(msg, now_s) is not None:
+                return
+            verdict = self.site.apply(_to_arm_command(msg, self.site))
+            if verdict.accepted:
+                self._executed = msg
+                self._holding = msg.mode == "hold"
+            else:
+                self.rejected[verdict.reason or "rejected"] += 1
+        elif isinstance(msg, Event):
+            self._request(msg)
+        else:
+            self.rejected[f"unexpected_{type(msg).__name__}"] += 1
+
+    def _request(self, ev: Event) -> None:
+        if ev.name == "request.image":
+            cam = str(ev.data.get("camera", ""))
+            if cam in self.site.camera_names:
+                self._pending_images.append(cam)
+            else:
+                self.rejected["unknown_camera"] += 1
+        elif ev.name == "request.rgbd":
+            self._pending_rgbd = True
+        elif ev.name == "set.smoke":
+            beta = ev.data.get("beta_per_m")
+            if isinstance(beta, int | float) and math.isfinite(beta) and 0 <= beta <= 50:
+                self.site.set_smoke(float(beta))
+            else:
+                self.rejected["bad_smoke"] += 1
+        else:
+            self.rejected["unknown_request"] += 1
+
+    # ----------------------------------------------------------------- loop
+    def tick(self) -> None:
+        """Receive, guard, step the site to the clock, publish what is due."""
+        now = self.clock.now_s()
+        for rec in self.endpoint.receive():
+            self._handle(rec.message, now)
+        if self.guard.should_hold(now) and not self._holding:
+            self.site.apply(ArmCommand(stamp_s=now, hold=True))
+            self._holding = True
+        self.site.step()
+        for ev in self.site.events():
+            self.endpoint.send(
+                Event(seq=self._next_seq("event"), t_s=ev.stamp_s, name=ev.name,
+                      data={"object": ev.object})
+            )  # fmt: skip
+        if now >= self._next_state_s:
+            self._next_state_s = now + 1.0 / self.config.state_rate_hz
+            self.endpoint.send(self.state())
+        if self.config.image_rate_hz > 0 and now >= self._next_image_s:
+            self._next_image_s = now + 1.0 / self.config.image_rate_hz
+            self._pending_images.extend(self.config.stream_cameras)
+        for cam in dict.fromkeys(self._pending_images):
+            self.endpoint.send(self.image(cam))
+        self._pending_images.clear()
+        if self._pending_rgbd:
+            self._pending_rgbd = False
+            self.endpoint.send(self.rgbd())
+
+    # ----------------------------------------------------------------- reports
+    def state(self) -> SiteState:
+        obs = self.site.observe()
+        self.last_observation = obs
+        task = obs.task
+        task_state: dict[str, bool | int | float | str] = {}
+        for name, v in task.lever_angle_rad.items():
+            task_state[f"{name}.angle_rad"] = float(v)
+        for name, v in task.button_pressed.items():
+            task_state[f"{name}.pressed"] = bool(v)
+        for name, v in task.fan_on.items():
+            task_state[f"{name}.on"] = bool(v)
+        ex = self._executed
+        return SiteState(
+            seq=self._next_seq("state"),
+            t_s=obs.stamp_s,
+            q_rad=obs.q_rad,
+            qd_rad_per_s=obs.qd_rad_s,
+            T_world_ee=obs.T_world_tcp,
+            gripper_opening_m=max(0.0, obs.gripper_opening_m),
+            finger_force_n=obs.finger_force_n,
+            wrist_wrench_n_nm=obs.wrist_wrench_ft,
+            task_state=task_state,
+            executed_command_seq=None if ex is None else ex.seq,
+            executed_command_t_s=None if ex is None else ex.t_s,
+            holding=self._holding,
+        )
+
+    def image(self, camera: str) -> CameraImage:
+        frame = self.site.render(camera)
+        return CameraImage.compress(
+            seq=self._next_seq("image"), t_s=frame.stamp_s, camera=camera, pixels=frame.rgb,
+            encoding="jpeg" if self.config.image_encoding == "jpeg" else "png",
+        )  # fmt: skip
+
+    def rgbd(self) -> RgbdFrame:
+        f = self.site.rgbd()
+        return RgbdFrame(
+            seq=self._next_seq("rgbd"),
+            t_s=f.stamp_s,
+            sensor=f.camera.name,
+            rgb=f.rgb,
+            depth=np.asarray(f.depth_m, dtype=np.float32),
+            K=f.camera.intrinsics.K,
+            T_world_sensor=f.camera.T_world_camera,
+        )
+
+
+def _to_arm_command(cmd: Command, site: SimSite) -> ArmCommand:
+    """Link command → the simulator's Cartesian target (position + hand pitch)."""
+    if cmd.mode == "hold":
+        return ArmCommand(stamp_s=cmd.t_s, hold=True, expires_s=cmd.expires_s)
+    T = cmd.T_world_ee_target
+    return ArmCommand(
+        stamp_s=cmd.t_s,
+        p_world=T.translation().copy(),
+        pitch_rad=tcp_pitch_rad(site.spec, T),
+        gripper=GripperCommand("position", cmd.gripper_target_m, cmd.gripper_force_n),
+        expires_s=cmd.expires_s,
+    )

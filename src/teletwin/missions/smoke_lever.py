@@ -1,0 +1,192 @@
+"""Mission smoke-lever (Oyama et al.): calibrate, then work through the twin in thick smoke.
+
+1. Park the arm out of the cameras' view; ask the site for a frame of each stereo camera.
+2. The operator clicks the lever's features where they appear in the real images; model-based
+   image measurement corrects the twin's lever (skipped with ``calibrate=False``).
+3. The smoke rises to "thick": the cameras show nothing useful.
+4. Through the twin alone: grasp the lever's handle, pull it down past 45°, let go; press the
+   fan button.
+5. Success is judged from the site's ground truth: lever ≥ 45°, ``fan_on`` raised, and the
+   contact force never above the configured limit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from teletwin.calibrate import Correspondence, calibrate
+from teletwin.errors import CalibrationError
+from teletwin.master.eye import click_features
+from teletwin.master.operator import rehearse
+from teletwin.master.plans import Plan, button_press_plan, lever_pull_plan
+from teletwin.missions.common import MissionSettings, link_counters, park_plan
+from teletwin.missions.lever_calibration import LEVER_POSE, line_of_sight, pose_error
+from teletwin.missions.runtime import Session, SessionConfig
+from teletwin.render import draw_wireframe, render_virtual
+from teletwin.report import overlay_figure, save_png
+from teletwin.scene import World
+from teletwin.sim.smoke import THICK_SMOKE_BETA_PER_M
+from teletwin.sim.tasks import LEVER_SHUT_RAD
+
+__all__ = ["DEFAULT_DELAY_S", "run_smoke_lever"]
+
+DEFAULT_DELAY_S = 0.1
+_PARK = (0.22, -0.32, 0.38)
+_CAMERAS = ("left", "right")
+
+Step = Callable[[str], Any]
+
+
+def _images(
+    session: Session, cameras: tuple[str, ...], *, timeout_s: float
+) -> dict[str, np.ndarray]:
+    t_req = session.now_s
+    for cam in cameras:
+        session.station.request("request.image", camera=cam)
+
+    def arrived() -> bool:
+        return all(
+            c in session.station.images and session.station.images[c][0] > t_req for c in cameras
+        )
+
+    if not session.run_until(arrived, timeout_s=timeout_s):
+        return {}
+    return {c: session.station.images[c][1].to_array() for c in cameras}
+
+
+def _perform(session: Session, plan: Plan, settings: MissionSettings) -> dict[str, Any]:
+    info: dict[str, Any] = {"duration_s": plan.duration_s}
+    if settings.mode == "rehearse":
+        r = rehearse(session.station, plan)
+        info["rehearsal"] = {"accepted": r.accepted, "reachable": r.reachable}
+        if not r.accepted:
+            return info  # a rehearsal that fails is not sent
+    session.perform(plan)
+    session.run_for(plan.duration_s + 0.3)
+    return info
+
+
+def run_smoke_lever(
+    world: World,
+    settings: MissionSettings,
+    *,
+    step: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
+    """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
+    t_wall = time.perf_counter()
+    delay = DEFAULT_DELAY_S if settings.delay_s is None else settings.delay_s
+    beta = (
+        THICK_SMOKE_BETA_PER_M if settings.smoke_beta_per_m is None else settings.smoke_beta_per_m
+    )
+    session = Session(world, seed=settings.seed, config=SessionConfig(delay_s=delay))
+    rng = np.random.default_rng(settings.seed + 1)
+    note = step or (lambda _text: None)
+    out = settings.out_dir
+    truth = world.true_scene()
+    metrics: dict[str, Any] = {"delay_s": delay, "smoke_beta_per_m": beta, "mode": settings.mode}
+
+    note("parking the arm out of the cameras' view")
+    _perform(session, park_plan(session, p_world=_PARK), settings)
+    images = _images(session, _CAMERAS, timeout_s=2 * delay + 2.0)
+    nominal = session.twin.scene
+    los = line_of_sight(nominal, _CAMERAS, nominal.T_world_object("lever").translation())
+    metrics["calibration_error_before"] = pose_error(nominal, truth, "lever", los).to_json()
+    clicks: list[Correspondence] = []
+    if settings.calibrate:
+        note("clicking the lever's corners in both camera images; calibrating the twin")
+        # A person clicks the base's corners (the hinge point is hidden, the handle's end is
+        # round), in rounds: click, estimate, look at the corrected overlay, click every
+        # corner again, estimate from the clicks made against a corrected overlay.
+        feats = [n for n in nominal.features() if n.startswith("lever.base_corner")]
+        guide = nominal
+        result = None
+        kept: list[Correspondence] = []
+        for k in range(3):
+            clicks = []
+            for cam, rgb in images.items():
+                clicks += click_features(rgb, guide, guide.camera(cam), features=feats, rng=rng)
+            if k > 0:
+                kept += clicks
+            clicks = kept if k > 0 else clicks
+            try:
+                result = calibrate(nominal, clicks, LEVER_POSE, starts=8, rng=rng)
+            except CalibrationError as exc:
+                metrics["calibration_failure"] = str(exc)
+                result = None
+                break
+            guide = result.apply(nominal)
+        if result is not None:
+            session.twin.apply_calibration(result, t_s=session.now_s)
+            session.station.refresh_twin()
+            metrics["calibration"] = {
+                "points": len(clicks),
+                "outliers": list(result.outliers),
+                "rms_px_before": result.rms_px_before,
+                "rms_px_after": result.rms_px_after,
+                "converged": result.converged,
+                "unobservable": [u.text for u in result.unobservable],
+                "parameters": result.to_json()["parameters"],
+            }
+    twin = session.twin.scene
+    err = pose_error(twin, truth, "lever", los)
+    metrics["calibration_error_after"] = err.to_json()
+    metrics["lever_error_mm"] = 1000 * math.hypot(err.along_m, err.across_m)
+    if out is not None and images:
+        cam = _CAMERAS[0]
+        pix = np.array([c.pixel for c in clicks if c.camera == cam]) if clicks else None
+        save_png(overlay_figure(images[cam], nominal, nominal.camera(cam), points=pix,
+                                caption="before calibration: design data on the real image"),
+                 out / "overlay_before.png")  # fmt: skip
+        save_png(overlay_figure(images[cam], twin, twin.camera(cam), points=pix,
+                                caption="after calibration" if settings.calibrate else
+                                "no calibration (design data)"),
+                 out / "overlay_after.png")  # fmt: skip
+
+    note(f"smoke rises to β = {beta:g}/m")
+    session.station.request("set.smoke", beta_per_m=beta)
+    smoky = _images(session, ("left",), timeout_s=2 * delay + 2.0)
+    if out is not None and smoky:
+        cam = twin.camera("left")
+        save_png(overlay_figure(smoky["left"], twin, cam, zoom=1,
+                                caption=f"thick smoke (β = {beta:g}/m) with the twin's wireframe"),
+                 out / "smoke_wireframe.png")  # fmt: skip
+        save_png(draw_wireframe(render_virtual(twin, cam, background=(24, 26, 32)), twin, cam,
+                                colors=(255, 214, 0)),
+                 out / "virtual_view.png")  # fmt: skip
+
+    note("pulling the lever down through the twin")
+    metrics["lever_plan"] = _perform(
+        session, lever_pull_plan(twin, start=session.current_target()), settings
+    )
+    note("pressing the fan button through the twin")
+    metrics["button_plan"] = _perform(
+        session, button_press_plan(twin, start=session.current_target()), settings
+    )
+    _perform(session, park_plan(session, p_world=_PARK, duration_s=2.0), settings)
+    session.run_for(delay + 0.2)
+
+    obs = session.site.observe()
+    angle = float(obs.task.lever_angle_rad["lever"])
+    fan_on = bool(obs.task.fan_on["fan"])
+    limit = session.site.gains.force_limit_n
+    peak = max(session.truth.wrist_force_n) if session.truth.wrist_force_n else 0.0
+    metrics.update(
+        {
+            "success": bool(angle >= LEVER_SHUT_RAD and fan_on and peak <= limit),
+            "lever_angle_deg": math.degrees(angle),
+            "fan_on": fan_on,
+            "events_at_master": [(e.name, round(e.t_s, 3)) for e in session.station.events],
+            "peak_contact_force_n": peak,
+            "force_limit_n": limit,
+            "link": link_counters(session),
+            "sim_s": session.now_s,
+            "wall_s": time.perf_counter() - t_wall,
+        }
+    )
+    session.site.close()
+    return metrics
