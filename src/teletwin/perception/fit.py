@@ -54,12 +54,17 @@ def _options(base: RansacOptions | None, threshold_m: float, confidence: float) 
 
 
 def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
-    """Largest angle, seen from the centre, between an inlier and the inliers' mean direction."""
-    v = points - center
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    m = v.mean(axis=0)
+    """Largest angle, seen from the centre, between an inlier and the inliers' mean direction.
+
+    Computed on at most ~512 evenly strided inliers: it is a degeneracy test against a
+    threshold of tens of degrees, not a measurement.
+    """
+    sub = points[:: max(1, len(points) // 512)]
+    v = np.ascontiguousarray((sub - center).T)
+    v /= np.sqrt(np.einsum("ij,ij->j", v, v))
+    m = v.mean(axis=1)
     m /= max(float(np.linalg.norm(m)), 1e-300)
-    return float(np.degrees(np.arccos(np.clip(np.min(v @ m), -1.0, 1.0))))
+    return float(np.degrees(np.arccos(np.clip(np.min(m @ v), -1.0, 1.0))))
 
 
 def fit_sphere(

@@ -84,7 +84,7 @@ class RansacOptions:
     max_iterations: int = 20_000
     batch: int = 64
     preview_points: int = 256
-    lo_rounds: int = 4
+    lo_rounds: int = 2
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.threshold_m) and self.threshold_m > 0):

@@ -46,7 +46,7 @@ _MIN_VOLUME = 1e-3
 _KAPPA = 0.3
 _HUBER = 3.0
 _TUKEY = 4.685  # 95 % efficiency at the Gaussian
-_HUBER_ITERATIONS = 2
+_HUBER_ITERATIONS = 1
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -161,13 +161,43 @@ class SphereModel:
         return np.sqrt(np.maximum(d2, 0.0)) - params[:, 3:4]
 
     def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
-        # Kåsa on (at most 1024 evenly strided) inliers, then one geometric step: LO only has
-        # to land in the right basin, the final refinement does the rest.
-        pts = self.points[idx[:: max(1, len(idx) // 1024)]]
-        start = fit_sphere_algebraic(pts)
-        if start is None:
+        # Kåsa on (at most ~512 evenly strided) inliers, then one geometric step: LO only has
+        # to land in the right basin, the final refinement does the rest. (3, n) layout.
+        pT = self._pT[:, idx[:: max(1, len(idx) // 512)]]
+        n = pT.shape[1]
+        mu = pT.mean(axis=1)
+        q = pT - mu[:, None]
+        sq = np.einsum("ij,ij->j", q, q)
+        scale = float(np.sqrt(sq.mean()))
+        if not scale > 0:
             return None
-        new = _geometric_step(pts, start, 1)
+        q /= scale
+        sq /= scale * scale
+        M = np.empty((4, 4))
+        M[:3, :3] = 4.0 * (q @ q.T)
+        M[:3, 3] = M[3, :3] = 2.0 * q.sum(axis=1)
+        M[3, 3] = n
+        rhs = np.concatenate([2.0 * (q @ sq), [sq.sum()]])
+        try:
+            sol = np.linalg.solve(M, rhs)
+        except np.linalg.LinAlgError:
+            return None
+        r2 = sol[3] + sol[:3] @ sol[:3]
+        if not (np.all(np.isfinite(sol)) and r2 > 0):
+            return None
+        c, r = mu + scale * sol[:3], scale * float(np.sqrt(r2))
+        d = pT - c[:, None]
+        nd = np.sqrt(np.einsum("ij,ij->j", d, d))
+        if np.any(nd <= 0):
+            return None
+        J = np.empty((4, n))
+        J[:3] = -d / nd
+        J[3] = -1.0
+        try:
+            step = np.linalg.solve(J @ J.T, -(J @ (nd - r)))
+        except np.linalg.LinAlgError:
+            return None
+        new = np.array([*c, r]) + step
         if not (np.all(np.isfinite(new)) and self.radius_min_m <= new[3] <= self.radius_max_m):
             return None
         return new
@@ -285,7 +315,7 @@ def refine_sphere(
         params = params + step
         if not np.all(np.isfinite(params)):
             raise FitError("no sphere found: the refinement diverged (non-finite parameters)")
-        if it > _HUBER_ITERATIONS and np.max(np.abs(step)) < 1e-7:  # 0.1 µm: far below any σ
+        if it > _HUBER_ITERATIONS and np.max(np.abs(step)) < 1e-6:  # 1 µm: far below any σ
             break
     dof = max(int(np.count_nonzero(w > 0)) - 4, 1)  # points the redescending weights kept
     chi2 = float(np.sum(w * res * res)) / dof
