@@ -120,3 +120,31 @@ def test_gripper_design_data_matches_the_simulated_gripper() -> None:
 
     assert RobotSpec.finger_stiffness_n_per_m == FINGER_KP_N_PER_M
     assert RobotSpec.finger_tip_m == pytest.approx(FINGER_LENGTH_M - TCP_FROM_PALM_M)
+
+
+def test_a_squeezed_ball_has_its_scene_stiffness_against_each_pad() -> None:
+    # Zhu eq. 8: F = K Δl per finger. The pads are position-servoed springs (k_f) in series
+    # with the contact; the pad-ball contact alone must realise the scene's K.
+    world = load_world("space-ball")
+    K = world.scene.objects["ball"].stiffness_n_per_m
+    r = world.scene.value("ball.radius")
+    clock = SimClock()
+    site = SimSite(world, clock=clock)
+    clock.advance(0.3)
+    site.step()
+    b = site.observe().ground_truth.T_world_object["ball"].translation()
+    _go(
+        site,
+        clock,
+        b + np.array([0, 0, 0.12]),
+        math.pi / 2,
+        GripperCommand("position", 0.095, 10.0),
+        1.5,
+    )
+    _go(site, clock, b, math.pi / 2, None, 1.6)
+    _go(site, clock, b, math.pi / 2, GripperCommand("position", 0.060, 15.0), 1.5)
+    obs = site.observe()
+    q = site.data.qpos[site.arm.finger_qpos]
+    penetration = r - q
+    assert np.all(penetration > 0.001)  # really squeezed
+    np.testing.assert_allclose(obs.finger_force_n / penetration, K, rtol=0.01)

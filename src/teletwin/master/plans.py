@@ -92,8 +92,12 @@ class Plan:
         return p0, pitch0, g0, f0, label
 
     def then(self, other: Sequence[Waypoint]) -> Plan:
-        return Plan(self.start_p_world, self.start_pitch_rad, self.start_gripper_m,
-                    (*self.waypoints, *other))  # fmt: skip
+        return Plan(
+            self.start_p_world,
+            self.start_pitch_rad,
+            self.start_gripper_m,
+            (*self.waypoints, *other),
+        )
 
     def end(self) -> tuple[FloatArray, float, float]:
         p, pitch, g, _, _ = self.at(self.duration_s + 1.0)
@@ -219,8 +223,9 @@ def ball_grasp_plan(
     c = twin.T_world_object(ball).translation()
     r = o.values["radius"]
     opening = min(twin.robot.gripper_max_opening_m * 0.95, 2 * r + 0.025)
-    squeeze = grip_opening_m(twin, radius_m=r, stiffness_n_per_m=o.stiffness_n_per_m,
-                             force_n=grip_force_n)  # fmt: skip
+    squeeze = grip_opening_m(
+        twin, radius_m=r, stiffness_n_per_m=o.stiffness_n_per_m, force_n=grip_force_n
+    )
     down = math.pi / 2
     above = c + np.array([0.0, 0.0, 0.12])
     lifted = c + np.array([0.0, 0.0, lift_m])

@@ -122,9 +122,13 @@ class SiteServer:
         self.site.step()
         for ev in self.site.events():
             self.endpoint.send(
-                Event(seq=self._next_seq("event"), t_s=ev.stamp_s, name=ev.name,
-                      data={"object": ev.object})
-            )  # fmt: skip
+                Event(
+                    seq=self._next_seq("event"),
+                    t_s=ev.stamp_s,
+                    name=ev.name,
+                    data={"object": ev.object},
+                )
+            )
         if now >= self._next_state_s:
             self._next_state_s = now + 1.0 / self.config.state_rate_hz
             self.endpoint.send(self.state())
@@ -169,9 +173,12 @@ class SiteServer:
     def image(self, camera: str) -> CameraImage:
         frame = self.site.render(camera)
         return CameraImage.compress(
-            seq=self._next_seq("image"), t_s=frame.stamp_s, camera=camera, pixels=frame.rgb,
+            seq=self._next_seq("image"),
+            t_s=frame.stamp_s,
+            camera=camera,
+            pixels=frame.rgb,
             encoding="jpeg" if self.config.image_encoding == "jpeg" else "png",
-        )  # fmt: skip
+        )
 
     def rgbd(self) -> RgbdFrame:
         f = self.site.rgbd()

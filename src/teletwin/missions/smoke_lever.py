@@ -139,25 +139,50 @@ def run_smoke_lever(
     if out is not None and images:
         cam = _CAMERAS[0]
         pix = np.array([c.pixel for c in clicks if c.camera == cam]) if clicks else None
-        save_png(overlay_figure(images[cam], nominal, nominal.camera(cam), points=pix,
-                                caption="before calibration: design data on the real image"),
-                 out / "overlay_before.png")  # fmt: skip
-        save_png(overlay_figure(images[cam], twin, twin.camera(cam), points=pix,
-                                caption="after calibration" if settings.calibrate else
-                                "no calibration (design data)"),
-                 out / "overlay_after.png")  # fmt: skip
+        save_png(
+            overlay_figure(
+                images[cam],
+                nominal,
+                nominal.camera(cam),
+                points=pix,
+                caption="before calibration: design data on the real image",
+            ),
+            out / "overlay_before.png",
+        )
+        save_png(
+            overlay_figure(
+                images[cam],
+                twin,
+                twin.camera(cam),
+                points=pix,
+                caption="after calibration"
+                if settings.calibrate
+                else "no calibration (design data)",
+            ),
+            out / "overlay_after.png",
+        )
 
     note(f"smoke rises to β = {beta:g}/m")
     session.station.request("set.smoke", beta_per_m=beta)
     smoky = _images(session, ("left",), timeout_s=2 * delay + 2.0)
     if out is not None and smoky:
         cam = twin.camera("left")
-        save_png(overlay_figure(smoky["left"], twin, cam, zoom=1,
-                                caption=f"thick smoke (β = {beta:g}/m) with the twin's wireframe"),
-                 out / "smoke_wireframe.png")  # fmt: skip
-        save_png(draw_wireframe(render_virtual(twin, cam, background=(24, 26, 32)), twin, cam,
-                                colors=(255, 214, 0)),
-                 out / "virtual_view.png")  # fmt: skip
+        save_png(
+            overlay_figure(
+                smoky["left"],
+                twin,
+                cam,
+                zoom=1,
+                caption=f"thick smoke (β = {beta:g}/m) with the twin's wireframe",
+            ),
+            out / "smoke_wireframe.png",
+        )
+        save_png(
+            draw_wireframe(
+                render_virtual(twin, cam, background=(24, 26, 32)), twin, cam, colors=(255, 214, 0)
+            ),
+            out / "virtual_view.png",
+        )
 
     note("pulling the lever down through the twin")
     metrics["lever_plan"] = _perform(

@@ -12,6 +12,11 @@ whose static stiffness is ``k m / (1 − d)`` for an effective mass m (measured)
 ``stiffness_n_per_m`` K; it has contact priority, so its K and μ also rule its contacts with
 the fingers. A fixed object uses the same rule for a 1 kg effective mass (the arm's order),
 and is critically damped.
+
+Finger pads against a free body are explicit contact pairs: MuJoCo's effective mass of such
+a contact is ``1 / (w_body + w_finger)`` from the bodies' ``invweight0``, known only once
+the model is compiled, so :func:`tune_pair_stiffness` sets their ``solref`` then — and a
+squeezed ball has exactly its K against each pad (Zhu eq. 8's K, what the twin assumes).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from teletwin.errors import SimError
 from teletwin.geometry import SE3, SO3
 from teletwin.scene import Scene
 from teletwin.scene.primitives import Geom
-from teletwin.sim.robot_mjcf import robot_mjcf
+from teletwin.sim.robot_mjcf import PAD_GEOMS, robot_mjcf
 
 __all__ = [
     "BUTTON_PRELOAD_N",
@@ -35,6 +40,7 @@ __all__ = [
     "compile_scene",
     "fovy_deg",
     "joint_name",
+    "tune_pair_stiffness",
 ]
 
 BUTTON_SPRING_N_PER_M = 1500.0
@@ -64,6 +70,7 @@ class CompiledWorld:
     free_bodies: dict[str, str]
     joints: dict[str, str]
     kinds: dict[str, str]
+    pair_stiffness_n_per_m: tuple[float, ...] = ()
 
 
 def joint_name(obj: str, part: str) -> str:
@@ -176,6 +183,7 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
     world.append(robot.body)
     actuators = list(robot.actuators)
     excludes: list[tuple[str, str]] = list(robot.excludes)
+    pairs: list[tuple[str, str, float, float]] = []
     free_bodies: dict[str, str] = {}
     joints: dict[str, str] = {}
     kinds = {name: obj.kind for name, obj in scene.objects.items()}
@@ -195,7 +203,10 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
             contact = _contact(obj.mass_kg, obj.stiffness_n_per_m, obj.friction, free=True)
             for g in ex.geoms:
                 _geom(body, g, T, mass=_f(obj.mass_kg / len(ex.geoms)), **contact)
+                for pad in PAD_GEOMS:
+                    pairs.append((pad, g.name, obj.stiffness_n_per_m, obj.friction))
             free_bodies[name] = name
+            excludes += [(finger, name) for finger in robot.finger_bodies]
         elif obj.kind in ("lever", "fan"):
             T = scene.T_world_object(name)
             body = _sub(world, "body", name=name, **_pose_attrs(T))
@@ -253,8 +264,14 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
     for cam in cams.values():
         T = cam.T_world_camera @ SE3.from_rotation(_FLIP_X)
         _sub(world, "camera", name=cam.name, fovy=_f(fovy_deg(cam)), **_pose_attrs(T))
-    if excludes:
+    if excludes or pairs:
         contact = _sub(root, "contact")
+        for pad, geom, k, mu in pairs:
+            attrs = _contact(1.0, k, mu, free=False)  # solref is tuned after compiling
+            _sub(
+                contact, "pair", geom1=pad, geom2=geom, condim="4", solref=attrs["solref"],
+                solimp=attrs["solimp"], friction=_f(mu, mu, 0.005, 0.0001, 0.0001),
+            )  # fmt: skip
         for a, b in excludes:
             _sub(contact, "exclude", body1=a, body2=b)
     act = _sub(root, "actuator")
@@ -267,4 +284,22 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
         free_bodies=free_bodies,
         joints=joints,
         kinds=kinds,
+        pair_stiffness_n_per_m=tuple(k for _, _, k, _ in pairs),
     )
+
+
+def tune_pair_stiffness(model: object, compiled: CompiledWorld) -> None:
+    """Set each pad–object pair's ``solref`` for its compiled effective mass (in place).
+
+    Static stiffness of a MuJoCo contact is ``k m / (1 − d)`` with ``m = 1 / (w1 + w2)``
+    from the two bodies' translational ``invweight0``; choose k so that it equals K.
+    """
+    m: object = model
+    d = _SOLIMP_D
+    for i, stiffness in enumerate(compiled.pair_stiffness_n_per_m):
+        b1 = m.geom_bodyid[m.pair_geom1[i]]  # type: ignore[attr-defined]
+        b2 = m.geom_bodyid[m.pair_geom2[i]]  # type: ignore[attr-defined]
+        w = float(m.body_invweight0[b1][0] + m.body_invweight0[b2][0])  # type: ignore[attr-defined]
+        k = stiffness * (1.0 - d) * w
+        damp = 2.0 * np.sqrt(stiffness / w) * (1.0 - d) * w
+        m.pair_solref[i] = (-k, -damp)  # type: ignore[attr-defined]

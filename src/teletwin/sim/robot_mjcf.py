@@ -63,6 +63,10 @@ class RobotXml:
     sensors: list[ET.Element]
     excludes: list[tuple[str, str]]
 
+    @property
+    def finger_bodies(self) -> tuple[str, str]:
+        return (f"{ROBOT_PREFIX}finger_left", f"{ROBOT_PREFIX}finger_right")
+
 
 def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
     return ET.SubElement(parent, tag, attrs)

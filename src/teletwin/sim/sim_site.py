@@ -40,7 +40,7 @@ from teletwin.sim.impedance import (
     impedance_torques,
     inertia_terms,
 )
-from teletwin.sim.mjcf import CompiledWorld, compile_world_parts
+from teletwin.sim.mjcf import CompiledWorld, compile_world_parts, tune_pair_stiffness
 from teletwin.sim.render import CameraRenderer
 from teletwin.sim.site import (
     CameraImage,
@@ -92,6 +92,7 @@ class SimSite:
                 f"MuJoCo rejected the compiled world {self.scene.name!r}: {exc}"
             ) from exc
         self.model.opt.timestep = TIMESTEP_S
+        tune_pair_stiffness(self.model, self.compiled)
         self.data = mujoco.MjData(self.model)
         self.spec: RobotSpec = self.scene.robot
         self.arm = ArmModel.from_model(self.model)

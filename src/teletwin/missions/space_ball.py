@@ -1,0 +1,278 @@
+"""Mission space-ball (Zhu et al.): reconstruct a ball from RGB-D, grasp it through a 3 s link.
+
+1. Ask the site for an RGB-D frame; it arrives τ later. The perception pipeline (hue
+   filter, bilateral filter, radius outlier removal, RANSAC sphere, ray-aligned refinement)
+   puts the ball into the twin.
+2. The operator grasps the twin's ball with virtual force feedback (Zhu §5) and lifts it
+   5 cm — streaming commands as the hand moves (``stream``), or after rehearsing the whole
+   motion in the twin and sending the accepted trajectory (``rehearse``, Zhu §6).
+3. The site follows τ later. Success is judged from the site's ground truth: the ball
+   lifted ≥ 4 cm and held 2 s, contact forces within their limits.
+4. The virtual grasp force is compared with the site's measured finger force, aligned by
+   the estimated delay, once contact has settled.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.camera import Intrinsics
+from teletwin.master.operator import rehearse
+from teletwin.master.plans import ball_grasp_plan
+from teletwin.missions.common import MissionSettings, link_counters
+from teletwin.missions.runtime import Session, SessionConfig
+from teletwin.perception.cloud import depth_to_cloud
+from teletwin.perception.pipeline import perceive_ball
+from teletwin.report.plots import plot_cloud_fit, plot_forces, plot_trajectories
+from teletwin.scene import World
+
+__all__ = ["DEFAULT_DELAY_S", "SITE_LAG_S", "force_comparison", "held_lift", "run_space_ball"]
+
+FloatArray = npt.NDArray[np.float64]
+
+DEFAULT_DELAY_S = 3.0
+SITE_LAG_S = 0.06
+"""The impedance-controlled arm's tracking time constant the phantom models, s."""
+_SETTLE_AFTER_GRASP_S = 1.0
+
+
+def held_lift(
+    t_s: FloatArray, z_m: FloatArray, *, lift_m: float = 0.04, hold_s: float = 2.0
+) -> float:
+    """Longest time (s) the ball stayed ≥ ``lift_m`` above its start; success if ≥ hold_s."""
+    up = (z_m - z_m[0]) >= lift_m
+    best, start = 0.0, None
+    for t, ok in zip(t_s, up, strict=True):
+        if ok and start is None:
+            start = t
+        if not ok:
+            start = None
+        if start is not None:
+            best = max(best, t - start)
+    return best
+
+
+def force_comparison(
+    master_t_s: FloatArray,
+    virtual_n: FloatArray,
+    case: FloatArray,
+    site_t_s: FloatArray,
+    measured_n: FloatArray,
+    *,
+    tau_s: float,
+    full_scale_n: float,
+    end_t_s: float,
+) -> dict[str, Any]:
+    """Virtual vs measured grasp force, per finger averaged, aligned by the delay.
+
+    Settling rule: from 1 s after the virtual ball is first grasped (Zhu case 4) until the
+    end of the hold (``end_t_s``, master time); the measured force is the site's finger
+    reading at site time ``t + τ̂``.
+    """
+    v = virtual_n.mean(axis=1)
+    m = np.interp(master_t_s + tau_s, site_t_s, measured_n.mean(axis=1))
+    grasped = np.flatnonzero(case == 4)
+    out: dict[str, Any] = {"full_scale_n": full_scale_n, "tau_s": tau_s}
+    if len(grasped) == 0:
+        out["settled_samples"] = 0
+        return out
+    t_grasp = float(master_t_s[grasped[0]])
+    settled = (master_t_s >= t_grasp + _SETTLE_AFTER_GRASP_S) & (master_t_s <= end_t_s)
+    err = np.abs(v - m)[settled]
+    peak = float(max(v[settled].max(), m[settled].max())) if np.any(settled) else 0.0
+    out.update(
+        {
+            "settling_rule": "from 1 s after the twin's ball is first grasped (case 4) to the "
+            "end of the hold; measured at site time t + tau",
+            "settled_samples": int(settled.sum()),
+            "virtual_mean_n": float(v[settled].mean()) if np.any(settled) else math.nan,
+            "measured_mean_n": float(m[settled].mean()) if np.any(settled) else math.nan,
+            "error_max_pct_fs": float(100 * err.max() / full_scale_n) if err.size else math.nan,
+            "error_mean_pct_fs": float(100 * err.mean() / full_scale_n) if err.size else math.nan,
+            "error_max_pct_peak": float(100 * err.max() / peak)
+            if err.size and peak > 0
+            else math.nan,
+            "t_grasp_s": t_grasp,
+        }
+    )
+    out["_series"] = (v, m, settled)
+    return out
+
+
+def run_space_ball(
+    world: World,
+    settings: MissionSettings,
+    *,
+    step: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
+    """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
+    t_wall = time.perf_counter()
+    delay = DEFAULT_DELAY_S if settings.delay_s is None else settings.delay_s
+    session = Session(
+        world, seed=settings.seed, config=SessionConfig(delay_s=delay, site_lag_s=SITE_LAG_S)
+    )
+    note = step or (lambda _text: None)
+    out = settings.out_dir
+    truth = world.true_scene()
+    metrics: dict[str, Any] = {"delay_s": delay, "mode": settings.mode}
+    # Hold the arm where it is while the frame travels (the watchdog would hold it anyway).
+    p0, pitch0, g0 = session.current_target()
+    session.station.command(p0, pitch0, gripper_m=g0)
+
+    note(f"asking for an RGB-D frame over the {delay:g} s link")
+    t_req = session.now_s
+    session.station.request("request.rgbd")
+    got = session.run_until(
+        lambda: session.station.rgbd is not None and session.station.rgbd[0] > t_req,
+        timeout_s=2 * delay + 5.0,
+    )
+    if not got or session.station.rgbd is None:
+        metrics.update({"success": False, "failure": "no RGB-D frame arrived"})
+        return metrics
+    frame = session.station.rgbd[1]
+    depth = frame.depth_m()
+    K = frame.K
+    intr = Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], depth.shape[1], depth.shape[0])
+    note("perception: hue → bilateral → outliers → RANSAC sphere → ray-aligned refinement")
+    res = perceive_ball(
+        frame.rgb,
+        depth,
+        intr,
+        rng=np.random.default_rng(settings.seed),
+        T_world_sensor=frame.T_world_sensor,
+    )
+    metrics["perception"] = res.to_dict()
+    if res.ball is None:
+        metrics.update({"success": False, "failure": f"no ball found: {res.failure}"})
+        return metrics
+    true_c = truth.T_world_object("ball").translation()
+    true_r = truth.value("ball.radius")
+    metrics["ball_radius_error_mm"] = 1000 * (res.ball.radius_m - true_r)
+    metrics["ball_center_error_mm"] = 1000 * float(np.linalg.norm(res.ball.center_world_m - true_c))
+    metrics["ball_radius_mm"] = 1000 * res.ball.radius_m
+    session.twin.apply_ball(res.ball, t_s=session.now_s)
+    session.station.refresh_twin()
+    if out is not None and res.fit is not None:
+        cloud = depth_to_cloud(depth, intr)
+        T = frame.T_world_sensor
+        near = np.linalg.norm(cloud.points - res.fit.center_m, axis=1) < 0.12
+        pts_w = T.apply(cloud.points[near])
+        inl = np.linalg.norm(pts_w - res.ball.center_world_m, axis=1) < res.ball.radius_m + 0.005
+        plot_cloud_fit(
+            pts_w,
+            res.ball.center_world_m,
+            res.ball.radius_m,
+            out / "cloud_fit.png",
+            inliers=inl,
+            title=f"RGB-D cloud and fitted ball: r = "
+            f"{1000 * res.ball.radius_m:.2f} mm (true {1000 * true_r:.1f} mm)",
+        )
+
+    plan = ball_grasp_plan(session.twin.scene, start=session.current_target())
+    if settings.mode == "rehearse":
+        note("rehearsing the grasp in the twin (Zhu §6)")
+        r = rehearse(session.station, plan)
+        metrics["rehearsal"] = {
+            "accepted": r.accepted,
+            "best_case": r.best_case,
+            "ball_lift_m": r.ball_lift_m,
+            "peak_finger_force_n": r.peak_finger_force_n,
+        }
+        if not r.accepted:
+            metrics.update({"success": False, "failure": "the rehearsal was not accepted"})
+            return metrics
+    note("grasping and lifting the twin's ball; the site follows τ later")
+    t_plan = session.now_s
+    op = session.perform(plan)
+    session.run_for(plan.duration_s + delay + 0.5)
+
+    tr = session.truth.arrays()
+    lg = session.station.log.arrays()
+    ball_z = tr["object.ball"][:, 2]
+    held_s = held_lift(tr["t_s"], ball_z)
+    lift_mm = 1000 * float(ball_z.max() - ball_z[0])
+    spec = world.scene.robot
+    finger_limit = spec.finger_force_limit_n
+    wrist_limit = session.site.gains.force_limit_n
+    peak_finger = float(tr["finger_n"].max())
+    peak_wrist = float(tr["wrist_force_n"].max())
+    tau = session.station.phantom.tau_s or delay
+    fc = force_comparison(
+        lg["t_s"],
+        lg["virtual_finger_n"],
+        lg["case"],
+        tr["t_s"],
+        tr["finger_n"],
+        tau_s=tau,
+        full_scale_n=finger_limit,
+        end_t_s=op.end_s,
+    )
+    series = fc.pop("_series", None)
+    # Phantom during free motion: the approach, before the hand slows near the ball.
+    approach_end = t_plan + plan.waypoints[0].duration_s
+    free = (lg["t_s"] >= t_plan) & (lg["t_s"] <= approach_end)
+    site_at = np.column_stack(
+        [np.interp(lg["t_s"][free] + tau, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)]
+    )
+    ph_err = np.linalg.norm(lg["phantom_m"][free] - site_at, axis=1)
+    cmd_err = np.linalg.norm(lg["command_m"][free] - site_at, axis=1)
+    metrics.update(
+        {
+            "success": bool(
+                held_s >= 2.0 and peak_finger <= finger_limit + 1e-6 and peak_wrist <= wrist_limit
+            ),
+            "ball_lift_mm": lift_mm,
+            "ball_held_s": held_s,
+            "peak_finger_force_n": peak_finger,
+            "finger_force_limit_n": finger_limit,
+            "peak_wrist_force_n": peak_wrist,
+            "wrist_force_limit_n": wrist_limit,
+            "force": fc,
+            "phantom_free_motion_rms_mm": 1000 * float(np.sqrt(np.mean(ph_err**2)))
+            if ph_err.size
+            else math.nan,
+            "command_free_motion_rms_mm": 1000 * float(np.sqrt(np.mean(cmd_err**2)))
+            if cmd_err.size
+            else math.nan,
+            "tau_estimated_s": tau,
+            "link": link_counters(session),
+            "sim_s": session.now_s,
+            "wall_s": time.perf_counter() - t_wall,
+        }
+    )
+    if out is not None:
+        sel = lg["t_s"] >= t_plan - 0.5
+        site_shift = np.column_stack(
+            [np.interp(lg["t_s"] + tau, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)]
+        )
+        plot_trajectories(
+            lg["t_s"][sel],
+            {
+                "command": lg["command_m"][sel],
+                "phantom": lg["phantom_m"][sel],
+                "ghost": lg["ghost_m"][sel],
+                "site": site_shift[sel],
+            },
+            out / "phantom_ghost.png",
+            title="phantom (Zhu eq. 7) vs delayed measured robot (ghost); site shifted by -τ",
+            delay_s=delay,
+        )
+        if series is not None:
+            v, m, settled = series
+            plot_forces(
+                lg["t_s"] - t_plan,
+                v,
+                m,
+                out / "force.png",
+                full_scale_n=finger_limit,
+                settled=settled,
+                title="grasp force per finger: virtual (twin) vs measured (site, at t + τ)",
+            )
+    session.site.close()
+    return metrics
