@@ -1,6 +1,9 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from teletwin.camera import Intrinsics
 from teletwin.errors import PerceptionError
 from teletwin.perception.cloud import Cloud, depth_to_cloud
 from teletwin.perception.hue import hue_mask
@@ -59,3 +62,18 @@ def test_unorganised_cloud_cannot_use_the_pixel_path() -> None:
     assert radius_outlier_mask(c, radius_m=0.01, min_neighbours=1).all()  # auto → KD-tree
     with pytest.raises(PerceptionError, match="radius_m > 0"):
         radius_outlier_mask(c, radius_m=0.0, min_neighbours=1)
+
+
+@given(st.integers(0, 2**31 - 1), st.floats(0.002, 0.03), st.integers(1, 12))
+@settings(max_examples=30, deadline=None)
+def test_paths_agree_on_random_depth_images(seed: int, radius_m: float, k: int) -> None:
+    # Rough random surfaces with holes and isolated specks: whatever the scene, the pixel
+    # window bound must hold every 3-D neighbour, so both paths give the same mask.
+    rng = np.random.default_rng(seed)
+    depth = rng.uniform(0.5, 0.8, (30, 40)) + 0.05 * np.sin(np.arange(40) / 3.0)
+    depth[rng.random(depth.shape) < 0.4] = 0.0
+    K = Intrinsics(60.0, 60.0, 19.5, 14.5, 40, 30)
+    cloud = depth_to_cloud(depth.astype(np.float32), K)
+    a = radius_outlier_mask(cloud, radius_m=radius_m, min_neighbours=k, method="organised")
+    b = radius_outlier_mask(cloud, radius_m=radius_m, min_neighbours=k, method="kdtree")
+    assert np.array_equal(a, b)

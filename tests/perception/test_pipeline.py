@@ -53,3 +53,25 @@ def test_all_invalid_depth_reports_why(frame) -> None:
 def test_mismatched_images_raise(frame) -> None:
     with pytest.raises(PerceptionError, match="rgb must be"):
         perceive_ball(frame.rgb[:10], frame.depth_m, frame.intrinsics, rng=np.random.default_rng())
+
+
+def test_survives_70_percent_outliers_from_the_scene(frame) -> None:
+    # Table and clutter pixels around the ball, 7/3 as many as the ball's: some lie within
+    # the 5 mm threshold near the contact; the redescending refinement must ignore them.
+    from teletwin.perception.hue import hue_mask
+    from teletwin.perception.pipeline import ball_from_mask
+
+    rng = np.random.default_rng(1)
+    sel = hue_mask(frame.rgb, hue_deg=(340, 20), min_saturation=0.5)
+    rows, cols = np.nonzero(frame.ball_mask)
+    box = np.zeros_like(sel)
+    box[rows.min() - 60 : rows.max() + 60, cols.min() - 60 : cols.max() + 60] = True
+    pool = np.flatnonzero(box & ~frame.ball_mask & (frame.depth_m > 0))
+    extra = np.zeros(sel.size, dtype=bool)
+    extra[rng.choice(pool, int(sel.sum() * 7 / 3), replace=False)] = True
+    r = ball_from_mask(frame.depth_m, frame.intrinsics, sel | extra.reshape(sel.shape), rng=rng)
+    # With Tukey weights the error is 0.016 mm (radius) and 0.024 mm (centre); with Huber
+    # weights alone the ~30 table points it keeps pull it to 0.21 mm and 0.33 mm.
+    assert r.fit is not None
+    assert r.fit.radius_m == pytest.approx(0.035, abs=8e-5)
+    assert np.linalg.norm(r.fit.center_m - frame.ball_center_sensor) < 1.2e-4

@@ -15,9 +15,11 @@ the measured range t, b = u·c and D = r² − |c|² + b², the model predicts t
 ``t̂ = b − √D`` (the first intersection) and the residual is ``(t − t̂)/σ_t`` with
 ``σ_t = σ_z(z) · t/z``. Near the silhouette (√D < κ r, incidence cosine below κ) the
 intersection is ill-conditioned and the first-order form ``(|p − c| − r)/(κ σ_t)`` takes over.
-Gauss–Newton with Huber weights; σ of each parameter from ``(JᵀWJ)⁻¹`` scaled by the reduced
-χ². A point-to-surface fit on the same points (``noise="none"``) treats all points as equally
-precise across the surface, which they are not.
+Gauss–Newton, one iteration with Huber weights (k = 3σ) then Tukey biweights (c = 4.685σ), so
+that points near the threshold that are not on the ball (a table touching it) weigh nothing;
+σ of each parameter from ``(JᵀWJ)⁻¹`` scaled by the reduced χ². A point-to-surface fit on the
+same points (``noise="none"``) treats all points as equally precise across the surface, which
+they are not, and comes out biased small under noise along the rays.
 """
 
 from __future__ import annotations
