@@ -1,0 +1,48 @@
+"""Mission smoke-lever end to end on the embedded default (MuJoCo site, delayed link)."""
+
+from pathlib import Path
+
+import pytest
+
+from teletwin.missions import MissionSettings, run_smoke_lever
+from teletwin.scene import load_world
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    out = tmp_path_factory.mktemp("smoke-lever")
+    return run_smoke_lever(load_world("smoke-lever"), MissionSettings(seed=0, out_dir=out)), out
+
+
+def test_the_lever_is_pulled_and_the_fan_switched_on_through_the_twin(calibrated) -> None:
+    m, _ = calibrated
+    assert m["success"] is True
+    assert m["lever_angle_deg"] >= 45.0  # judged from the site's ground truth
+    assert m["fan_on"] is True
+    assert m["peak_contact_force_n"] <= m["force_limit_n"]
+    names = [name for name, _ in m["events_at_master"]]
+    assert "lever_shut" in names and "fan_on" in names  # the site's events crossed the link
+
+
+def test_calibration_from_real_images_removes_the_papers_error(calibrated) -> None:
+    m, out = calibrated
+    before, after = m["calibration_error_before"], m["calibration_error_after"]
+    assert before["along_mm"] == pytest.approx(45.0, abs=0.5)
+    # From the operator's clicks on MuJoCo images: well under a centimetre along the line of
+    # sight (the bench reports the spread over seeds), a millimetre or two across it.
+    assert after["along_mm"] < 10.0 and after["across_mm"] < 2.5
+    assert m["calibration"]["rms_px_after"] < m["calibration"]["rms_px_before"]
+    for name in (
+        "overlay_before.png",
+        "overlay_after.png",
+        "smoke_wireframe.png",
+        "virtual_view.png",
+    ):
+        assert (out / name).stat().st_size > 10_000, name
+
+
+def test_without_calibration_the_design_error_makes_the_pull_fail() -> None:
+    m = run_smoke_lever(load_world("smoke-lever"), MissionSettings(seed=0, calibrate=False))
+    # The fingers close 4.5 cm off the handle: the lever does not move.
+    assert m["success"] is False
+    assert m["lever_angle_deg"] < 45.0
