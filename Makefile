@@ -23,7 +23,7 @@ $(VENV)/.stamp-base: pyproject.toml | $(PY)
 demo: $(VENV)/.stamp-base
 	$(VENV)/bin/teletwin demo
 
-test: $(VENV)/.stamp-test
+test: $(VENV)/.stamp-test,console
 	$(PY) -m pytest
 
 bench: $(VENV)/.stamp-bench
