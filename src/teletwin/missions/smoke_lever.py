@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -123,6 +124,9 @@ def run_smoke_lever(
         if result is not None:
             session.twin.apply_calibration(result, t_s=session.now_s)
             session.station.refresh_twin()
+            if out is not None:
+                record = {"result": result.to_json(), "clicks": [c.to_json() for c in clicks]}
+                (out / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
             metrics["calibration"] = {
                 "points": len(clicks),
                 "outliers": list(result.outliers),
