@@ -95,11 +95,13 @@ def click_features(
     search_px: float = 15.0,
     window_px: float = 22.0,
     max_chamfer_px: float = 1.5,
+    coherence_px: float = 4.0,
 ) -> list[Correspondence]:
     """Clicks for the twin's visible ``features`` as they appear in ``rgb`` from ``camera``.
 
-    A feature is skipped when its neighbourhood has too few model edges or no good match
-    (occluded, or in smoke): a person would not click what they cannot see.
+    A feature is skipped when its neighbourhood has too few model edges, no good match
+    (occluded, or in smoke), or a match whose shift disagrees with the other features' by
+    more than ``coherence_px``: a person would not click what they cannot see.
     """
     feats = {n: twin.feature(n) for n in features}
     seen = visible_features(feats, camera, margin_px=6.0)
@@ -109,18 +111,30 @@ def click_features(
     edges = model_edge_pixels(twin, camera)
     pred = camera.project(np.stack([f.p_world for f in seen])).pixels
     h, w = rgb.shape[:2]
-    clicks: list[Correspondence] = []
-    for f, p in zip(seen, pred, strict=True):
+    found: list[tuple[int, FloatArray]] = []
+    for i, p in enumerate(pred):
         near = edges[np.linalg.norm(edges - p, axis=1) < window_px]
         if len(near) < 12:
             continue
         shift, cost = _best_shift(dt, near, search_px)
-        if cost > max_chamfer_px:
+        if cost <= max_chamfer_px:
+            found.append((i, shift))
+    if not found:
+        return []
+    # The design error moves the object rigidly, so its corners all appear shifted alike in
+    # the image; a corner whose best shift disagrees with the others matched some other edge
+    # (the robot, a neighbour) and a person would not click there.
+    median = np.median(np.stack([s for _, s in found]), axis=0)
+    clicks: list[Correspondence] = []
+    for i, shift in found:
+        if np.linalg.norm(shift - median) > coherence_px:
             continue
-        uv = p + shift + rng.normal(0.0, scatter_px, 2)
+        uv = pred[i] + shift + rng.normal(0.0, scatter_px, 2)
         if rng.random() < misclick_prob:
             angle = rng.uniform(0, 2 * np.pi)
             uv = uv + rng.uniform(20.0, 40.0) * np.array([np.cos(angle), np.sin(angle)])
         uv = np.clip(uv, 0.0, [w - 1.0, h - 1.0])
-        clicks.append(Correspondence(camera.name, f.name, (float(uv[0]), float(uv[1])), sigma_px))
+        clicks.append(
+            Correspondence(camera.name, seen[i].name, (float(uv[0]), float(uv[1])), sigma_px)
+        )
     return clicks

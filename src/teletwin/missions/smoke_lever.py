@@ -107,7 +107,7 @@ def run_smoke_lever(
         guide = nominal
         result = None
         kept: list[Correspondence] = []
-        for k in range(3):
+        for k in range(4):
             clicks = []
             for cam, rgb in images.items():
                 clicks += click_features(rgb, guide, guide.camera(cam), features=feats, rng=rng)
