@@ -21,8 +21,13 @@ def test_run_dir_is_timestamped_and_unique(tmp_path: Path) -> None:
 def test_figures_and_report_are_self_contained(tmp_path: Path) -> None:
     t = np.linspace(0, 10, 200)
     xyz = np.column_stack([np.sin(t), np.cos(t), t]) * 0.1
-    plot_trajectories(t, {"command": xyz, "phantom": xyz + 0.001, "ghost": np.roll(xyz, 30, 0)},
-                      tmp_path / "traj.png", title="phantom", delay_s=3.0)
+    plot_trajectories(
+        t,
+        {"command": xyz, "phantom": xyz + 0.001, "ghost": np.roll(xyz, 30, 0)},
+        tmp_path / "traj.png",
+        title="phantom",
+        delay_s=3.0,
+    )
     f = np.clip(t - 3, 0, 2)
     plot_forces(t, f, f * 0.97, tmp_path / "force.png", full_scale_n=20.0, settled=t > 6)
     rng = np.random.default_rng(0)
@@ -35,11 +40,18 @@ def test_figures_and_report_are_self_contained(tmp_path: Path) -> None:
         tmp_path / "report.html",
         title="run",
         intro="intro <text>",
-        sections=[Section("mission", True, "summary", [("a", "1")],
-                          [Figure(tmp_path / "traj.png", "trajectory")])],
+        sections=[
+            Section(
+                "mission",
+                True,
+                "summary",
+                [("a", "1")],
+                [Figure(tmp_path / "traj.png", "trajectory")],
+            )
+        ],
         metrics={"a": 1},
     )
     text = (tmp_path / "report.html").read_text()
     # Self-contained: the figure is inlined, nothing is fetched; user text is escaped.
-    assert "data:image/png;base64," in text and "src=\"traj.png\"" not in text
+    assert "data:image/png;base64," in text and 'src="traj.png"' not in text
     assert "intro &lt;text&gt;" in text and "http" not in text
