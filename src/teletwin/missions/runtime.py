@@ -46,7 +46,9 @@ class SessionConfig:
         loss_prob: message loss probability per direction.
         bandwidth_bytes_per_s: link rate; None = unlimited.
         site_lag_s: the site's tracking time constant assumed by the phantom (Zhu eq. 7
-            plus a first-order lag model of the impedance-controlled arm).
+            plus a first-order lag model of the impedance-controlled arm). 90 ms is what
+            the simulated arm shows on smooth paths (space-ball seed 0, free-motion RMS of
+            the phantom: 6.2 mm at 0, 1.7 mm at 60 ms, 0.95 mm at 90 ms, 2.3 mm at 110 ms).
         truth_period_s: how often the evaluation record samples the site.
         hand_max_force_n: the hand controller's force saturation.
     """
@@ -55,7 +57,7 @@ class SessionConfig:
     jitter_s: float = 0.0
     loss_prob: float = 0.0
     bandwidth_bytes_per_s: float | None = None
-    site_lag_s: float = 0.0
+    site_lag_s: float = 0.09
     truth_period_s: float = 0.01
     hand_max_force_n: float = 10.0
     watchdog_s: float = 0.5

@@ -32,13 +32,11 @@ from teletwin.perception.pipeline import perceive_ball
 from teletwin.report.plots import plot_cloud_fit, plot_forces, plot_trajectories
 from teletwin.scene import World
 
-__all__ = ["DEFAULT_DELAY_S", "SITE_LAG_S", "force_comparison", "held_lift", "run_space_ball"]
+__all__ = ["DEFAULT_DELAY_S", "force_comparison", "held_lift", "run_space_ball"]
 
 FloatArray = npt.NDArray[np.float64]
 
 DEFAULT_DELAY_S = 3.0
-SITE_LAG_S = 0.06
-"""The impedance-controlled arm's tracking time constant the phantom models, s."""
 _SETTLE_AFTER_GRASP_S = 1.0
 
 
@@ -115,7 +113,7 @@ def run_space_ball(
     t_wall = time.perf_counter()
     delay = DEFAULT_DELAY_S if settings.delay_s is None else settings.delay_s
     session = Session(
-        world, seed=settings.seed, config=SessionConfig(delay_s=delay, site_lag_s=SITE_LAG_S)
+        world, seed=settings.seed, config=SessionConfig(delay_s=delay)
     )
     note = step or (lambda _text: None)
     out = settings.out_dir
