@@ -24,3 +24,19 @@ def test_pads_outside_the_ball_are_left_alone() -> None:
     q1, q2 = compliant_pads(p1, p2, o, 0.035, 3000.0, 2000.0)
     np.testing.assert_array_equal(q1, p1)
     np.testing.assert_array_equal(q2, p2)
+
+
+def test_twin_penalty_shapes_carry_each_objects_stiffness() -> None:
+    from teletwin.master.force import penalty_force_n
+    from teletwin.master.twin import Twin
+    from teletwin.scene import load_scene
+
+    twin = Twin(load_scene("smoke-lever"))
+    shapes = twin.penalty_shapes()
+    box_k = twin.scene.objects["box"].stiffness_n_per_m
+    assert any(k == box_k for _, k in shapes)
+    # A probe 2 mm inside the box's -x face is pushed back along -x with K · 2 mm.
+    face = twin.scene.feature("box.corner_mxpypz").p_world
+    p = face + np.array([0.002, -0.05, -0.05])
+    f = sum(penalty_force_n(p, 0.0, (s,), stiffness_n_per_m=k) for s, k in shapes)
+    np.testing.assert_allclose(f, [-box_k * 0.002, 0.0, 0.0], atol=1e-6)

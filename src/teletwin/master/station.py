@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -147,7 +148,7 @@ class MasterStation:
         *,
         gripper_m: float,
         gripper_force_n: float = 10.0,
-        mode: str = "move",
+        mode: Literal["move", "hold"] = "move",
     ) -> Command:
         """Send a Cartesian target (position + hand pitch) and a gripper target."""
         now = self.clock.now_s()
@@ -160,7 +161,7 @@ class MasterStation:
             T_world_ee_target=T,
             gripper_target_m=float(gripper_m),
             gripper_force_n=float(gripper_force_n),
-            mode="hold" if mode == "hold" else "move",
+            mode=mode,
         )
         self._seq += 1
         self._pitch_rad = pitch_rad
@@ -229,9 +230,9 @@ class MasterStation:
             # The hand feels the reaction of what the fingers push on.
             total -= contact.net_force_n
             case = contact.case
-        k = 2.0e4
         for p in (p1, p2):
-            total += penalty_force_n(p, self.finger_probe_m, self._shapes, stiffness_n_per_m=k)
+            for shape, k in self._shapes:
+                total += penalty_force_n(p, self.finger_probe_m, (shape,), stiffness_n_per_m=k)
         return ForceSample(finger, saturate(total, self.device.max_force_n), case)
 
     def _record(self, now: float, est: PhantomEstimate, force: ForceSample) -> None:

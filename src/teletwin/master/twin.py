@@ -88,17 +88,22 @@ class Twin:
     def object_position(self, name: str) -> FloatArray:
         return self.scene.T_world_object(name).translation()
 
-    def penalty_shapes(self, *, exclude: tuple[str, ...] = ()) -> list[Shape]:
-        """Contact shapes of the fixed solids (Zhu §5's penalty contact, DESIGN §7)."""
-        shapes: list[Shape] = []
+    def penalty_shapes(self, *, exclude: tuple[str, ...] = ()) -> list[tuple[Shape, float]]:
+        """Contact shapes of the fixed solids with their contact stiffness K, N/m (the
+        penalty contact F = K·depth of DESIGN §7, the same form as Zhu eq. 8)."""
+        shapes: list[tuple[Shape, float]] = []
         for g in self.scene.geoms():
-            if g.object in exclude or not self.scene.objects[g.object].fixed:
+            obj = self.scene.objects[g.object]
+            if g.object in exclude or not obj.fixed:
                 continue
+            shape: Shape
             if g.shape == "box":
-                shapes.append(Box(g.T_world_geom, tuple(0.5 * np.asarray(g.size))))  # type: ignore[arg-type]
+                h = 0.5 * np.asarray(g.size)
+                shape = Box(g.T_world_geom, (float(h[0]), float(h[1]), float(h[2])))
             elif g.shape == "cylinder":
-                shapes.append(Cylinder(g.T_world_geom, g.size[0], 0.5 * g.size[2]))
+                shape = Cylinder(g.T_world_geom, g.size[0], 0.5 * g.size[2])
             else:
                 c = g.T_world_geom.translation()
-                shapes.append(Sphere((float(c[0]), float(c[1]), float(c[2])), g.size[0]))
+                shape = Sphere((float(c[0]), float(c[1]), float(c[2])), g.size[0])
+            shapes.append((shape, obj.stiffness_n_per_m))
         return shapes
