@@ -40,7 +40,7 @@ from scipy.stats import chi2
 
 from teletwin.calibrate import CalibrationResult, Correspondence, calibrate, simulate_clicks
 from teletwin.geometry import SE3, SO3
-from teletwin.missions.lever_calibration import LEVER_POSE, line_of_sight, pose_error
+from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.scene import Scene, World, load_world, parse_scene
 from teletwin.scene.loader import read_yaml, resolve_scene_path
 from teletwin.scene.visibility import visible_features

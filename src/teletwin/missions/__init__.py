@@ -1,7 +1,7 @@
 """The built-in missions (smoke-lever, space-ball), their runtime and their runner."""
 
 from teletwin.missions.common import MissionSettings
-from teletwin.missions.lever_calibration import LEVER_POSE, PoseError, line_of_sight, pose_error
+from teletwin.missions.pose_error import LEVER_POSE, PoseError, line_of_sight, pose_error
 from teletwin.missions.runner import MISSIONS, run_missions
 from teletwin.missions.runtime import Session, SessionConfig
 from teletwin.missions.smoke_lever import run_smoke_lever

@@ -26,7 +26,7 @@ from teletwin.master.eye import click_features
 from teletwin.master.operator import rehearse
 from teletwin.master.plans import Plan, button_press_plan, lever_pull_plan
 from teletwin.missions.common import MissionSettings, link_counters, park_plan
-from teletwin.missions.lever_calibration import LEVER_POSE, line_of_sight, pose_error
+from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.missions.runtime import Session, SessionConfig
 from teletwin.render import draw_wireframe, render_virtual
 from teletwin.report import overlay_figure, save_png
