@@ -11,6 +11,7 @@ __all__ = [
     "CalibrationError",
     "CameraError",
     "CloudFileError",
+    "ConsoleError",
     "FitError",
     "GeometryError",
     "LinkError",
@@ -90,3 +91,7 @@ class MasterError(TeletwinError):
 
 class MissionError(TeletwinError):
     """A mission could not be set up or run."""
+
+
+class ConsoleError(TeletwinError):
+    """The operator console got unusable input (a click, a setting, a taken port)."""

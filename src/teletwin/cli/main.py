@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from teletwin import __version__
-from teletwin.cli import calibrate_cmd, demo_cmd, fit, perceive, scene_cmd, site
+from teletwin.cli import calibrate_cmd, console_cmd, demo_cmd, fit, perceive, scene_cmd, site
 from teletwin.errors import TeletwinError
 
 __all__ = ["build_parser", "main"]
@@ -20,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"teletwin {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (demo_cmd, scene_cmd, calibrate_cmd, site, fit, perceive):
+    for module in (demo_cmd, scene_cmd, calibrate_cmd, site, fit, perceive, console_cmd):
         module.register(sub)
     return parser
 

@@ -1,0 +1,104 @@
+"""``teletwin console``: the operator console in the browser, on the simulated site.
+
+Runs the mission's simulated site and the master in real time (wall clock) behind the
+in-process delayed link, serves the console with viser on 127.0.0.1 by default, prints the
+URL and runs until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+
+from teletwin.errors import ConsoleError
+
+__all__ = ["register", "run"]
+
+
+def _delay(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (math.isfinite(v) and 0.0 <= v <= 30.0):
+        raise argparse.ArgumentTypeError(f"delay must be between 0 and 30 s, got {text!r}")
+    return v
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0–65535 (0: any free port), got {v}")
+    return v
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "console",
+        help="operate the simulated site from the browser",
+        description="Run a mission's simulated site and the master in real time and serve the "
+        "operator console (viser) in the browser. Prints the URL; Ctrl-C stops it.",
+    )
+    p.add_argument("--mission", choices=("smoke-lever", "space-ball"), default="smoke-lever")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=_port, default=8080, help="port (default 8080; 0: any free)")
+    p.add_argument(
+        "--delay",
+        type=_delay,
+        default=None,
+        metavar="S",
+        help="one-way link delay in seconds (default: the mission's, 0.1 or 3)",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> int:
+    """Start the console; block until Ctrl-C (or ``ready``'s owner sets ``args.stop``)."""
+    from teletwin.console.session import ConsoleConfig, ConsoleSession
+    from teletwin.link.clock import WallClock
+
+    try:
+        from teletwin.console.app import ConsoleApp, check_port_free
+    except ImportError as exc:  # viser is the console extra
+        raise ConsoleError(
+            f"the console needs viser ({exc}); install it with: pip install 'teletwin[console]'"
+        ) from exc
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(
+            f"teletwin: warning: serving on {args.host}: anyone who can reach it can move "
+            "the robot",
+            file=sys.stderr,
+        )
+    check_port_free(args.host, args.port)
+    session = ConsoleSession(
+        ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed), wall=WallClock()
+    )
+    session.start()
+    try:
+        app = ConsoleApp(session, host=args.host, port=args.port, seed=args.seed)
+    except BaseException:
+        session.stop()
+        raise
+    app.start()
+    print(
+        f"teletwin console ({args.mission}, delay {session.config.effective_delay_s:g} s): "
+        f"{app.url}"
+    )
+    sys.stdout.flush()
+    stop = getattr(args, "stop", None) or threading.Event()
+    if ready is not None:
+        ready.set()
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0

@@ -1,0 +1,456 @@
+"""The console's session: the simulated site and the master, paced to the wall clock.
+
+:class:`ConsoleSession` wraps a :class:`~teletwin.missions.runtime.Session` (site, delayed
+link, master station on one simulated clock) and advances it in a background thread only as
+far as wall time has progressed (:class:`~teletwin.console.pacing.RealtimePacer`). The
+browser's callbacks run on other threads: they never step the simulation, they queue what
+the operator did (a target, the gripper, the smoke) and read a :class:`ConsoleSnapshot`
+taken under the lock. Like a hand controller, the console streams the operator's current
+target to the site at a steady rate; without it the site's watchdog would hold the arm.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.calibrate import CalibrationResult
+from teletwin.console.pacing import PaceReport, RealtimePacer
+from teletwin.console.status import MissionName
+from teletwin.errors import ConsoleError
+from teletwin.link.clock import Clock
+from teletwin.link.messages import CameraImage, RgbdFrame, SiteState
+from teletwin.master.phantom import PhantomEstimate
+from teletwin.master.plans import grip_opening_m
+from teletwin.master.station import ForceSample, MasterStation
+from teletwin.missions.common import link_counters
+from teletwin.missions.runtime import Session, SessionConfig
+from teletwin.missions.site_server import SiteServerConfig
+from teletwin.perception.reconstruct import BallEstimate
+from teletwin.scene import Scene, load_world
+from teletwin.sim.sim_site import TIMESTEP_S
+
+__all__ = ["MISSION_DEFAULTS", "ConsoleConfig", "ConsoleSession", "ConsoleSnapshot"]
+
+FloatArray = npt.NDArray[np.float64]
+
+MISSION_DEFAULTS: dict[str, dict[str, float]] = {
+    # one-way delay τ (s) and the phantom's site-lag model (s), as the scripted missions
+    "smoke-lever": {"delay_s": 0.1, "site_lag_s": 0.0},
+    "space-ball": {"delay_s": 3.0, "site_lag_s": 0.06},
+}
+
+
+@dataclass(frozen=True)
+class ConsoleConfig:
+    """Settings of a console session.
+
+    Attributes:
+        mission: the world to run.
+        delay_s: one-way link delay τ, s (None: the mission's default).
+        seed: reproduces sensor noise and link jitter.
+        image_rate_hz: frames per second streamed from the selected site camera.
+        stream_period_s: how often the operator's target is re-sent to the site, s.
+        force_history_s: length of the force plot, s.
+        grip_force_n: force per finger the closed gripper squeezes the twin's ball with, N.
+    """
+
+    mission: MissionName = "smoke-lever"
+    delay_s: float | None = None
+    seed: int = 0
+    image_rate_hz: float = 10.0
+    stream_period_s: float = 0.02
+    force_history_s: float = 10.0
+    grip_force_n: float = 6.0
+
+    def __post_init__(self) -> None:
+        if self.mission not in MISSION_DEFAULTS:
+            raise ConsoleError(
+                f"unknown mission {self.mission!r}; valid: {sorted(MISSION_DEFAULTS)}"
+            )
+        if self.delay_s is not None and not (
+            math.isfinite(self.delay_s) and 0.0 <= self.delay_s <= 30.0
+        ):
+            raise ConsoleError(f"--delay must be between 0 and 30 s, got {self.delay_s}")
+        if not (math.isfinite(self.image_rate_hz) and 0.0 < self.image_rate_hz <= 60.0):
+            raise ConsoleError(f"image rate must be in (0, 60] Hz, got {self.image_rate_hz}")
+
+    @property
+    def effective_delay_s(self) -> float:
+        return MISSION_DEFAULTS[self.mission]["delay_s"] if self.delay_s is None else self.delay_s
+
+
+@dataclass(frozen=True)
+class ConsoleSnapshot:
+    """Everything the page shows, copied under the lock (messages are immutable).
+
+    Attributes:
+        t_s: master time, s.
+        pace: how the simulation keeps up with the wall clock.
+        target_m, pitch_rad, gripper_m, gripper_closed: the operator's current target.
+        estimate: phantom and ghost (Zhu eq. 7), None before the first command.
+        state: newest site state (τ old), or None.
+        force: virtual force at the last tick, or None.
+        images: camera → (arrival time, image message).
+        rgbd: (arrival time, frame) of the newest RGB-D frame, or None.
+        events: (name, site time) of the site's events so far.
+        twin_scene: the twin's current scene; twin_sources: what updated it.
+        smoke_beta_per_m: smoke density last asked for, 1/m.
+        stream_camera: camera streamed at the image rate.
+        ball_lift_m: referee: true ball's height above its start, m (NaN without a ball).
+        link: link, guard and decoder counters (only when asked for).
+        max_force_n: the hand controller's saturation, N (the bars' full scale).
+    """
+
+    t_s: float
+    pace: PaceReport
+    target_m: FloatArray
+    pitch_rad: float
+    gripper_m: float
+    gripper_closed: bool
+    estimate: PhantomEstimate | None
+    state: SiteState | None
+    force: ForceSample | None
+    images: dict[str, tuple[float, CameraImage]]
+    rgbd: tuple[float, RgbdFrame] | None
+    events: tuple[tuple[str, float], ...]
+    twin_scene: Scene
+    twin_sources: tuple[str, ...]
+    smoke_beta_per_m: float
+    stream_camera: str
+    ball_lift_m: float
+    link: dict[str, Any] | None
+    max_force_n: float
+
+
+class ConsoleSession:
+    """A simulated site and the master station, advanced in real time.
+
+    Args:
+        config: the session settings.
+        wall: the wall clock (a :class:`~teletwin.link.clock.WallClock`; tests inject one).
+    """
+
+    def __init__(self, config: ConsoleConfig, *, wall: Clock) -> None:
+        self.config = config
+        self.wall = wall
+        self.world = load_world(config.mission)
+        cams = [c for c in ("left", "right") if c in self.world.scene.cameras]
+        if not cams:
+            raise ConsoleError(f"mission {config.mission!r} has no left/right camera")
+        self._stream_camera = cams[0]
+        self.lock = threading.RLock()
+        self._pace = PaceReport(0, 0.0, 0.0)
+        self._closed = False
+        self._grip_cap_n = 10.0
+        self._smoke = 0.0
+        self._streaming = True
+        self._next_stream_s = -math.inf
+        self._next_trim_s = 0.0
+        self._pending: collections.deque[tuple[str, Any]] = collections.deque()
+        n = max(2, int(config.force_history_s / 0.02))
+        self._hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=n)
+        self._next_hist_s = -math.inf
+        self._ball0_z: float | None = None
+        self.phantom_event = threading.Event()
+        self.latest_phantom: PhantomEstimate | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._failure: BaseException | None = None
+        self._session: Session | None = None
+
+    def _build(self) -> None:
+        # The site's renderer holds an EGL context bound to the thread that made it, so the
+        # session is built (and stepped, and closed) on one thread.
+        defaults = MISSION_DEFAULTS[self.config.mission]
+        session = Session(
+            self.world,
+            seed=self.config.seed,
+            config=SessionConfig(
+                delay_s=self.config.effective_delay_s, site_lag_s=defaults["site_lag_s"]
+            ),
+            server=SiteServerConfig(
+                image_rate_hz=self.config.image_rate_hz,
+                stream_cameras=(self._stream_camera,),
+                image_encoding="jpeg",
+                watchdog_s=0.5,
+            ),
+        )
+        with self.lock:
+            self._session = session
+            p, pitch, g = session.current_target()
+            self._target = (np.asarray(p, dtype=np.float64).copy(), float(pitch), float(g))
+            self._open_m = float(g)
+            self._send_target()
+            for cam in self.world.scene.cameras:
+                if cam != "rgbd":
+                    session.station.request("request.image", camera=cam)
+            session.step()
+            self.pacer = RealtimePacer(
+                step_s=TIMESTEP_S, start_wall_s=self.wall.now_s(), start_sim_s=session.now_s
+            )
+
+    @property
+    def session(self) -> Session:
+        if self._session is None:
+            raise ConsoleError("the console session has not been started; call start() first")
+        return self._session
+
+    @property
+    def station(self) -> MasterStation:
+        return self.session.station
+
+    # ----------------------------------------------------------------- lifecycle
+    def start(self, *, threaded: bool = True, timeout_s: float = 60.0) -> None:
+        """Build the session and run it in a background thread paced to the wall clock
+        (``threaded=False``: build it here; the caller drives :meth:`advance`).
+
+        Raises:
+            ConsoleError: the simulated site could not be built (the cause is chained).
+        """
+        if self._session is not None:
+            return
+        if not threaded:
+            self._build()
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="teletwin-sim", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout_s) or self._failure is not None:
+            raise ConsoleError(
+                f"the simulated site did not start: {self._failure or 'timed out'}"
+            ) from self._failure
+
+    def stop(self) -> None:
+        """Stop the simulation thread and release the site's renderer."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        elif self._session is not None:
+            self._session.site.close()
+
+    def _run(self) -> None:
+        import time
+
+        try:
+            self._build()
+        except BaseException as exc:  # reported by start()
+            self._failure = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        try:
+            while not self._stop.is_set():
+                if self.advance().steps == 0:
+                    time.sleep(TIMESTEP_S)  # about until the next step is due
+        finally:
+            self.session.site.close()
+
+    def advance(self) -> PaceReport:
+        """One pacing round: run the steps the wall clock allows (tests call this directly)."""
+        with self.lock:
+            pace = self.pacer.plan(self.wall.now_s(), self.session.now_s)
+            for _ in range(pace.steps):
+                drained = self._drain()
+                self._stream()
+                self.session.step()
+                self._sample()
+                if drained:
+                    self.latest_phantom = self.station.estimate
+                    self.phantom_event.set()
+            self._pace = pace
+        return pace
+
+    # ----------------------------------------------------------------- operator input
+    def command_target(
+        self,
+        p_world: npt.ArrayLike | None = None,
+        *,
+        pitch_rad: float | None = None,
+        closed: bool | None = None,
+    ) -> None:
+        """The operator moved the target (TCP position, hand pitch) or the gripper.
+
+        Raises:
+            ConsoleError: a non-finite target.
+        """
+        if p_world is not None:
+            p = np.asarray(p_world, dtype=np.float64).reshape(3)
+            if not np.all(np.isfinite(p)):
+                raise ConsoleError(f"target must be finite, got {p}")
+        else:
+            p = None
+        if pitch_rad is not None and not math.isfinite(pitch_rad):
+            raise ConsoleError(f"hand pitch must be finite, got {pitch_rad}")
+        self._pending.append(("target", (p, pitch_rad, closed)))
+
+    def set_smoke(self, beta_per_m: float) -> None:
+        if not (math.isfinite(beta_per_m) and 0.0 <= beta_per_m <= 50.0):
+            raise ConsoleError(f"smoke density must be in [0, 50] per metre, got {beta_per_m}")
+        self._pending.append(("smoke", float(beta_per_m)))
+
+    def set_streaming(self, on: bool) -> None:
+        """Stream the target (on) or stop sending, so the site's watchdog holds (off)."""
+        self._pending.append(("streaming", bool(on)))
+
+    def stream_camera(self, camera: str) -> None:
+        if camera not in self.world.scene.cameras:
+            raise ConsoleError(
+                f"unknown camera {camera!r}; valid: {sorted(self.world.scene.cameras)}"
+            )
+        self._pending.append(("camera", camera))
+
+    def request_rgbd(self) -> None:
+        if "rgbd" not in self.world.scene.cameras:
+            raise ConsoleError(
+                f"the {self.config.mission} site has no RGB-D sensor; "
+                "the space-ball mission has one"
+            )
+        self._pending.append(("rgbd", None))
+
+    def apply_calibration(self, result: CalibrationResult) -> None:
+        with self.lock:
+            self.station.twin.apply_calibration(result, t_s=self.session.now_s)
+            self.station.refresh_twin()
+
+    def apply_ball(self, ball: BallEstimate) -> None:
+        with self.lock:
+            self.station.twin.apply_ball(ball, t_s=self.session.now_s)
+            self.station.refresh_twin()
+
+    # ----------------------------------------------------------------- inside the lock
+    def _drain(self) -> bool:
+        moved = False
+        while self._pending:
+            kind, value = self._pending.popleft()
+            if kind == "target":
+                p, pitch, closed = value
+                tp, tpitch, _ = self._target
+                if closed is not None:
+                    self._closed = bool(closed)
+                self._target = (
+                    tp if p is None else p,
+                    tpitch if pitch is None else float(pitch),
+                    self._gripper_target(),
+                )
+                self._send_target()
+                moved = True
+            elif kind == "smoke":
+                self._smoke = value
+                self.station.request("set.smoke", beta_per_m=value)
+            elif kind == "streaming":
+                self._streaming = value
+            elif kind == "camera":
+                self._stream_camera = value
+                srv = self.session.server
+                srv.config = replace(srv.config, stream_cameras=(value,))
+            elif kind == "rgbd":
+                self.station.request("request.rgbd")
+        return moved
+
+    def _gripper_target(self) -> float:
+        twin = self.station.twin
+        spec = twin.scene.robot
+        if not self._closed:
+            self._grip_cap_n = 10.0
+            if twin.ball_name is not None:
+                r = twin.scene.objects[twin.ball_name].values["radius"]
+                return min(spec.gripper_max_opening_m * 0.95, 2 * r + 0.025)
+            return self._open_m
+        self._grip_cap_n = 2.5 * self.config.grip_force_n
+        if twin.ball_name is not None:
+            o = twin.scene.objects[twin.ball_name]
+            return grip_opening_m(
+                twin.scene,
+                radius_m=o.values["radius"],
+                stiffness_n_per_m=o.stiffness_n_per_m,
+                force_n=self.config.grip_force_n,
+            )
+        return 0.0
+
+    def _send_target(self) -> None:
+        p, pitch, g = self._target
+        self.station.command(p, pitch, gripper_m=g, gripper_force_n=self._grip_cap_n)
+        self._next_stream_s = self.session.now_s + self.config.stream_period_s
+
+    def _stream(self) -> None:
+        if self._streaming and self.session.now_s >= self._next_stream_s:
+            self._send_target()
+
+    def _sample(self) -> None:
+        now = self.session.now_s
+        if now >= self._next_hist_s:
+            self._next_hist_s = now + 0.02
+            f = self.station.force
+            st = self.station.state
+            v = float(np.mean(f.finger_n)) if f is not None else math.nan
+            m = float(np.mean(st.finger_force_n)) if st is not None else math.nan
+            self._hist.append((now, v, m))
+        if now >= self._next_trim_s:
+            # The station and the referee log every tick for reports; a console runs for
+            # hours, so keep only the recent past.
+            self._next_trim_s = now + 1.0
+            for lst in vars(self.station.log).values():
+                del lst[:-2000]
+            tr = self.session.truth
+            if self._ball0_z is None and "ball" in tr.objects and tr.objects["ball"]:
+                self._ball0_z = float(tr.objects["ball"][0][2])
+            for lst in (tr.t_s, tr.tcp_m, tr.finger_n, tr.wrist_force_n, tr.lever_angle_rad):
+                del lst[:-200]
+            for lst in tr.objects.values():
+                del lst[:-200]
+
+    # ----------------------------------------------------------------- reading
+    def snapshot(self, *, with_link: bool = False) -> ConsoleSnapshot:
+        with self.lock:
+            p, pitch, g = self._target
+            st = self.station
+            tr = self.session.truth
+            lift = math.nan
+            balls = tr.objects.get("ball")
+            if balls:
+                z0 = self._ball0_z if self._ball0_z is not None else float(balls[0][2])
+                lift = float(balls[-1][2]) - z0
+            return ConsoleSnapshot(
+                t_s=self.session.now_s,
+                pace=self._pace,
+                target_m=p.copy(),
+                pitch_rad=pitch,
+                gripper_m=g,
+                gripper_closed=self._closed,
+                estimate=st.estimate,
+                state=st.state,
+                force=st.force,
+                images=dict(st.images),
+                rgbd=st.rgbd,
+                events=tuple((e.name, e.t_s) for e in st.events),
+                twin_scene=st.twin.scene,
+                twin_sources=tuple(u.source for u in st.twin.history),
+                smoke_beta_per_m=self._smoke,
+                stream_camera=self._stream_camera,
+                ball_lift_m=lift,
+                link=link_counters(self.session) if with_link else None,
+                max_force_n=st.device.max_force_n,
+            )
+
+    def force_history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(t_s, virtual, measured) mean finger force over the last ``force_history_s``, N;
+        the measured force is the site's reading as it arrives (τ late)."""
+        with self.lock:
+            rows = list(self._hist)
+        if not rows:
+            z = np.zeros(0)
+            return z, z, z
+        a = np.asarray(rows, dtype=np.float64)
+        return a[:, 0], a[:, 1], a[:, 2]
+
+    def force_limit_n(self) -> float:
+        return float(self.session.site.gains.force_limit_n)

@@ -1,0 +1,180 @@
+"""What the status and force panels say: contact case in words, force bars, mission conditions.
+
+The mission conditions follow the scripted missions' success rules
+(:mod:`teletwin.missions.smoke_lever`, :mod:`teletwin.missions.space_ball`). The site's
+sensors (lever angle, fan state, finger and wrist forces) reach the master with the state
+reports; the ball's lift is judged from the site's ground truth, as the missions' referee
+does — the console shows it to say when the job is done, never feeds it to the twin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.master.force import ContactCase
+
+__all__ = [
+    "CASE_TEXT",
+    "Condition",
+    "MissionJudge",
+    "MissionName",
+    "MissionReading",
+    "finger_force_components",
+    "force_bar_percent",
+]
+
+FloatArray = npt.NDArray[np.float64]
+MissionName = Literal["smoke-lever", "space-ball"]
+
+CASE_TEXT: dict[int | None, str] = {
+    None: "no ball in the twin",
+    int(ContactCase.NO_CONTACT): "1 — no contact",
+    int(ContactCase.ELASTIC): "2 — touching: elastic contact, can squeeze more",
+    int(ContactCase.ONE_FIRM): "3 — one finger firm: cannot hold the ball",
+    int(ContactCase.GRASPED): "4 — grasped: the ball follows the gripper",
+}
+
+
+def force_bar_percent(force_n: float, max_n: float) -> float:
+    """Bar position for a signed force component: 50 % is zero, 0 % is −max, 100 % is +max."""
+    if not math.isfinite(force_n) or max_n <= 0:
+        return 50.0
+    return float(np.clip(50.0 + 50.0 * force_n / max_n, 0.0, 100.0))
+
+
+def finger_force_components(
+    force_n: float, finger_world: npt.ArrayLike, centre_world: npt.ArrayLike
+) -> FloatArray:
+    """(Fx, Fy, Fz) of one finger's force |F| along the ball's outward normal at the finger
+    (Zhu eqs. 11–13: F·cos α, F·cos β, F·cos γ), world frame, N; zero without a direction."""
+    d = np.asarray(finger_world, dtype=np.float64) - np.asarray(centre_world, dtype=np.float64)
+    n = float(np.linalg.norm(d))
+    if not (math.isfinite(force_n) and n > 1e-12):
+        return np.zeros(3)
+    return force_n * d / n
+
+
+@dataclass(frozen=True)
+class MissionReading:
+    """What the judge looks at, once per status update.
+
+    Attributes:
+        t_s: master time, s.
+        task_state: the latest site state's task flags (``lever.angle_rad``, ``fan.on`` …).
+        wrist_force_n: |measured wrist force|, N (NaN before a state arrived).
+        finger_force_n: (2,) measured finger forces, N.
+        case: the twin's contact case with the ball (Zhu §5), or None.
+        twin_sources: sources of the twin's updates so far (``calibration``, ``perception``).
+        smoke_beta_per_m: smoke density last asked of the site, 1/m.
+        ball_lift_m: referee: the true ball's height above its start, m (NaN if none).
+    """
+
+    t_s: float
+    task_state: dict[str, bool | int | float | str]
+    wrist_force_n: float
+    finger_force_n: FloatArray
+    case: int | None
+    twin_sources: tuple[str, ...]
+    smoke_beta_per_m: float
+    ball_lift_m: float = math.nan
+
+
+@dataclass(frozen=True)
+class Condition:
+    text: str
+    met: bool
+    since_s: float | None = None
+
+
+@dataclass
+class MissionJudge:
+    """Tracks a mission's success conditions as they become true.
+
+    Args:
+        mission: which mission.
+        force_limit_n: the site's contact force limit, N.
+        lever_shut_rad: lever angle that shuts the smoke off, rad.
+        thick_smoke_beta_per_m: smoke density that counts as "thick", 1/m.
+    """
+
+    mission: MissionName
+    force_limit_n: float
+    lever_shut_rad: float = math.radians(45.0)
+    thick_smoke_beta_per_m: float = 5.0
+    peak_wrist_n: float = 0.0
+    _since: dict[str, float] = field(default_factory=dict)
+    _lift_start_s: float | None = None
+    _held_s: float = 0.0
+
+    def _mark(self, key: str, ok: bool, t_s: float) -> Condition:
+        if ok and key not in self._since:
+            self._since[key] = t_s
+        return Condition(key, key in self._since, self._since.get(key))
+
+    def update(self, r: MissionReading) -> list[Condition]:
+        """The conditions after reading ``r``; a condition stays met once met, except the
+        force limit, which is lost for good when the force ever exceeds it."""
+        if math.isfinite(r.wrist_force_n):
+            self.peak_wrist_n = max(self.peak_wrist_n, r.wrist_force_n)
+        out: list[Condition] = []
+        if self.mission == "smoke-lever":
+            angle = r.task_state.get("lever.angle_rad", 0.0)
+            angle = float(angle) if isinstance(angle, int | float) else 0.0
+            out.append(
+                self._mark(
+                    "twin calibrated from clicked points", "calibration" in r.twin_sources, r.t_s
+                )
+            )
+            out.append(
+                self._mark(
+                    "smoke thick (camera useless)",
+                    r.smoke_beta_per_m >= self.thick_smoke_beta_per_m,
+                    r.t_s,
+                )
+            )
+            out.append(
+                self._mark(
+                    f"lever pulled past {math.degrees(self.lever_shut_rad):.0f}°",
+                    angle >= self.lever_shut_rad,
+                    r.t_s,
+                )
+            )
+            out.append(
+                self._mark("fan switched on", bool(r.task_state.get("fan.on", False)), r.t_s)
+            )
+        else:
+            out.append(
+                self._mark(
+                    "ball fitted from RGB-D into the twin", "perception" in r.twin_sources, r.t_s
+                )
+            )
+            out.append(
+                self._mark(
+                    "ball grasped in the twin (case 4)", r.case == int(ContactCase.GRASPED), r.t_s
+                )
+            )
+            grip = bool(np.all(np.asarray(r.finger_force_n) > 1.0))
+            out.append(self._mark("site fingers grip (both > 1 N)", grip, r.t_s))
+            lifted = math.isfinite(r.ball_lift_m) and r.ball_lift_m >= 0.04
+            if lifted:
+                if self._lift_start_s is None:
+                    self._lift_start_s = r.t_s
+                self._held_s = max(self._held_s, r.t_s - self._lift_start_s)
+            else:
+                self._lift_start_s = None
+            out.append(
+                self._mark("ball lifted 4 cm and held 2 s (referee)", self._held_s >= 2.0, r.t_s)
+            )
+        within = self.peak_wrist_n <= self.force_limit_n
+        out.append(
+            Condition(
+                f"contact force within {self.force_limit_n:.0f} N (peak {self.peak_wrist_n:.1f} N)",
+                within,
+            )
+        )
+        return out
