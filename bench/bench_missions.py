@@ -1,0 +1,114 @@
+"""Issue 5, the missions end to end: success rates and accuracy over seeds, demo wall time.
+
+* smoke-lever, 20 seeds with calibration: success rate, the calibrated lever's error along
+  and across the line of sight (the operator clicks on the site's MuJoCo images);
+* smoke-lever, 20 seeds with ``--no-calibration``: success rate (the paper's 4.5 cm error);
+* space-ball, 20 seeds in each of ``stream`` and ``rehearse`` at τ = 3 s: success rate, the
+  virtual vs measured grasp force error in % of the finger sensor's full scale once contact
+  has settled (rule in ``teletwin.missions.space_ball.force_comparison``), the phantom's
+  position error during free motion, the ball's radius and centre errors;
+* ``teletwin demo`` (both missions, figures, report) wall time on this machine.
+
+The master's 1 kHz step timing is ``bench_master``. Seeds change the sensor noise, the link
+jitter, the operator's clicks and mis-clicks; the worlds are the built-in defaults.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from teletwin.missions.common import MissionSettings
+from teletwin.missions.runner import MISSIONS, summarise_trials
+from teletwin.scene import load_world
+
+__all__ = ["main"]
+
+RESULTS = Path(__file__).parent / "results" / "missions.json"
+
+
+def _runs(name: str, settings: MissionSettings, seeds: range) -> list[dict[str, Any]]:
+    out = []
+    for seed in seeds:
+        m = MISSIONS[name](
+            load_world(name),
+            MissionSettings(
+                seed=seed,
+                delay_s=settings.delay_s,
+                mode=settings.mode,
+                calibrate=settings.calibrate,
+            ),
+        )
+        m["seed"] = seed
+        out.append({k: v for k, v in m.items() if k not in ("link", "perception")})
+        print(f"  {name} seed {seed}: {'ok' if m.get('success') else 'FAILED'}", flush=True)
+    return out
+
+
+def _demo_wall_s() -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "teletwin.cli.main", "demo", "--out", tmp, "--json"],
+            check=False,
+            capture_output=True,
+            env={**os.environ, "MUJOCO_GL": "egl"},
+        )
+        return time.perf_counter() - t0
+
+
+def main(seeds: int = 20) -> dict[str, Any]:
+    rng = range(seeds)
+    groups = {
+        "smoke-lever": _runs("smoke-lever", MissionSettings(), rng),
+        "smoke-lever --no-calibration": _runs("smoke-lever", MissionSettings(calibrate=False), rng),
+        "space-ball stream": _runs("space-ball", MissionSettings(mode="stream"), rng),
+        "space-ball rehearse": _runs("space-ball", MissionSettings(mode="rehearse"), rng),
+    }
+    summary = {k: summarise_trials(k.split()[0], v) for k, v in groups.items()}
+    lever = summary["smoke-lever"].get("lever_error_mm", {})
+    within_3mm = sum(r.get("lever_error_mm", 99) <= 3.0 for r in groups["smoke-lever"]) / seeds
+    demo_s = _demo_wall_s()
+    sb = [summary["space-ball stream"], summary["space-ball rehearse"]]
+    result = {
+        "inputs": {
+            "worlds": "built-in defaults",
+            "seeds": seeds,
+            "delay_s": {"smoke-lever": 0.1, "space-ball": 3.0},
+            "force_full_scale_n": 20.0,
+            "machine": platform.platform(),
+        },
+        "summary": summary,
+        "lever_within_3mm_rate": within_3mm,
+        "demo_wall_s": demo_s,
+        "goals": {
+            "smoke-lever success >= 95 %": summary["smoke-lever"]["success_rate"] >= 0.95,
+            "calibrated lever within 3 mm (median)": lever.get("median", 99) <= 3.0,
+            "space-ball success >= 95 % (both modes)": all(s["success_rate"] >= 0.95 for s in sb),
+            "force error <= 5 % F.S. (p95 over seeds, both modes)": all(
+                s.get("force.error_max_pct_fs", {}).get("p95", 99) <= 5.0 for s in sb
+            ),
+            "phantom free motion <= 2 mm RMS (p95 over seeds)": all(
+                s.get("phantom_free_motion_rms_mm", {}).get("p95", 99) <= 2.0 for s in sb
+            ),
+            "make demo <= 180 s": demo_s <= 180.0,
+        },
+        "runs": groups,
+    }
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
+    for k, s in summary.items():
+        print(f"{k:<30} success {100 * s['success_rate']:5.1f} %  failed seeds {s['failed_seeds']}")
+    print(json.dumps(result["goals"], indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()
