@@ -411,6 +411,7 @@ class ConsoleSession:
     # ----------------------------------------------------------------- reading
     def snapshot(self, *, with_link: bool = False) -> ConsoleSnapshot:
         with self.lock:
+            t_s = self.session.now_s  # raises before start()
             p, pitch, g = self._target
             st = self.station
             tr = self.session.truth
@@ -420,7 +421,7 @@ class ConsoleSession:
                 z0 = self._ball0_z if self._ball0_z is not None else float(balls[0][2])
                 lift = float(balls[-1][2]) - z0
             return ConsoleSnapshot(
-                t_s=self.session.now_s,
+                t_s=t_s,
                 pace=self._pace,
                 target_m=p.copy(),
                 pitch_rad=pitch,

@@ -1,0 +1,116 @@
+"""The console's calibration workflow: clicks, pairing, refusals that say what to do, estimate."""
+
+import numpy as np
+import pytest
+
+from teletwin.console.calibration import CalibrationWorkflow, min_pairs, result_markdown
+from teletwin.errors import ConsoleError
+from teletwin.scene import load_world
+from teletwin.scene.visibility import visible_features
+
+LEVER_POSE = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
+WORLD = load_world("smoke-lever")
+NOMINAL = WORLD.scene
+TRUTH = WORLD.true_scene()
+SIZE = (640, 480)
+
+
+def _pixel(scene, cam, name):
+    return tuple(scene.camera(cam).project_pixels(scene.feature(name).p_world[None])[0])
+
+
+def _corners(cam="left"):
+    feats = {n: TRUTH.feature(n) for n in NOMINAL.features() if n.startswith("lever.base_corner")}
+    return [f.name for f in visible_features(feats, TRUTH.camera(cam))]
+
+
+def test_a_click_then_the_nearest_visible_feature_make_a_pair():
+    wf = CalibrationWorkflow()
+    name = _corners()[0]
+    assert wf.click_real("left", (300.0, 200.0), size=SIZE) is None
+    u, v = _pixel(NOMINAL, "left", name)
+    pair = wf.click_virtual("left", (u + 2.0, v - 1.0), NOMINAL)
+    assert pair is not None and pair.feature == name and pair.pixel == (300.0, 200.0)
+    assert wf.pending_real is None and wf.pending_feature is None
+
+
+def test_the_order_of_the_two_clicks_does_not_matter():
+    name = _corners()[1]
+    a, b = CalibrationWorkflow(), CalibrationWorkflow()
+    a.click_real("left", (10.0, 20.0), size=SIZE)
+    pa = a.click_virtual("left", _pixel(NOMINAL, "left", name), NOMINAL)
+    assert b.click_virtual("left", _pixel(NOMINAL, "left", name), NOMINAL) is None
+    pb = b.click_real("left", (10.0, 20.0), size=SIZE)
+    assert pa == pb
+
+
+def test_clicks_outside_the_image_or_far_from_any_feature_are_refused():
+    wf = CalibrationWorkflow()
+    with pytest.raises(ConsoleError, match="outside the 640x480 left image"):
+        wf.click_real("left", (700.0, 10.0), size=SIZE)
+    with pytest.raises(ConsoleError, match="no visible model feature within 40 px"):
+        wf.click_virtual("left", (5.0, 470.0), NOMINAL)
+    assert wf.pairs == [] and wf.pending_real is None
+
+
+def test_a_feature_on_the_other_camera_is_refused():
+    wf = CalibrationWorkflow()
+    wf.click_real("right", (100.0, 100.0), size=SIZE)
+    with pytest.raises(ConsoleError, match="click the point on the left real image"):
+        wf.click_virtual("left", _pixel(NOMINAL, "left", _corners()[0]), NOMINAL)
+
+
+def test_delete_and_refusal_of_a_missing_pair():
+    wf = CalibrationWorkflow()
+    wf.click_real("left", (1.0, 1.0), size=SIZE)
+    wf.click_virtual("left", _pixel(NOMINAL, "left", _corners()[0]), NOMINAL)
+    with pytest.raises(ConsoleError, match="numbered 1 to 1"):
+        wf.delete(3)
+    wf.delete(0)
+    assert wf.pairs == []
+
+
+def test_estimate_with_too_few_pairs_says_how_many_are_needed():
+    wf = CalibrationWorkflow()
+    with pytest.raises(ConsoleError, match="tick at least one"):
+        wf.estimate(NOMINAL, [], rng=np.random.default_rng(0))
+    with pytest.raises(ConsoleError, match="at least 3 point pairs for 4 parameter"):
+        wf.estimate(NOMINAL, LEVER_POSE, rng=np.random.default_rng(0))
+    assert min_pairs(4) == 3 and min_pairs(7) == 4
+
+
+def test_six_clicked_corners_calibrate_the_lever_and_align_the_overlay():
+    wf = CalibrationWorkflow(sigma_px=0.5)
+    rng = np.random.default_rng(3)
+    for cam in ("left", "right"):
+        for name in _corners(cam)[:3]:
+            # a careful click: the true corner with 0.3 px of hand scatter
+            uv = np.asarray(_pixel(TRUTH, cam, name)) + rng.normal(0.0, 0.3, 2)
+            wf.click_real(cam, (float(uv[0]), float(uv[1])), size=SIZE)
+            wf.click_virtual(cam, _pixel(NOMINAL, cam, name), NOMINAL)
+    assert len(wf.pairs) == 6
+    before = wf.misalignment_px(NOMINAL)
+    result = wf.estimate(NOMINAL, LEVER_POSE, rng=rng)
+    after = wf.misalignment_px(result.apply(NOMINAL))
+    # design data is 4.5 cm off along the line of sight: several pixels; stereo clicks at
+    # 0.3 px scatter bring it under a pixel
+    assert before > 3.0
+    assert result.rms_px_after < 1.0 < result.rms_px_before
+    assert after < 1.0
+    text = result_markdown(result)
+    assert "RMS" in text and "lever.position.x" in text and "±" in text
+
+
+def test_markers_follow_the_pairs():
+    wf = CalibrationWorkflow()
+    name = _corners()[0]
+    wf.click_real("left", (100.0, 100.0), size=SIZE)
+    pending = wf.markers("left", NOMINAL, virtual=False)
+    assert [m.kind for m in pending] == ["pending"]
+    wf.click_virtual("left", _pixel(NOMINAL, "left", name), NOMINAL)
+    real = wf.markers("left", NOMINAL, virtual=False)
+    virt = wf.markers("left", NOMINAL, virtual=True)
+    assert real[0].pixel == (100.0, 100.0) and real[0].label == "1"
+    assert virt[0].kind == "feature"
+    assert virt[0].pixel == pytest.approx(_pixel(NOMINAL, "left", name))
+    assert wf.markers("right", NOMINAL, virtual=False) == []

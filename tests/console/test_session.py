@@ -1,0 +1,117 @@
+"""The console session on an injected wall clock: real-time pacing, phantom and ghost, input."""
+
+import numpy as np
+import pytest
+
+from teletwin.console.session import ConsoleConfig, ConsoleSession
+from teletwin.errors import ConsoleError
+from teletwin.link.clock import SimClock
+
+DELAY_S = 0.2
+
+
+@pytest.fixture(scope="module")
+def console():
+    wall = SimClock(100.0)
+    cs = ConsoleSession(ConsoleConfig(mission="smoke-lever", delay_s=DELAY_S), wall=wall)
+    cs.start(threaded=False)
+    yield cs, wall
+    cs.stop()
+
+
+def _run(cs, wall, seconds, dt=0.005):
+    for _ in range(round(seconds / dt)):
+        wall.advance(dt)
+        cs.advance()
+
+
+def test_the_simulation_never_runs_ahead_of_the_wall_clock(console):
+    cs, wall = console
+    t0_sim, t0_wall = cs.session.now_s, wall.now_s()
+    for _ in range(50):
+        cs.advance()  # the wall clock does not move: nothing may run
+    assert cs.session.now_s == t0_sim
+    _run(cs, wall, 0.3)
+    assert cs.session.now_s - t0_sim == pytest.approx(wall.now_s() - t0_wall, abs=0.002)
+
+
+def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(console):
+    cs, wall = console
+    _run(cs, wall, 0.6)  # settle: ghost and phantom agree
+    before = cs.snapshot()
+    assert before.estimate is not None and before.estimate.ghost_position_m is not None
+    p0 = before.estimate.position_m.copy()
+    g0 = before.estimate.ghost_position_m.copy()
+    step = np.array([0.0, 0.05, -0.03])
+    cs.command_target(before.target_m + step)
+    _run(cs, wall, 0.005)
+    soon = cs.snapshot()
+    # Zhu eq. 7 without a lag model: the phantom takes the new target on the next tick
+    assert np.linalg.norm(soon.estimate.position_m - p0 - step) < 0.002
+    assert np.linalg.norm(soon.estimate.ghost_position_m - g0) < 0.001
+    _run(cs, wall, DELAY_S - 0.05)  # still less than the one-way delay τ (plus site lag)
+    assert np.linalg.norm(cs.snapshot().estimate.ghost_position_m - g0) < 0.002
+    _run(cs, wall, 2 * DELAY_S + 0.8)
+    late = cs.snapshot()
+    assert np.linalg.norm(late.estimate.ghost_position_m - g0 - step) < 0.01
+    assert cs.latest_phantom is not None and cs.phantom_event.is_set()
+
+
+def test_streaming_keeps_the_watchdog_quiet_and_stopping_it_holds(console):
+    cs, wall = console
+    _run(cs, wall, 1.0)
+    snap = cs.snapshot(with_link=True)
+    trips = snap.link["watchdog_trips"]
+    assert snap.state is not None and not snap.state.holding
+    cs.set_streaming(False)
+    _run(cs, wall, 0.5 + 2 * DELAY_S + 0.2)  # watchdog 0.5 s, then the state travels back
+    snap = cs.snapshot(with_link=True)
+    assert snap.state.holding and snap.link["watchdog_trips"] == trips + 1
+    cs.set_streaming(True)
+    _run(cs, wall, 2 * DELAY_S + 0.1)
+    assert not cs.snapshot().state.holding
+
+
+def test_camera_frames_stream_from_the_selected_camera(console):
+    cs, wall = console
+    cs.stream_camera("right")
+    _run(cs, wall, 0.05)
+    seq = cs.snapshot().images["right"][1].seq
+    _run(cs, wall, DELAY_S + 0.35)
+    # 10 frames/s: at least three new right frames in 0.35 s after the first arrives
+    assert cs.snapshot().images["right"][1].seq >= seq + 3
+    cs.stream_camera("left")
+
+
+def test_smoke_and_bad_input(console):
+    cs, wall = console
+    cs.set_smoke(2.0)
+    _run(cs, wall, DELAY_S + 0.01)
+    assert cs.session.site.smoke_beta_per_m == 2.0
+    assert cs.snapshot().smoke_beta_per_m == 2.0
+    with pytest.raises(ConsoleError, match="smoke density"):
+        cs.set_smoke(-1.0)
+    with pytest.raises(ConsoleError, match="finite"):
+        cs.command_target([np.nan, 0.0, 0.0])
+    with pytest.raises(ConsoleError, match="valid"):
+        cs.stream_camera("front")
+    with pytest.raises(ConsoleError, match="no RGB-D sensor"):
+        cs.request_rgbd()
+
+
+def test_logs_stay_bounded(console):
+    cs, wall = console
+    _run(cs, wall, 1.2)
+    # 1 kHz station log trimmed to the last 2 s (plus at most 1 s between trims)
+    assert len(cs.station.log.t_s) <= 3000
+    t, v, m = cs.force_history()
+    assert len(t) == len(v) == len(m) > 10
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ConsoleError, match="unknown mission"):
+        ConsoleConfig(mission="moon")  # type: ignore[arg-type]
+    with pytest.raises(ConsoleError, match="between 0 and 30"):
+        ConsoleConfig(delay_s=-1.0)
+    with pytest.raises(ConsoleError, match="not been started"):
+        ConsoleSession(ConsoleConfig(), wall=SimClock()).snapshot()

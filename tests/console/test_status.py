@@ -1,0 +1,86 @@
+"""Texts and numbers of the force and status panels."""
+
+import math
+
+import numpy as np
+import pytest
+
+from teletwin.console.status import (
+    CASE_TEXT,
+    MissionJudge,
+    MissionReading,
+    finger_force_components,
+    force_bar_percent,
+)
+
+
+def test_force_bars_are_centred_on_zero_and_saturate():
+    assert force_bar_percent(0.0, 10.0) == 50.0
+    assert force_bar_percent(5.0, 10.0) == 75.0
+    assert force_bar_percent(-50.0, 10.0) == 0.0
+    assert force_bar_percent(math.nan, 10.0) == 50.0
+
+
+def test_finger_force_follows_the_direction_cosines():
+    # Zhu eqs. 11-13: a finger on the +y side of the ball is pushed along +y
+    f = finger_force_components(6.0, [0.0, 0.035, 0.0], [0.0, 0.0, 0.0])
+    assert f == pytest.approx([0.0, 6.0, 0.0])
+    assert np.linalg.norm(finger_force_components(3.0, [1, 1, 1], [0, 0, 0])) == pytest.approx(3.0)
+    assert finger_force_components(3.0, [0, 0, 0], [0, 0, 0]) == pytest.approx([0, 0, 0])
+
+
+def test_every_contact_case_has_words():
+    assert set(CASE_TEXT) == {None, 1, 2, 3, 4}
+    assert "grasped" in CASE_TEXT[4]
+
+
+def _reading(t, **kw):
+    base = dict(
+        t_s=t,
+        task_state={},
+        wrist_force_n=1.0,
+        finger_force_n=np.zeros(2),
+        case=None,
+        twin_sources=(),
+        smoke_beta_per_m=0.0,
+    )
+    base.update(kw)
+    return MissionReading(**base)
+
+
+def test_smoke_lever_conditions_become_true_and_stay_true():
+    judge = MissionJudge("smoke-lever", force_limit_n=40.0)
+    first = judge.update(_reading(1.0))
+    assert not any(c.met for c in first[:-1]) and first[-1].met
+    later = judge.update(
+        _reading(
+            5.0,
+            task_state={"lever.angle_rad": math.radians(50), "fan.on": True},
+            twin_sources=("calibration",),
+            smoke_beta_per_m=5.0,
+        )
+    )
+    assert all(c.met for c in later)
+    assert later[2].since_s == 5.0
+    # the lever springs back a little: the condition was met and stays met
+    again = judge.update(_reading(6.0, task_state={"lever.angle_rad": 0.1}))
+    assert again[2].met and again[2].since_s == 5.0
+
+
+def test_the_force_limit_is_lost_for_good():
+    judge = MissionJudge("smoke-lever", force_limit_n=40.0)
+    judge.update(_reading(1.0, wrist_force_n=55.0))
+    assert not judge.update(_reading(2.0, wrist_force_n=1.0))[-1].met
+
+
+def test_space_ball_lift_must_be_held_for_two_seconds():
+    judge = MissionJudge("space-ball", force_limit_n=40.0)
+    for t in np.arange(0.0, 1.9, 0.1):
+        conds = judge.update(_reading(float(t), ball_lift_m=0.05, case=4))
+    assert not conds[3].met and conds[1].met
+    judge.update(_reading(2.0, ball_lift_m=0.01))  # dropped: the clock restarts
+    for t in np.arange(2.1, 4.05, 0.1):
+        conds = judge.update(_reading(float(t), ball_lift_m=0.05))
+    assert not conds[3].met
+    conds = judge.update(_reading(4.2, ball_lift_m=0.05))
+    assert conds[3].met
