@@ -56,6 +56,9 @@ __all__ = ["TIMESTEP_S", "SimSite"]
 
 TIMESTEP_S = 0.001
 _INERTIA_PERIOD_STEPS = 10
+CONTROL_PERIOD_STEPS = 2
+"""The arm and finger controllers run every 2nd physics step (500 Hz, torques held
+between), as a robot's joint-torque loop would; the physics and the sensors stay at 1 kHz."""
 _G = 9.81
 
 
@@ -146,18 +149,18 @@ class SimSite:
             self._expires_s = math.inf
         if self._inertia is None or self._steps % _INERTIA_PERIOD_STEPS == 0:
             self._inertia = inertia_terms(m, d, arm, self.spec, self._gains)
-        self._ref_p = step_toward(
-            self._ref_p, self._goal_p, self._limits.max_speed_m_s * TIMESTEP_S
-        )
-        dpsi = self._goal_pitch - self._ref_pitch
-        max_dpsi = self._limits.max_pitch_rate_rad_s * TIMESTEP_S
-        self._ref_pitch += max(-max_dpsi, min(max_dpsi, dpsi))
-        target = ImpedanceTarget(self._ref_p, self._ref_pitch, self._q_posture)
-        out = impedance_torques(m, d, arm, self.spec, target, self._gains, self._inertia)
-        d.ctrl[arm.act] = out.tau
-        d.ctrl[arm.finger_act] = finger_forces(
-            d.qpos[arm.finger_qpos], d.qvel[arm.finger_dof], self._gripper
-        )
+        if self._steps % CONTROL_PERIOD_STEPS == 0:
+            dt = CONTROL_PERIOD_STEPS * TIMESTEP_S
+            self._ref_p = step_toward(self._ref_p, self._goal_p, self._limits.max_speed_m_s * dt)
+            dpsi = self._goal_pitch - self._ref_pitch
+            max_dpsi = self._limits.max_pitch_rate_rad_s * dt
+            self._ref_pitch += max(-max_dpsi, min(max_dpsi, dpsi))
+            target = ImpedanceTarget(self._ref_p, self._ref_pitch, self._q_posture)
+            out = impedance_torques(m, d, arm, self.spec, target, self._gains, self._inertia)
+            d.ctrl[arm.act] = out.tau
+            d.ctrl[arm.finger_act] = finger_forces(
+                d.qpos[arm.finger_qpos], d.qvel[arm.finger_dof], self._gripper
+            )
         self._tasks.apply(d)
         mujoco.mj_step2(m, d)
         self._steps += 1
