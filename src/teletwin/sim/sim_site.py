@@ -2,10 +2,10 @@
 
 Built from a world's *true* scene (nominal design data plus hidden errors). Time comes from
 an injected clock: :meth:`SimSite.step` advances the physics, in whole 1 ms steps, to the
-clock's current time. Each step: refresh the posture-dependent controller terms every
-10 ms, move the impedance anchor towards the accepted goal at the speed limit, compute the
-impedance and finger torques and the task torques (``mj_step1``), integrate (``mj_step2``),
-and watch the task state for events. Sensor noise draws from the seeded generator only, so
+clock's current time. Each step (``mj_step1``): refresh the posture-dependent controller
+terms every 10 ms; every 2nd step (the 500 Hz torque loop) move the impedance anchor towards
+the accepted goal at the speed limit and compute the impedance and finger torques; apply the
+task torques; integrate (``mj_step2``); watch the task state for events. Sensor noise draws from the seeded generator only, so
 a run is reproducible from its seed.
 """
 
