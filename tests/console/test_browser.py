@@ -184,7 +184,7 @@ def test_six_clicked_pairs_estimate_and_apply_align_the_wireframe(lever):
 
 
 def test_clicks_off_the_image_say_what_to_do(lever):
-    app, page, client = lever
+    app, page, _ = lever
     box = page.locator("canvas").first.bounding_box()
     page.get_by_role("button", name="Free 3D view").click()
     time.sleep(1.0)
