@@ -115,3 +115,15 @@ def test_bad_config_is_refused():
         ConsoleConfig(delay_s=-1.0)
     with pytest.raises(ConsoleError, match="not been started"):
         ConsoleSession(ConsoleConfig(), wall=SimClock()).snapshot()
+
+
+def test_the_preview_is_the_stations_next_estimate(console):
+    # Zhu eq. 7 without a lag model: target + current correction, drawn before the sim
+    # thread has even taken the command
+    cs, wall = console
+    _run(cs, wall, 0.1)
+    target = cs.snapshot().target_m + np.array([0.02, 0.0, 0.0])
+    preview, _ = cs.preview_phantom(target)
+    cs.command_target(target)
+    _run(cs, wall, 0.002, dt=0.001)
+    assert cs.snapshot().estimate.position_m == pytest.approx(preview, abs=2e-4)

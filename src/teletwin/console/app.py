@@ -122,6 +122,9 @@ class ConsoleApp:
         self.server.scene.on_click()(self._on_scene_click)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._looking_through = False
+        self._next_plane_s = 0.0
+        self._next_text_s = 0.0
 
     # ----------------------------------------------------------------- lifecycle
     @property
@@ -157,14 +160,22 @@ class ConsoleApp:
 
     # ----------------------------------------------------------------- operator input
     def _on_gizmo(self, _event: Any) -> None:
-        self._gizmo_in_s = time.perf_counter()
-        self.session.command_target(np.asarray(self.gizmo.position, dtype=np.float64))
+        self._target(np.asarray(self.gizmo.position, dtype=np.float64))
 
     def set_target(self, p_world: np.ndarray) -> None:
         """Move the gizmo and the target (keyboard nudges, Home)."""
         self.gizmo.position = p_world
-        self._gizmo_in_s = time.perf_counter()
+        self._target(np.asarray(p_world, dtype=np.float64))
+
+    def _target(self, p_world: np.ndarray) -> None:
+        t_in = time.perf_counter()
         self.session.command_target(p_world)
+        preview = self.session.preview_phantom(p_world)
+        if preview is None:
+            self._gizmo_in_s = t_in  # the sim thread's next estimate draws it
+            return
+        self._draw_phantom(preview[0], self.panels.pitch_rad(), preview[1])
+        self.gizmo_latency_s.append(time.perf_counter() - t_in)
 
     def nudge(self, d_world: tuple[float, float, float]) -> None:
         self.set_target(np.asarray(self.gizmo.position, dtype=np.float64) + np.asarray(d_world))
@@ -197,6 +208,8 @@ class ConsoleApp:
         """Set ``client``'s view to the site camera's; hide the gizmo, whose handles would
         catch the clicks meant for the image (it sits in front of the camera)."""
         self.gizmo.visible = False
+        self._looking_through = True
+        self._camera_dirty = True
         cam = self.planes[self.panels.camera.value].camera
         pos, look_at, up, fov = viewer_camera_for(cam)
         with client.atomic():
@@ -207,6 +220,7 @@ class ConsoleApp:
 
     def free_view(self, client: Any) -> None:
         self.gizmo.visible = True
+        self._looking_through = False
         with client.atomic():
             client.camera.fov = math.radians(50.0)
             client.camera.position = _DEFAULT_VIEW[0]
@@ -258,7 +272,10 @@ class ConsoleApp:
                     "ghost", robot_pose(self.spec, snap.state.q_rad, snap.state.gripper_opening_m)
                 )
             self._redraw_camera(snap)
-            self.panels.update_fast(snap)
+            now = time.perf_counter()
+            if now >= self._next_text_s:
+                self._next_text_s = now + 0.1
+                self.panels.update_fast(snap)
             if status:
                 self.panels.update_status(snap)
 
@@ -298,7 +315,12 @@ class ConsoleApp:
         )
         marks = self.workflow.markers(cam, scene, virtual=mode == "virtual")
         out = draw_markers(out, marks)
-        self.view.set_image(cam, out)
+        # The image plane in 3D matters when someone looks through the camera (to click on
+        # it); otherwise once a second is enough and halves what the page must decode.
+        now = time.perf_counter()
+        if self._looking_through or now >= self._next_plane_s:
+            self._next_plane_s = now + 1.0
+            self.view.set_image(cam, out)
         self.panels.camera_image.image = out
         self.frames_shown += 1
 

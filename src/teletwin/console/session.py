@@ -292,6 +292,20 @@ class ConsoleSession:
             raise ConsoleError(f"hand pitch must be finite, got {pitch_rad}")
         self._pending.append(("target", (p, pitch_rad, closed)))
 
+    def preview_phantom(self, p_world: npt.ArrayLike) -> tuple[FloatArray, float] | None:
+        """Where the phantom goes for a new target ``p_world``, at once, without the lock.
+
+        Zhu eq. 7 is x(t) = x1(t) + (x2(t − τ) − x1(t − 2τ)); the bracket does not depend on
+        the new command, so with no lag model the station's next estimate is exactly the
+        target plus the current correction. Returns (position (3,), gripper opening), or
+        None when the phantom models the site's lag (then the sim thread's estimate is the
+        one to draw) or before the first estimate.
+        """
+        est = self._session.station.estimate if self._session is not None else None
+        if est is None or MISSION_DEFAULTS[self.config.mission]["site_lag_s"] > 0.0:
+            return None
+        return np.asarray(p_world, dtype=np.float64) + est.correction_m, est.gripper_m
+
     def set_smoke(self, beta_per_m: float) -> None:
         if not (math.isfinite(beta_per_m) and 0.0 <= beta_per_m <= 50.0):
             raise ConsoleError(f"smoke density must be in [0, 50] per metre, got {beta_per_m}")
