@@ -29,6 +29,10 @@ test: $(VENV)/.stamp-test,console
 bench: $(VENV)/.stamp-bench
 	$(PY) -m bench
 
+# The operator console in the browser; e.g. make console CONSOLE_ARGS="--mission space-ball".
+console: $(VENV)/.stamp-console
+	$(VENV)/bin/teletwin console $(CONSOLE_ARGS)
+
 lint: $(VENV)/.stamp-dev
 	$(VENV)/bin/ruff check src tests bench
 	$(VENV)/bin/ruff format --check src tests bench
