@@ -71,9 +71,9 @@ def _phantom_x(msgs: list[dict[str, Any]]) -> float | None:
 def _camera_updates(msgs: list[dict[str, Any]], image_uuid: str) -> int:
     n = 0
     for m in msgs:
-        if m.get("type") == "GuiUpdateMessage" and m.get("uuid") == image_uuid:
-            if "_data" in m.get("updates", {}):
-                n += 1
+        ours = m.get("type") == "GuiUpdateMessage" and m.get("uuid") == image_uuid
+        if ours and "_data" in m.get("updates", {}):
+            n += 1
     return n
 
 
