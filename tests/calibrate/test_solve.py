@@ -5,7 +5,7 @@ import pytest
 
 from teletwin.calibrate import Correspondence, calibrate, simulate_clicks
 from teletwin.errors import CalibrationError
-from teletwin.scene import load_world, parse_scene
+from teletwin.scene import load_world
 
 POSE = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
 
@@ -66,33 +66,19 @@ def test_gross_misclick_is_flagged_and_left_out() -> None:
         assert dirty_err <= 2 * clean_err + 3 * clean.sigma[n], n
 
 
-def test_mono_box_depth_and_size_are_unobservable_together() -> None:
+def test_mono_box_depth_and_size_are_unobservable_together(make_scene) -> None:
     # One camera looking at a box: moving it away while scaling it up looks the same.
-    scene = parse_scene(
+    scene = make_scene(
         {
-            "objects": {
-                "crate": {
-                    "kind": "box",
-                    "position": [1.0, 0.1, 0.4],
-                    "rpy": [0, 0, 0.5],
-                    "size": [0.2, 0.3, 0.25],
-                }
-            },
-            "cameras": {
-                "c": {
-                    "intrinsics": {
-                        "fx": 525,
-                        "fy": 525,
-                        "cx": 319.5,
-                        "cy": 239.5,
-                        "width": 640,
-                        "height": 480,
-                    },
-                    "position": [0.0, 0.0, 0.9],
-                    "look_at": [1.0, 0.1, 0.4],
-                }
-            },
-        }
+            "crate": {
+                "kind": "box",
+                "position": [1.0, 0.1, 0.4],
+                "rpy": [0, 0, 0.5],
+                "size": [0.2, 0.3, 0.25],
+            }
+        },
+        camera_at=[0.0, 0.0, 0.9],
+        look_at=[1.0, 0.1, 0.4],
     )
     est = [
         "crate.position.x",
@@ -164,27 +150,11 @@ def test_off_image_and_unknown_camera_and_parameter() -> None:
         calibrate(w.scene, corr.points, ["lever.yawn"], rng=np.random.default_rng(0))
 
 
-def test_feature_behind_camera_is_named() -> None:
-    scene = parse_scene(
-        {
-            "objects": {
-                "crate": {"kind": "box", "position": [1.0, 0.0, 0.5], "size": [0.2, 0.2, 0.2]}
-            },
-            "cameras": {
-                "c": {
-                    "intrinsics": {
-                        "fx": 525,
-                        "fy": 525,
-                        "cx": 319.5,
-                        "cy": 239.5,
-                        "width": 640,
-                        "height": 480,
-                    },
-                    "position": [2.0, 0.0, 0.5],
-                    "look_at": [3.0, 0.0, 0.5],
-                }
-            },
-        }
+def test_feature_behind_camera_is_named(make_scene) -> None:
+    scene = make_scene(
+        {"crate": {"kind": "box", "position": [1.0, 0.0, 0.5], "size": [0.2, 0.2, 0.2]}},
+        camera_at=[2.0, 0.0, 0.5],
+        look_at=[3.0, 0.0, 0.5],
     )
     pts = [Correspondence("c", "crate.corner_pxpypz", (300.0, 200.0), 0.5)] * 4
     with pytest.raises(

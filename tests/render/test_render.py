@@ -15,47 +15,35 @@ from teletwin.render import (
     scene_meshes,
     visible_segments,
 )
-from teletwin.scene import load_scene, parse_scene
+from teletwin.scene import load_scene
 
 
-def _front_box():
-    return parse_scene(
+@pytest.fixture
+def front_box(make_scene):
+    return make_scene(
         {
-            "objects": {
-                "crate": {
-                    "kind": "box",
-                    "position": [1.0, 0.0, 0.5],
-                    "size": [0.2, 0.4, 0.3],
-                    "color": [0.8, 0.2, 0.2],
-                }
-            },
-            "cameras": {
-                "c": {
-                    "intrinsics": {
-                        "fx": 500,
-                        "fy": 500,
-                        "cx": 319.5,
-                        "cy": 239.5,
-                        "width": 640,
-                        "height": 480,
-                    },
-                    "position": [0.0, 0.0, 0.5],
-                    "look_at": [1.0, 0.0, 0.5],
-                }
-            },
-        }
+            "crate": {
+                "kind": "box",
+                "position": [1.0, 0.0, 0.5],
+                "size": [0.2, 0.4, 0.3],
+                "color": [0.8, 0.2, 0.2],
+            }
+        },
+        camera_at=[0.0, 0.0, 0.5],
+        look_at=[1.0, 0.0, 0.5],
+        f_px=500.0,
     )
 
 
-def test_hidden_edges_of_a_box_are_removed() -> None:
-    s = _front_box()
+def test_hidden_edges_of_a_box_are_removed(front_box) -> None:
+    s = front_box
     # Looking straight at the -x face: only its 4 edges face the camera.
     assert len(visible_segments(s, s.camera("c"))) == 4
     assert len(visible_segments(s, s.camera("c"), hidden=False)) == 12
 
 
-def test_wireframe_lands_on_projected_corners() -> None:
-    s = _front_box()
+def test_wireframe_lands_on_projected_corners(front_box) -> None:
+    s = front_box
     cam = s.camera("c")
     img = draw_wireframe(np.zeros((480, 640, 3), np.uint8), s, cam, colors=(255, 255, 255))
     for name in ("crate.corner_mxpypz", "crate.corner_mxmymz"):
@@ -66,8 +54,8 @@ def test_wireframe_lands_on_projected_corners() -> None:
         draw_wireframe(np.zeros((10, 10, 3), np.uint8), s, cam)
 
 
-def test_virtual_image_covers_the_object_and_keeps_the_key_for_background() -> None:
-    s = _front_box()
+def test_virtual_image_covers_the_object_and_keeps_the_key_for_background(front_box) -> None:
+    s = front_box
     cam = s.camera("c")
     img = render_virtual(s, cam)
     key = np.all(img == KEY_RGB, axis=2)
@@ -77,8 +65,8 @@ def test_virtual_image_covers_the_object_and_keeps_the_key_for_background() -> N
     assert tuple(img[240, 320]) != KEY_RGB
 
 
-def test_key_colour_never_appears_on_a_surface() -> None:
-    s = _front_box()
+def test_key_colour_never_appears_on_a_surface(front_box) -> None:
+    s = front_box
     meshes = [replace(m, rgba=(0.0, 0.0, 1.0, 1.0)) for m in scene_meshes(s)]
     keyed = render_virtual(s, s.camera("c"), meshes=meshes)
     grey = render_virtual(s, s.camera("c"), meshes=meshes, background=(9, 9, 9))

@@ -6,44 +6,32 @@ import numpy as np
 import pytest
 
 from teletwin.errors import SceneError
-from teletwin.scene import load_scene, load_world, parse_scene
+from teletwin.scene import load_scene, load_world
 from teletwin.scene.visibility import visible_features
 
 
-def _box_scene() -> object:
-    return parse_scene(
+@pytest.fixture
+def box_scene(make_scene):
+    return make_scene(
         {
-            "objects": {
-                "crate": {
-                    "kind": "box",
-                    "position": [1.0, 0.0, 0.5],
-                    "rpy": [0, 0, 0.0],
-                    "size": [0.2, 0.4, 0.6],
-                },
-                "knob": {
-                    "kind": "button",
-                    "parent": "crate",
-                    "face": "-x",
-                    "position": [-0.1, 0.05, 0.1],
-                    "radius": 0.02,
-                    "length": 0.01,
-                },
+            "crate": {
+                "kind": "box",
+                "position": [1.0, 0.0, 0.5],
+                "rpy": [0, 0, 0.0],
+                "size": [0.2, 0.4, 0.6],
             },
-            "cameras": {
-                "c": {
-                    "intrinsics": {
-                        "fx": 500,
-                        "fy": 500,
-                        "cx": 319.5,
-                        "cy": 239.5,
-                        "width": 640,
-                        "height": 480,
-                    },
-                    "position": [0.0, 0.0, 0.5],
-                    "look_at": [1.0, 0.0, 0.5],
-                },
+            "knob": {
+                "kind": "button",
+                "parent": "crate",
+                "face": "-x",
+                "position": [-0.1, 0.05, 0.1],
+                "radius": 0.02,
+                "length": 0.01,
             },
-        }
+        },
+        camera_at=[0.0, 0.0, 0.5],
+        look_at=[1.0, 0.0, 0.5],
+        f_px=500.0,
     )
 
 
@@ -65,8 +53,8 @@ def test_parameter_names_follow_the_schema() -> None:
     assert s.parameters["lever.yaw"].unit == "rad"
 
 
-def test_box_corners_and_button_on_face() -> None:
-    s = _box_scene()
+def test_box_corners_and_button_on_face(box_scene) -> None:
+    s = box_scene
     f = s.features()
     np.testing.assert_allclose(f["crate.corner_pxpypz"].p_world, [1.1, 0.2, 0.8])
     np.testing.assert_allclose(f["crate.corner_mxmymz"].p_world, [0.9, -0.2, 0.2])
@@ -94,8 +82,8 @@ def test_lever_handle_geometry() -> None:
     assert abs(axis[2]) < 1e-12
 
 
-def test_visibility_hides_back_corners() -> None:
-    s = _box_scene()
+def test_visibility_hides_back_corners(box_scene) -> None:
+    s = box_scene
     seen = {f.name for f in visible_features(s.features(), s.camera("c"))}
     # The camera looks along +x at the box's -x face, level with its centre: only the
     # four corners of that face are seen.
