@@ -3,7 +3,7 @@
 Built from a world's *true* scene (nominal design data plus hidden errors). Time comes from
 an injected clock: :meth:`SimSite.step` advances the physics, in whole 1 ms steps, to the
 clock's current time. Each step (``mj_step1``): refresh the posture-dependent controller
-terms every 10 ms; every 2nd step (the 500 Hz torque loop) move the impedance anchor towards
+terms every 20 ms; every 2nd step (the 500 Hz torque loop) move the impedance anchor towards
 the accepted goal at the speed limit and compute the impedance and finger torques; apply the
 task torques; integrate (``mj_step2``); watch the task state for events. Sensor noise draws from the seeded generator only, so
 a run is reproducible from its seed.
@@ -55,7 +55,7 @@ from teletwin.sim.tasks import SiteEvent, TaskMechanics
 __all__ = ["TIMESTEP_S", "SimSite"]
 
 TIMESTEP_S = 0.001
-_INERTIA_PERIOD_STEPS = 10
+_INERTIA_PERIOD_STEPS = 20
 CONTROL_PERIOD_STEPS = 2
 """The arm and finger controllers run every 2nd physics step (500 Hz, torques held
 between), as a robot's joint-torque loop would; the physics and the sensors stay at 1 kHz."""
