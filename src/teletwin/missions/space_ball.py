@@ -112,9 +112,7 @@ def run_space_ball(
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
     t_wall = time.perf_counter()
     delay = DEFAULT_DELAY_S if settings.delay_s is None else settings.delay_s
-    session = Session(
-        world, seed=settings.seed, config=SessionConfig(delay_s=delay)
-    )
+    session = Session(world, seed=settings.seed, config=SessionConfig(delay_s=delay))
     note = step or (lambda _text: None)
     out = settings.out_dir
     truth = world.true_scene()

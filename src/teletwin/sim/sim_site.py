@@ -5,8 +5,8 @@ an injected clock: :meth:`SimSite.step` advances the physics, in whole 1 ms step
 clock's current time. Each step (``mj_step1``): refresh the posture-dependent controller
 terms every 20 ms; every 2nd step (the 500 Hz torque loop) move the impedance anchor towards
 the accepted goal at the speed limit and compute the impedance and finger torques; apply the
-task torques; integrate (``mj_step2``); watch the task state for events. Sensor noise draws from the seeded generator only, so
-a run is reproducible from its seed.
+task torques; integrate (``mj_step2``); watch the task state for events. Sensor noise draws
+from the seeded generator only, so a run is reproducible from its seed.
 """
 
 from __future__ import annotations
