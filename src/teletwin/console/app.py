@@ -83,6 +83,8 @@ class ConsoleApp:
             self.server.stop()
             raise ConsoleError(f"port {port} on {host} was taken while starting; try --port 0")
         self.host = host
+        # Dynamic shadows cost a software-rendered browser (no GPU) most of its frame time.
+        self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         snap = session.snapshot()
         scene = snap.twin_scene
         self.spec = scene.robot
