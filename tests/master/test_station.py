@@ -27,7 +27,7 @@ def test_pads_outside_the_ball_are_left_alone() -> None:
 
 
 def test_twin_penalty_shapes_carry_each_objects_stiffness() -> None:
-    from teletwin.master.force import penalty_force_n
+    from teletwin.master.contact import penalty_force_n
     from teletwin.master.twin import Twin
     from teletwin.scene import load_scene
 

@@ -1,19 +1,21 @@
 """The master side: phantom robot, virtual interaction force, hand-controller interface."""
 
-from teletwin.master.force import (
-    BallContact,
+from teletwin.master.contact import (
     Box,
-    ContactCase,
     Cylinder,
     PenaltyContact,
     Shape,
     Sphere,
-    VirtualBall,
-    ball_contact,
-    grasp_threshold_m,
     penalty_contact,
     penalty_force_n,
     saturate,
+)
+from teletwin.master.force import (
+    BallContact,
+    ContactCase,
+    VirtualBall,
+    ball_contact,
+    grasp_threshold_m,
 )
 from teletwin.master.haptics import ForceRecord, HandController, SimulatedHandController
 from teletwin.master.phantom import PhantomEstimate, PhantomPredictor

@@ -19,7 +19,7 @@ import numpy.typing as npt
 
 from teletwin.errors import MasterError
 from teletwin.link.clock import Clock
-from teletwin.master.force import saturate
+from teletwin.master.contact import saturate
 
 __all__ = ["ForceRecord", "HandController", "SimulatedHandController"]
 

@@ -19,7 +19,8 @@ import numpy.typing as npt
 from teletwin.link.clock import Clock
 from teletwin.link.delay import Endpoint
 from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
-from teletwin.master.force import ContactCase, penalty_force_n, saturate
+from teletwin.master.contact import penalty_force_n, saturate
+from teletwin.master.force import ContactCase
 from teletwin.master.haptics import HandController
 from teletwin.master.phantom import PhantomEstimate, PhantomPredictor
 from teletwin.master.twin import Twin

@@ -16,7 +16,8 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.calibrate import CalibrationResult
-from teletwin.master.force import Box, Cylinder, Shape, Sphere, VirtualBall
+from teletwin.master.contact import Box, Cylinder, Shape, Sphere
+from teletwin.master.force import VirtualBall
 from teletwin.perception.reconstruct import BallEstimate, parameter_updates
 from teletwin.scene import Scene
 
