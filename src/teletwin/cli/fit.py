@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
 
 import numpy as np
 
-from teletwin.errors import TeletwinError
 from teletwin.perception.cloud import Cloud
 from teletwin.perception.cloud_io import read_cloud
 from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
@@ -127,14 +125,9 @@ def handle(args: argparse.Namespace) -> int:
 
 def run(argv: Sequence[str]) -> int:
     """``teletwin fit`` as a function of its argument list (for tests and scripts)."""
-    parser = argparse.ArgumentParser(prog="teletwin")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["fit", *argv])
-    try:
-        return int(args.func(args))
-    except TeletwinError as exc:
-        print(f"teletwin: error: {exc}", file=sys.stderr)
-        return 2
+    from teletwin.cli.main import main as teletwin_main  # main imports this module
+
+    return teletwin_main(["fit", *argv])
 
 
 main = run

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from teletwin.camera import Intrinsics
-from teletwin.errors import PerceptionError, TeletwinError
+from teletwin.errors import PerceptionError
 from teletwin.geometry import SE3
 from teletwin.perception.pipeline import BallPipelineOptions, perceive_ball
 
@@ -110,14 +109,9 @@ def handle(args: argparse.Namespace) -> int:
 
 def run(argv: Sequence[str]) -> int:
     """``teletwin perceive`` as a function of its argument list (for tests and scripts)."""
-    parser = argparse.ArgumentParser(prog="teletwin")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["perceive", *argv])
-    try:
-        return int(args.func(args))
-    except TeletwinError as exc:
-        print(f"teletwin: error: {exc}", file=sys.stderr)
-        return 2
+    from teletwin.cli.main import main as teletwin_main  # main imports this module
+
+    return teletwin_main(["perceive", *argv])
 
 
 main = run
