@@ -213,9 +213,11 @@ def run_space_ball(
     # Phantom during free motion: the approach, before the hand slows near the ball.
     approach_end = t_plan + plan.waypoints[0].duration_s
     free = (lg["t_s"] >= t_plan) & (lg["t_s"] <= approach_end)
-    site_at = np.column_stack(
-        [np.interp(lg["t_s"][free] + tau, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)]
+    # The site's real TCP at t + τ̂: where the command of master time t is carried out.
+    site_shift = np.column_stack(
+        [np.interp(lg["t_s"] + tau, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)]
     )
+    site_at = site_shift[free]
     ph_err = np.linalg.norm(lg["phantom_m"][free] - site_at, axis=1)
     cmd_err = np.linalg.norm(lg["command_m"][free] - site_at, axis=1)
     metrics.update(
@@ -244,9 +246,6 @@ def run_space_ball(
     )
     if out is not None:
         sel = lg["t_s"] >= t_plan - 0.5
-        site_shift = np.column_stack(
-            [np.interp(lg["t_s"] + tau, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)]
-        )
         plot_trajectories(
             lg["t_s"][sel],
             {
