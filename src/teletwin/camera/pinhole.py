@@ -45,6 +45,7 @@ class Intrinsics:
     width: int
     height: int
     distortion: FloatArray = field(default_factory=lambda: _ro(np.zeros(5)))
+    _distorted: bool = field(init=False, repr=False, compare=False, default=False)
 
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "cx", "cy"):
@@ -72,7 +73,7 @@ class Intrinsics:
 
     @property
     def has_distortion(self) -> bool:
-        return self._distorted  # type: ignore[attr-defined]
+        return self._distorted
 
     def distort(self, xy: FloatArray) -> FloatArray:
         """Normalised (..., 2) → distorted normalised (..., 2)."""
@@ -97,7 +98,7 @@ class Intrinsics:
         """Points in the camera frame (..., 3), metres → pixels (..., 2). z must be > 0."""
         p = np.asarray(p_camera, dtype=np.float64)
         xy = p[..., :2] / p[..., 2:3]
-        if self._distorted:  # type: ignore[attr-defined]
+        if self._distorted:
             xy = self.distort(xy)
         return xy * np.array([self.fx, self.fy]) + np.array([self.cx, self.cy])
 
