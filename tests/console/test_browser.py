@@ -197,15 +197,20 @@ def test_clicks_off_the_image_say_what_to_do(lever):
 
 
 def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever):
-    app, page, _ = lever
+    app, page, client = lever
     page.get_by_role("button", name="Free 3D view").click()
     time.sleep(0.5)
     s0 = app.session.snapshot()
     p0, g0 = s0.estimate.position_m.copy(), s0.estimate.ghost_position_m.copy()
+    view0 = np.asarray(client.camera.position).copy()
     for _ in range(5):
-        page.keyboard.press("s")  # target −x by 1 cm (a keyboard shortcut)
+        page.keyboard.press("k")  # target −x by 1 cm (a keyboard shortcut)
     t_keys = time.monotonic()
     assert _wait(lambda: app.session.snapshot().target_m[0] < p0[0] - 0.04, 5)
+    # the shortcut moves the target only, not the viewer (viser flies it on W/A/S/D/Q/E
+    # and the arrows)
+    time.sleep(0.3)
+    assert np.linalg.norm(np.asarray(client.camera.position) - view0) < 1e-6
     s1 = app.session.snapshot()
     # all within the one-way delay τ = 1 s: the phantom has moved 5 cm, the ghost not yet
     assert time.monotonic() - t_keys < 0.7 * LEVER_DELAY_S

@@ -32,9 +32,9 @@ __all__ = ["SHORTCUTS", "Panels"]
 
 _NUDGE_M = 0.01
 SHORTCUTS: tuple[tuple[str, str], ...] = (
-    ("W / S", "target +x / −x by 1 cm"),
-    ("A / D", "target +y / −y by 1 cm"),
-    ("Q / E", "target up / down by 1 cm"),
+    ("I / K", "target +x / −x by 1 cm"),
+    ("J / L", "target +y / −y by 1 cm"),
+    ("PgUp / PgDn", "target up / down by 1 cm"),
     ("O / C", "open / close the gripper"),
     ("H", "target back home"),
     ("V / F", "look through the camera / free 3D view"),
@@ -143,14 +143,16 @@ class Panels:
         def bind(key: str, label: str, action: Any) -> None:
             gui.add_command(label, hotkey=key).on_trigger(action)
 
+        # Not W/A/S/D/Q/E or the arrows: viser's viewer flies its camera on those, so one
+        # press would both nudge the target and lurch the view (and repaint the scene).
         n = _NUDGE_M
         for key, d, label in (
-            ("W", (n, 0, 0), "target +x"),
-            ("S", (-n, 0, 0), "target −x"),
-            ("A", (0, n, 0), "target +y"),
-            ("D", (0, -n, 0), "target −y"),
-            ("Q", (0, 0, n), "target up"),
-            ("E", (0, 0, -n), "target down"),
+            ("I", (n, 0, 0), "target +x"),
+            ("K", (-n, 0, 0), "target −x"),
+            ("J", (0, n, 0), "target +y"),
+            ("L", (0, -n, 0), "target −y"),
+            ("pageup", (0, 0, n), "target up"),
+            ("pagedown", (0, 0, -n), "target down"),
         ):
             bind(key, label, lambda _e, d=d: self.app.nudge(d))
         bind("O", "open gripper", lambda _e: self._gripper("Open"))
