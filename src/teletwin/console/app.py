@@ -6,7 +6,9 @@ the paper's display modes with an opacity and a smoke control, the calibration w
 the force bars and plot, and the status. viser's callbacks run on its threads; they queue
 operator input into the :class:`~teletwin.console.session.ConsoleSession` and never step the
 simulation. One UI thread redraws from snapshots at 30 Hz, and at once when a new target has
-reached the phantom.
+reached the phantom; a target move draws its phantom at once on the callback's thread (Zhu
+eq. 7 needs no simulation step for it, see
+:meth:`~teletwin.console.session.ConsoleSession.preview_phantom`).
 """
 
 from __future__ import annotations
@@ -61,16 +63,30 @@ class ConsoleApp:
         session: a started session.
         host, port: where to serve (port 0: any free port).
         seed: seed of the calibration's random starts.
+        pixel_ratio: canvas pixels per CSS pixel of the 3D view, carried in :attr:`url`
+            (viser's ``fixedDpr``); None: the display's, adapted by viser. A browser that
+            renders WebGL in software pays per pixel: 0.5 quarters its work.
 
     Raises:
-        ConsoleError: the port is taken.
+        ConsoleError: the port is taken, or ``pixel_ratio`` is not in [0.1, 4].
     """
 
     def __init__(
-        self, session: ConsoleSession, *, host: str = "127.0.0.1", port: int = 8080, seed: int = 0
+        self,
+        session: ConsoleSession,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        seed: int = 0,
+        pixel_ratio: float | None = None,
     ) -> None:
         import viser
 
+        if pixel_ratio is not None and not (
+            math.isfinite(pixel_ratio) and 0.1 <= pixel_ratio <= 4.0
+        ):
+            raise ConsoleError(f"pixel ratio must be between 0.1 and 4, got {pixel_ratio}")
+        self.pixel_ratio = pixel_ratio
         check_port_free(host, port)
         self.session = session
         self.server = viser.ViserServer(
@@ -131,7 +147,8 @@ class ConsoleApp:
     # ----------------------------------------------------------------- lifecycle
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.server.get_port()}"
+        base = f"http://{self.host}:{self.server.get_port()}"
+        return base if self.pixel_ratio is None else f"{base}/?fixedDpr={self.pixel_ratio:g}"
 
     def start(self) -> None:
         """Start the UI thread (the session must be started already)."""
@@ -171,12 +188,15 @@ class ConsoleApp:
 
     def _target(self, p_world: np.ndarray) -> None:
         t_in = time.perf_counter()
-        self.session.command_target(p_world)
-        preview = self.session.preview_phantom(p_world)
-        if preview is None:
-            self._gizmo_in_s = t_in  # the sim thread's next estimate draws it
-            return
-        self._draw_phantom(preview[0], self.panels.pitch_rad(), preview[1])
+        # Under the UI lock, so the UI thread cannot draw an estimate from before this
+        # command over the preview (the page would get the old pose, not the new one).
+        with self._ui_lock:
+            self.session.command_target(p_world)
+            preview = self.session.preview_phantom(p_world)
+            if preview is None:
+                self._gizmo_in_s = t_in  # the sim thread's next estimate draws it
+                return
+            self._draw_phantom(preview[0], self.panels.pitch_rad(), preview[1])
         self.gizmo_latency_s.append(time.perf_counter() - t_in)
 
     def nudge(self, d_world: tuple[float, float, float]) -> None:
@@ -236,12 +256,13 @@ class ConsoleApp:
         while not self._stop.is_set():
             if self.session.phantom_event.wait(timeout=_UI_PERIOD_S):
                 self.session.phantom_event.clear()
-                est = self.session.latest_phantom
-                if est is not None:
-                    self._draw_phantom(est.position_m, self.panels.pitch_rad(), est.gripper_m)
-                    if self._gizmo_in_s is not None:
-                        self.gizmo_latency_s.append(time.perf_counter() - self._gizmo_in_s)
-                        self._gizmo_in_s = None
+                with self._ui_lock:
+                    est = self.session.latest_phantom
+                    if est is not None and not self.session.target_pending():
+                        self._draw_phantom(est.position_m, self.panels.pitch_rad(), est.gripper_m)
+                        if self._gizmo_in_s is not None:
+                            self.gizmo_latency_s.append(time.perf_counter() - self._gizmo_in_s)
+                            self._gizmo_in_s = None
             now = time.perf_counter()
             if now < next_full:
                 continue
@@ -250,7 +271,7 @@ class ConsoleApp:
             if status:
                 next_status = now + _STATUS_PERIOD_S
             try:
-                self._redraw(self.session.snapshot(with_link=status), status=status)
+                self._redraw(status=status)
             except ConsoleError as exc:
                 self.notify(str(exc), True)
 
@@ -258,13 +279,16 @@ class ConsoleApp:
         with self._ui_lock:
             self.view.draw_robot("phantom", robot_pose_from_tcp(self.spec, p, pitch, opening))
 
-    def _redraw(self, snap: ConsoleSnapshot, *, status: bool) -> None:
+    def _redraw(self, *, status: bool) -> None:
         with self._ui_lock:
+            snap = self.session.snapshot(with_link=status)
             if snap.twin_scene is not self.view._twin_scene:
                 self.view.set_twin(snap.twin_scene)
                 self._camera_dirty = True
             est = snap.estimate
-            if est is not None:
+            # A target still queued for the sim thread: the page shows its preview, which
+            # this (older) estimate must not overwrite.
+            if est is not None and not snap.target_pending:
                 self.view.draw_robot(
                     "phantom",
                     robot_pose_from_tcp(self.spec, est.position_m, snap.pitch_rad, est.gripper_m),
@@ -273,13 +297,15 @@ class ConsoleApp:
                 self.view.draw_robot(
                     "ghost", robot_pose(self.spec, snap.state.q_rad, snap.state.gripper_opening_m)
                 )
-            self._redraw_camera(snap)
-            now = time.perf_counter()
-            if now >= self._next_text_s:
-                self._next_text_s = now + 0.1
-                self.panels.update_fast(snap)
-            if status:
-                self.panels.update_status(snap)
+        # Outside the lock: composing the camera view takes milliseconds, and an operator's
+        # target move waits for this lock.
+        self._redraw_camera(snap)
+        now = time.perf_counter()
+        if now >= self._next_text_s:
+            self._next_text_s = now + 0.1
+            self.panels.update_fast(snap)
+        if status:
+            self.panels.update_status(snap)
 
     def _frame(self, snap: ConsoleSnapshot, cam: str) -> np.ndarray | None:
         got = snap.images.get(cam)

@@ -106,6 +106,7 @@ class ConsoleSnapshot:
         ball_lift_m: referee: true ball's height above its start, m (NaN without a ball).
         link: link, guard and decoder counters (only when asked for).
         max_force_n: the hand controller's saturation, N (the bars' full scale).
+        target_pending: a target the operator gave is queued, not yet in ``estimate``.
     """
 
     t_s: float
@@ -127,6 +128,7 @@ class ConsoleSnapshot:
     ball_lift_m: float
     link: dict[str, Any] | None
     max_force_n: float
+    target_pending: bool
 
 
 class ConsoleSession:
@@ -292,6 +294,11 @@ class ConsoleSession:
             raise ConsoleError(f"hand pitch must be finite, got {pitch_rad}")
         self._pending.append(("target", (p, pitch_rad, closed)))
 
+    def target_pending(self) -> bool:
+        """Whether a target the operator gave is still queued for the sim thread (the
+        station's estimate does not include it yet)."""
+        return any(kind == "target" for kind, _ in list(self._pending))
+
     def preview_phantom(self, p_world: npt.ArrayLike) -> tuple[FloatArray, float] | None:
         """Where the phantom goes for a new target ``p_world``, at once, without the lock.
 
@@ -454,6 +461,7 @@ class ConsoleSession:
                 ball_lift_m=lift,
                 link=link_counters(self.session) if with_link else None,
                 max_force_n=st.device.max_force_n,
+                target_pending=self.target_pending(),
             )
 
     def force_history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
