@@ -23,6 +23,13 @@ __all__ = ["SceneView"]
 _PHANTOM_RGB = (80, 170, 255)
 _GHOST_RGB = (200, 200, 200)
 _GHOST_OPACITY = 0.35
+# A robot pose closer than this to the one drawn is not sent: at 1 m it is under 0.2 px on
+# the page. Each update the page receives costs it a 3D repaint, which a software-rendered
+# browser pays in CPU the site and the camera stream need; the measured joints jitter by
+# nanometres every tick.
+_POSE_TOL_M = 2e-4
+_GRID_CENTRE_M = (0.4, 0.0, 0.0)
+_POSE_TOL_RAD = 1e-3
 
 
 class SceneView:
@@ -40,7 +47,16 @@ class SceneView:
         self._twin_scene: Scene | None = None
         self.planes = planes
         server.scene.set_up_direction("+z")
-        server.scene.add_grid("/ground", width=4.0, height=4.0, cell_size=0.1, section_size=0.5)
+        # The workspace's floor only: a software-rendered browser shades every grid pixel on
+        # every frame (4 × 4 m cost it a fifth of its frame time).
+        server.scene.add_grid(
+            "/ground",
+            width=2.0,
+            height=2.0,
+            cell_size=0.1,
+            section_size=0.5,
+            position=_GRID_CENTRE_M,
+        )
         self.set_twin(scene)
         self._robots: dict[str, list[Any]] = {}
         for name, rgb, opacity in (
@@ -59,6 +75,7 @@ class SceneView:
                 for link in LINK_BOXES
             ]
         self._dims: dict[str, npt.NDArray[np.float64] | None] = {"phantom": None, "ghost": None}
+        self._drawn: dict[str, RobotPose | None] = {"phantom": None, "ghost": None}
         self.images: dict[str, Any] = {}
         for cam, plane in planes.items():
             k = plane.camera.intrinsics
@@ -107,13 +124,21 @@ class SceneView:
         self._twin_scene = scene
 
     # ----------------------------------------------------------------- robots
-    def draw_robot(self, which: str, pose: RobotPose | None) -> None:
-        """Move the ``phantom`` or ``ghost`` boxes to ``pose`` (hide them when None)."""
+    def draw_robot(self, which: str, pose: RobotPose | None) -> bool:
+        """Move the ``phantom`` or ``ghost`` boxes to ``pose`` (hide them when None).
+
+        Returns False, sending nothing, when ``pose`` is within 0.2 mm and 1 mrad of the
+        pose drawn last (see ``_POSE_TOL_M``)."""
         nodes = self._robots[which]
+        last = self._drawn[which]
         if pose is None:
+            self._drawn[which] = None
             for n in nodes:
                 n.visible = False
-            return
+            return last is not None
+        if last is not None and _same_pose(last, pose):
+            return False
+        self._drawn[which] = pose
         dims = self._dims[which]
         resize = dims is None or not np.allclose(dims, pose.dims_m)
         with self.server.atomic():
@@ -126,6 +151,11 @@ class SceneView:
                     n.visible = True
         if resize:
             self._dims[which] = pose.dims_m.copy()
+        return True
+
+    def drawn_pose(self, which: str) -> RobotPose | None:
+        """The ``phantom`` or ``ghost`` pose the page was last sent (None: hidden)."""
+        return self._drawn[which]
 
     # ----------------------------------------------------------------- images
     def set_image(self, camera: str, image: npt.NDArray[np.uint8]) -> None:
@@ -152,3 +182,14 @@ class SceneView:
             wireframe=True,
             position=centre_world,
         )
+
+
+def _same_pose(a: RobotPose, b: RobotPose) -> bool:
+    """Whether two drawings of a robot differ by less than the drawing tolerance."""
+    if not np.array_equal(a.dims_m, b.dims_m):
+        return False
+    if np.max(np.abs(a.positions_world - b.positions_world)) >= _POSE_TOL_M:
+        return False
+    # Rotation angle between unit quaternions: 2 acos |<qa, qb>|.
+    dots = np.clip(np.abs(np.sum(a.wxyz * b.wxyz, axis=1)), 0.0, 1.0)
+    return bool(np.all(2.0 * np.arccos(dots) < _POSE_TOL_RAD))
