@@ -12,9 +12,20 @@ from teletwin.errors import ConsoleError
 def test_arguments_parse_with_mission_defaults():
     args = build_parser().parse_args(["console", "--mission", "space-ball", "--port", "0"])
     assert (args.mission, args.host, args.port, args.delay) == ("space-ball", "127.0.0.1", 0, None)
+    assert args.pixel_ratio is None
+    assert build_parser().parse_args(["console", "--pixel-ratio", "0.5"]).pixel_ratio == 0.5
 
 
-@pytest.mark.parametrize("bad", [["--delay", "-1"], ["--port", "70000"], ["--mission", "moon"]])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ["--delay", "-1"],
+        ["--port", "70000"],
+        ["--mission", "moon"],
+        ["--pixel-ratio", "0"],
+        ["--pixel-ratio", "big"],
+    ],
+)
 def test_bad_arguments_are_refused(bad, capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["console", *bad])

@@ -37,6 +37,16 @@ def _port(text: str) -> int:
     return v
 
 
+def _pixel_ratio(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a ratio, got {text!r}") from None
+    if not (math.isfinite(v) and 0.1 <= v <= 4.0):
+        raise argparse.ArgumentTypeError(f"pixel ratio must be between 0.1 and 4, got {text!r}")
+    return v
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "console",
@@ -53,6 +63,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="S",
         help="one-way link delay in seconds (default: the mission's, 0.1 or 3)",
+    )
+    p.add_argument(
+        "--pixel-ratio",
+        type=_pixel_ratio,
+        default=None,
+        metavar="R",
+        help="draw the 3D view at R canvas pixels per CSS pixel (put in the printed URL); "
+        "0.5 quarters the work of a browser without a GPU (default: the display's)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run)
@@ -81,7 +99,13 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
     )
     session.start()
     try:
-        app = ConsoleApp(session, host=args.host, port=args.port, seed=args.seed)
+        app = ConsoleApp(
+            session,
+            host=args.host,
+            port=args.port,
+            seed=args.seed,
+            pixel_ratio=getattr(args, "pixel_ratio", None),
+        )
     except BaseException:
         session.stop()
         raise
