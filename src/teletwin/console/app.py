@@ -276,8 +276,14 @@ class ConsoleApp:
                 self.notify(str(exc), True)
 
     def _draw_phantom(self, p: np.ndarray, pitch: float, opening: float) -> None:
+        """Draw the phantom for a new target and send it now: viser otherwise holds a
+        message pushed just after its last send for up to a 60 Hz window."""
         with self._ui_lock:
-            self.view.draw_robot("phantom", robot_pose_from_tcp(self.spec, p, pitch, opening))
+            sent = self.view.draw_robot(
+                "phantom", robot_pose_from_tcp(self.spec, p, pitch, opening)
+            )
+        if sent:
+            self.server.flush()
 
     def _redraw(self, *, status: bool) -> None:
         with self._ui_lock:
