@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from teletwin.errors import MessageError
 from teletwin.geometry import SE3
+from teletwin.pickling import FrozenPickle
 
 __all__ = [
     "CameraImage",
@@ -40,7 +41,7 @@ _INT_LIMIT = 2**63  # msgpack carries signed 64-bit integers
 
 
 @dataclass(frozen=True, eq=False)
-class SiteState:
+class SiteState(FrozenPickle):
     """The site's measured state (site → master), sampled at site time ``t_s``.
 
     Attributes:
@@ -265,7 +266,7 @@ class Command:
 
 
 @dataclass(frozen=True, eq=False)
-class Event:
+class Event(FrozenPickle):
     """A discrete site event (``"button.beep"``, ``"lever.down"``, ``"fan.on"``).
 
     Attributes:

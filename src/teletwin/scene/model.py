@@ -16,6 +16,7 @@ import numpy as np
 from teletwin.camera import Camera
 from teletwin.errors import SceneError
 from teletwin.geometry import SE3
+from teletwin.pickling import FrozenPickle
 from teletwin.scene.params import LOCAL_PARAMETERS, Kind, Parameter, closest_names, split_name
 from teletwin.scene.primitives import (
     Edge,
@@ -32,7 +33,7 @@ __all__ = ["Scene", "SceneObject"]
 
 
 @dataclass(frozen=True)
-class SceneObject:
+class SceneObject(FrozenPickle):
     """One object of the site.
 
     Attributes:
@@ -72,7 +73,7 @@ class SceneObject:
 
 
 @dataclass(frozen=True)
-class Scene:
+class Scene(FrozenPickle):
     """A site's design data: objects, cameras (by name) and the robot."""
 
     name: str

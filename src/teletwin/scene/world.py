@@ -20,6 +20,7 @@ from types import MappingProxyType
 from typing import Any
 
 from teletwin.errors import SceneError
+from teletwin.pickling import FrozenPickle
 from teletwin.scene.loader import builtin_scene_names, load_scene, read_yaml
 from teletwin.scene.model import Scene
 
@@ -27,7 +28,7 @@ __all__ = ["World", "load_world", "parse_world"]
 
 
 @dataclass(frozen=True)
-class World:
+class World(FrozenPickle):
     """A scene (design data) and the true deviations of the real site from it."""
 
     scene: Scene
