@@ -17,7 +17,6 @@ from teletwin.console.status import (
     CASE_TEXT,
     MissionJudge,
     MissionReading,
-    finger_force_components,
     force_bar_percent,
 )
 from teletwin.errors import ConsoleError
@@ -261,13 +260,7 @@ class Panels:
             self.delay_md.content = f"**Delay τ = {tau:.2f} s** · no site state yet (waiting τ)"
         f = snap.force
         fmax = snap.max_force_n
-        comp = np.zeros(3)
-        twin_ball = self.session.station.twin.ball
-        if f is not None and est is not None and twin_ball is not None:
-            p1, _ = self.session.station.finger_points(
-                est.position_m, snap.gripper_m, snap.pitch_rad
-            )
-            comp = finger_force_components(float(f.finger_n[0]), p1, twin_ball.centre_m)
+        comp = snap.finger_force_xyz_n
         for bar, v in zip(self.bars, comp, strict=True):
             bar.value = force_bar_percent(float(v), fmax)
         case = None if f is None or f.case is None else int(f.case)

@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from teletwin.calibrate import CalibrationResult
 from teletwin.console.pacing import PaceReport, RealtimePacer
-from teletwin.console.status import MissionName
+from teletwin.console.status import MissionName, finger_force_components
 from teletwin.errors import ConsoleError
 from teletwin.link.clock import Clock
 from teletwin.link.messages import CameraImage, RgbdFrame, SiteState
@@ -36,7 +36,17 @@ from teletwin.perception.reconstruct import BallEstimate
 from teletwin.scene import Scene, load_world
 from teletwin.sim.sim_site import TIMESTEP_S
 
-__all__ = ["MISSION_DEFAULTS", "ConsoleConfig", "ConsoleSession", "ConsoleSnapshot"]
+__all__ = [
+    "MISSION_DEFAULTS",
+    "ConsoleConfig",
+    "ConsoleSession",
+    "ConsoleSnapshot",
+    "check_camera",
+    "check_rgbd",
+    "check_smoke",
+    "check_target",
+    "preview_phantom",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -107,6 +117,9 @@ class ConsoleSnapshot:
         link: link, guard and decoder counters (only when asked for).
         max_force_n: the hand controller's saturation, N (the bars' full scale).
         target_pending: a target the operator gave is queued, not yet in ``estimate``.
+        targets_taken: how many of the operator's target commands the station has taken.
+        finger_force_xyz_n: (3,) finger 1's virtual force along the twin ball's outward
+            normal, world frame, N (Zhu eqs. 11–13); zeros without a ball or a force.
     """
 
     t_s: float
@@ -129,6 +142,61 @@ class ConsoleSnapshot:
     link: dict[str, Any] | None
     max_force_n: float
     target_pending: bool
+    targets_taken: int
+    finger_force_xyz_n: FloatArray
+
+
+def check_target(p_world: npt.ArrayLike | None, pitch_rad: float | None) -> FloatArray | None:
+    """The operator's target as a (3,) array (None: unchanged).
+
+    Raises:
+        ConsoleError: a non-finite target or pitch.
+    """
+    p = None
+    if p_world is not None:
+        p = np.asarray(p_world, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise ConsoleError(f"target must be finite, got {p}")
+    if pitch_rad is not None and not math.isfinite(pitch_rad):
+        raise ConsoleError(f"hand pitch must be finite, got {pitch_rad}")
+    return p
+
+
+def check_smoke(beta_per_m: float) -> float:
+    """Raises ConsoleError: a smoke density outside [0, 50] per metre."""
+    if not (math.isfinite(beta_per_m) and 0.0 <= beta_per_m <= 50.0):
+        raise ConsoleError(f"smoke density must be in [0, 50] per metre, got {beta_per_m}")
+    return float(beta_per_m)
+
+
+def check_camera(scene: Scene, camera: str) -> None:
+    """Raises ConsoleError: ``camera`` is not one of the site's."""
+    if camera not in scene.cameras:
+        raise ConsoleError(f"unknown camera {camera!r}; valid: {sorted(scene.cameras)}")
+
+
+def check_rgbd(scene: Scene, mission: str) -> None:
+    """Raises ConsoleError: the site has no RGB-D sensor."""
+    if "rgbd" not in scene.cameras:
+        raise ConsoleError(
+            f"the {mission} site has no RGB-D sensor; the space-ball mission has one"
+        )
+
+
+def preview_phantom(
+    mission: str, estimate: PhantomEstimate | None, p_world: npt.ArrayLike
+) -> tuple[FloatArray, float] | None:
+    """Where the phantom goes for a new target ``p_world``, from the current ``estimate``.
+
+    Zhu eq. 7 is x(t) = x1(t) + (x2(t − τ) − x1(t − 2τ)); the bracket does not depend on
+    the new command, so with no lag model the station's next estimate is exactly the
+    target plus the current correction. Returns (position (3,), gripper opening), or None
+    when the mission's phantom models the site's lag (then the station's next estimate is
+    the one to draw) or before the first estimate.
+    """
+    if estimate is None or MISSION_DEFAULTS[mission]["site_lag_s"] > 0.0:
+        return None
+    return np.asarray(p_world, dtype=np.float64) + estimate.correction_m, estimate.gripper_m
 
 
 class ConsoleSession:
@@ -156,6 +224,9 @@ class ConsoleSession:
         self._next_stream_s = -math.inf
         self._next_trim_s = 0.0
         self._pending: collections.deque[tuple[str, Any]] = collections.deque()
+        self._count_lock = threading.Lock()
+        self._targets_given = 0
+        self._targets_taken = 0
         n = max(2, int(config.force_history_s / 0.02))
         self._hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=n)
         self._next_hist_s = -math.inf
@@ -284,57 +355,35 @@ class ConsoleSession:
         Raises:
             ConsoleError: a non-finite target.
         """
-        if p_world is not None:
-            p = np.asarray(p_world, dtype=np.float64).reshape(3)
-            if not np.all(np.isfinite(p)):
-                raise ConsoleError(f"target must be finite, got {p}")
-        else:
-            p = None
-        if pitch_rad is not None and not math.isfinite(pitch_rad):
-            raise ConsoleError(f"hand pitch must be finite, got {pitch_rad}")
-        self._pending.append(("target", (p, pitch_rad, closed)))
+        p = check_target(p_world, pitch_rad)
+        with self._count_lock:
+            self._targets_given += 1
+            self._pending.append(("target", (self._targets_given, p, pitch_rad, closed)))
 
     def target_pending(self) -> bool:
         """Whether a target the operator gave is still queued for the sim thread (the
         station's estimate does not include it yet)."""
-        return any(kind == "target" for kind, _ in list(self._pending))
+        return self._targets_taken < self._targets_given
 
     def preview_phantom(self, p_world: npt.ArrayLike) -> tuple[FloatArray, float] | None:
-        """Where the phantom goes for a new target ``p_world``, at once, without the lock.
-
-        Zhu eq. 7 is x(t) = x1(t) + (x2(t − τ) − x1(t − 2τ)); the bracket does not depend on
-        the new command, so with no lag model the station's next estimate is exactly the
-        target plus the current correction. Returns (position (3,), gripper opening), or
-        None when the phantom models the site's lag (then the sim thread's estimate is the
-        one to draw) or before the first estimate.
-        """
+        """Where the phantom goes for a new target ``p_world``, at once, without the lock
+        (see the module function :func:`preview_phantom`)."""
         est = self._session.station.estimate if self._session is not None else None
-        if est is None or MISSION_DEFAULTS[self.config.mission]["site_lag_s"] > 0.0:
-            return None
-        return np.asarray(p_world, dtype=np.float64) + est.correction_m, est.gripper_m
+        return preview_phantom(self.config.mission, est, p_world)
 
     def set_smoke(self, beta_per_m: float) -> None:
-        if not (math.isfinite(beta_per_m) and 0.0 <= beta_per_m <= 50.0):
-            raise ConsoleError(f"smoke density must be in [0, 50] per metre, got {beta_per_m}")
-        self._pending.append(("smoke", float(beta_per_m)))
+        self._pending.append(("smoke", check_smoke(beta_per_m)))
 
     def set_streaming(self, on: bool) -> None:
         """Stream the target (on) or stop sending, so the site's watchdog holds (off)."""
         self._pending.append(("streaming", bool(on)))
 
     def stream_camera(self, camera: str) -> None:
-        if camera not in self.world.scene.cameras:
-            raise ConsoleError(
-                f"unknown camera {camera!r}; valid: {sorted(self.world.scene.cameras)}"
-            )
+        check_camera(self.world.scene, camera)
         self._pending.append(("camera", camera))
 
     def request_rgbd(self) -> None:
-        if "rgbd" not in self.world.scene.cameras:
-            raise ConsoleError(
-                f"the {self.config.mission} site has no RGB-D sensor; "
-                "the space-ball mission has one"
-            )
+        check_rgbd(self.world.scene, self.config.mission)
         self._pending.append(("rgbd", None))
 
     def apply_calibration(self, result: CalibrationResult) -> None:
@@ -353,7 +402,8 @@ class ConsoleSession:
         while self._pending:
             kind, value = self._pending.popleft()
             if kind == "target":
-                p, pitch, closed = value
+                n, p, pitch, closed = value
+                self._targets_taken = n
                 tp, tpitch, _ = self._target
                 if closed is not None:
                     self._closed = bool(closed)
@@ -462,7 +512,17 @@ class ConsoleSession:
                 link=link_counters(self.session) if with_link else None,
                 max_force_n=st.device.max_force_n,
                 target_pending=self.target_pending(),
+                targets_taken=self._targets_taken,
+                finger_force_xyz_n=self._finger_force_xyz(),
             )
+
+    def _finger_force_xyz(self) -> FloatArray:
+        st = self.station
+        f, est, ball = st.force, st.estimate, st.twin.ball
+        if f is None or est is None or ball is None:
+            return np.zeros(3)
+        p1, _ = st.finger_points(est.position_m, self._target[2], self._target[1])
+        return finger_force_components(float(f.finger_n[0]), p1, ball.centre_m)
 
     def force_history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(t_s, virtual, measured) mean finger force over the last ``force_history_s``, N;
