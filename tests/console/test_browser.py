@@ -61,13 +61,13 @@ def browser():
 
 def _console(mission: str, delay_s: float):
     from teletwin.console.app import ConsoleApp
-    from teletwin.console.session import ConsoleConfig, ConsoleSession
-    from teletwin.link.clock import WallClock
+    from teletwin.console.process import SessionProcess
+    from teletwin.console.session import ConsoleConfig
 
     # Software WebGL on a shared CI core repaints slowly; 2 camera frames per second keep the
     # page responsive to the test's clicks (the 10 frames/s are measured in bench/).
     config = ConsoleConfig(mission=mission, delay_s=delay_s, image_rate_hz=2.0)
-    session = ConsoleSession(config, wall=WallClock())
+    session = SessionProcess(config)  # as `teletwin console` runs it
     session.start()
     app = ConsoleApp(session, port=0)
     app.start()

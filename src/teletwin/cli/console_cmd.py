@@ -1,8 +1,8 @@
 """``teletwin console``: the operator console in the browser, on the simulated site.
 
 Runs the mission's simulated site and the master in real time (wall clock) behind the
-in-process delayed link, serves the console with viser on 127.0.0.1 by default, prints the
-URL and runs until Ctrl-C.
+delayed link, in a process of their own (:class:`~teletwin.console.process.SessionProcess`),
+serves the console with viser on 127.0.0.1 by default, prints the URL and runs until Ctrl-C.
 """
 
 from __future__ import annotations
@@ -78,8 +78,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> int:
     """Start the console; block until Ctrl-C (or ``ready``'s owner sets ``args.stop``)."""
-    from teletwin.console.session import ConsoleConfig, ConsoleSession
-    from teletwin.link.clock import WallClock
+    from teletwin.console.process import SessionProcess
+    from teletwin.console.session import ConsoleConfig
 
     try:
         from teletwin.console.app import ConsoleApp, check_port_free
@@ -94,8 +94,8 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
             file=sys.stderr,
         )
     check_port_free(args.host, args.port)
-    session = ConsoleSession(
-        ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed), wall=WallClock()
+    session = SessionProcess(
+        ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed)
     )
     session.start()
     try:

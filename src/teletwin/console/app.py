@@ -28,6 +28,7 @@ from teletwin.console.calibration_panel import CalibrationPanel
 from teletwin.console.display import DISPLAY_MODES, Compositor, DisplayMode, draw_markers
 from teletwin.console.image_plane import ImagePlane, ViewerCamera, viewer_camera_for
 from teletwin.console.panels import Panels
+from teletwin.console.process import SessionProcess
 from teletwin.console.robot_view import robot_pose, robot_pose_from_tcp
 from teletwin.console.scene_view import SceneView
 from teletwin.console.session import ConsoleSession, ConsoleSnapshot
@@ -57,10 +58,12 @@ def check_port_free(host: str, port: int) -> None:
 
 
 class ConsoleApp:
-    """The browser console around a running :class:`ConsoleSession`.
+    """The browser console around a running session.
 
     Args:
-        session: a started session.
+        session: a started :class:`~teletwin.console.process.SessionProcess` (what
+            ``teletwin console`` runs) or in-process
+            :class:`~teletwin.console.session.ConsoleSession` (tests that step it by hand).
         host, port: where to serve (port 0: any free port).
         seed: seed of the calibration's random starts.
         pixel_ratio: canvas pixels per CSS pixel of the 3D view, carried in :attr:`url`
@@ -73,7 +76,7 @@ class ConsoleApp:
 
     def __init__(
         self,
-        session: ConsoleSession,
+        session: ConsoleSession | SessionProcess,
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
