@@ -106,15 +106,6 @@ def _click_pixel(page, app, client, camera: str, uv) -> None:
     page.mouse.up()
 
 
-def _wait(cond, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.05)
-    return cond()
-
-
 @pytest.fixture(scope="module")
 def lever(browser):
     app = _console("smoke-lever", LEVER_DELAY_S)
@@ -124,7 +115,7 @@ def lever(browser):
     app.stop()
 
 
-def test_page_shows_the_twin_and_a_camera_image(lever):
+def test_page_shows_the_twin_and_a_camera_image(lever, wait_until):
     app, page, _ = lever
     shot = _canvas_shot(page)
     # WebGL can fail silently: a blank canvas is one colour. The twin's solids, the robots
@@ -133,7 +124,7 @@ def test_page_shows_the_twin_and_a_camera_image(lever):
     assert colours > 100, f"canvas looks blank ({colours} colours)"
     assert len(app.view._twin_nodes) == len(app.session.snapshot().twin_scene.geoms())
     img = page.get_by_role("img").last
-    assert _wait(lambda: app.frames_shown > 3, 10)
+    assert wait_until(lambda: app.frames_shown > 3, 10)
     import cv2
 
     cam = cv2.imdecode(np.frombuffer(img.screenshot(), np.uint8), cv2.IMREAD_COLOR)
@@ -141,12 +132,12 @@ def test_page_shows_the_twin_and_a_camera_image(lever):
     page.screenshot(path=str(ARTIFACTS / "smoke_lever_camera.png"))
 
 
-def test_six_clicked_pairs_estimate_and_apply_align_the_wireframe(lever):
+def test_six_clicked_pairs_estimate_and_apply_align_the_wireframe(lever, wait_until):
     app, page, client = lever
     world = app.session.world
     truth, nominal = world.true_scene(), world.scene
     page.get_by_role("button", name="Look through camera").click()
-    assert _wait(
+    assert wait_until(
         lambda: np.allclose(
             client.camera.position, nominal.camera("left").position_world, atol=1e-3
         ),
@@ -160,30 +151,30 @@ def test_six_clicked_pairs_estimate_and_apply_align_the_wireframe(lever):
         real_uv = truth.camera("left").project_pixels(truth.feature(name).p_world[None])[0]
         model_uv = nominal.camera("left").project_pixels(nominal.feature(name).p_world[None])[0]
         _click_pixel(page, app, client, "left", real_uv)
-        assert _wait(lambda: app.workflow.pending_real is not None, 10), f"click {i} lost"
+        assert wait_until(lambda: app.workflow.pending_real is not None, 10), f"click {i} lost"
         _click_pixel(page, app, client, "left", model_uv)
-        assert _wait(lambda i=i: len(app.workflow.pairs) == i + 1, 10), f"pair {i + 1} lost"
+        assert wait_until(lambda i=i: len(app.workflow.pairs) == i + 1, 10), f"pair {i + 1} lost"
         assert app.workflow.pairs[-1].feature == name
     page.screenshot(path=str(ARTIFACTS / "smoke_lever_pairs.png"))
     before = app.workflow.misalignment_px(app.session.snapshot().twin_scene)
     page.get_by_role("button", name="Estimate").click()
-    assert _wait(lambda: app.workflow.result is not None, 60)
+    assert wait_until(lambda: app.workflow.result is not None, 60)
     page.get_by_text("estimate ± σ").first.wait_for(timeout=10_000)
     result = app.workflow.result
     assert result is not None and result.rms_px_after < 0.5 * result.rms_px_before
     page.screenshot(path=str(ARTIFACTS / "smoke_lever_estimate.png"))
     page.get_by_role("button", name="Apply to twin").click()
-    assert _wait(lambda: app.session.snapshot().twin_sources == ("calibration",), 10)
+    assert wait_until(lambda: app.session.snapshot().twin_sources == ("calibration",), 10)
     after = app.workflow.misalignment_px(app.session.snapshot().twin_scene)
     # the clicks are the true corners (to the mouse's 0.3 px): the overlay lands on them
     assert before > 3.0 and after < 1.0
-    assert _wait(lambda: app.panels.mode.value == "wireframe" and not app._camera_dirty, 5)
+    assert wait_until(lambda: app.panels.mode.value == "wireframe" and not app._camera_dirty, 5)
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "smoke_lever_applied.png"))
     assert page.get_by_text("Overlay off the clicked points").first.is_visible()
 
 
-def test_clicks_off_the_image_say_what_to_do(lever):
+def test_clicks_off_the_image_say_what_to_do(lever, wait_until):
     app, page, _ = lever
     box = page.locator("canvas").first.bounding_box()
     page.get_by_role("button", name="Free 3D view").click()
@@ -191,12 +182,12 @@ def test_clicks_off_the_image_say_what_to_do(lever):
     page.mouse.move(box["x"] + 0.35 * box["width"], box["y"] + 0.93 * box["height"])  # floor
     page.mouse.down()
     page.mouse.up()
-    assert _wait(lambda: "not on the left camera image" in app.panels.message.content, 10), (
+    assert wait_until(lambda: "not on the left camera image" in app.panels.message.content, 10), (
         app.panels.message.content
     )
 
 
-def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever):
+def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever, wait_until):
     app, page, client = lever
     page.get_by_role("button", name="Free 3D view").click()
     time.sleep(0.5)
@@ -206,7 +197,7 @@ def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever):
     for _ in range(5):
         page.keyboard.press("k")  # target −x by 1 cm (a keyboard shortcut)
     t_keys = time.monotonic()
-    assert _wait(lambda: app.session.snapshot().target_m[0] < p0[0] - 0.04, 5)
+    assert wait_until(lambda: app.session.snapshot().target_m[0] < p0[0] - 0.04, 5)
     # the shortcut moves the target only, not the viewer (viser flies it on W/A/S/D/Q/E
     # and the arrows)
     time.sleep(0.3)
@@ -217,7 +208,7 @@ def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever):
     assert p0[0] - s1.estimate.position_m[0] > 0.04
     assert abs(g0[0] - s1.estimate.ghost_position_m[0]) < 0.005
     page.screenshot(path=str(ARTIFACTS / "target_moved.png"))
-    assert _wait(lambda: g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04, 5)
+    assert wait_until(lambda: g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04, 5)
     page.screenshot(path=str(ARTIFACTS / "ghost_followed.png"))
 
 
@@ -235,12 +226,12 @@ def _bar_values(page) -> list[float]:
     return [float(bars.nth(i).get_attribute("aria-valuenow") or "nan") for i in range(bars.count())]
 
 
-def test_force_bars_react_when_the_gripper_closes_on_the_ball(ball):
+def test_force_bars_react_when_the_gripper_closes_on_the_ball(ball, wait_until):
     app, page, _ = ball
     twin = app.session.snapshot().twin_scene
     centre = twin.T_world_object("ball").translation()
     app.set_target(centre)  # as a gizmo drag would
-    assert _wait(
+    assert wait_until(
         lambda: np.linalg.norm(app.session.snapshot().estimate.position_m - centre) < 0.003, 10
     )
     time.sleep(0.5)
@@ -249,9 +240,9 @@ def test_force_bars_react_when_the_gripper_closes_on_the_ball(ball):
     page.get_by_text("Contact:").first.scroll_into_view_if_needed()
     page.screenshot(path=str(ARTIFACTS / "ball_open.png"))
     page.get_by_role("button", name="Close").click()
-    assert _wait(lambda: app.session.snapshot().force.case == 4, 10)
+    assert wait_until(lambda: app.session.snapshot().force.case == 4, 10)
     # the bars are 50 % at zero force; a 6 N squeeze on ±10 N bars moves one by ~30 %
-    assert _wait(lambda: max(abs(v - 50.0) for v in _bar_values(page)) > 15.0, 10)
+    assert wait_until(lambda: max(abs(v - 50.0) for v in _bar_values(page)) > 15.0, 10)
     page.get_by_text("grasped").first.wait_for(timeout=10_000)
     page.get_by_text("grasped").first.scroll_into_view_if_needed()
     page.screenshot(path=str(ARTIFACTS / "ball_closed.png"))

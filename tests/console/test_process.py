@@ -10,15 +10,6 @@ from teletwin.console.session import ConsoleConfig
 from teletwin.errors import ConsoleError
 
 
-def _wait(cond, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
-
-
 @pytest.fixture(scope="module")
 def site():
     sp = SessionProcess(ConsoleConfig(mission="smoke-lever", delay_s=0.1))
@@ -27,23 +18,23 @@ def site():
     sp.stop()
 
 
-def test_snapshots_follow_the_wall_clock_and_carry_the_camera(site):
+def test_snapshots_follow_the_wall_clock_and_carry_the_camera(site, wait_until):
     t0, w0 = site.snapshot().t_s, time.monotonic()
     time.sleep(0.5)
     dt_sim = site.snapshot().t_s - t0
     assert dt_sim == pytest.approx(time.monotonic() - w0, abs=0.15)
-    assert _wait(lambda: "left" in site.snapshot().images, 2.0)
+    assert wait_until(lambda: "left" in site.snapshot().images, 2.0)
     assert site.snapshot().twin_scene.name == site.world.scene.name
     assert site.force_limit_n() > 0
 
 
-def test_a_target_reaches_the_phantom_and_is_pending_until_then(site):
+def test_a_target_reaches_the_phantom_and_is_pending_until_then(site, wait_until):
     s0 = site.snapshot()
     target = s0.target_m + np.array([0.02, 0.0, 0.0])
     preview, _ = site.preview_phantom(target)
     site.command_target(target)
     assert site.target_pending()
-    assert _wait(lambda: not site.target_pending(), 1.0)
+    assert wait_until(lambda: not site.target_pending(), 1.0)
     assert site.phantom_event.wait(1.0)
     est = site.snapshot().estimate
     assert est.position_m == pytest.approx(preview, abs=1e-3)
@@ -61,13 +52,13 @@ def test_bad_input_raises_at_once(site):
         site.stream_camera("top")
 
 
-def test_a_dead_site_is_reported_not_hung():
+def test_a_dead_site_is_reported_not_hung(wait_until):
     sp = SessionProcess(ConsoleConfig(mission="smoke-lever"))
     with pytest.raises(ConsoleError, match="not been started"):
         sp.snapshot()
     sp.start()
     sp._proc.kill()
-    assert _wait(lambda: sp._failure is not None, 5.0)
+    assert wait_until(lambda: sp._failure is not None, 5.0)
     with pytest.raises(ConsoleError, match="stopped"):
         sp.snapshot()
     with pytest.raises(ConsoleError, match="stopped"):
