@@ -4,12 +4,13 @@ off the console's interpreter.
 :class:`SessionProcess` runs a :class:`~teletwin.console.session.ConsoleSession` in a child
 process (``spawn``) and offers the same methods to the console. The 1 kHz loop of the site,
 the link and the master station is Python: sharing one interpreter lock with viser's
-websocket thread, it made every message to and from the page wait for the lock (measured:
-target → phantom on the page p50 90 ms in one process against about 20 ms with the same
-simulation load in another; ``bench/README.md``). Here the child sends a snapshot whenever a
-new target reaches the phantom and otherwise at 60 Hz; images, the RGB-D frame and the twin
-travel only when they change. Commands go the other way, checked here first so a bad one
-raises at once, as with the in-process session.
+websocket thread, it held every message to and from the page (measured in
+``bench/README.md``: target → phantom sent, server side, p95 72 → 20 ms; on the page, p95
+660 → 175 ms). Here the child sends a snapshot whenever a new target reaches the phantom and
+otherwise at 60 Hz; images, the RGB-D frame and the twin travel only when they change.
+Commands go the other way, checked here first so a bad one raises at once, as with the
+in-process session. The child is started with ``spawn``: a script that creates a
+:class:`SessionProcess` needs the usual ``if __name__ == "__main__":`` guard.
 """
 
 from __future__ import annotations
