@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import threading
 
@@ -124,5 +125,8 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
     except KeyboardInterrupt:
         pass
     finally:
+        if threading.current_thread() is threading.main_thread():
+            # A second Ctrl-C must not cut the shutdown short (and leave the site running).
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         app.stop()
     return 0

@@ -55,7 +55,10 @@ def _serve(config: ConsoleConfig, conn: Connection) -> None:
     """The child: build the session, then advance it on the wall clock, take commands and
     send snapshots until told to stop or the parent goes away."""
     import os
+    import signal
 
+    # Ctrl-C reaches the whole process group; the console stops this child itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("MUJOCO_GL", "egl")
     from teletwin.link.clock import WallClock
 
