@@ -8,44 +8,19 @@ serves the console with viser on 127.0.0.1 by default, prints the URL and runs u
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 import threading
 
+from teletwin.cli.argtypes import bounded
 from teletwin.errors import ConsoleError
 
 __all__ = ["register", "run"]
 
 
-def _delay(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not (math.isfinite(v) and 0.0 <= v <= 30.0):
-        raise argparse.ArgumentTypeError(f"delay must be between 0 and 30 s, got {text!r}")
-    return v
-
-
-def _port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"port must be 0–65535 (0: any free port), got {v}")
-    return v
-
-
-def _pixel_ratio(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a ratio, got {text!r}") from None
-    if not (math.isfinite(v) and 0.1 <= v <= 4.0):
-        raise argparse.ArgumentTypeError(f"pixel ratio must be between 0.1 and 4, got {text!r}")
-    return v
+_delay = bounded(float, expected="seconds", name="delay", low=0.0, high=30.0, unit=" s")
+_port = bounded(int, expected="a port number", name="port (0: any free port)", low=0, high=65535)
+_pixel_ratio = bounded(float, expected="a ratio", name="pixel ratio", low=0.1, high=4.0)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

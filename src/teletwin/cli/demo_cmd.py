@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import math
 import sys
 
+from teletwin.cli.argtypes import bounded
 from teletwin.cli.progress import Progress
 from teletwin.errors import MissionError
 from teletwin.missions.common import MissionSettings
@@ -17,14 +17,7 @@ from teletwin.report import new_run_dir
 __all__ = ["register"]
 
 
-def _float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return v
+_float = bounded(float, expected="a number")
 
 
 def _summary(name: str, m: dict) -> str:
