@@ -74,7 +74,6 @@ class SceneView:
                 )
                 for link in LINK_BOXES
             ]
-        self._dims: dict[str, npt.NDArray[np.float64] | None] = {"phantom": None, "ghost": None}
         self._drawn: dict[str, RobotPose | None] = {"phantom": None, "ghost": None}
         self.images: dict[str, Any] = {}
         for cam, plane in planes.items():
@@ -139,18 +138,13 @@ class SceneView:
         if last is not None and _same_pose(last, pose):
             return False
         self._drawn[which] = pose
-        dims = self._dims[which]
-        resize = dims is None or not np.allclose(dims, pose.dims_m)
+        # viser sends none of these when the value is unchanged
         with self.server.atomic():
             for i, n in enumerate(nodes):
-                if resize:
-                    n.dimensions = tuple(float(x) for x in pose.dims_m[i])
+                n.dimensions = tuple(float(x) for x in pose.dims_m[i])
                 n.position = pose.positions_world[i]
                 n.wxyz = pose.wxyz[i]
-                if not n.visible:
-                    n.visible = True
-        if resize:
-            self._dims[which] = pose.dims_m.copy()
+                n.visible = True
         return True
 
     def drawn_pose(self, which: str) -> RobotPose | None:
