@@ -36,13 +36,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from teletwin.clock import SimClock
 from teletwin.geometry import SE3, SO3
 from teletwin.link import (
     Command,
     CommandGuard,
     InProcessLink,
     LinkConfig,
-    SimClock,
     SiteState,
 )
 from teletwin.master import (

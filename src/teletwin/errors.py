@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "CalibrationError",
     "CameraError",
+    "ClockError",
     "CloudFileError",
     "ConsoleError",
     "FitError",
@@ -64,6 +65,10 @@ class CloudFileError(PerceptionError):
 
 class SimError(TeletwinError):
     """The site simulator could not be built or run."""
+
+
+class ClockError(TeletwinError):
+    """A clock was given a non-finite time or asked to run backwards."""
 
 
 class LinkError(TeletwinError):

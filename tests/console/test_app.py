@@ -7,10 +7,10 @@ the sim thread's step and the UI thread's redraw is the test's to choose.
 import numpy as np
 import pytest
 
+from teletwin.clock import SimClock
 from teletwin.console.app import ConsoleApp
 from teletwin.console.session import ConsoleConfig, ConsoleSession
 from teletwin.errors import ConsoleError
-from teletwin.link.clock import SimClock
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from teletwin.clock import SimClock
 from teletwin.console.session import ConsoleConfig, ConsoleSession
 from teletwin.errors import ConsoleError
-from teletwin.link.clock import SimClock
 
 DELAY_S = 0.2
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from teletwin.clock import SimClock
 from teletwin.errors import LinkError
 from teletwin.geometry import SE3
-from teletwin.link.clock import SimClock
 from teletwin.link.codec import encode
 from teletwin.link.delay import DelayLine, InProcessLink, LinkConfig
 from teletwin.link.messages import Command, Event

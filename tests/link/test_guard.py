@@ -90,7 +90,7 @@ def test_bad_input_end_to_end_counted_drops_and_the_site_holds():
     """Issue 5 bad input: a corrupt message and a command after expiry over a 3 s link."""
     import numpy as np
 
-    from teletwin.link.clock import SimClock
+    from teletwin.clock import SimClock
     from teletwin.link.delay import InProcessLink, LinkConfig
 
     clock = SimClock()

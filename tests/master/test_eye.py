@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from teletwin.link.clock import SimClock
+from teletwin.clock import SimClock
 from teletwin.master.eye import click_features
 from teletwin.scene import load_world
 from teletwin.sim import SimSite

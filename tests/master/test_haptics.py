@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
+from teletwin.clock import SimClock
 from teletwin.errors import MasterError
-from teletwin.link.clock import SimClock
 from teletwin.master.haptics import HandController, SimulatedHandController
 
 

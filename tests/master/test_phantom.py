@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from teletwin.clock import SimClock
 from teletwin.errors import MasterError
 from teletwin.geometry import SE3, SO3
-from teletwin.link.clock import SimClock
 from teletwin.link.delay import InProcessLink, LinkConfig
 from teletwin.link.guard import CommandGuard
 from teletwin.link.messages import Command, SiteState

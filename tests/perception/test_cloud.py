@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from teletwin.camera import Intrinsics
+from teletwin.camera.kinect import sigma_z_total_m
 from teletwin.errors import PerceptionError
 from teletwin.perception.cloud import Cloud, depth_to_cloud
-from teletwin.perception.kinect import sigma_z_total_m
 
 K = Intrinsics(500.0, 520.0, 31.5, 23.5, 64, 48)
 

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
+from teletwin.camera.kinect import add_kinect_noise
 from teletwin.errors import FitError
 from teletwin.perception.cloud import Cloud, depth_to_cloud
 from teletwin.perception.cylinder import cylinder_from_two
 from teletwin.perception.fit import fit_cylinder
-from teletwin.perception.kinect import add_kinect_noise
 from teletwin.perception.normals import estimate_normals
 from teletwin.perception.synthetic import kinect_v1_intrinsics
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from teletwin.camera import look_at
+from teletwin.camera.kinect import sigma_z_m
+from teletwin.clock import SimClock
 from teletwin.errors import RenderError, SimError
-from teletwin.link.clock import SimClock
-from teletwin.perception.kinect import sigma_z_m
 from teletwin.scene import load_world, parse_scene
 from teletwin.sim import THICK_SMOKE_BETA_PER_M, SimSite
 from teletwin.sim.mjcf import fovy_deg

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from teletwin.link.clock import SimClock
+from teletwin.clock import SimClock
 from teletwin.scene import parse_scene
 from teletwin.sim import ArmCommand, GripperCommand, ImpedanceGains, SimSite
 from teletwin.sim.guard import GuardLimits, Workspace, step_toward

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teletwin.link.clock import SimClock
+from teletwin.clock import SimClock
 from teletwin.scene import parse_scene
 from teletwin.sim import ArmCommand, ImpedanceGains, SimSite
 from teletwin.sim.robot_mjcf import FINGER_LENGTH_M, TCP_FROM_PALM_M

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from teletwin.link.clock import SimClock
+from teletwin.clock import SimClock
 from teletwin.scene import load_world
 from teletwin.sim import ArmCommand, GripperCommand, SimSite
 from teletwin.sim.robot_mjcf import FINGER_LENGTH_M, TCP_FROM_PALM_M

@@ -15,10 +15,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from teletwin.camera.kinect import sigma_z_total_m
 from teletwin.perception.cloud import Cloud
 from teletwin.perception.cloud_io import read_cloud
 from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
-from teletwin.perception.kinect import sigma_z_total_m
 from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
 
 __all__ = ["main", "register", "run"]

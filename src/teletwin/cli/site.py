@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from teletwin.clock import SimClock
 from teletwin.errors import RenderError, SimError
-from teletwin.link.clock import SimClock
 from teletwin.scene import load_world
 
 __all__ = ["register", "run"]

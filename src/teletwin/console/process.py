@@ -60,7 +60,7 @@ def _serve(config: ConsoleConfig, conn: Connection) -> None:
     # Ctrl-C reaches the whole process group; the console stops this child itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from teletwin.link.clock import WallClock
+    from teletwin.clock import WallClock
 
     cs = ConsoleSession(config, wall=WallClock())
     try:

@@ -21,10 +21,10 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.calibrate import CalibrationResult
+from teletwin.clock import Clock
 from teletwin.console.pacing import PaceReport, RealtimePacer
 from teletwin.console.status import MissionName, finger_force_components
 from teletwin.errors import ConsoleError
-from teletwin.link.clock import Clock
 from teletwin.link.messages import CameraImage, RgbdFrame, SiteState
 from teletwin.master.phantom import PhantomEstimate
 from teletwin.master.plans import grip_opening_m
@@ -204,7 +204,7 @@ class ConsoleSession:
 
     Args:
         config: the session settings.
-        wall: the wall clock (a :class:`~teletwin.link.clock.WallClock`; tests inject one).
+        wall: the wall clock (a :class:`~teletwin.clock.WallClock`; tests inject one).
     """
 
     def __init__(self, config: ConsoleConfig, *, wall: Clock) -> None:

@@ -1,6 +1,5 @@
-"""The link between master and site: clocks, messages, codec, delay line, command guard."""
+"""The link between master and site: messages, codec, delay line, command guard."""
 
-from teletwin.link.clock import Clock, SimClock, WallClock
 from teletwin.link.codec import Decoder, decode, encode
 from teletwin.link.delay import (
     DelayLine,
@@ -24,7 +23,6 @@ from teletwin.link.messages import (
 
 __all__ = [
     "CameraImage",
-    "Clock",
     "Command",
     "CommandGuard",
     "Decoder",
@@ -41,9 +39,7 @@ __all__ = [
     "Received",
     "RgbdFrame",
     "Scalar",
-    "SimClock",
     "SiteState",
-    "WallClock",
     "decode",
     "encode",
 ]

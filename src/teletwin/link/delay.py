@@ -16,8 +16,8 @@ from typing import Protocol
 
 import numpy as np
 
+from teletwin.clock import Clock
 from teletwin.errors import LinkError
-from teletwin.link.clock import Clock
 from teletwin.link.codec import Decoder, encode
 from teletwin.link.messages import Message
 

@@ -17,8 +17,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
+from teletwin.clock import Clock
 from teletwin.errors import MasterError
-from teletwin.link.clock import Clock
 from teletwin.master.contact import saturate
 
 __all__ = ["ForceRecord", "HandController", "SimulatedHandController"]

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.link.clock import Clock
+from teletwin.clock import Clock
 from teletwin.link.delay import Endpoint
 from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
 from teletwin.master.contact import penalty_force_n, saturate

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.link.clock import SimClock
+from teletwin.clock import SimClock
 from teletwin.link.delay import InProcessLink, LinkConfig
 from teletwin.master.haptics import SimulatedHandController
 from teletwin.master.operator import ScriptedOperator

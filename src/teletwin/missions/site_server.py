@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teletwin.link.clock import Clock
+from teletwin.clock import Clock
 from teletwin.link.delay import Endpoint
 from teletwin.link.guard import CommandGuard
 from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState

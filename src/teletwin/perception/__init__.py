@@ -2,7 +2,6 @@
 
 Public surface, one concept per module:
 
-- :mod:`~teletwin.perception.kinect` — Kinect v1 noise (``sigma_z_m``, ``add_kinect_noise``);
 - :mod:`~teletwin.perception.cloud` — :class:`Cloud`, ``depth_to_cloud``;
 - :mod:`~teletwin.perception.bilateral`, :mod:`~teletwin.perception.hue`,
   :mod:`~teletwin.perception.outliers` — the filters;
@@ -19,7 +18,6 @@ from teletwin.perception.cloud import Cloud, depth_to_cloud
 from teletwin.perception.cloud_io import CloudFile, read_cloud, write_cloud
 from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
 from teletwin.perception.hue import hue_mask, rgb_to_hsl
-from teletwin.perception.kinect import add_kinect_noise, sigma_z_m
 from teletwin.perception.normals import estimate_normals
 from teletwin.perception.outliers import radius_outlier_mask
 from teletwin.perception.pipeline import (
@@ -40,7 +38,6 @@ __all__ = [
     "PerceptionResult",
     "PlaneFit",
     "SphereFit",
-    "add_kinect_noise",
     "ball_estimate",
     "ball_from_mask",
     "bilateral_depth",
@@ -56,6 +53,5 @@ __all__ = [
     "radius_outlier_mask",
     "read_cloud",
     "rgb_to_hsl",
-    "sigma_z_m",
     "write_cloud",
 ]

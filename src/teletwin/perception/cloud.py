@@ -16,8 +16,8 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.camera import Intrinsics
+from teletwin.camera.kinect import sigma_z_total_m
 from teletwin.errors import PerceptionError
-from teletwin.perception.kinect import sigma_z_total_m
 
 __all__ = ["Cloud", "depth_to_cloud", "sanitize_depth"]
 

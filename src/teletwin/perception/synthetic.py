@@ -15,8 +15,8 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.camera import Intrinsics, look_at
+from teletwin.camera.kinect import add_kinect_noise
 from teletwin.geometry import SE3
-from teletwin.perception.kinect import add_kinect_noise
 
 __all__ = ["SyntheticFrame", "kinect_v1_intrinsics", "render_ball_scene"]
 

@@ -1,6 +1,6 @@
 """The Kinect-like RGB-D sensor's depth: true depth → what the sensor reports.
 
-Noise and disparity quantisation come from :func:`teletwin.perception.kinect.add_kinect_noise`
+Noise and disparity quantisation come from :func:`teletwin.camera.kinect.add_kinect_noise`
 (Nguyen et al. 2012, simulated in disparity units; out-of-range pixels → 0). The simulator
 adds what depends on the scene: drop-outs at depth edges (the projector/camera baseline
 leaves a shadow and mixed pixels there) and drop-outs in smoke (:func:`depth_survival`).
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.perception.kinect import add_kinect_noise
+from teletwin.camera.kinect import add_kinect_noise
 from teletwin.sim.smoke import depth_survival
 
 __all__ = ["EDGE_JUMP_FRACTION", "depth_edges", "simulate_kinect_depth"]

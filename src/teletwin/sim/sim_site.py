@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 
+from teletwin.clock import Clock
 from teletwin.errors import SimError
 from teletwin.geometry import SE3, SO3
-from teletwin.link.clock import Clock
 from teletwin.scene import Scene, World
 from teletwin.scene.robot import RobotSpec, hand_pitch_rad
 from teletwin.sim._mj import mujoco

@@ -10,7 +10,7 @@ import math
 import time
 from typing import Protocol, runtime_checkable
 
-from teletwin.errors import LinkError
+from teletwin.errors import ClockError
 
 __all__ = ["Clock", "SimClock", "WallClock"]
 
@@ -31,7 +31,7 @@ class SimClock:
         start_s: initial time, seconds (finite).
 
     Raises:
-        LinkError: if a time is not finite or would move the clock backwards.
+        ClockError: if a time is not finite or would move the clock backwards.
     """
 
     __slots__ = ("_t_s",)
@@ -47,7 +47,7 @@ class SimClock:
         """Move the clock forward by ``dt_s`` ≥ 0 seconds and return the new time."""
         dt_s = _finite(dt_s, "dt_s")
         if dt_s < 0.0:
-            raise LinkError(f"SimClock.advance: dt_s={dt_s!r} is negative; must be >= 0")
+            raise ClockError(f"SimClock.advance: dt_s={dt_s!r} is negative; must be >= 0")
         self._t_s += dt_s
         return self._t_s
 
@@ -55,7 +55,7 @@ class SimClock:
         """Jump to ``t_s`` ≥ the current time (the clock is monotonic)."""
         t_s = _finite(t_s, "t_s")
         if t_s < self._t_s:
-            raise LinkError(
+            raise ClockError(
                 f"SimClock.set: t_s={t_s!r} is before the current time {self._t_s!r}; "
                 "the clock is monotonic"
             )
@@ -84,5 +84,5 @@ class WallClock:
 def _finite(value: float, name: str) -> float:
     value = float(value)
     if not math.isfinite(value):
-        raise LinkError(f"clock: {name}={value!r} is not a finite number of seconds")
+        raise ClockError(f"clock: {name}={value!r} is not a finite number of seconds")
     return value

@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from teletwin.errors import PerceptionError
-from teletwin.perception.kinect import (
+from teletwin.camera.kinect import (
     add_kinect_noise,
     quantisation_step_m,
     sigma_z_m,
     sigma_z_total_m,
 )
+from teletwin.errors import CameraError
 
 
 def test_sigma_z_matches_nguyen_at_known_depths() -> None:
@@ -47,7 +47,7 @@ def test_invalid_and_out_of_range_pixels_become_zero() -> None:
 
 
 def test_bad_arguments_raise() -> None:
-    with pytest.raises(PerceptionError, match="must be"):
+    with pytest.raises(CameraError, match="must be"):
         add_kinect_noise(np.ones(5), np.random.default_rng())
-    with pytest.raises(PerceptionError, match="min_m"):
+    with pytest.raises(CameraError, match="min_m"):
         add_kinect_noise(np.ones((2, 2)), np.random.default_rng(), min_m=3.0, max_m=1.0)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.errors import PerceptionError
+from teletwin.errors import CameraError
 
 __all__ = [
     "KINECT_V1_BASELINE_M",
@@ -102,13 +102,13 @@ def add_kinect_noise(
         (H, W) float32 depth in metres, 0 where invalid.
 
     Raises:
-        PerceptionError: ``depth_m`` is not 2-D, or a constant is not positive.
+        CameraError: ``depth_m`` is not 2-D, or a constant is not positive.
     """
     z = np.asarray(depth_m, dtype=np.float64)
     if z.ndim != 2:
-        raise PerceptionError(f"add_kinect_noise: depth must be (H, W), got shape {z.shape}")
+        raise CameraError(f"add_kinect_noise: depth must be (H, W), got shape {z.shape}")
     if min(focal_px, baseline_m, subpixel) <= 0 or not 0 <= min_m < max_m:
-        raise PerceptionError(
+        raise CameraError(
             "add_kinect_noise: need focal_px, baseline_m, subpixel > 0 and 0 <= min_m < max_m, "
             f"got {focal_px}, {baseline_m}, {subpixel}, {min_m}, {max_m}"
         )

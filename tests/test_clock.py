@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from teletwin.errors import LinkError
-from teletwin.link.clock import Clock, SimClock, WallClock
+from teletwin.clock import Clock, SimClock, WallClock
+from teletwin.errors import ClockError
 
 
 def test_sim_clock_advances_and_sets():
@@ -19,20 +19,20 @@ def test_sim_clock_advances_and_sets():
 @pytest.mark.parametrize("bad", [-1e-9, math.nan, math.inf])
 def test_sim_clock_rejects_bad_advance(bad):
     clock = SimClock()
-    with pytest.raises(LinkError, match="dt_s"):
+    with pytest.raises(ClockError, match="dt_s"):
         clock.advance(bad)
     assert clock.now_s() == 0.0
 
 
 def test_sim_clock_rejects_going_backwards():
     clock = SimClock(5.0)
-    with pytest.raises(LinkError, match="monotonic"):
+    with pytest.raises(ClockError, match="monotonic"):
         clock.set(4.999)
     assert clock.now_s() == 5.0
 
 
 def test_sim_clock_rejects_non_finite_start():
-    with pytest.raises(LinkError, match="start_s"):
+    with pytest.raises(ClockError, match="start_s"):
         SimClock(math.nan)
 
 
