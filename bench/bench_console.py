@@ -181,10 +181,10 @@ def _run(
     own process."""
     from playwright.sync_api import sync_playwright
 
+    from teletwin.clock import WallClock
     from teletwin.console.app import ConsoleApp
     from teletwin.console.process import SessionProcess
     from teletwin.console.session import ConsoleConfig, ConsoleSession
-    from teletwin.link.clock import WallClock
 
     config = ConsoleConfig(mission="smoke-lever", delay_s=0.1)
     session: Any = (

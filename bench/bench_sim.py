@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from teletwin.link.clock import SimClock
+from teletwin.clock import SimClock
 from teletwin.scene import load_world
 from teletwin.sim import ArmCommand, GripperCommand, SimSite
 

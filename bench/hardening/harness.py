@@ -81,7 +81,10 @@ def run_case(case: Case, *, src: Path, cwd: Path) -> tuple[Outcome, str]:
         return ("ok" if ok else "silent_wrong"), first[:200]
     if case.expect == "ok":
         return "silent_wrong", first[:200]
-    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("usage:")]
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    if lines and lines[0].startswith("usage:"):  # argparse: a usage block, then "prog: error: …"
+        errors = [i for i, ln in enumerate(lines) if ": error:" in ln]
+        lines = lines[errors[0] :] if errors else lines
     one_line = len(lines) <= 1 and proc.returncode != 0
     named = case.check is None or case.check(proc)
     return ("clean" if one_line and named else "silent_wrong"), first[:200]
