@@ -49,6 +49,16 @@ def test_smoke_lever_matches_the_design() -> None:
         ({"sigma": {"radius": 0.1}}, r"sigma\.radius: not a parameter of a box"),
         ({"mass_kg": "heavy"}, r"mass_kg: expected a number"),
         ({"radius": 0.1}, r"crate\.radius: a box has no radius"),
+        # Strict types: what used to crash (TypeError) or be read as something else.
+        ({"color": 5}, r"crate\.color: expected 3 or 4 numbers, got 5"),
+        ({"color": "red"}, r"crate\.color: expected 3 or 4 numbers, got 'red'"),
+        ({"kind": ["box"]}, r"crate\.kind: \['box'\] is not one of"),
+        ({"fixed": "false"}, r"crate\.fixed: expected true or false \(unquoted\), got 'false'"),
+        ({"fixed": 0}, r"crate\.fixed: expected true or false"),
+        ({"size": ["0.2", 0.3, 0.4]}, r"crate\.size: expected 3 numbers, got \['0.2', 0.3, 0.4\]"),
+        ({"position": [1, True, 0]}, r"crate\.position: expected 3 numbers"),
+        ({"mass_kg": "2.5"}, r"crate\.mass_kg: expected a number, got '2.5'"),
+        ({"mass_kg": float("inf")}, r"crate\.mass_kg: expected a positive finite number"),
     ],
 )
 def test_errors_name_file_and_field(tmp_path: Path, patch: dict, match: str) -> None:
@@ -57,6 +67,46 @@ def test_errors_name_file_and_field(tmp_path: Path, patch: dict, match: str) -> 
     with pytest.raises(SceneError, match=match) as info:
         load_scene(path)
     assert str(path) in str(info.value)
+    assert len(str(info.value)) < 400
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"name": 5}, r"name: expected a string, got 5"),
+        ({"nmae": "x"}, r"top level: unknown field\(s\) \['nmae'\]; valid: \['cameras'"),
+        (
+            {"cameras": {"c": {"intrinsics": {}, "positon": [0, 0, 1]}}},
+            r"cameras\.c: unknown "
+            r"field\(s\) \['positon'\]; valid: \['distortion', 'intrinsics', 'look_at'",
+        ),
+        ({"cameras": {"c": {"intrinsics": {"f": 1}}}}, r"cameras\.c\.intrinsics: unknown field"),
+        ({"cameras": {5: {}}}, r"cameras: name 5 must be an identifier"),
+        ({"robot": {"forearm_m": "0.4"}}, r"robot\.forearm_m: expected a number, got '0.4'"),
+        ({"robot": {"base_yaw": True}}, r"robot\.base_yaw: expected a number, got True"),
+        ({"robot": {"base_yaw": 10**400}}, r"robot\.base_yaw: expected a finite number"),
+        ({"robot": {"hand": 0.2}}, r"robot: unknown field\(s\) \['hand'\]; valid: "),
+    ],
+)
+def test_top_level_camera_and_robot_fields_are_strict(data: dict, match: str) -> None:
+    with pytest.raises(SceneError, match=match):
+        parse_scene({**MINIMAL, **data}, source="s.yaml")
+
+
+def test_camera_size_must_be_whole_pixels() -> None:
+    intr = {"fx": 525, "fy": 525, "cx": 319.5, "cy": 239.5, "width": 640.5, "height": 480}
+    cam = {"intrinsics": intr, "position": [0, 0, 1], "look_at": [1, 0, 0.5]}
+    with pytest.raises(SceneError, match=r"intrinsics\.width: expected a positive whole number"):
+        parse_scene({**MINIMAL, "cameras": {"c": cam}}, source="s.yaml")
+
+
+def test_quoted_false_does_not_bolt_the_ball_down(tmp_path: Path) -> None:
+    ball = "objects:\n  ball: {kind: sphere, position: [1, 0, 0.5], radius: 0.1, fixed: %s}\n"
+    (tmp_path / "a.yaml").write_text(ball % "false")
+    assert load_scene(tmp_path / "a.yaml").objects["ball"].fixed is False
+    (tmp_path / "b.yaml").write_text(ball % "'false'")
+    with pytest.raises(SceneError, match=r"b.yaml: objects\.ball\.fixed: expected true or false"):
+        load_scene(tmp_path / "b.yaml")
 
 
 def test_unknown_scene_lists_builtins() -> None:

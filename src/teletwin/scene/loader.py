@@ -37,14 +37,15 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-import yaml
 
 from teletwin.camera import Camera, Intrinsics, look_at
 from teletwin.errors import CameraError, GeometryError, SceneError
 from teletwin.geometry import SE3, SO3
+from teletwin.scene.fields import boolean, check_keys, integer, mapping, number, shown, text, vector
 from teletwin.scene.model import Scene, SceneObject
 from teletwin.scene.params import DEFAULT_SIGMA, LOCAL_PARAMETERS, Kind, closest_names
 from teletwin.scene.robot import parse_robot
+from teletwin.scene.yaml_file import read_yaml
 
 __all__ = ["builtin_scene_names", "load_scene", "parse_scene", "read_yaml", "resolve_scene_path"]
 
@@ -52,6 +53,9 @@ _OBJECT_KEYS = {
     "kind", "position", "rpy", "rpy_deg", "size", "radius", "length", "color", "mass_kg",
     "friction", "stiffness_n_per_m", "sigma", "parent", "face", "joint_range", "fixed",
 }  # fmt: skip
+_CAMERA_KEYS = {"intrinsics", "distortion", "position", "look_at", "rpy"}
+_INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
+_TOP_KEYS = {"name", "robot", "cameras", "objects", "description"}
 _FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 _KEY_COLOUR = (0.0, 0.0, 1.0)
 
@@ -67,27 +71,15 @@ def resolve_scene_path(name_or_path: str | Path) -> Path:
     Raises:
         SceneError: neither a built-in name nor an existing file.
     """
-    text = str(name_or_path)
-    if text in builtin_scene_names():
-        return Path(str(resources.files("teletwin.scene") / "builtin" / f"{text}.yaml"))
-    path = Path(text)
+    name = str(name_or_path)
+    if name in builtin_scene_names():
+        return Path(str(resources.files("teletwin.scene") / "builtin" / f"{name}.yaml"))
+    path = Path(name)
     if path.is_file():
         return path
     raise SceneError(
-        f"scene {text!r} is neither a built-in scene {builtin_scene_names()} nor a file"
+        f"scene {shown(name)} is neither a built-in scene {builtin_scene_names()} nor a file"
     )
-
-
-def read_yaml(path: Path) -> dict[str, Any]:
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise SceneError(f"{path}: not valid YAML: {exc}") from exc
-    except OSError as exc:
-        raise SceneError(f"{path}: cannot read: {exc}") from exc
-    if not isinstance(data, dict):
-        raise SceneError(f"{path}: top level must be a mapping, got {type(data).__name__}")
-    return cast(dict[str, Any], data)
 
 
 def load_scene(name_or_path: str | Path) -> Scene:
@@ -96,57 +88,29 @@ def load_scene(name_or_path: str | Path) -> Scene:
     return parse_scene(read_yaml(path), source=str(path))
 
 
-def _vector(raw: Any, n: int, where: str) -> np.ndarray:
-    try:
-        v = np.asarray(raw, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise SceneError(f"{where}: expected {n} numbers, got {raw!r}") from None
-    if v.shape != (n,):
-        raise SceneError(f"{where}: expected {n} numbers, got {raw!r}")
-    if not np.all(np.isfinite(v)):
-        raise SceneError(f"{where}: numbers must be finite, got {raw!r}")
-    return v
-
-
-def _number(raw: Any, where: str, *, positive: bool = False) -> float:
-    if isinstance(raw, str):
-        # YAML 1.1 reads 2.0e4 (no sign in the exponent) as a string; accept it.
-        try:
-            raw = float(raw)
-        except ValueError:
-            raise SceneError(f"{where}: expected a number, got {raw!r}") from None
-    if isinstance(raw, bool) or not isinstance(raw, int | float):
-        raise SceneError(f"{where}: expected a number, got {raw!r}")
-    v = float(raw)
-    if not np.isfinite(v) or (positive and v <= 0):
-        raise SceneError(
-            f"{where}: expected a {'positive ' if positive else ''}number, got {raw!r}"
-        )
-    return v
-
-
 def _parse_camera(name: str, raw: Any, where: str) -> Camera:
-    if not isinstance(raw, Mapping):
-        raise SceneError(f"{where}: a camera must be a mapping")
+    raw = mapping(raw, where, "camera fields")
+    check_keys(raw, _CAMERA_KEYS, where)
     intr = raw.get("intrinsics")
     if not isinstance(intr, Mapping):
         raise SceneError(f"{where}.intrinsics: required mapping with fx, fy, cx, cy, width, height")
-    missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if k not in intr]
+    check_keys(intr, _INTRINSICS_KEYS, f"{where}.intrinsics")
+    missing = [k for k in _INTRINSICS_KEYS if k not in intr]
     if missing:
         raise SceneError(f"{where}.intrinsics: missing {missing}")
-    dist = _vector(raw.get("distortion", [0.0] * 5), 5, f"{where}.distortion")
+    dist = vector(raw.get("distortion", [0.0] * 5), 5, f"{where}.distortion")
     try:
         intrinsics = Intrinsics(
-            *(_number(intr[k], f"{where}.intrinsics.{k}") for k in ("fx", "fy", "cx", "cy")),
-            width=int(_number(intr["width"], f"{where}.intrinsics.width", positive=True)),
-            height=int(_number(intr["height"], f"{where}.intrinsics.height", positive=True)),
+            *(number(intr[k], f"{where}.intrinsics.{k}") for k in ("fx", "fy", "cx", "cy")),
+            width=integer(intr["width"], f"{where}.intrinsics.width", positive=True),
+            height=integer(intr["height"], f"{where}.intrinsics.height", positive=True),
             distortion=dist,
         )
-        position = _vector(raw.get("position"), 3, f"{where}.position")
+        position = vector(raw.get("position"), 3, f"{where}.position")
         if "look_at" in raw:
-            T = look_at(position, _vector(raw["look_at"], 3, f"{where}.look_at"))
+            T = look_at(position, vector(raw["look_at"], 3, f"{where}.look_at"))
         elif "rpy" in raw:
-            rpy = _vector(raw["rpy"], 3, f"{where}.rpy")
+            rpy = vector(raw["rpy"], 3, f"{where}.rpy")
             T = SE3.from_rotation_and_translation(SO3.from_rpy_radians(*rpy), position)
         else:
             raise SceneError(f"{where}: give look_at: [x, y, z] or rpy: [r, p, y]")
@@ -156,52 +120,52 @@ def _parse_camera(name: str, raw: Any, where: str) -> Camera:
 
 
 def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
-    if not isinstance(raw, Mapping):
-        raise SceneError(f"{where}: an object must be a mapping")
-    extra = sorted(set(raw) - _OBJECT_KEYS)
-    if extra:
-        raise SceneError(f"{where}: unknown field(s) {extra}; valid: {sorted(_OBJECT_KEYS)}")
+    raw = mapping(raw, where, "object fields")
+    check_keys(raw, _OBJECT_KEYS, where)
     kind = raw.get("kind")
-    if kind not in LOCAL_PARAMETERS:
-        raise SceneError(f"{where}.kind: {kind!r} is not one of {sorted(LOCAL_PARAMETERS)}")
+    if not isinstance(kind, str) or kind not in LOCAL_PARAMETERS:
+        raise SceneError(f"{where}.kind: {shown(kind)} is not one of {sorted(LOCAL_PARAMETERS)}")
     locals_ = LOCAL_PARAMETERS[kind]
     values: dict[str, float] = {}
-    pos = _vector(raw.get("position", [0.0, 0.0, 0.0]), 3, f"{where}.position")
+    pos = vector(raw.get("position", [0.0, 0.0, 0.0]), 3, f"{where}.position")
     values.update(zip(("position.x", "position.y", "position.z"), pos.tolist(), strict=True))
     if "roll" in locals_:
+        if "rpy_deg" in raw and "rpy" in raw:
+            raise SceneError(f"{where}: give rpy (rad) or rpy_deg, not both")
         if "rpy_deg" in raw:
-            rpy = np.deg2rad(_vector(raw["rpy_deg"], 3, f"{where}.rpy_deg"))
+            rpy = np.deg2rad(vector(raw["rpy_deg"], 3, f"{where}.rpy_deg"))
         else:
-            rpy = _vector(raw.get("rpy", [0.0, 0.0, 0.0]), 3, f"{where}.rpy")
+            rpy = vector(raw.get("rpy", [0.0, 0.0, 0.0]), 3, f"{where}.rpy")
         values.update(zip(("roll", "pitch", "yaw"), rpy.tolist(), strict=True))
     elif "rpy" in raw or "rpy_deg" in raw:
         raise SceneError(f"{where}: a {kind} has no orientation parameters (rpy)")
     if "size.x" in locals_:
-        size = _vector(raw.get("size"), 3, f"{where}.size")
+        size = vector(raw.get("size"), 3, f"{where}.size")
         if np.any(size <= 0):
             raise SceneError(f"{where}.size: sizes must be > 0 m, got {size.tolist()}")
         values.update(zip(("size.x", "size.y", "size.z"), size.tolist(), strict=True))
+    elif "size" in raw:
+        raise SceneError(f"{where}.size: a {kind} has no size")
     for key in ("radius", "length"):
         if key in locals_:
             if key not in raw:
                 raise SceneError(f"{where}.{key}: required for a {kind}")
-            values[key] = _number(raw[key], f"{where}.{key}", positive=True)
+            values[key] = number(raw[key], f"{where}.{key}", positive=True)
         elif key in raw:
             raise SceneError(f"{where}.{key}: a {kind} has no {key}")
     sigma = {k: DEFAULT_SIGMA[k] for k in locals_}
-    raw_sigma = raw.get("sigma", {}) or {}
+    raw_sigma = raw.get("sigma") or {}
     if not isinstance(raw_sigma, Mapping):
         raise SceneError(f"{where}.sigma: must map parameter names to sigma")
     for k, v in raw_sigma.items():
-        if k not in locals_:
+        if not isinstance(k, str) or k not in locals_:
+            label = k[:40] if isinstance(k, str) else shown(k)
             raise SceneError(
-                f"{where}.sigma.{k}: not a parameter of a {kind}; valid: {list(locals_)}"
+                f"{where}.sigma.{label}: not a parameter of a {kind}; valid: {list(locals_)}"
             )
-        sigma[k] = _number(v, f"{where}.sigma.{k}", positive=True)
-    colour = _vector(
-        raw.get("color", [0.6, 0.6, 0.6]), len(raw.get("color", [0] * 3)), f"{where}.color"
-    )
-    if colour.shape not in ((3,), (4,)) or np.any(colour < 0) or np.any(colour > 1):
+        sigma[k] = number(v, f"{where}.sigma.{k}", positive=True)
+    colour = vector(raw.get("color", [0.6, 0.6, 0.6]), (3, 4), f"{where}.color")
+    if np.any(colour < 0) or np.any(colour > 1):
         raise SceneError(f"{where}.color: expected 3 or 4 numbers in 0–1, got {colour.tolist()}")
     if np.allclose(colour[:3], _KEY_COLOUR):
         raise SceneError(f"{where}.color: pure blue (0, 0, 1) is the chroma key; pick another")
@@ -210,27 +174,29 @@ def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
     if kind == "button":
         if not isinstance(parent, str):
             raise SceneError(f"{where}.parent: a button needs the name of its box")
-        if face not in _FACES:
-            raise SceneError(f"{where}.face: expected one of {list(_FACES)}, got {face!r}")
+        if not isinstance(face, str) or face not in _FACES:
+            raise SceneError(f"{where}.face: expected one of {list(_FACES)}, got {shown(face)}")
     elif parent is not None or face is not None:
         raise SceneError(f"{where}: only buttons take parent/face")
     default_range = {"lever": [0.0, np.deg2rad(70.0)], "button": [0.0, 0.006]}.get(kind, [0, 0])
-    jr = _vector(raw.get("joint_range", default_range), 2, f"{where}.joint_range")
+    jr = vector(raw.get("joint_range", default_range), 2, f"{where}.joint_range")
+    if kind in ("lever", "button") and not jr[0] < jr[1]:
+        raise SceneError(f"{where}.joint_range: expected [lower, upper] with lower < upper")
     return SceneObject(
         name=name,
         kind=cast(Kind, kind),
         values=values,
         sigma=sigma,
         rgba=cast(tuple[float, float, float, float], rgba),
-        mass_kg=_number(raw.get("mass_kg", 1.0), f"{where}.mass_kg", positive=True),
-        friction=_number(raw.get("friction", 0.8), f"{where}.friction", positive=True),
-        stiffness_n_per_m=_number(
+        mass_kg=number(raw.get("mass_kg", 1.0), f"{where}.mass_kg", positive=True),
+        friction=number(raw.get("friction", 0.8), f"{where}.friction", positive=True),
+        stiffness_n_per_m=number(
             raw.get("stiffness_n_per_m", 2.0e4), f"{where}.stiffness_n_per_m", positive=True
         ),
         parent=parent,
         face=face,
         joint_range=(float(jr[0]), float(jr[1])),
-        fixed=bool(raw.get("fixed", True)),
+        fixed=boolean(raw.get("fixed", True), f"{where}.fixed"),
     )
 
 
@@ -240,17 +206,14 @@ def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
     Raises:
         SceneError: naming ``source`` and the field, and what would be valid.
     """
-    allowed = {"name", "robot", "cameras", "objects", "description"}
-    extra = sorted(set(data) - allowed)
-    if extra:
-        raise SceneError(f"{source}: unknown top-level field(s) {extra}; valid: {sorted(allowed)}")
+    check_keys(data, _TOP_KEYS, f"{source}: top level")
     objects_raw = data.get("objects")
     if not isinstance(objects_raw, Mapping) or not objects_raw:
         raise SceneError(f"{source}: objects: required non-empty mapping of name → object")
     objects: dict[str, SceneObject] = {}
     for name, raw in objects_raw.items():
         if not isinstance(name, str) or not name.isidentifier():
-            raise SceneError(f"{source}: objects: name {name!r} must be an identifier")
+            raise SceneError(f"{source}: objects: name {shown(name)} must be an identifier")
         objects[name] = _parse_object(name, raw, f"{source}: objects.{name}")
     for obj in objects.values():
         if obj.parent is not None:
@@ -258,16 +221,19 @@ def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
             if parent is None or parent.kind != "box":
                 boxes = [o.name for o in objects.values() if o.kind == "box"]
                 raise SceneError(
-                    f"{source}: objects.{obj.name}.parent: {obj.parent!r} is not a box; "
+                    f"{source}: objects.{obj.name}.parent: {shown(obj.parent)} is not a box; "
                     f"boxes: {closest_names(obj.parent, boxes) if boxes else []}"
                 )
-    cameras_raw = data.get("cameras", {}) or {}
+    cameras_raw = data.get("cameras") or {}
     if not isinstance(cameras_raw, Mapping):
         raise SceneError(f"{source}: cameras: must be a mapping of name → camera")
-    cameras = {
-        str(n): _parse_camera(str(n), raw, f"{source}: cameras.{n}")
-        for n, raw in cameras_raw.items()
-    }
+    cameras: dict[str, Camera] = {}
+    for n, raw in cameras_raw.items():
+        if not isinstance(n, str) or not n.isidentifier():
+            raise SceneError(f"{source}: cameras: name {shown(n)} must be an identifier")
+        cameras[n] = _parse_camera(n, raw, f"{source}: cameras.{n}")
     robot = parse_robot(data.get("robot"), f"{source}: robot")
-    name = str(data.get("name", Path(source).stem))
+    name = text(data.get("name", Path(source).stem), f"{source}: name")
+    if "description" in data:
+        text(data["description"], f"{source}: description")
     return Scene(name=name, objects=objects, cameras=cameras, robot=robot, source=source)

@@ -17,7 +17,14 @@ from teletwin.camera import Camera
 from teletwin.errors import SceneError
 from teletwin.geometry import SE3
 from teletwin.pickling import FrozenPickle
-from teletwin.scene.params import LOCAL_PARAMETERS, Kind, Parameter, closest_names, split_name
+from teletwin.scene.params import (
+    LOCAL_PARAMETERS,
+    Kind,
+    Parameter,
+    closest_names,
+    is_dimension,
+    split_name,
+)
 from teletwin.scene.primitives import (
     Edge,
     Expanded,
@@ -67,6 +74,13 @@ class SceneObject(FrozenPickle):
     def __post_init__(self) -> None:
         object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
         object.__setattr__(self, "sigma", MappingProxyType(dict(self.sigma)))
+        for local, v in self.values.items():
+            if not np.isfinite(v):
+                raise SceneError(f"{self.name}.{local} must be finite, got {v}")
+            # A world's error or a calibration that makes a dimension ≤ 0 m is refused here,
+            # for every command, not left for MuJoCo (or nothing) to notice.
+            if is_dimension(local) and not v > 0:
+                raise SceneError(f"{self.name}.{local} must be > 0 m, got {v:g} m")
 
     def parameter_names(self) -> list[str]:
         return [f"{self.name}.{local}" for local in LOCAL_PARAMETERS[self.kind]]
@@ -121,7 +135,10 @@ class Scene(FrozenPickle):
             changed.setdefault(obj, dict(self.objects[obj].values))[local] = float(v)
         objects = dict(self.objects)
         for obj, vals in changed.items():
-            objects[obj] = replace(objects[obj], values=vals)
+            try:
+                objects[obj] = replace(objects[obj], values=vals)
+            except SceneError as exc:
+                raise SceneError(f"{where or 'with_values'}: {exc}") from None
         return replace(self, objects=objects, _cache={})
 
     def with_offsets(self, offsets: Mapping[str, float], *, where: str = "") -> Scene:

@@ -20,6 +20,7 @@ __all__ = [
     "Parameter",
     "closest_names",
     "is_angle",
+    "is_dimension",
     "split_name",
 ]
 
@@ -54,6 +55,11 @@ DEFAULT_SIGMA: dict[str, float] = {
 
 def is_angle(local: str) -> bool:
     return local in _RPY
+
+
+def is_dimension(local: str) -> bool:
+    """A size, radius or length: a value that must stay > 0 m."""
+    return local in (*_SIZE, "radius", "length")
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from teletwin.errors import SceneError
 from teletwin.geometry import SE3, SO3
+from teletwin.scene.fields import check_keys, number, vector
 
 __all__ = [
     "JOINT_NAMES",
@@ -226,18 +227,9 @@ def parse_robot(raw: Mapping[str, Any] | None, where: str) -> RobotSpec:
         return RobotSpec(T_world_base=SE3.identity())
     if not isinstance(raw, Mapping):
         raise SceneError(f"{where}: robot must be a mapping, got {type(raw).__name__}")
-    allowed = {"base_position", "base_yaw", *_FIELDS}
-    extra = sorted(set(raw) - allowed)
-    if extra:
-        raise SceneError(f"{where}: robot has unknown field(s) {extra}; valid: {sorted(allowed)}")
-    pos = raw.get("base_position", [0.0, 0.0, 0.0])
-    try:
-        p = np.asarray(pos, dtype=np.float64).reshape(3)
-        yaw = float(raw.get("base_yaw", 0.0))
-        values = {k: float(raw[k]) for k in _FIELDS if k in raw}
-    except (TypeError, ValueError) as exc:
-        raise SceneError(f"{where}: robot fields must be numbers ({exc})") from exc
-    if not (np.all(np.isfinite(p)) and np.isfinite(yaw)):
-        raise SceneError(f"{where}: robot base_position/base_yaw must be finite")
+    check_keys(raw, {"base_position", "base_yaw", *_FIELDS}, where)
+    p = vector(raw.get("base_position", [0.0, 0.0, 0.0]), 3, f"{where}.base_position")
+    yaw = number(raw.get("base_yaw", 0.0), f"{where}.base_yaw")
+    values = {k: number(raw[k], f"{where}.{k}", positive=True) for k in _FIELDS if k in raw}
     T = SE3.from_rotation_and_translation(SO3.from_z_radians(yaw), p)
     return replace(RobotSpec(T_world_base=T), **values)

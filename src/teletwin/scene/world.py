@@ -21,8 +21,10 @@ from typing import Any
 
 from teletwin.errors import SceneError
 from teletwin.pickling import FrozenPickle
+from teletwin.scene.fields import check_keys, number, shown
 from teletwin.scene.loader import builtin_scene_names, load_scene, read_yaml
 from teletwin.scene.model import Scene
+from teletwin.scene.params import is_dimension, split_name
 
 __all__ = ["World", "load_world", "parse_world"]
 
@@ -36,9 +38,16 @@ class World(FrozenPickle):
     source: str = "<memory>"
 
     def __post_init__(self) -> None:
-        for name in self.errors:
+        for name, error in self.errors.items():
             self.scene.check_parameter(name, where=f"{self.source}: errors")
+            true = self.scene.value(name) + error
+            if is_dimension(split_name(name)[1]) and not true > 0:
+                raise SceneError(
+                    f"{self.source}: errors.{name}: {error:g} m makes it {true:g} m "
+                    f"(nominal {self.scene.value(name):g} m); a size must stay > 0 m"
+                )
         object.__setattr__(self, "errors", MappingProxyType(dict(self.errors)))
+        self.true_scene()  # every other invariant of the real site, checked once here
 
     def true_scene(self) -> Scene:
         """The scene as the real site is: nominal values plus the errors."""
@@ -54,11 +63,7 @@ def _default_world_path(scene_name: str) -> Path | None:
 
 
 def parse_world(data: Mapping[str, Any], *, source: str, base_dir: Path | None = None) -> World:
-    extra = sorted(set(data) - {"scene", "errors", "description"})
-    if extra:
-        raise SceneError(
-            f"{source}: unknown field(s) {extra}; valid: ['description', 'errors', 'scene']"
-        )
+    check_keys(data, {"scene", "errors", "description"}, f"{source}: top level")
     ref = data.get("scene")
     if not isinstance(ref, str):
         raise SceneError(f"{source}: scene: required, a built-in name or a path")
@@ -71,9 +76,9 @@ def parse_world(data: Mapping[str, Any], *, source: str, base_dir: Path | None =
         raise SceneError(f"{source}: errors: must map parameter names to deviations")
     errors: dict[str, float] = {}
     for k, v in errors_raw.items():
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise SceneError(f"{source}: errors.{k}: expected a number (m or rad), got {v!r}")
-        errors[str(k)] = float(v)
+        if not isinstance(k, str):
+            raise SceneError(f"{source}: errors: key {shown(k)} must be a parameter name")
+        errors[k] = number(v, f"{source}: errors.{k} (m or rad)")
     return World(scene=scene, errors=errors, source=source)
 
 
