@@ -34,10 +34,19 @@ def test_drops_by_reason_and_keeps_the_last_good_command():
     assert guard.accept(cmd(4, 0.99), now_s=1.02) == "out_of_order"
     assert guard.accept(cmd(6, 0.5), now_s=1.03) == "stale"  # higher seq, older stamp
     assert guard.accept(cmd(7, 1.02, ttl_s=0.01), now_s=1.04) == "expired"
+    assert guard.accept(cmd(8, 9.0), now_s=1.05) == "future"  # 7.95 s ahead, lead 1 s
+    assert guard.accept(cmd(10**6, 1.05), now_s=1.05) == "seq_jump"
     stats = guard.stats()
     assert stats.accepted == 1
-    assert stats.dropped == {"duplicate": 1, "out_of_order": 1, "stale": 1, "expired": 1}
-    assert stats.dropped_total == 4
+    assert stats.dropped == {
+        "duplicate": 1,
+        "out_of_order": 1,
+        "future": 1,
+        "seq_jump": 1,
+        "stale": 1,
+        "expired": 1,
+    }
+    assert stats.dropped_total == 6
     assert guard.current is not None and guard.current.seq == 5
 
 
@@ -112,3 +121,108 @@ def test_bad_input_end_to_end_counted_drops_and_the_site_holds():
     assert guard.stats().accepted == 1
     # Hold until the first command lands at 3.0 s, track it for watchdog_s = 0.5 s, then hold.
     assert holds[299] and not holds[300] and not holds[350] and holds[351] and holds[599]
+
+
+def stream(guard, first_seq, t0_s, n, *, period_s=0.01):
+    """Offer ``n`` valid commands at 100 Hz from seq ``first_seq`` at ``t0_s``; # accepted."""
+    accepted = 0
+    for k in range(n):
+        t = t0_s + k * period_s
+        accepted += guard.accept(cmd(first_seq + k, t), now_s=t) is None
+    return accepted
+
+
+@pytest.mark.parametrize(
+    ("bad", "reason"),
+    [
+        (lambda t: cmd(2**63 - 1, t), "seq_jump"),
+        (lambda t: cmd(5, t + 1e6, ttl_s=1e6), "future"),
+        (lambda t: cmd(2**63 - 1, t + 1e6, ttl_s=1e6), "future"),
+    ],
+)
+def test_one_implausible_command_does_not_lock_the_guard_out(bad, reason):
+    # Issue 10: one such command made the guard drop 100 of 100 later commands.
+    guard = CommandGuard(watchdog_s=0.5)
+    assert stream(guard, 0, 0.0, 5) == 5
+    got = guard.accept(bad(0.05), now_s=0.05)
+    assert stream(guard, 5, 0.06, 100) == 100  # before the fix: 0
+    assert got == reason
+    assert guard.stats().dropped[reason] == 1
+    assert guard.current is not None and guard.current.seq == 104
+
+
+def test_an_implausible_first_command_is_not_adopted_either():
+    guard = CommandGuard(watchdog_s=0.5)
+    got = guard.accept(cmd(2**63 - 1, 0.0), now_s=0.0)
+    assert guard.current is None and guard.should_hold(0.0)
+    assert stream(guard, 0, 0.0, 100) == 100
+    assert got == "seq_jump"
+
+
+def test_plausibility_bounds_are_the_documented_ones():
+    # Lead: t_s may be up to max_lead_s (default watchdog_s = 0.5 s) ahead of the master clock.
+    guard = CommandGuard(watchdog_s=0.5)
+    assert guard.check(cmd(0, 10.5), now_s=10.0) is None
+    assert guard.check(cmd(0, 10.5001), now_s=10.0) == "future"
+    # Seq: at most 1000 Hz * (t_s - t0) + 100 after the newest accepted command (seq0, t0).
+    guard.accept(cmd(10, 10.0), now_s=10.0)
+    assert guard.check(cmd(10 + 100 + 250, 10.25), now_s=10.25) is None
+    assert guard.check(cmd(10 + 100 + 251, 10.25), now_s=10.25) == "seq_jump"
+    # Before the first command the reference is seq 0 at master time 0.
+    fresh = CommandGuard(watchdog_s=0.5, max_command_rate_hz=100.0, max_seq_gap=5)
+    assert fresh.check(cmd(105, 1.0), now_s=1.0) is None
+    assert fresh.check(cmd(106, 1.0), now_s=1.0) == "seq_jump"
+
+
+def test_a_lossy_link_at_the_masters_rate_passes_the_seq_bound():
+    # Every 2nd of 200 commands at 1 kHz lost: the jumps of 2 are what the master produced.
+    guard = CommandGuard(watchdog_s=0.5)
+    accepted = sum(
+        guard.accept(cmd(k, k * 1e-3), now_s=k * 1e-3 + 0.05) is None for k in range(0, 200, 2)
+    )
+    assert accepted == 100
+
+
+def test_the_master_clock_estimate_is_injected():
+    # The master's clock reads 100 s more than the site's: its commands are on time.
+    guard = CommandGuard(watchdog_s=0.5, master_offset_s=100.0)
+    assert guard.master_time_s(1.0) == 101.0
+    assert guard.accept(cmd(0, 101.0), now_s=1.0) is None
+    assert CommandGuard(watchdog_s=0.5).check(cmd(0, 101.0), now_s=1.0) == "future"
+    # A clock-sync filter's current estimate, read at every check.
+    estimate = {"offset_s": -5.0}
+    synced = CommandGuard(watchdog_s=0.5, master_offset_s=lambda: estimate["offset_s"])
+    assert synced.check(cmd(0, 1.0, ttl_s=1.0), now_s=6.0) is None
+    estimate["offset_s"] = 0.0
+    assert synced.check(cmd(0, 1.0, ttl_s=1.0), now_s=6.0) == "expired"
+    estimate["offset_s"] = float("nan")
+    with pytest.raises(LinkError, match="master_offset_s"):
+        synced.check(cmd(0, 1.0), now_s=6.0)
+
+
+def test_check_changes_nothing_and_commit_refuses_what_check_drops():
+    guard = CommandGuard(watchdog_s=0.5)
+    for _ in range(3):
+        assert guard.check(cmd(0, 0.0), now_s=0.0) is None
+    assert guard.current is None and guard.stats().accepted == 0
+    assert guard.stats().dropped_total == 0
+    guard.commit(cmd(0, 0.0), now_s=0.0)
+    with pytest.raises(LinkError, match="duplicate"):
+        guard.commit(cmd(0, 0.0), now_s=0.1)
+    assert guard.stats().accepted == 1
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"max_lead_s": -1.0},
+        {"max_lead_s": float("nan")},
+        {"max_command_rate_hz": 0.0},
+        {"max_seq_gap": -1},
+        {"max_seq_gap": 1.5},
+        {"master_offset_s": float("inf")},
+    ],
+)
+def test_rejects_bad_plausibility_settings(kwargs):
+    with pytest.raises(LinkError, match=next(iter(kwargs))):
+        CommandGuard(watchdog_s=0.5, **kwargs)

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from teletwin.link.codec import encode
 from teletwin.link.messages import Command
 from teletwin.missions import Session, SessionConfig
 from teletwin.scene import load_world
@@ -58,3 +59,113 @@ def test_corrupt_bytes_and_bad_requests_are_counted_not_fatal() -> None:
     assert s.server.rejected["bad_smoke"] == 1 and s.server.rejected["unknown_request"] == 1
     assert s.site.smoke_beta_per_m == 2.0
     assert s.station.state is not None  # the site kept reporting
+
+
+FAR_P = np.array([5.0, 0.0, 0.6])  # far outside the workspace: the site's guard rejects it
+
+
+def _command(s: Session, seq: int, p_world: np.ndarray, *, ttl_s: float = 1.0) -> Command:
+    now = s.now_s
+    T = tcp_pose(s.world.scene.robot, p_world, np.pi / 2)
+    return Command(
+        seq=seq, t_s=now, expires_s=now + ttl_s, T_world_ee_target=T, gripper_target_m=0.05
+    )
+
+
+def _stream(s: Session, first_seq: int, n: int, p_world: np.ndarray) -> int:
+    """Send ``n`` commands at 100 Hz from ``first_seq``; how many the link guard accepted."""
+    before = s.server.guard.stats().accepted
+    for k in range(n):
+        s.link.master.send(_command(s, first_seq + k, p_world))
+        s.run_for(0.01)
+    s.run_for(0.1)  # let the last ones land (delay 0.05 s)
+    return s.server.guard.stats().accepted - before
+
+
+def test_a_command_the_site_guard_rejects_does_not_advance_the_link_guard() -> None:
+    # Issue 10: the link guard adopted the command (its seq) before the site's guard rejected
+    # it, so the next 100 commands were dropped as out of order and the arm held: 0 of 100.
+    s = _session()
+    home = s.world.scene.robot.home_tcp_world()
+    assert _stream(s, 0, 5, home) == 5
+    s.link.master.send(_command(s, 104, FAR_P))  # a plausible seq jump of 100
+    s.run_for(0.1)
+    assert sum(v for k, v in s.server.rejected.items() if "outside the workspace" in k) == 1
+    assert _stream(s, 5, 100, home) == 100
+    assert s.server.guard.current is not None and s.server.guard.current.seq == 104
+
+
+def test_only_accepted_commands_feed_the_watchdog() -> None:
+    # Issue 10: a stream the site's guard rejects kept the watchdog from tripping (0 trips).
+    s = _session()
+    home = s.world.scene.robot.home_tcp_world()
+    assert _stream(s, 0, 1, home) == 1
+    assert _stream(s, 1, 200, FAR_P) == 0  # 2 s of rejected commands
+    # All 200 rejected by the site's guard: outside the workspace, or (the few in flight when
+    # the watchdog's hold was stamped) older than that hold.
+    assert sum(s.server.rejected.values()) == 200
+    assert s.server.guard.stats().watchdog_trips == 1
+    assert s.server.state().holding is True
+
+
+def test_a_message_that_overflows_numpy_is_dropped_and_the_loop_lives() -> None:
+    import msgpack
+
+    s = _session()
+    s.run_for(0.1)
+    # An ~80-byte site state whose q_rad shape [2**32, 2**32] wraps to 0 elements in int64.
+    wire = msgpack.unpackb(encode(s.server.state()), raw=False)
+    wire["q_rad"] = ["<f8", [2**32, 2**32], b""]
+    s.link.master.send(msgpack.packb(wire, use_bin_type=True))
+    s.link.site.send(msgpack.packb(wire, use_bin_type=True))
+    s.run_for(0.2)
+    assert s.link.site.decoder.dropped == {"bad_field": 1}
+    assert s.link.master.decoder.dropped == {"bad_field": 1}
+    assert s.station.state is not None and s.station.state.t_s > 0.2  # both loops lived
+
+
+def test_a_message_a_handler_chokes_on_is_dropped_and_counted(monkeypatch) -> None:
+    s = _session()
+    home = s.world.scene.robot.home_tcp_world()
+    real_apply = s.site.apply
+
+    def choke(cmd):
+        if cmd.stamp_s < 0.05:
+            raise ZeroDivisionError("a handler bug")
+        return real_apply(cmd)
+
+    monkeypatch.setattr(s.site, "apply", choke)
+    s.link.master.send(_command(s, 0, home))
+    s.run_for(0.1)
+    assert s.server.rejected["handler_error.ZeroDivisionError"] == 1
+    assert s.server.guard.stats().accepted == 0  # nothing of it was adopted
+    assert _stream(s, 1, 10, home) == 10  # the loop lives and takes the next commands
+
+
+def test_the_master_clock_offset_shifts_expiry_into_site_time() -> None:
+    # The master's clock reads 100 s less than the site's; its commands expire 1 s after issue.
+    from teletwin.clock import SimClock
+    from teletwin.link.delay import InProcessLink, LinkConfig
+    from teletwin.missions.site_server import SiteServer
+    from teletwin.sim import SimSite
+
+    world = load_world("smoke-lever")
+    clock = SimClock(start_s=100.0)
+    link = InProcessLink.symmetric(clock, np.random.default_rng(0), LinkConfig(delay_s=0.02))
+    server = SiteServer(SimSite(world, clock=clock), link.site, clock, master_offset_s=-100.0)
+    T = tcp_pose(world.scene.robot, world.scene.robot.home_tcp_world(), np.pi / 2)
+    for k in range(10):
+        t_master = clock.now_s() - 100.0
+        link.master.send(
+            Command(seq=k, t_s=t_master, expires_s=t_master + 1.0, T_world_ee_target=T,
+                    gripper_target_m=0.05)
+        )  # fmt: skip
+        for _ in range(10):
+            clock.advance(0.001)
+            server.tick()
+    for _ in range(30):  # the last command lands (delay 0.02 s)
+        clock.advance(0.001)
+        server.tick()
+    assert server.guard.stats().accepted == 10
+    assert server.site.stats.accepted == 10  # not "expired": 1 s left, in site time too
+    assert not server.guard.should_hold(clock.now_s())

@@ -2,28 +2,45 @@
 
 :class:`CommandGuard` sits between the site's link endpoint and its controller. It accepts a
 decoded :class:`~teletwin.link.messages.Command` only if it is newer than every command
-accepted before and not expired, counts every drop by reason, and tells the controller to
-hold its pose when no valid command has arrived for ``watchdog_s`` (or the operator asked to
-hold). Pure logic on times passed in: no clock reads, no sleep.
+accepted before, plausible (see the class) and not expired; it counts every drop by reason,
+and tells the controller to hold its pose when no accepted command has arrived for
+``watchdog_s`` (or the operator asked to hold). Pure logic on times passed in: no clock
+reads, no sleep.
 
-Clock note: ``expires_s`` and ``t_s`` are on the master's clock and compared with the site's
-``now_s``; on the embedded default both sides share one SimClock, across machines the clocks
-must be synchronised (or the master stamps expiry in site time).
+A rejected command changes no state (DESIGN §10): neither the newest seq and ``t_s`` nor the
+watchdog. When the site has its own checks after this guard (workspace, NaN, range), the
+caller asks :meth:`CommandGuard.check` first, runs its own checks, and only then
+:meth:`CommandGuard.commit` s the command, so that acceptance is decided by both.
+
+Clock note: ``t_s`` and ``expires_s`` are on the master's clock. The guard compares them with
+its estimate of the master's clock, ``now_s + master_offset_s`` (site time plus the
+estimated offset master − site). In-process both sides share one clock and the offset is 0;
+across machines a clock-sync estimate is injected as a callable.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
 from teletwin.errors import LinkError
 from teletwin.link.messages import Command
 
-__all__ = ["CommandGuard", "DropReason", "GuardStats"]
+__all__ = ["DROP_REASONS", "CommandGuard", "DropReason", "GuardStats"]
 
-DropReason = Literal["duplicate", "out_of_order", "stale", "expired"]
+DropReason = Literal["duplicate", "out_of_order", "future", "seq_jump", "stale", "expired"]
 """Why a command was dropped, in the order the checks run."""
+
+DROP_REASONS: tuple[DropReason, ...] = (
+    "duplicate",
+    "out_of_order",
+    "future",
+    "seq_jump",
+    "stale",
+    "expired",
+)
 
 
 @dataclass(frozen=True)
@@ -31,10 +48,10 @@ class GuardStats:
     """Counters of a :class:`CommandGuard` (a snapshot).
 
     Attributes:
-        accepted: commands accepted.
+        accepted: commands accepted (committed).
         dropped: drops by reason (every reason present, zero if none).
         watchdog_trips: times the guard went from "commands flowing" to "hold" because
-            ``watchdog_s`` passed without a valid command (counted by :meth:`should_hold`).
+            ``watchdog_s`` passed without an accepted command (counted by :meth:`should_hold`).
     """
 
     accepted: int
@@ -49,66 +66,136 @@ class GuardStats:
 class CommandGuard:
     """Site-side filter of incoming commands with a hold watchdog.
 
-    A command is dropped, in this order of checks, if its seq equals the newest accepted one
-    (``duplicate``), is below it (``out_of_order``), its ``t_s`` is older than the newest
-    accepted command's ``t_s`` or older than ``now_s - max_age_s`` (``stale``), or
-    ``expires_s < now_s`` (``expired``).
+    With ``m = now_s + master_offset_s`` the site's estimate of the master's clock and
+    ``(seq₀, t₀)`` the newest accepted command (before the first one, ``(0, 0.0)``: a master
+    numbers its commands from 0 on a clock that starts at 0, as ``MasterStation`` on a
+    ``SimClock`` or ``WallClock`` does), a command is dropped, in this order of checks, if
+
+    - ``duplicate``: its seq equals seq₀ (of an accepted command);
+    - ``out_of_order``: its seq is below seq₀;
+    - ``future``: ``t_s > m + max_lead_s`` — issued later than the master's clock can read
+      now, beyond the clock-sync error the lead allows;
+    - ``seq_jump``: ``seq − seq₀ > max_command_rate_hz · max(t_s − t₀, 0) + max_seq_gap`` —
+      more commands than the master could have issued (and the link lost) since seq₀;
+    - ``stale``: ``t_s`` is older than t₀ (of an accepted command), or older than
+      ``m − max_age_s``;
+    - ``expired``: ``expires_s < m``.
+
+    The plausibility checks (``future``, ``seq_jump``) keep one corrupt or hostile command
+    from moving the guard's reference so far ahead that every later genuine command is
+    dropped as out of order (a lockout that holds the arm forever).
 
     Args:
-        watchdog_s: hold when no valid command has been accepted for this long, seconds > 0.
+        watchdog_s: hold when no command has been accepted for this long, seconds > 0.
         max_age_s: optionally also drop commands issued more than this long ago (must
             exceed the link delay, or nothing is ever accepted). None = only expiry counts.
+        max_lead_s: how far ``t_s`` may be ahead of the estimated master clock, seconds
+            >= 0; None = ``watchdog_s`` (the lease).
+        max_command_rate_hz: the fastest a master issues commands, Hz > 0 (the master's
+            loop runs at 1 kHz).
+        max_seq_gap: seq slack on top of that rate (bursts at one time stamp), >= 0.
+        master_offset_s: estimated master clock − site clock, seconds: a number, or a
+            callable returning the current estimate (a clock-sync filter).
     """
 
-    def __init__(self, *, watchdog_s: float, max_age_s: float | None = None) -> None:
-        if not (math.isfinite(watchdog_s) and watchdog_s > 0.0):
-            raise LinkError(f"CommandGuard: watchdog_s={watchdog_s!r} must be finite and > 0")
-        if max_age_s is not None and not (math.isfinite(max_age_s) and max_age_s > 0.0):
-            raise LinkError(f"CommandGuard: max_age_s={max_age_s!r} must be finite and > 0")
+    def __init__(
+        self,
+        *,
+        watchdog_s: float,
+        max_age_s: float | None = None,
+        max_lead_s: float | None = None,
+        max_command_rate_hz: float = 1000.0,
+        max_seq_gap: int = 100,
+        master_offset_s: float | Callable[[], float] = 0.0,
+    ) -> None:
+        _positive("watchdog_s", watchdog_s)
+        if max_age_s is not None:
+            _positive("max_age_s", max_age_s)
+        if max_lead_s is not None:
+            _positive("max_lead_s", max_lead_s, allow_zero=True)
+        _positive("max_command_rate_hz", max_command_rate_hz)
+        if isinstance(max_seq_gap, bool) or not isinstance(max_seq_gap, int) or max_seq_gap < 0:
+            raise LinkError(f"CommandGuard: max_seq_gap={max_seq_gap!r} must be an integer >= 0")
+        if not callable(master_offset_s):
+            _finite("master_offset_s", master_offset_s)
         self.watchdog_s = float(watchdog_s)
         self.max_age_s = max_age_s
+        self.max_lead_s = self.watchdog_s if max_lead_s is None else float(max_lead_s)
+        self.max_command_rate_hz = float(max_command_rate_hz)
+        self.max_seq_gap = max_seq_gap
+        self._offset = master_offset_s
         self._current: Command | None = None
         self._accepted_at_s = -math.inf
         self._accepted = 0
-        self._dropped: dict[DropReason, int] = {
-            "duplicate": 0,
-            "out_of_order": 0,
-            "stale": 0,
-            "expired": 0,
-        }
+        self._dropped: dict[DropReason, int] = dict.fromkeys(DROP_REASONS, 0)
         self._trips = 0
         self._tripped = True  # no command yet: holding, but that is not a trip
 
+    def master_time_s(self, now_s: float) -> float:
+        """The site's estimate of the master's clock at site time ``now_s``.
+
+        Raises:
+            LinkError: if an injected offset estimate is not a finite number.
+        """
+        offset = self._offset() if callable(self._offset) else self._offset
+        return now_s + _finite("master_offset_s", offset)
+
     def accept(self, command: Command, now_s: float) -> DropReason | None:
-        """Offer a command received at site time ``now_s``.
+        """Offer a command received at site time ``now_s``: check, then count or commit.
 
         Returns:
             None if accepted (it becomes :attr:`current`), else the reason it was dropped.
         """
-        reason = self._check(command, now_s)
+        reason = self.check(command, now_s)
         if reason is not None:
-            self._dropped[reason] += 1
+            self.count_drop(reason)
             return reason
-        self._current = command
-        self._accepted_at_s = now_s
-        self._accepted += 1
-        self._tripped = False
+        self.commit(command, now_s)
         return None
 
-    def _check(self, command: Command, now_s: float) -> DropReason | None:
+    def check(self, command: Command, now_s: float) -> DropReason | None:
+        """Why ``command`` would be dropped at site time ``now_s``, or None; changes nothing."""
+        master_now_s = self.master_time_s(now_s)
         newest = self._current
+        ref_seq, ref_t_s = (0, 0.0) if newest is None else (newest.seq, newest.t_s)
         if newest is not None:
             if command.seq == newest.seq:
                 return "duplicate"
             if command.seq < newest.seq:
                 return "out_of_order"
-            if command.t_s < newest.t_s:
-                return "stale"
-        if self.max_age_s is not None and command.t_s < now_s - self.max_age_s:
+        if command.t_s > master_now_s + self.max_lead_s:
+            return "future"
+        elapsed_s = max(command.t_s - ref_t_s, 0.0)
+        if command.seq - ref_seq > self.max_command_rate_hz * elapsed_s + self.max_seq_gap:
+            return "seq_jump"
+        if newest is not None and command.t_s < newest.t_s:
             return "stale"
-        if command.expires_s < now_s:
+        if self.max_age_s is not None and command.t_s < master_now_s - self.max_age_s:
+            return "stale"
+        if command.expires_s < master_now_s:
             return "expired"
         return None
+
+    def count_drop(self, reason: DropReason) -> None:
+        """Count a drop that :meth:`check` reported (the command changes nothing else)."""
+        self._dropped[reason] += 1
+
+    def commit(self, command: Command, now_s: float) -> None:
+        """Adopt a command :meth:`check` passed (and the site's own checks accepted).
+
+        Raises:
+            LinkError: if :meth:`check` would drop it (a caller's bug, never adopted).
+        """
+        reason = self.check(command, now_s)
+        if reason is not None:
+            raise LinkError(
+                f"CommandGuard.commit: command seq={command.seq} fails the guard ({reason}); "
+                "commit only what check() passed"
+            )
+        self._current = command
+        self._accepted_at_s = now_s
+        self._accepted += 1
+        self._tripped = False
 
     @property
     def current(self) -> Command | None:
@@ -118,8 +205,8 @@ class CommandGuard:
     def should_hold(self, now_s: float) -> bool:
         """True if the site must hold its pose at ``now_s``.
 
-        Holds before the first valid command, when the newest command says ``"hold"``, and
-        when more than ``watchdog_s`` has passed since the last valid command (watchdog).
+        Holds before the first accepted command, when the newest command says ``"hold"``,
+        and when more than ``watchdog_s`` has passed since the last accepted one (watchdog).
         """
         if self._current is None:
             return True
@@ -139,3 +226,16 @@ class CommandGuard:
         return GuardStats(
             accepted=self._accepted, dropped=dict(self._dropped), watchdog_trips=self._trips
         )
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise LinkError(f"CommandGuard: {name}={value!r} must be a finite number")
+    return float(value)
+
+
+def _positive(name: str, value: object, *, allow_zero: bool = False) -> None:
+    v = _finite(name, value)
+    if v < 0.0 or (v == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise LinkError(f"CommandGuard: {name}={value!r} must be finite and {bound}")

@@ -1,17 +1,22 @@
 """The site side of the link: commands in (guarded), sensor reports out.
 
 :class:`SiteServer` owns nothing of the master: it decodes what arrives, passes commands
-through the link guard (stale, expired, duplicate, out-of-order → dropped and counted) and
-then the site's own guard (NaN, range, workspace), holds on the watchdog, steps the site,
-and publishes site state, events, camera images and RGB-D frames at their rates. Requests
-from the master (an image, an RGB-D frame, a smoke density for the simulated site) arrive
-as :class:`~teletwin.link.messages.Event` messages.
+through the link guard (stale, expired, duplicate, out-of-order, implausible → dropped and
+counted) and then the site's own guard (NaN, range, workspace); a command is adopted by the
+link guard only when both accepted it, so a rejected command changes no state (DESIGN §10).
+It holds on the watchdog, steps the site, and publishes site state, events, camera images
+and RGB-D frames at their rates. Requests from the master (an image, an RGB-D frame, a smoke
+density for the simulated site) arrive as :class:`~teletwin.link.messages.Event` messages.
+No message stops the loop: one that a handler chokes on is dropped and counted in
+:attr:`SiteServer.rejected` under ``handler_error.<exception>``.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +31,8 @@ from teletwin.sim.sim_site import SimSite
 from teletwin.sim.site import Observation
 
 __all__ = ["SiteServer", "SiteServerConfig"]
+
+_LOG = logging.getLogger("teletwin.site")
 
 
 @dataclass(frozen=True)
@@ -48,7 +55,21 @@ class SiteServerConfig:
 
 
 class SiteServer:
-    """Runs a site behind a link endpoint (site side)."""
+    """Runs a site behind a link endpoint (site side).
+
+    Args:
+        site: the site.
+        endpoint: the site's side of the link.
+        clock: the site's clock.
+        config: rates and safety settings.
+        master_offset_s: estimated master clock − site clock, seconds, or a callable giving
+            the current estimate (a clock-sync filter); 0 when both share one clock.
+
+    Attributes:
+        guard: the link guard (drops by reason, watchdog trips).
+        rejected: commands the site's own guard rejected, requests it refused, and messages
+            a handler choked on (``handler_error.<exception>``), by reason.
+    """
 
     def __init__(
         self,
@@ -56,12 +77,16 @@ class SiteServer:
         endpoint: Endpoint,
         clock: Clock,
         config: SiteServerConfig | None = None,
+        *,
+        master_offset_s: float | Callable[[], float] = 0.0,
     ) -> None:
         self.site = site
         self.endpoint = endpoint
         self.clock = clock
         self.config = config or SiteServerConfig()
-        self.guard = CommandGuard(watchdog_s=self.config.watchdog_s)
+        self.guard = CommandGuard(
+            watchdog_s=self.config.watchdog_s, master_offset_s=master_offset_s
+        )
         self.rejected: Counter[str] = Counter()
         self._seq: Counter[str] = Counter()
         self._next_state_s = -math.inf
@@ -79,18 +104,38 @@ class SiteServer:
     # ----------------------------------------------------------------- inbound
     def _handle(self, msg: object, now_s: float) -> None:
         if isinstance(msg, Command):
-            if self.guard.accept(msg, now_s) is not None:
-                return
-            verdict = self.site.apply(_to_arm_command(msg, self.site))
-            if verdict.accepted:
-                self._executed = msg
-                self._holding = msg.mode == "hold"
-            else:
-                self.rejected[verdict.reason or "rejected"] += 1
+            self._command(msg, now_s)
         elif isinstance(msg, Event):
             self._request(msg)
         else:
             self.rejected[f"unexpected_{type(msg).__name__}"] += 1
+
+    def _command(self, cmd: Command, now_s: float) -> None:
+        # Both guards decide, then both commit: the link guard's check changes nothing, the
+        # site's apply commits only what it accepts, and only then does the link guard adopt
+        # the command (its seq, t_s and the watchdog).
+        reason = self.guard.check(cmd, now_s)
+        if reason is not None:
+            self.guard.count_drop(reason)
+            return
+        offset_s = self.guard.master_time_s(now_s) - now_s
+        verdict = self.site.apply(_to_arm_command(cmd, self.site, offset_s))
+        if not verdict.accepted:
+            self.rejected[verdict.reason or "rejected"] += 1
+            return
+        self.guard.commit(cmd, now_s)
+        self._executed = cmd
+        self._holding = cmd.mode == "hold"
+
+    def _handler_error(self, msg: object, exc: Exception) -> None:
+        key = f"handler_error.{type(exc).__name__}"
+        self.rejected[key] += 1
+        n = self.rejected[key]
+        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+            _LOG.warning(
+                "site: dropped %s #%d, its handler failed: %s: %s",
+                type(msg).__name__, n, type(exc).__name__, exc,
+            )  # fmt: skip
 
     def _request(self, ev: Event) -> None:
         if ev.name == "request.image":
@@ -115,7 +160,10 @@ class SiteServer:
         """Receive, guard, step the site to the clock, publish what is due."""
         now = self.clock.now_s()
         for rec in self.endpoint.receive():
-            self._handle(rec.message, now)
+            try:
+                self._handle(rec.message, now)
+            except Exception as exc:  # a loop never dies from one message (DESIGN §10)
+                self._handler_error(rec.message, exc)
         if self.guard.should_hold(now) and not self._holding:
             self.site.apply(ArmCommand(stamp_s=now, hold=True))
             self._holding = True
@@ -193,15 +241,21 @@ class SiteServer:
         )
 
 
-def _to_arm_command(cmd: Command, site: SimSite) -> ArmCommand:
-    """Link command → the simulator's Cartesian target (position + hand pitch)."""
+def _to_arm_command(cmd: Command, site: SimSite, master_offset_s: float) -> ArmCommand:
+    """Link command → the simulator's Cartesian target (position + hand pitch).
+
+    The command's times are on the master's clock; the site's guard compares them with
+    site time, so they are shifted by the estimated offset master − site.
+    """
+    stamp_s = cmd.t_s - master_offset_s
+    expires_s = cmd.expires_s - master_offset_s
     if cmd.mode == "hold":
-        return ArmCommand(stamp_s=cmd.t_s, hold=True, expires_s=cmd.expires_s)
+        return ArmCommand(stamp_s=stamp_s, hold=True, expires_s=expires_s)
     T = cmd.T_world_ee_target
     return ArmCommand(
-        stamp_s=cmd.t_s,
+        stamp_s=stamp_s,
         p_world=T.translation().copy(),
         pitch_rad=tcp_pitch_rad(site.spec, T),
         gripper=GripperCommand("position", cmd.gripper_target_m, cmd.gripper_force_n),
-        expires_s=cmd.expires_s,
+        expires_s=expires_s,
     )
