@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from teletwin.calibrate import Correspondence, calibrate, simulate_clicks
+from teletwin.calibrate import (
+    MAX_RESIDUAL_SCALE,
+    MAX_STARTS,
+    PRIOR_LIMIT_SIGMA,
+    Correspondence,
+    calibrate,
+    simulate_clicks,
+)
 from teletwin.errors import CalibrationError
 from teletwin.scene import load_world
 
@@ -161,3 +168,120 @@ def test_feature_behind_camera_is_named(make_scene) -> None:
         CalibrationError, match=r"behind their camera.*points\[0\] \(c crate.corner_pxpypz\)"
     ):
         calibrate(scene, pts, ["crate.position.x"], rng=np.random.default_rng(0))
+
+
+def test_clicks_all_at_one_pixel_are_refused() -> None:
+    # All 17 clicks at one pixel "converged" with the lever 54 km away.
+    w, corr = _clicks(0.5)
+    pts = [Correspondence(p.camera, p.feature, (300.0, 200.0), 0.5) for p in corr.points]
+    with pytest.raises(
+        CalibrationError,
+        match=r"points of camera 'left': 8 clicks on 8 different features all lie within 1 px "
+        r"of \[300.0, 200.0\]",
+    ):
+        calibrate(w.scene, pts, POSE, rng=np.random.default_rng(0))
+
+
+def test_clicks_in_a_small_blob_are_not_trusted() -> None:
+    # Spread by 3 px, the clicks pass the one-pixel check; the fit runs off to kilometres
+    # and every parameter is then thousands of prior sigma from its nominal value.
+    w, corr = _clicks(0.5)
+    rng = np.random.default_rng(1)
+    pts = [
+        Correspondence(p.camera, p.feature, tuple(rng.normal([300.0, 200.0], 3.0)), 0.5)
+        for p in corr.points
+    ]
+    r = calibrate(w.scene, pts, POSE, rng=np.random.default_rng(0))
+    assert not r.trusted
+    by_name = {p.name: p for p in r.parameters}
+    assert by_name["lever.position.x"].status == "outside_prior"
+    assert abs(by_name["lever.position.x"].prior_z) > PRIOR_LIMIT_SIGMA
+    assert any(
+        "lever.position.x: the estimate is" in p and "prior sigma (50 mm)" in p for p in r.problems
+    )
+    assert r.to_json()["trusted"] is False
+    assert r.to_json()["parameters"]["lever.position.x"]["status"] == "outside_prior"
+
+
+def test_a_good_calibration_is_trusted() -> None:
+    w, corr = _clicks(0.5)
+    r = calibrate(w.scene, corr.points, POSE, rng=np.random.default_rng(0))
+    assert r.trusted and r.problems == ()
+    assert all(p.status == "ok" and p.why == "" for p in r.parameters)
+    # The paper's 4.5 cm error is 0.9 prior sigma (50 mm) along x: well within 5 sigma.
+    assert {p.name: round(p.prior_z, 1) for p in r.parameters}["lever.position.x"] == 0.8
+
+
+def test_an_unobserved_parameter_stays_at_its_nominal_value() -> None:
+    # No fan point is clicked: fan.position.x changes nothing, and used to be left wherever
+    # the best random start put it (+18 mm with seed 0).
+    w, corr = _clicks(0.5)
+    est = (*POSE, "fan.position.x")
+    for seed in range(3):
+        r = calibrate(w.scene, corr.points, est, rng=np.random.default_rng(seed), starts=8)
+        fan = {p.name: p for p in r.parameters}["fan.position.x"]
+        assert fan.estimate == w.scene.value("fan.position.x")  # exactly, not to 1e-6
+        assert np.isinf(fan.sigma) and fan.status == "undetermined"
+        assert "fan.position.x: the clicked points cannot determine it" in " ".join(r.problems)
+        # The observable parameters are estimated as without the fan.
+        alone = calibrate(w.scene, corr.points, POSE, rng=np.random.default_rng(seed))
+        for n in POSE:
+            assert r.estimate[n] == pytest.approx(alone.estimate[n], abs=1e-6), n
+
+
+def test_an_unobservable_combination_is_moved_back_to_the_prior(make_scene) -> None:
+    # Mono camera and a box: depth and size trade off. Of the equally good estimates the
+    # one nearest the design values (in prior sigma) is reported, whatever the start.
+    scene = make_scene(
+        {"crate": {"kind": "box", "position": [1.0, 0.1, 0.4], "size": [0.2, 0.3, 0.25]}},
+        camera_at=[0.0, 0.0, 0.9],
+        look_at=[1.0, 0.1, 0.4],
+    )
+    truth = scene.with_offsets({"crate.position.x": 0.01, "crate.size.y": 0.003})
+    corr = simulate_clicks(
+        truth,
+        cameras=["c"],
+        features="crate.*",
+        sigma_px=0.5,
+        click_sigma_px=0.0,
+        rng=np.random.default_rng(0),
+    )
+    est = [
+        "crate.position.x",
+        "crate.position.y",
+        "crate.position.z",
+        "crate.size.x",
+        "crate.size.y",
+        "crate.size.z",
+    ]
+    rng = np.random.default_rng(0)
+    a = calibrate(scene, corr.points, est, rng=rng, starts=1)
+    assert len(a.unobservable) == 1 and a.rms_px_after < 1e-3
+    # Start 3 prior sigma along the unobservable direction: it fits just as well, and
+    # used to be reported as the estimate.
+    sigma = np.array([scene.parameters[n].sigma for n in est])
+    v = np.array([a.unobservable[0].weights.get(n, 0.0) for n in est])
+    x0 = np.array([scene.value(n) for n in est])
+    b = calibrate(scene, corr.points, est, rng=rng, starts=1, x_init=x0 + 3.0 * sigma * v)
+    assert b.rms_px_after < 1e-3
+    for n in est:
+        assert b.estimate[n] == pytest.approx(a.estimate[n], abs=1e-5), n
+    # The reported estimate has no component along the unobservable direction.
+    delta = (np.array([a.estimate[n] for n in est]) - x0) / sigma
+    assert abs(delta @ v) < 0.01 * np.linalg.norm(delta) + 1e-6
+
+
+def test_starts_are_bounded() -> None:
+    w, corr = _clicks(0.5)
+    for starts in (0, MAX_STARTS + 1, 1_000_000):
+        with pytest.raises(CalibrationError, match=rf"starts must be from 1 to 100, got {starts}"):
+            calibrate(w.scene, corr.points, POSE, rng=np.random.default_rng(0), starts=starts)
+
+
+def test_clicks_far_from_any_fit_are_reported() -> None:
+    # sigma_px claims 0.05 px for clicks scattered by 2 px: the fit is 40× off.
+    w, corr = _clicks(2.0, seed=4)
+    pts = [Correspondence(p.camera, p.feature, p.pixel, 0.05) for p in corr.points]
+    r = calibrate(w.scene, pts, POSE, rng=np.random.default_rng(0), robust=False)
+    assert r.residual_scale > MAX_RESIDUAL_SCALE and not r.trusted
+    assert any("their stated sigma_px from the fitted model" in p for p in r.problems)

@@ -12,6 +12,9 @@ from teletwin.calibrate.lm import LMResult, levenberg_marquardt, numerical_jacob
 from teletwin.calibrate.model import MeasurementModel
 from teletwin.calibrate.observability import Covariance, Unobservable, analyse
 from teletwin.calibrate.solve import (
+    MAX_RESIDUAL_SCALE,
+    MAX_STARTS,
+    PRIOR_LIMIT_SIGMA,
     CalibrationResult,
     ParameterEstimate,
     PointResidual,
@@ -20,6 +23,9 @@ from teletwin.calibrate.solve import (
 )
 
 __all__ = [
+    "MAX_RESIDUAL_SCALE",
+    "MAX_STARTS",
+    "PRIOR_LIMIT_SIGMA",
     "CalibrationResult",
     "Correspondence",
     "Correspondences",

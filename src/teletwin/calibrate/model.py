@@ -47,6 +47,29 @@ def _rpy_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
     )
 
 
+def _refuse_one_pixel(points: Sequence[Correspondence]) -> None:
+    """Refuse a camera whose clicks on 3 or more different features lie within 1 px.
+
+    Distinct features of rigid objects meet in one pixel only at infinite distance: the
+    fit would "converge" with the object kilometres away.
+    """
+    by_camera: dict[str, list[int]] = {}
+    for i, p in enumerate(points):
+        by_camera.setdefault(p.camera, []).append(i)
+    for cam, rows in by_camera.items():
+        features = {points[i].feature for i in rows}
+        if len(features) < 3:
+            continue
+        pix = np.array([points[i].pixel for i in rows])
+        centre = pix.mean(axis=0)
+        if np.max(np.linalg.norm(pix - centre, axis=1)) < 1.0:
+            raise CalibrationError(
+                f"points of camera {cam!r}: {len(rows)} clicks on {len(features)} different "
+                f"features all lie within 1 px of [{centre[0]:.1f}, {centre[1]:.1f}]; click "
+                "each feature where it appears in that camera's image"
+            )
+
+
 @dataclass
 class _Term:
     """The observed features of one object, posed by its frame object."""
@@ -109,6 +132,7 @@ class MeasurementModel:
                     f"points[{i}] ({p.camera} {p.feature}): pixel {list(p.pixel)} is outside "
                     f"the {intr.width}x{intr.height} image"
                 )
+        _refuse_one_pixel(points)
         self.scene = scene
         self.names: tuple[str, ...] = tuple(estimate)
         self.points: tuple[Correspondence, ...] = tuple(points)

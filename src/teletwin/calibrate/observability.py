@@ -41,12 +41,15 @@ class Covariance:
     """Posterior covariance of the estimate, (n, n) in the parameters' units (m, rad).
 
     ``sigma`` is ``inf`` for parameters that take part in an unobservable combination.
+    ``basis`` (n, rank) spans the observable directions in prior-sigma units: the estimate
+    ``x0 + sigma_prior · (basis @ z)`` changes the drawn points for every ``z ≠ 0``.
     """
 
     matrix: FloatArray
     sigma: FloatArray
     unobservable: tuple[Unobservable, ...]
     rank: int
+    basis: FloatArray
 
 
 def _describe(names: Sequence[str], v: FloatArray) -> tuple[dict[str, float], str]:
@@ -99,4 +102,4 @@ def analyse(
         weights, text = _describe(names, v)
         found.append(Unobservable(weights, float(s[k] / max(s_max, 1e-300)), text))
         sigma[np.abs(v) >= 0.1] = np.inf
-    return Covariance(cov, sigma, tuple(found), rank)
+    return Covariance(cov, sigma, tuple(found), rank, Vr)

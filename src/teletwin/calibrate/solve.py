@@ -7,13 +7,22 @@
 3. A plain weighted least-squares polish on the remaining points gives the estimate; its
    covariance is ``s² (JᵀWJ)⁻¹`` with ``s² = E / (m − n)`` on the observable subspace, and
    the unobservable combinations are named (see :mod:`teletwin.calibrate.observability`).
+4. Along an unobservable combination the points say nothing, so the estimate is moved back
+   to the design values there: of all estimates that fit the points equally, the one
+   nearest the nominal in prior-sigma units (an unobserved parameter keeps its nominal
+   value instead of wherever a random start left it).
+5. The estimate is judged against the design data: a parameter more than
+   :data:`PRIOR_LIMIT_SIGMA` prior sigma from its nominal value is ``outside_prior`` (the
+   clicks or the prior are wrong: under the prior that happens with probability 6e-7), and
+   one the points determine no better than the design data (posterior sigma ≥ prior sigma,
+   or infinite) is ``undetermined``. Either makes the result not :attr:`trusted`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -21,11 +30,14 @@ import numpy.typing as npt
 from teletwin.calibrate.correspondences import Correspondence
 from teletwin.calibrate.lm import LMResult, levenberg_marquardt, numerical_jacobian
 from teletwin.calibrate.model import MeasurementModel
-from teletwin.calibrate.observability import Unobservable, analyse
+from teletwin.calibrate.observability import Covariance, Unobservable, analyse
 from teletwin.errors import CalibrationError
 from teletwin.scene import Scene
 
 __all__ = [
+    "MAX_RESIDUAL_SCALE",
+    "MAX_STARTS",
+    "PRIOR_LIMIT_SIGMA",
     "CalibrationResult",
     "ParameterEstimate",
     "PointResidual",
@@ -39,15 +51,44 @@ FloatArray = npt.NDArray[np.float64]
 _OUTLIER_E = 3.72
 _MEDIAN_CHI2_2 = 2.0 * np.log(2.0)
 _STEP = 1e-7  # finite-difference step, m or rad
+_STEP_Z = 1e-5  # the same in prior-sigma units (sigma ~ 0.01 m or rad)
+
+PRIOR_LIMIT_SIGMA = 5.0
+# s² = E / (m − n) ~ χ²(m − n) / (m − n) when the stated pixel sigma is right; s > 3 has
+# probability < 1e-6 for m − n ≥ 4: the model does not fit the clicks, or sigma_px is wrong.
+MAX_RESIDUAL_SCALE = 3.0
+# Each start is one robust LM run (≈ 15 ms for a 4-parameter lever); 100 starts from the
+# prior find a basin holding 5 % of its mass with probability 1 − 0.95¹⁰⁰ > 99 %.
+MAX_STARTS = 100
+
+Status = Literal["ok", "outside_prior", "undetermined"]
 
 
 @dataclass(frozen=True)
 class ParameterEstimate:
+    """One estimated parameter, in its unit (m or rad).
+
+    Attributes:
+        sigma: posterior sigma, ``inf`` when unobservable.
+        prior_sigma: the design data's sigma (the scene file's).
+        status: ``"ok"``, ``"outside_prior"`` (more than :data:`PRIOR_LIMIT_SIGMA` prior
+            sigma from nominal) or ``"undetermined"`` (posterior sigma ≥ prior sigma).
+        why: the status in words, empty when ok.
+    """
+
     name: str
     unit: str
     nominal: float
     estimate: float
-    sigma: float  # inf when unobservable
+    sigma: float
+    prior_sigma: float = np.inf
+    status: Status = "ok"
+    why: str = ""
+
+    @property
+    def prior_z(self) -> float:
+        """(estimate − nominal) / prior sigma."""
+        return (self.estimate - self.nominal) / self.prior_sigma
 
 
 @dataclass(frozen=True)
@@ -89,6 +130,26 @@ class CalibrationResult:
     covariance: FloatArray
     starts: tuple[StartOutcome, ...]
     evaluations: int
+    solver: str = ""
+
+    @property
+    def problems(self) -> tuple[str, ...]:
+        """Why the result is not to be trusted, one line each; empty when it is."""
+        out = [p.why for p in self.parameters if p.status != "ok"]
+        if not self.converged:
+            out.append(f"the solver did not converge ({self.solver})")
+        if self.residual_scale > MAX_RESIDUAL_SCALE:
+            out.append(
+                f"the kept points lie {self.residual_scale:.3g}× their stated sigma_px from the "
+                f"fitted model (limit {MAX_RESIDUAL_SCALE:g}×): a wrong model, wrong clicks or "
+                "a too small sigma_px"
+            )
+        return tuple(out)
+
+    @property
+    def trusted(self) -> bool:
+        """Converged, the points fit, and every parameter determined and within its prior."""
+        return not self.problems
 
     @property
     def estimate(self) -> dict[str, float]:
@@ -113,6 +174,8 @@ class CalibrationResult:
                     "nominal": p.nominal,
                     "estimate": p.estimate,
                     "sigma": num(p.sigma),
+                    "prior_sigma": num(p.prior_sigma),
+                    "status": p.status,
                 }
                 for p in self.parameters
             },
@@ -137,6 +200,8 @@ class CalibrationResult:
                 for u in self.unobservable
             ],
             "converged": self.converged,
+            "trusted": self.trusted,
+            "problems": list(self.problems),
             "residual_scale": self.residual_scale,
             "starts": [
                 {"x0": list(s.x0), "cost": num(s.cost), "converged": s.converged}
@@ -176,8 +241,8 @@ def calibrate(
         CalibrationError: bad input (see :class:`MeasurementModel`), or no start gave a
             finite residual.
     """
-    if starts < 1:
-        raise CalibrationError(f"starts must be ≥ 1, got {starts}")
+    if not 1 <= starts <= MAX_STARTS:
+        raise CalibrationError(f"starts must be from 1 to {MAX_STARTS}, got {starts}")
     model = MeasurementModel(scene, points, estimate)
     n = len(model.names)
     step = np.full(n, _STEP)
@@ -214,13 +279,18 @@ def calibrate(
 
     final = levenberg_marquardt(fun, best.x, step=step, loss="linear")
     evals += final.evaluations
-    x = final.x
-    r_in = fun(x)
-    J = numerical_jacobian(fun, x, r_in, step=np.full(n, 1e-6), central=True)
-    evals += 2 * n
-    dof = r_in.size - n
-    s = float(np.sqrt(np.sum(r_in**2) / dof)) if dof > 0 else 1.0
-    cov = analyse(J, model.names, model.sigma_prior, residual_scale=s)
+    x, converged, solver = final.x, bool(final.converged and best.converged), final.reason
+    cov, s, evals_cov = _covariance(fun, x, model)
+    evals += evals_cov
+    if cov.unobservable:
+        held = _hold_unobservable(fun, x, model.x0, model.sigma_prior, cov.basis)
+        if held is not None:
+            evals += held.evaluations
+            x = model.x0 + model.sigma_prior * (cov.basis @ held.x)
+            converged = converged and held.converged
+            solver = held.reason
+            cov, s, evals_cov = _covariance(fun, x, model)
+            evals += evals_cov
 
     before = model.residuals_px(model.x0)
     after = model.residuals_px(x)
@@ -238,12 +308,15 @@ def calibrate(
         for i, p in enumerate(points)
     )
     params = tuple(
-        ParameterEstimate(
-            name=name,
-            unit=model.unit(name),
-            nominal=float(model.x0[j]),
-            estimate=float(x[j]),
-            sigma=float(cov.sigma[j]),
+        _judge(
+            ParameterEstimate(
+                name=name,
+                unit=model.unit(name),
+                nominal=float(model.x0[j]),
+                estimate=float(x[j]),
+                sigma=float(cov.sigma[j]),
+                prior_sigma=float(model.sigma_prior[j]),
+            )
         )
         for j, name in enumerate(model.names)
     )
@@ -254,9 +327,65 @@ def calibrate(
         points=point_rows,
         outliers=tuple(int(i) for i in np.flatnonzero(~inlier)),
         unobservable=cov.unobservable,
-        converged=bool(final.converged and best.converged),
+        converged=converged,
         residual_scale=s,
         covariance=cov.matrix,
         starts=tuple(outcomes),
         evaluations=evals,
+        solver=solver,
     )
+
+
+def _covariance(fun: Any, x: FloatArray, model: MeasurementModel) -> tuple[Covariance, float, int]:
+    """Covariance at ``x``, the residual scale s, and the residual evaluations used."""
+    n = x.size
+    r_in = fun(x)
+    J = numerical_jacobian(fun, x, r_in, step=np.full(n, 1e-6), central=True)
+    dof = r_in.size - n
+    s = float(np.sqrt(np.sum(r_in**2) / dof)) if dof > 0 else 1.0
+    return analyse(J, model.names, model.sigma_prior, residual_scale=s), s, 1 + 2 * n
+
+
+def _hold_unobservable(
+    fun: Any, x: FloatArray, x0: FloatArray, sigma_prior: FloatArray, basis: FloatArray
+) -> LMResult | None:
+    """Least squares over ``x0 + sigma_prior · (basis @ z)`` from the projection of ``x``.
+
+    Moving along an unobservable direction changes no clicked point, so the estimate
+    nearest the design values (in prior-sigma units) among the equally good ones lies in
+    the observable subspace through ``x0``. None when nothing is observable (x = x0).
+    """
+    if basis.shape[1] == 0:
+        return None
+    z0 = basis.T @ ((x - x0) / sigma_prior)
+
+    def fun_z(z: FloatArray) -> FloatArray:
+        return fun(x0 + sigma_prior * (basis @ z))
+
+    return levenberg_marquardt(fun_z, z0, step=np.full(z0.size, _STEP_Z), loss="linear")
+
+
+def _in_units(value: float, unit: str) -> str:
+    return f"{value * 1e3:.3g} mm" if unit == "m" else f"{np.degrees(value):.3g}°"
+
+
+def _judge(p: ParameterEstimate) -> ParameterEstimate:
+    """``p`` with its status: within its prior, and determined by the points?"""
+    if not np.isfinite(p.sigma):
+        why = f"{p.name}: the clicked points cannot determine it (unobservable); kept at nominal"
+        return replace(p, status="undetermined", why=why)
+    z = p.prior_z
+    if not abs(z) <= PRIOR_LIMIT_SIGMA:
+        why = (
+            f"{p.name}: the estimate is {_in_units(p.estimate - p.nominal, p.unit)} from "
+            f"nominal, {abs(z):.3g} prior sigma ({_in_units(p.prior_sigma, p.unit)}); more "
+            f"than {PRIOR_LIMIT_SIGMA:g} sigma means wrong clicks or a wrong prior"
+        )
+        return replace(p, status="outside_prior", why=why)
+    if p.sigma >= p.prior_sigma:
+        why = (
+            f"{p.name}: the clicked points determine it no better than the design data "
+            f"(sigma {_in_units(p.sigma, p.unit)} ≥ prior {_in_units(p.prior_sigma, p.unit)})"
+        )
+        return replace(p, status="undetermined", why=why)
+    return p
