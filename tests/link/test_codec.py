@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teletwin.errors import MessageError
+from teletwin.errors import MessageError, TeletwinError
 from teletwin.geometry import SE3, SO3
 from teletwin.link.codec import Decoder, decode, encode
 from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
@@ -245,3 +245,133 @@ def test_decoder_counts_and_logs_drops(caplog):
     assert decoder.dropped_total == 12
     # Logged on the 1st and 10th drop only, so a flood of garbage cannot flood the log.
     assert len([r for r in caplog.records if "not_msgpack" in r.getMessage()]) == 2
+
+
+# --------------------------------------------------------------- hostile input (issue 10)
+@pytest.mark.parametrize(
+    "shape",
+    [
+        [2**32, 2**32],  # 2**64 elements: numpy's int64 product wraps to 0, and 0 bytes "fit"
+        [2**32, 2**32, 0],
+        [0, 2**62, 4],
+        [2**31, 2**31, 4],
+        [0, 2**63, 2**63],
+        [2**63],
+        [2**64 - 1],
+    ],
+)
+def test_array_shapes_that_overflow_int64_are_bad_fields(shape):
+    w = wire(FRAME)
+    w["depth"] = ["<f4", shape, b""]
+    with pytest.raises(MessageError) as info:
+        decode(repack(w))
+    assert (info.value.reason, info.value.field) == ("bad_field", "depth")
+    decoder = Decoder()
+    assert decoder(repack(w)) is None
+    assert decoder.dropped == {"bad_field": 1}
+
+
+def test_an_unforeseen_failure_in_a_field_check_is_a_message_error(monkeypatch):
+    import teletwin.link.codec as codec
+
+    def broken(kind, name, value):
+        raise ZeroDivisionError("a bug in a field check")
+
+    monkeypatch.setattr(codec, "_from_wire", broken)
+    with pytest.raises(MessageError, match="ZeroDivisionError") as info:
+        decode(encode(CMD))
+    assert info.value.reason == "malformed"
+    decoder = Decoder()
+    assert decoder(encode(CMD)) is None
+    assert decoder.dropped == {"malformed": 1}
+
+
+ALL_KINDS = [
+    CMD,
+    FRAME,
+    SiteState(
+        seq=1,
+        t_s=0.5,
+        q_rad=np.zeros(4),
+        qd_rad_per_s=np.zeros(4),
+        T_world_ee=SE3.identity(),
+        gripper_opening_m=0.04,
+        finger_force_n=np.zeros(2),
+        wrist_wrench_n_nm=np.zeros(6),
+        task_state={"fan.on": True, "lever.angle_rad": 0.2},
+        executed_command_seq=0,
+        executed_command_t_s=0.4,
+    ),
+    CameraImage.raw(2, 0.1, "left", np.zeros((2, 3, 3), np.uint8)),
+    CameraImage(3, 0.1, "left", "png", data=b"\x89PNG\r\n\x1a\n" + bytes(8)),
+    Event(seq=4, t_s=0.2, name="request.image", data={"camera": "left"}),
+]
+ENCODED = [encode(m) for m in ALL_KINDS]
+
+wire_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=6)
+    | st.binary(max_size=12),
+    lambda inner: (
+        st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=4), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+hostile_arrays = st.tuples(
+    st.sampled_from(["<f8", "<f4", "|u1", "<u2", ">f8", "O", "<i8"]),
+    st.lists(st.integers(0, 2**64 - 1) | st.sampled_from([0, 1, 2, 3, 2**31, 2**32]), max_size=4),
+    st.binary(max_size=64),
+).map(list)
+
+
+def only_project_errors(data):
+    """decode raises nothing but TeletwinError, a Decoder nothing at all; no NaN/inf out."""
+    decoder = Decoder()
+    out = decoder(data)
+    try:
+        msg = decode(data)
+    except TeletwinError:
+        assert out is None and decoder.dropped_total == 1
+        return
+    assert type(out) is type(msg)
+    for name, v in vars(msg).items():
+        if isinstance(v, SE3):
+            v = v.wxyz_xyz
+        if isinstance(v, float):
+            assert np.isfinite(v), name
+        if isinstance(v, np.ndarray) and v.dtype.kind == "f":
+            assert np.all(np.isfinite(v)), name
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(ENCODED), st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255),
+       st.sampled_from(["flip", "insert", "delete"])), min_size=1, max_size=4))  # fmt: skip
+def test_mutated_bytes_of_every_kind_only_raise_project_errors(data, edits):
+    b = bytearray(data)
+    for pos, byte, op in edits:
+        i = pos % (len(b) + 1)
+        if op == "insert":
+            b[i:i] = bytes([byte])
+        elif b and op == "delete":
+            del b[i % len(b)]
+        elif b:
+            b[i % len(b)] = byte
+    only_project_errors(bytes(b))
+
+
+@settings(max_examples=200, deadline=None)
+@given(wire_values)
+def test_random_msgpack_structures_only_raise_project_errors(value):
+    only_project_errors(msgpack.packb(value, use_bin_type=True))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.sampled_from(ALL_KINDS), st.data())
+def test_a_wrong_value_in_any_field_only_raises_project_errors(msg, data):
+    w = wire(msg)
+    for name in data.draw(st.lists(st.sampled_from(sorted(w)), min_size=1, max_size=3)):
+        w[name] = data.draw(wire_values | hostile_arrays, label=name)
+    only_project_errors(repack(w))

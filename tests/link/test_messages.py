@@ -2,6 +2,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from teletwin.errors import LinkError, MessageError
 from teletwin.geometry import SE3, SO3
@@ -131,3 +133,77 @@ def test_event_data_is_read_only():
         event.data["duration_s"] = 1.0  # type: ignore[index]
     with pytest.raises(MessageError, match="name"):
         Event(seq=1, t_s=4.0, name="")
+
+
+# --------------------------------------------------------------- constructors (issue 10)
+VALID = {
+    SiteState: dict(
+        seq=3, t_s=1.25, q_rad=np.zeros(4), qd_rad_per_s=np.zeros(4), T_world_ee=POSE,
+        gripper_opening_m=0.05, finger_force_n=np.array([1.0, 2.0]),
+        wrist_wrench_n_nm=np.zeros(6), task_state={"fan.on": True}, executed_command_seq=1,
+        executed_command_t_s=1.0, holding=False,
+    ),
+    Command: dict(
+        seq=1, t_s=1.0, expires_s=2.0, T_world_ee_target=POSE, gripper_target_m=0.02,
+        gripper_force_n=10.0, mode="move",
+    ),
+    CameraImage: dict(
+        seq=1, t_s=0.0, camera="left", encoding="raw", pixels=np.zeros((2, 2, 3), np.uint8),
+        data=b"",
+    ),
+    RgbdFrame: dict(
+        seq=1, t_s=0.0, sensor="rgbd", rgb=np.zeros((2, 2, 3), np.uint8),
+        depth=np.ones((2, 2), np.float32), K=np.array([[5.0, 0, 1], [0, 5.0, 1], [0, 0, 1]]),
+        T_world_sensor=POSE,
+    ),
+    Event: dict(seq=1, t_s=0.0, name="x", data={"a": 1}),
+}  # fmt: skip
+
+anything = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=4),
+    st.binary(max_size=4),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=6),
+    st.lists(st.lists(st.integers(-3, 3), max_size=3), max_size=3),  # ragged
+    st.dictionaries(st.text(max_size=3), st.floats(allow_nan=True), max_size=3),
+    st.sampled_from(
+        [
+            np.array([np.nan, 1.0]),
+            np.zeros((2, 2, 3), np.float32),
+            np.zeros((0, 2, 3), np.uint8),
+            np.zeros(4, np.int64),
+            np.array(["a", "b"]),
+            np.array([1, "x"], dtype=object),
+            np.array(["move", "hold"]),
+            np.float64(np.inf),
+            np.int64(-1),
+            np.bool_(True),
+            SE3.identity((2,)),
+            object(),
+            {"": 1},
+            {1: 2},
+        ]
+    ),
+)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.sampled_from(sorted(VALID, key=lambda c: c.kind)), st.data())
+def test_constructors_only_raise_message_errors_and_hold_no_nan(cls, data):
+    kwargs = dict(VALID[cls])
+    for name in data.draw(st.lists(st.sampled_from(sorted(kwargs)), min_size=1, max_size=3)):
+        kwargs[name] = data.draw(anything, label=name)
+    try:
+        msg = cls(**kwargs)
+    except MessageError:
+        return
+    for name, v in vars(msg).items():
+        if isinstance(v, SE3):
+            v = v.wxyz_xyz
+        if isinstance(v, float):
+            assert math.isfinite(v), name
+        if isinstance(v, np.ndarray) and v.dtype.kind == "f":
+            assert np.all(np.isfinite(v)), name

@@ -7,6 +7,9 @@ msgpack map ``{"kind": …, "version": …, <field>: <value>, …}``; arrays tra
 are present, and then builds the message, whose constructor validates every field; any
 failure is a :class:`~teletwin.errors.MessageError` naming the field. :class:`Decoder` wraps
 that for receive loops: it never raises, it counts drops by reason and logs them.
+
+Array shapes are checked in exact integer arithmetic before numpy sees them: an element
+count that overflows int64 (``[2**32, 2**32]`` wraps to 0 in numpy) is a ``bad_field``.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from teletwin.errors import GeometryError, MessageError
+from teletwin.errors import GeometryError, LinkError, MessageError
 from teletwin.geometry import SE3
 from teletwin.link.messages import CameraImage, Command, Event, Message, RgbdFrame, SiteState
 
@@ -36,6 +39,9 @@ _CLASSES: dict[str, type[Any]] = {
 }
 _DTYPES = {np.dtype(t).str: np.dtype(t) for t in (np.float64, np.float32, np.uint8, np.uint16)}
 _QUATERNION_NORM_TOL = 1e-6
+_MAX_ARRAY_BYTES = 2**62
+"""Bound on an array's axes (zero axes left out) times its item size: inside numpy's
+index range, which even an empty array must respect."""
 _POSE_FIELDS = {"T_world_ee", "T_world_sensor", "T_world_ee_target"}
 _ARRAY_FIELDS = {
     "q_rad",
@@ -77,8 +83,22 @@ def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Messag
         max_bytes: larger inputs are rejected before parsing.
 
     Raises:
-        MessageError: with ``reason`` and ``field`` set, if anything is malformed.
+        MessageError: with ``reason`` and ``field`` set, if anything is malformed. Nothing
+            else: should a field check itself fail on some input, that is reported as a
+            ``MessageError`` with reason ``"malformed"`` too, since a peer's bytes must
+            never crash the receiver (DESIGN §10).
     """
+    try:
+        return _decode(data, max_bytes)
+    except MessageError:
+        raise
+    except Exception as exc:
+        raise MessageError(
+            f"decode: malformed message ({type(exc).__name__}: {exc})"[:500], reason="malformed"
+        ) from exc
+
+
+def _decode(data: bytes, max_bytes: int) -> Message:
     if not isinstance(data, bytes | bytearray | memoryview):
         raise MessageError(f"decode: expected bytes, got {type(data).__name__}", reason="not_bytes")
     if len(data) > max_bytes:
@@ -152,11 +172,12 @@ class Decoder:
         """The decoded message, or None if it was dropped."""
         try:
             msg = decode(data, max_bytes=self._max_bytes)
-        except MessageError as exc:
-            n = self.dropped.get(exc.reason, 0) + 1
-            self.dropped[exc.reason] = n
+        except LinkError as exc:
+            reason = exc.reason if isinstance(exc, MessageError) else "link_error"
+            n = self.dropped.get(reason, 0) + 1
+            self.dropped[reason] = n
             if _is_power_of_ten(n):
-                _LOG.warning("%s: dropped message #%d for %s: %s", self._name, n, exc.reason, exc)
+                _LOG.warning("%s: dropped message #%d for %s: %s", self._name, n, reason, exc)
             return None
         self.accepted += 1
         return msg
@@ -223,10 +244,17 @@ def _array_from_wire(kind: str, name: str, value: Any) -> np.ndarray:
         raise bad(f"has shape {shape!r}; must be a list of at most 3 integers >= 0")
     if not isinstance(raw, bytes):
         raise bad("array data must be bytes")
-    expected = dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+    # Exact integer arithmetic: numpy's int64 product wraps ([2**32, 2**32] → 0 elements),
+    # and numpy refuses even an empty array whose other axes multiply past its index range.
+    if dtype.itemsize * math.prod(n for n in shape if n) > _MAX_ARRAY_BYTES:
+        raise bad(f"has shape {shape!r}; its axes multiply past {_MAX_ARRAY_BYTES} bytes")
+    expected = dtype.itemsize * math.prod(shape)
     if len(raw) != expected:
         raise bad(f"has {len(raw)} data bytes; shape {shape} of {dtype} needs {expected}")
-    arr = np.frombuffer(raw, dtype=dtype).reshape(shape)
+    try:
+        arr = np.frombuffer(raw, dtype=dtype).reshape(shape)
+    except ValueError as exc:  # numpy's own limits, should any remain
+        raise bad(f"has shape {shape!r} that numpy cannot hold: {exc}") from exc
     return arr  # read-only view of the received bytes: no copy, cannot be mutated
 
 

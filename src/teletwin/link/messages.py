@@ -121,6 +121,8 @@ class CameraImage:
         _text(self, "camera", self.camera)
         if not isinstance(self.data, bytes):
             raise _bad(self, "data", f"must be bytes, got {type(self.data).__name__}")
+        if not isinstance(self.encoding, str):
+            raise _bad(self, "encoding", f"must be one of raw, png, jpeg, got {self.encoding!r}")
         if self.encoding == "raw":
             if self.data:
                 raise _bad(self, "data", "must be empty for a raw image")
@@ -261,7 +263,7 @@ class Command:
         _pose(self, "T_world_ee_target", self.T_world_ee_target)
         _real(self, "gripper_target_m", self.gripper_target_m, minimum=0.0)
         _real(self, "gripper_force_n", self.gripper_force_n, minimum=0.0)
-        if self.mode not in ("move", "hold"):
+        if not isinstance(self.mode, str) or self.mode not in ("move", "hold"):
             raise _bad(self, "mode", f"{self.mode!r} is not one of move, hold")
 
 
@@ -353,7 +355,10 @@ def _array(
         # Lists and tuples are accepted for convenience, but only for float fields.
         if dtypes != (np.float64,):
             raise _bad(msg, name, f"must be a numpy array of {_names(dtypes)}")
-        value = np.asarray(value, dtype=np.float64)
+        try:
+            value = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise _bad(msg, name, f"is not an array of numbers: {exc}") from exc
     if value.dtype.type not in dtypes:
         raise _bad(msg, name, f"must have dtype {_names(dtypes)}, got {value.dtype}")
     if ndim is not None and value.ndim != ndim:
