@@ -6,11 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from teletwin.clock import SimClock
 from teletwin.scene import parse_scene
 from teletwin.sim import ArmCommand, GripperCommand, ImpedanceGains, SimSite
-from teletwin.sim.guard import GuardLimits, Workspace, step_toward
+from teletwin.sim.guard import GuardLimits, Verdict, Workspace, check_command, step_toward
 
 
 @pytest.fixture(scope="module")
@@ -118,3 +120,119 @@ def test_step_toward_limits_the_step() -> None:
     np.testing.assert_allclose(out, [0.6, 0.8, 0.0])
     np.testing.assert_allclose(step_toward(np.zeros(3), np.ones(3), 10.0), np.ones(3))
     assert math.isclose(float(np.linalg.norm(out)), 1.0)
+
+
+# --------------------------------------------------------------- check_command never raises
+def _check(cmd, scene, *, now_s=0.0, last_stamp_s=-math.inf):
+    spec = scene.robot
+    return check_command(
+        cmd, spec, Workspace.from_robot(spec), GuardLimits(), now_s=now_s,
+        last_stamp_s=last_stamp_s,
+    )  # fmt: skip
+
+
+NAN, INF = float("nan"), float("inf")
+GOOD_P = (0.5, 0.0, 0.45)
+MALFORMED = [
+    # One wrong type or value in each field of ArmCommand and GripperCommand (issue 10:
+    # 5 of these 23 raised from check_command, whose docstring says it never raises).
+    {"stamp_s": None},
+    {"stamp_s": "0.0"},
+    {"stamp_s": [0.0, 1.0]},
+    {"stamp_s": np.array([0.0, 1.0])},
+    {"stamp_s": True},
+    {"expires_s": None},
+    {"expires_s": "never"},
+    {"expires_s": NAN},
+    {"expires_s": [INF]},
+    {"pitch_rad": None},
+    {"pitch_rad": "down"},
+    {"pitch_rad": np.array([1.0, 2.0])},
+    {"pitch_rad": 10**400},
+    {"p_world": None},
+    {"p_world": [True, False, True]},
+    {"p_world": {"x": 0.5}},
+    {"p_world": [0.5, 0.0, INF]},
+    {"p_world": [10**400, 0.0, 0.45]},
+    {"gripper": "open"},
+    {"gripper": GripperCommand("grip", 0.05, 10.0)},  # type: ignore[arg-type]
+    {"gripper": GripperCommand("position", None, 10.0)},  # type: ignore[arg-type]
+    {"gripper": GripperCommand("position", 0.05, "hard")},  # type: ignore[arg-type]
+    {"gripper": GripperCommand(["position"], 0.05, 10.0)},  # type: ignore[arg-type]
+    {"gains": "stiff"},
+    {"hold": "false"},  # a non-empty string is truthy: it must not mean hold
+    {"hold": None},
+]
+
+
+@pytest.mark.parametrize("fields", MALFORMED, ids=[str(f)[:40] for f in MALFORMED])
+def test_check_command_rejects_malformed_fields_without_raising(scene, fields) -> None:
+    cmd = ArmCommand(**{"stamp_s": 0.0, "p_world": GOOD_P, **fields})
+    verdict = _check(cmd, scene)
+    assert not verdict.accepted
+    assert verdict.reason
+    assert verdict.p_goal_world is None
+
+
+def test_check_command_accepts_the_well_formed_command(scene) -> None:
+    # The same command, well-formed, as the control of the test above.
+    verdict = _check(ArmCommand(stamp_s=0.0, p_world=GOOD_P, expires_s=INF), scene)
+    assert verdict.accepted and verdict.p_goal_world is not None
+    assert _check(ArmCommand(stamp_s=np.float64(1.0), hold=np.bool_(True)), scene).accepted
+
+
+anything = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=4),
+    st.binary(max_size=4),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=4),
+    st.lists(st.integers(-(10**400), 10**400), min_size=3, max_size=3),
+    st.dictionaries(st.text(max_size=2), st.integers(), max_size=2),
+    st.builds(lambda: object()),
+)
+numbers = st.one_of(st.floats(-2.0, 2.0), anything)
+grippers = st.one_of(
+    st.none(),
+    anything,
+    st.builds(
+        GripperCommand,
+        mode=st.one_of(st.sampled_from(["position", "force"]), anything),
+        opening_m=st.one_of(st.floats(0.0, 0.1), anything),
+        force_n=st.one_of(st.floats(0.0, 20.0), anything),
+    ),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    stamp_s=numbers,
+    p_world=st.one_of(st.tuples(numbers, numbers, numbers), anything),
+    pitch_rad=numbers,
+    gripper=grippers,
+    gains=st.one_of(st.none(), anything, st.just(ImpedanceGains())),
+    hold=st.one_of(st.booleans(), anything),
+    expires_s=st.one_of(st.floats(0.0, 10.0), anything),
+)
+def test_check_command_never_raises_and_never_accepts_nan_or_inf(
+    scene, stamp_s, p_world, pitch_rad, gripper, gains, hold, expires_s
+) -> None:
+    cmd = ArmCommand(
+        stamp_s=stamp_s, p_world=p_world, pitch_rad=pitch_rad, gripper=gripper, gains=gains,
+        hold=hold, expires_s=expires_s,
+    )  # fmt: skip
+    verdict = _check(cmd, scene)
+    assert isinstance(verdict, Verdict) and isinstance(verdict.reason, str)
+    if not verdict.accepted:
+        return
+    # Only the expiry may be inf ("never"); nothing else the arm gets is NaN or inf.
+    assert isinstance(cmd.hold, bool | np.bool_)
+    assert math.isfinite(cmd.stamp_s) and math.isfinite(cmd.pitch_rad)
+    assert not math.isnan(cmd.expires_s)
+    if not cmd.hold:
+        assert verdict.p_goal_world is not None
+        assert np.all(np.isfinite(verdict.p_goal_world))
+    if cmd.gripper is not None:
+        assert math.isfinite(cmd.gripper.opening_m) and math.isfinite(cmd.gripper.force_n)

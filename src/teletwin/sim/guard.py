@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.scene.robot import RobotSpec
-from teletwin.sim.command import ArmCommand
+from teletwin.sim.command import ArmCommand, GripperCommand
 from teletwin.sim.impedance import ImpedanceGains
 
 __all__ = ["CommandStats", "GuardLimits", "Verdict", "Workspace", "check_command", "step_toward"]
@@ -125,11 +125,37 @@ class CommandStats:
             self.reasons[verdict.reason] += 1
 
 
-def _finite(*values: object) -> bool:
+def _real(value: object) -> float | None:
+    """``value`` as a float if it is one real number (not a bool), else None; may be ±inf/NaN."""
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        return None
     try:
-        return all(bool(np.all(np.isfinite(np.asarray(v, dtype=np.float64)))) for v in values)
-    except (TypeError, ValueError):
-        return False
+        return float(value)
+    except OverflowError:  # an int beyond float range
+        return None
+
+
+def _finite(value: object) -> float | None:
+    """``value`` as a float if it is one finite real number, else None."""
+    v = _real(value)
+    return v if v is not None and math.isfinite(v) else None
+
+
+def _point(value: object) -> FloatArray | None:
+    """``value`` as a (3,) finite float64 point, or None (bools and strings are not numbers)."""
+    if isinstance(value, str | bytes):
+        return None
+    try:
+        with np.errstate(all="ignore"):
+            p = np.asarray(value, dtype=np.float64).reshape(3)
+            raw = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if raw.dtype.kind not in "iuf" or not bool(np.all(np.isfinite(p))):
+        return None
+    return p
 
 
 def _gains_ok(g: ImpedanceGains, limits: GuardLimits) -> bool:
@@ -148,38 +174,63 @@ def check_command(
     now_s: float,
     last_stamp_s: float,
 ) -> Verdict:
-    """Validate one command; never raises on bad content."""
+    """Validate one command from outside; never raises, whatever ``cmd`` holds.
+
+    Accepted commands have a finite ``stamp_s`` no older than ``last_stamp_s``, an
+    ``expires_s`` (a number, ``inf`` = never) not before ``now_s``, a finite pitch within
+    ``limits``, a bool ``hold``, a :class:`GripperCommand` (or None) whose mode is known and
+    whose opening and force are finite and within the robot's range, an
+    :class:`ImpedanceGains` (or None) within ``limits``, and (unless holding) a target of
+    3 finite numbers within ``clamp_tolerance_m`` of the workspace. So no NaN and no inf but
+    the expiry's ever reaches the arm. Everything else is a rejected :class:`Verdict` whose
+    reason names the field.
+    """
     if not isinstance(cmd, ArmCommand):
         return Verdict(False, f"not an ArmCommand: {type(cmd).__name__}")
-    if not _finite(cmd.stamp_s, cmd.pitch_rad) or math.isnan(cmd.expires_s):
+    stamp_s, pitch_rad = _finite(cmd.stamp_s), _finite(cmd.pitch_rad)
+    expires_s = _real(cmd.expires_s)
+    if stamp_s is None or pitch_rad is None:
         return Verdict(False, "non-finite stamp or pitch")
-    if cmd.stamp_s < last_stamp_s:
+    if expires_s is None or math.isnan(expires_s):
+        return Verdict(False, "expires_s is not a number (inf = never)")
+    if stamp_s < last_stamp_s:
         return Verdict(False, "out of order (older than the last accepted command)")
-    if cmd.expires_s < now_s:
+    if expires_s < now_s:
         return Verdict(False, "expired")
+    if not isinstance(cmd.hold, bool | np.bool_):
+        return Verdict(False, f"hold must be a bool, got {type(cmd.hold).__name__}")
     g = cmd.gripper
     if g is not None:
-        if g.mode not in ("position", "force") or not _finite(g.opening_m, g.force_n):
+        if not isinstance(g, GripperCommand):
+            return Verdict(False, f"gripper is not a GripperCommand: {type(g).__name__}")
+        opening_m, force_n = _finite(g.opening_m), _finite(g.force_n)
+        if (
+            not isinstance(g.mode, str)
+            or g.mode not in ("position", "force")
+            or opening_m is None
+            or force_n is None
+        ):
             return Verdict(False, "gripper: unknown mode or non-finite value")
-        if not 0.0 <= g.opening_m <= spec.gripper_max_opening_m:
+        if not 0.0 <= opening_m <= spec.gripper_max_opening_m:
             return Verdict(False, f"gripper opening outside [0, {spec.gripper_max_opening_m}] m")
-        if not 0.0 <= g.force_n <= spec.finger_force_limit_n:
+        if not 0.0 <= force_n <= spec.finger_force_limit_n:
             return Verdict(False, f"gripper force outside [0, {spec.finger_force_limit_n}] N")
-    if cmd.gains is not None and not _gains_ok(cmd.gains, limits):
-        return Verdict(False, "gains above the site's limits")
-    if not limits.pitch_range_rad[0] <= cmd.pitch_rad <= limits.pitch_range_rad[1]:
+    if cmd.gains is not None:
+        if not isinstance(cmd.gains, ImpedanceGains):
+            return Verdict(False, f"gains are not ImpedanceGains: {type(cmd.gains).__name__}")
+        if not _gains_ok(cmd.gains, limits):
+            return Verdict(False, "gains above the site's limits")
+    if not limits.pitch_range_rad[0] <= pitch_rad <= limits.pitch_range_rad[1]:
         return Verdict(False, f"pitch outside {limits.pitch_range_rad} rad")
     if cmd.hold:
         return Verdict(True, "hold")
-    try:
-        p = np.asarray(cmd.p_world, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError):
-        return Verdict(False, "p_world is not 3 numbers")
-    if not np.all(np.isfinite(p)):
-        return Verdict(False, "non-finite target")
-    clamped = workspace.clamp(p, cmd.pitch_rad)
-    off = float(np.linalg.norm(clamped - p))
-    if off > limits.clamp_tolerance_m:
+    p = _point(cmd.p_world)
+    if p is None:
+        return Verdict(False, "p_world is not 3 finite numbers")
+    with np.errstate(all="ignore"):  # a target near 1e308 overflows the distance: rejected
+        clamped = workspace.clamp(p, pitch_rad)
+        off = float(np.linalg.norm(clamped - p))
+    if not off <= limits.clamp_tolerance_m:
         return Verdict(False, f"target {off:.3f} m outside the workspace")
     return Verdict(True, "ok", p_goal_world=clamped, clamped=off > 1e-9)
 
