@@ -1,8 +1,9 @@
-"""Compliant pads: the series-spring grip the twin's virtual force uses."""
+"""The master station: compliant pads, and a loop that no message can stop."""
 
 import numpy as np
 import pytest
 
+from teletwin.errors import MasterError
 from teletwin.master.station import compliant_pads
 
 
@@ -40,3 +41,73 @@ def test_twin_penalty_shapes_carry_each_objects_stiffness() -> None:
     p = face + np.array([0.002, -0.05, -0.05])
     f = sum(penalty_force_n(p, 0.0, (s,), stiffness_n_per_m=k) for s, k in shapes)
     np.testing.assert_allclose(f, [-box_k * 0.002, 0.0, 0.0], atol=1e-6)
+
+
+# --------------------------------------------------------------- the loop lives (issue 10)
+def _station():
+    from teletwin.clock import SimClock
+    from teletwin.link.delay import InProcessLink, LinkConfig
+    from teletwin.master.haptics import SimulatedHandController
+    from teletwin.master.station import MasterStation
+    from teletwin.master.twin import Twin
+    from teletwin.scene import load_scene
+
+    clock = SimClock()
+    link = InProcessLink.symmetric(clock, np.random.default_rng(0), LinkConfig(delay_s=0.01))
+    twin = Twin(load_scene("smoke-lever"))
+    device = SimulatedHandController(clock, max_force_n=5.0, max_records=1)
+    station = MasterStation(twin, link.master, clock, device)
+    station.command(twin.scene.robot.home_tcp_world(), np.pi / 2, gripper_m=0.05)
+    return clock, link, station
+
+
+def _state(seq, t_s):
+    from teletwin.geometry import SE3
+    from teletwin.link.messages import SiteState
+
+    return SiteState(
+        seq=seq, t_s=t_s, q_rad=np.zeros(4), qd_rad_per_s=np.zeros(4),
+        T_world_ee=SE3.from_translation([0.45, 0.0, 0.65]), gripper_opening_m=0.05,
+        finger_force_n=np.zeros(2), wrist_wrench_n_nm=np.zeros(6),
+    )  # fmt: skip
+
+
+def _run(clock, link, station, *, first_seq, duration_s, ahead_s=0.0):
+    """The site reports at 100 Hz, stamped ``ahead_s`` ahead; the master ticks at 1 kHz."""
+    for k in range(round(duration_s * 1000)):
+        if k % 10 == 0:
+            link.site.send(_state(first_seq + k // 10, clock.now_s() + ahead_s))
+        clock.advance(0.001)
+        station.tick()
+
+
+def test_a_state_from_a_site_clock_ahead_is_dropped_and_counted() -> None:
+    # Issue 10: PhantomPredictor.record_measurement raised (arrival before the site stamp)
+    # out of MasterStation.tick, and the master loop died.
+    clock, link, station = _station()
+    _run(clock, link, station, first_seq=0, duration_s=0.1)
+    _run(clock, link, station, first_seq=10, duration_s=0.1, ahead_s=1.0)  # 10 such states
+    _run(clock, link, station, first_seq=20, duration_s=0.1)
+    assert station.dropped == {"site_clock_ahead": 10}
+    assert station.state is not None and station.state.seq == 29  # the loop lived
+    assert station.phantom.tau_s == pytest.approx(0.01)  # the odd states did not enter τ̂
+    assert len(station.log.t_s) == 300
+
+
+@pytest.mark.parametrize(
+    ("error", "reason"),
+    [(MasterError("odd state"), "bad_state"), (ValueError("a bug"), "handler_error.ValueError")],
+)
+def test_a_state_the_phantom_chokes_on_is_dropped_and_counted(monkeypatch, error, reason):
+    clock, link, station = _station()
+    real = station.phantom.record_state
+
+    def choke(state, arrival_s):
+        if state.seq == 3:
+            raise error
+        real(state, arrival_s)
+
+    monkeypatch.setattr(station.phantom, "record_state", choke)
+    _run(clock, link, station, first_seq=0, duration_s=0.1)
+    assert station.dropped == {reason: 1}
+    assert station.state is not None and station.state.seq == 9

@@ -5,11 +5,17 @@ site states for the ghost and the phantom's correction (Zhu eq. 7), camera image
 frames, events — then computes the virtual interaction force between the phantom's fingers
 and the twin (Zhu eqs. 8–13 for the ball, penalty contact for the fixed solids), sends it to
 the hand controller, and logs one row. Commands go out through :meth:`command`.
+
+No message stops the loop: a state stamped after it arrived (the site's clock ahead of the
+master's, which the phantom's delay estimate cannot use) or one a handler chokes on is
+dropped and counted in :attr:`MasterStation.dropped` by reason.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -17,7 +23,8 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.clock import Clock
-from teletwin.link.delay import Endpoint
+from teletwin.errors import MasterError
+from teletwin.link.delay import Endpoint, Received
 from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
 from teletwin.master.contact import penalty_force_n, saturate
 from teletwin.master.force import ContactCase
@@ -27,6 +34,8 @@ from teletwin.master.twin import Twin
 from teletwin.scene.tcp import closing_axis_world, tcp_pose
 
 __all__ = ["ForceSample", "MasterLog", "MasterStation", "compliant_pads"]
+
+_LOG = logging.getLogger("teletwin.master")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -99,6 +108,11 @@ class MasterStation:
         phantom: the predictor (Zhu eq. 7).
         command_lifetime_s: a command expires this long after it is issued; it must cover
             the one-way delay or the site drops everything.
+
+    Attributes:
+        dropped: received messages dropped by reason: ``site_clock_ahead`` (a state stamped
+            after its arrival), ``bad_state`` (the phantom refused it), and
+            ``handler_error.<exception>`` (a handler failed on it).
     """
 
     def __init__(
@@ -134,6 +148,7 @@ class MasterStation:
         self._shapes = twin.penalty_shapes(exclude=(twin.ball_name,) if twin.ball_name else ())
         self.estimate: PhantomEstimate | None = None
         self.force: ForceSample | None = None
+        self.dropped: Counter[str] = Counter()
 
     def refresh_twin(self) -> None:
         """Call after the twin's scene changed (new penalty shapes)."""
@@ -182,16 +197,12 @@ class MasterStation:
     def tick(self) -> None:
         now = self.clock.now_s()
         for rec in self.endpoint.receive():
-            msg = rec.message
-            if isinstance(msg, SiteState):
-                self.phantom.record_state(msg, rec.arrival_s)
-                self.state = msg
-            elif isinstance(msg, CameraImage):
-                self.images[msg.camera] = (rec.arrival_s, msg)
-            elif isinstance(msg, RgbdFrame):
-                self.rgbd = (rec.arrival_s, msg)
-            elif isinstance(msg, Event):
-                self.events.append(msg)
+            try:
+                self._take(rec)
+            except MasterError as exc:
+                self._drop("bad_state", rec, exc)
+            except Exception as exc:  # a loop never dies from one message (DESIGN §10)
+                self._drop(f"handler_error.{type(exc).__name__}", rec, exc)
         if self.last_command is None:
             return
         est = self.phantom.predict(now)
@@ -201,6 +212,31 @@ class MasterStation:
         self._ticks += 1
         if self._ticks % self._log_every == 0:
             self._record(now, est, self.force)
+
+    def _take(self, rec: Received) -> None:
+        msg = rec.message
+        if isinstance(msg, SiteState):
+            if msg.t_s > rec.arrival_s:
+                # Across machines a clock-sync estimate must shift site stamps first.
+                self._drop("site_clock_ahead", rec, None)
+                return
+            self.phantom.record_state(msg, rec.arrival_s)
+            self.state = msg
+        elif isinstance(msg, CameraImage):
+            self.images[msg.camera] = (rec.arrival_s, msg)
+        elif isinstance(msg, RgbdFrame):
+            self.rgbd = (rec.arrival_s, msg)
+        elif isinstance(msg, Event):
+            self.events.append(msg)
+
+    def _drop(self, reason: str, rec: Received, exc: Exception | None) -> None:
+        self.dropped[reason] += 1
+        n = self.dropped[reason]
+        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+            _LOG.warning(
+                "master: dropped %s #%d (%s), arrived at %.3f s: %s",
+                type(rec.message).__name__, n, reason, rec.arrival_s, exc or "",
+            )  # fmt: skip
 
     def finger_points(
         self, position_m: FloatArray, opening_m: float, pitch_rad: float
