@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from teletwin.missions.common import MissionSettings
-from teletwin.missions.runner import MISSIONS, summarise_trials
+from teletwin.missions import get_mission, summarise_trials
 from teletwin.scene import load_world
 
 __all__ = ["main"]
@@ -37,7 +37,7 @@ RESULTS = Path(__file__).parent / "results" / "missions.json"
 def _runs(name: str, settings: MissionSettings, seeds: range) -> list[dict[str, Any]]:
     out = []
     for seed in seeds:
-        m = MISSIONS[name](
+        m = get_mission(name).run(
             load_world(name),
             MissionSettings(
                 seed=seed,

@@ -3,17 +3,24 @@
 import numpy as np
 import pytest
 
+import teletwin.missions.smoke_lever
+import teletwin.missions.space_ball
 from teletwin.clock import SimClock
-from teletwin.console.session import ConsoleConfig, ConsoleSession
+from teletwin.console.session import ConsoleConfig, ConsoleSession, preview_phantom
 from teletwin.errors import ConsoleError
+from teletwin.master import PhantomEstimate
+from teletwin.missions import MissionSettings, SessionConfig, get_mission, mission_names
+from teletwin.scene import load_world
 
 DELAY_S = 0.2
 
 
 @pytest.fixture(scope="module")
 def console():
+    # Zhu eq. 7 without the lag model, so a new target's phantom is exact at once
     wall = SimClock(100.0)
-    cs = ConsoleSession(ConsoleConfig(mission="smoke-lever", delay_s=DELAY_S), wall=wall)
+    config = ConsoleConfig(mission="smoke-lever", delay_s=DELAY_S, site_lag_s=0.0)
+    cs = ConsoleSession(config, wall=wall)
     cs.start(threaded=False)
     yield cs, wall
     cs.stop()
@@ -127,3 +134,75 @@ def test_the_preview_is_the_stations_next_estimate(console):
     cs.command_target(target)
     _run(cs, wall, 0.002, dt=0.001)
     assert cs.snapshot().estimate.position_m == pytest.approx(preview, abs=2e-4)
+
+
+class _Built(Exception):
+    pass
+
+
+def _mission_session_config(monkeypatch, name: str) -> SessionConfig:
+    """The SessionConfig mission ``name``'s scripted run builds its session with."""
+    seen: list[SessionConfig | None] = []
+
+    def record(world, *, seed, config=None, server=None):
+        seen.append(config)
+        raise _Built
+
+    module = {
+        "smoke-lever": teletwin.missions.smoke_lever,
+        "space-ball": teletwin.missions.space_ball,
+    }
+    monkeypatch.setattr(module[name], "Session", record)
+    with pytest.raises(_Built):
+        get_mission(name).run(load_world(name), MissionSettings())
+    assert seen[0] is not None
+    return seen[0]
+
+
+@pytest.mark.parametrize("name", mission_names())
+def test_the_console_runs_a_mission_with_the_missions_own_settings(monkeypatch, name):
+    # The console once kept its own table (smoke-lever's phantom lag 0, space-ball's 60 ms,
+    # against the missions' 90 ms); now both read the registry.
+    scripted = _mission_session_config(monkeypatch, name)
+    console = ConsoleConfig(mission=name).session_config()
+    assert console == scripted
+    assert (console.delay_s, console.site_lag_s) == (
+        get_mission(name).defaults.delay_s,
+        get_mission(name).defaults.site_lag_s,
+    )
+    assert ConsoleConfig(mission=name).effective_delay_s == scripted.delay_s
+    # a console's own delay is the one thing it changes
+    assert ConsoleConfig(mission=name, delay_s=0.7).session_config() == SessionConfig.for_mission(
+        name, delay_s=0.7
+    )
+
+
+def test_the_session_is_built_with_the_consoles_settings(console):
+    cs, _ = console
+    assert cs.session.config == cs.config.session_config()
+    assert cs.session.config.site_lag_s == 0.0 and cs.session.config.delay_s == DELAY_S
+
+
+def test_a_preview_is_offered_only_without_the_lag_model():
+    est = PhantomEstimate(
+        t_s=1.0,
+        position_m=np.zeros(3),
+        gripper_m=0.05,
+        correction_m=np.array([0.001, -0.002, 0.0]),
+        ghost_position_m=None,
+        ghost_gripper_m=None,
+        ghost_t_s=None,
+        tau_s=None,
+    )
+    preview = preview_phantom(0.0, est, [0.4, 0.0, 0.5])
+    assert preview is not None
+    p, g = preview
+    assert p == pytest.approx([0.401, -0.002, 0.5], abs=1e-12) and g == 0.05
+    assert preview_phantom(0.09, est, [0.4, 0.0, 0.5]) is None  # the station's estimate draws it
+    assert preview_phantom(0.0, None, [0.4, 0.0, 0.5]) is None
+
+
+@pytest.mark.parametrize("lag", [-0.1, float("nan"), 2.0])
+def test_a_bad_site_lag_is_refused(lag):
+    with pytest.raises(ConsoleError, match="site lag"):
+        ConsoleConfig(site_lag_s=lag)

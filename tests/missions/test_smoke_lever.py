@@ -26,6 +26,7 @@ def test_the_lever_is_pulled_and_the_fan_switched_on_through_the_twin(calibrated
 
 def test_calibration_from_real_images_removes_the_papers_error(calibrated) -> None:
     m, out = calibrated
+    assert m["calibrated"] is True
     before, after = m["calibration_error_before"], m["calibration_error_after"]
     assert before["along_mm"] == pytest.approx(45.0, abs=0.5)
     # From the operator's clicks on MuJoCo images: well under a centimetre along the line of
@@ -44,5 +45,6 @@ def test_calibration_from_real_images_removes_the_papers_error(calibrated) -> No
 def test_without_calibration_the_design_error_makes_the_pull_fail() -> None:
     m = run_smoke_lever(load_world("smoke-lever"), MissionSettings(seed=0, calibrate=False))
     # The fingers close 4.5 cm off the handle: the lever does not move.
+    assert m["calibrated"] is False and "calibration" not in m
     assert m["success"] is False
     assert m["lever_angle_deg"] < 45.0

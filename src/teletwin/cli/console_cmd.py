@@ -14,6 +14,7 @@ import threading
 
 from teletwin.cli.argtypes import bounded
 from teletwin.errors import ConsoleError
+from teletwin.missions import mission_names
 
 __all__ = ["register", "run"]
 
@@ -30,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run a mission's simulated site and the master in real time and serve the "
         "operator console (viser) in the browser. Prints the URL; Ctrl-C stops it.",
     )
-    p.add_argument("--mission", choices=("smoke-lever", "space-ball"), default="smoke-lever")
+    p.add_argument("--mission", choices=mission_names(), default="smoke-lever")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=_port, default=8080, help="port (default 8080; 0: any free)")
     p.add_argument(

@@ -19,8 +19,7 @@ import numpy as np
 from teletwin.calibrate import CalibrationResult, Correspondence, calibrate
 from teletwin.console.display import Marker
 from teletwin.errors import CalibrationError, ConsoleError
-from teletwin.scene import Scene
-from teletwin.scene.visibility import visible_features
+from teletwin.scene import Scene, visible_features
 
 __all__ = ["CalibrationWorkflow", "PendingFeature", "min_pairs", "result_markdown"]
 

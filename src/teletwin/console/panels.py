@@ -20,9 +20,8 @@ from teletwin.console.status import (
     force_bar_percent,
 )
 from teletwin.errors import ConsoleError
-from teletwin.perception.cloud import depth_to_cloud
-from teletwin.perception.pipeline import perceive_ball
-from teletwin.sim.smoke import THICK_SMOKE_BETA_PER_M
+from teletwin.missions import THICK_SMOKE_BETA_PER_M
+from teletwin.perception import depth_to_cloud, perceive_ball
 
 if TYPE_CHECKING:
     from teletwin.console.app import ConsoleApp

@@ -39,8 +39,8 @@ from teletwin.console.session import (
     preview_phantom,
 )
 from teletwin.errors import ConsoleError
-from teletwin.master.phantom import PhantomEstimate
-from teletwin.perception.reconstruct import BallEstimate
+from teletwin.master import PhantomEstimate
+from teletwin.perception import BallEstimate
 from teletwin.scene import load_world
 
 __all__ = ["SessionProcess"]
@@ -261,7 +261,7 @@ class SessionProcess:
     def preview_phantom(self, p_world: npt.ArrayLike) -> tuple[FloatArray, float] | None:
         snap = self._snap
         return preview_phantom(
-            self.config.mission, None if snap is None else snap.estimate, p_world
+            self.config.effective_site_lag_s, None if snap is None else snap.estimate, p_world
         )
 
     def target_pending(self) -> bool:

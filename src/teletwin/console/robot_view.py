@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.scene.robot import RobotSpec, forward_kinematics, inverse_kinematics
+from teletwin.scene import RobotSpec, forward_kinematics, inverse_kinematics
 
 __all__ = ["LINK_BOXES", "RobotPose", "robot_pose", "robot_pose_from_tcp"]
 

@@ -23,21 +23,15 @@ import numpy.typing as npt
 from teletwin.calibrate import CalibrationResult
 from teletwin.clock import Clock
 from teletwin.console.pacing import PaceReport, RealtimePacer
-from teletwin.console.status import MissionName, finger_force_components
-from teletwin.errors import ConsoleError
-from teletwin.link.messages import CameraImage, RgbdFrame, SiteState
-from teletwin.master.phantom import PhantomEstimate
-from teletwin.master.plans import grip_opening_m
-from teletwin.master.station import ForceSample, MasterStation
-from teletwin.missions.common import link_counters
-from teletwin.missions.runtime import Session, SessionConfig
-from teletwin.missions.site_server import SiteServerConfig
-from teletwin.perception.reconstruct import BallEstimate
+from teletwin.console.status import finger_force_components
+from teletwin.errors import ConsoleError, MissionError
+from teletwin.link import CameraImage, RgbdFrame, SiteState
+from teletwin.master import ForceSample, MasterStation, PhantomEstimate, grip_opening_m
+from teletwin.missions import MissionName, Session, SessionConfig, SiteServerConfig, get_mission
+from teletwin.perception import BallEstimate
 from teletwin.scene import Scene, load_world
-from teletwin.sim.sim_site import TIMESTEP_S
 
 __all__ = [
-    "MISSION_DEFAULTS",
     "ConsoleConfig",
     "ConsoleSession",
     "ConsoleSnapshot",
@@ -50,12 +44,6 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-MISSION_DEFAULTS: dict[str, dict[str, float]] = {
-    # one-way delay τ (s) and the phantom's site-lag model (s), as the scripted missions
-    "smoke-lever": {"delay_s": 0.1, "site_lag_s": 0.0},
-    "space-ball": {"delay_s": 3.0, "site_lag_s": 0.06},
-}
-
 
 @dataclass(frozen=True)
 class ConsoleConfig:
@@ -64,6 +52,9 @@ class ConsoleConfig:
     Attributes:
         mission: the world to run.
         delay_s: one-way link delay τ, s (None: the mission's default).
+        site_lag_s: the phantom's model of the site's tracking lag, s (None: the mission's
+            default, as its scripted run; 0: Zhu eq. 7 alone, which lets the page draw a
+            new target's phantom before the site loop takes it, see :func:`preview_phantom`).
         seed: reproduces sensor noise and link jitter.
         image_rate_hz: frames per second streamed from the selected site camera.
         stream_period_s: how often the operator's target is re-sent to the site, s.
@@ -73,6 +64,7 @@ class ConsoleConfig:
 
     mission: MissionName = "smoke-lever"
     delay_s: float | None = None
+    site_lag_s: float | None = None
     seed: int = 0
     image_rate_hz: float = 10.0
     stream_period_s: float = 0.02
@@ -80,20 +72,36 @@ class ConsoleConfig:
     grip_force_n: float = 6.0
 
     def __post_init__(self) -> None:
-        if self.mission not in MISSION_DEFAULTS:
-            raise ConsoleError(
-                f"unknown mission {self.mission!r}; valid: {sorted(MISSION_DEFAULTS)}"
-            )
+        try:
+            get_mission(self.mission)
+        except MissionError as exc:
+            raise ConsoleError(str(exc)) from None
         if self.delay_s is not None and not (
             math.isfinite(self.delay_s) and 0.0 <= self.delay_s <= 30.0
         ):
             raise ConsoleError(f"--delay must be between 0 and 30 s, got {self.delay_s}")
+        if self.site_lag_s is not None and not (
+            math.isfinite(self.site_lag_s) and 0.0 <= self.site_lag_s <= 1.0
+        ):
+            raise ConsoleError(f"site lag must be between 0 and 1 s, got {self.site_lag_s}")
         if not (math.isfinite(self.image_rate_hz) and 0.0 < self.image_rate_hz <= 60.0):
             raise ConsoleError(f"image rate must be in (0, 60] Hz, got {self.image_rate_hz}")
 
+    def session_config(self) -> SessionConfig:
+        """The session settings: the mission's own (as its scripted run), with this
+        console's delay and lag model where given."""
+        cfg = SessionConfig.for_mission(self.mission, delay_s=self.delay_s)
+        return replace(cfg, site_lag_s=self.effective_site_lag_s)
+
     @property
     def effective_delay_s(self) -> float:
-        return MISSION_DEFAULTS[self.mission]["delay_s"] if self.delay_s is None else self.delay_s
+        d = get_mission(self.mission).defaults
+        return d.delay_s if self.delay_s is None else self.delay_s
+
+    @property
+    def effective_site_lag_s(self) -> float:
+        d = get_mission(self.mission).defaults
+        return d.site_lag_s if self.site_lag_s is None else self.site_lag_s
 
 
 @dataclass(frozen=True)
@@ -184,7 +192,7 @@ def check_rgbd(scene: Scene, mission: str) -> None:
 
 
 def preview_phantom(
-    mission: str, estimate: PhantomEstimate | None, p_world: npt.ArrayLike
+    site_lag_s: float, estimate: PhantomEstimate | None, p_world: npt.ArrayLike
 ) -> tuple[FloatArray, float] | None:
     """Where the phantom goes for a new target ``p_world``, from the current ``estimate``.
 
@@ -193,8 +201,13 @@ def preview_phantom(
     target plus the current correction. Returns (position (3,), gripper opening), or None
     when the mission's phantom models the site's lag (then the station's next estimate is
     the one to draw) or before the first estimate.
+
+    Args:
+        site_lag_s: the phantom's lag model, s (:attr:`ConsoleConfig.effective_site_lag_s`).
+        estimate: the station's current estimate.
+        p_world: (3,) the new target, world, m.
     """
-    if estimate is None or MISSION_DEFAULTS[mission]["site_lag_s"] > 0.0:
+    if estimate is None or site_lag_s > 0.0:
         return None
     return np.asarray(p_world, dtype=np.float64) + estimate.correction_m, estimate.gripper_m
 
@@ -242,13 +255,10 @@ class ConsoleSession:
     def _build(self) -> None:
         # The site's renderer holds an EGL context bound to the thread that made it, so the
         # session is built (and stepped, and closed) on one thread.
-        defaults = MISSION_DEFAULTS[self.config.mission]
         session = Session(
             self.world,
             seed=self.config.seed,
-            config=SessionConfig(
-                delay_s=self.config.effective_delay_s, site_lag_s=defaults["site_lag_s"]
-            ),
+            config=self.config.session_config(),
             server=SiteServerConfig(
                 image_rate_hz=self.config.image_rate_hz,
                 stream_cameras=(self._stream_camera,),
@@ -267,7 +277,7 @@ class ConsoleSession:
                     session.station.request("request.image", camera=cam)
             session.step()
             self.pacer = RealtimePacer(
-                step_s=TIMESTEP_S, start_wall_s=self.wall.now_s(), start_sim_s=session.now_s
+                step_s=session.step_s, start_wall_s=self.wall.now_s(), start_sim_s=session.now_s
             )
 
     @property
@@ -323,7 +333,7 @@ class ConsoleSession:
         try:
             while not self._stop.is_set():
                 if self.advance().steps == 0:
-                    time.sleep(TIMESTEP_S)  # about until the next step is due
+                    time.sleep(self.session.step_s)  # about until the next step is due
         finally:
             self.session.site.close()
 
@@ -369,7 +379,7 @@ class ConsoleSession:
         """Where the phantom goes for a new target ``p_world``, at once, without the lock
         (see the module function :func:`preview_phantom`)."""
         est = self._session.station.estimate if self._session is not None else None
-        return preview_phantom(self.config.mission, est, p_world)
+        return preview_phantom(self.config.effective_site_lag_s, est, p_world)
 
     def set_smoke(self, beta_per_m: float) -> None:
         self._pending.append(("smoke", check_smoke(beta_per_m)))
@@ -509,7 +519,7 @@ class ConsoleSession:
                 smoke_beta_per_m=self._smoke,
                 stream_camera=self._stream_camera,
                 ball_lift_m=lift,
-                link=link_counters(self.session) if with_link else None,
+                link=self.session.link_counters() if with_link else None,
                 max_force_n=st.device.max_force_n,
                 target_pending=self.target_pending(),
                 targets_taken=self._targets_taken,

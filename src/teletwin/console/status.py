@@ -11,25 +11,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.master.force import ContactCase
+from teletwin.master import ContactCase
+from teletwin.missions import THICK_SMOKE_BETA_PER_M, MissionName, get_mission
 
 __all__ = [
     "CASE_TEXT",
     "Condition",
     "MissionJudge",
-    "MissionName",
     "MissionReading",
     "finger_force_components",
     "force_bar_percent",
 ]
 
 FloatArray = npt.NDArray[np.float64]
-MissionName = Literal["smoke-lever", "space-ball"]
 
 CASE_TEXT: dict[int | None, str] = {
     None: "no ball in the twin",
@@ -95,21 +93,28 @@ class Condition:
 class MissionJudge:
     """Tracks a mission's success conditions as they become true.
 
+    The thresholds are the mission's own success rule
+    (:attr:`teletwin.missions.Mission.judge`), the ones its scripted run is judged by.
+
     Args:
         mission: which mission.
         force_limit_n: the site's contact force limit, N.
-        lever_shut_rad: lever angle that shuts the smoke off, rad.
         thick_smoke_beta_per_m: smoke density that counts as "thick", 1/m.
     """
 
     mission: MissionName
     force_limit_n: float
-    lever_shut_rad: float = math.radians(45.0)
-    thick_smoke_beta_per_m: float = 5.0
+    thick_smoke_beta_per_m: float = THICK_SMOKE_BETA_PER_M
     peak_wrist_n: float = 0.0
     _since: dict[str, float] = field(default_factory=dict)
     _lift_start_s: float | None = None
     _held_s: float = 0.0
+
+    @property
+    def lever_shut_rad(self) -> float:
+        """Lever angle that shuts the smoke off, rad (NaN: the mission has no lever)."""
+        v = get_mission(self.mission).judge.lever_shut_rad
+        return math.nan if v is None else v
 
     def _mark(self, key: str, ok: bool, t_s: float) -> Condition:
         if ok and key not in self._since:
@@ -160,7 +165,9 @@ class MissionJudge:
             )
             grip = bool(np.all(np.asarray(r.finger_force_n) > 1.0))
             out.append(self._mark("site fingers grip (both > 1 N)", grip, r.t_s))
-            lifted = math.isfinite(r.ball_lift_m) and r.ball_lift_m >= 0.04
+            judge = get_mission(self.mission).judge
+            lift_m = math.nan if judge.ball_lift_m is None else judge.ball_lift_m
+            lifted = math.isfinite(r.ball_lift_m) and r.ball_lift_m >= lift_m
             if lifted:
                 if self._lift_start_s is None:
                     self._lift_start_s = r.t_s
@@ -168,7 +175,12 @@ class MissionJudge:
             else:
                 self._lift_start_s = None
             out.append(
-                self._mark("ball lifted 4 cm and held 2 s (referee)", self._held_s >= 2.0, r.t_s)
+                self._mark(
+                    f"ball lifted {100 * lift_m:.0f} cm and held {judge.ball_hold_s:.0f} s "
+                    "(referee)",
+                    self._held_s >= judge.ball_hold_s,
+                    r.t_s,
+                )
             )
         within = self.peak_wrist_n <= self.force_limit_n
         out.append(

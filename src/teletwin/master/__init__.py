@@ -19,6 +19,8 @@ from teletwin.master.force import (
 )
 from teletwin.master.haptics import ForceRecord, HandController, SimulatedHandController
 from teletwin.master.phantom import PhantomEstimate, PhantomPredictor
+from teletwin.master.plans import grip_opening_m
+from teletwin.master.station import ForceSample, MasterStation
 
 __all__ = [
     "BallContact",
@@ -26,7 +28,9 @@ __all__ = [
     "ContactCase",
     "Cylinder",
     "ForceRecord",
+    "ForceSample",
     "HandController",
+    "MasterStation",
     "PenaltyContact",
     "PhantomEstimate",
     "PhantomPredictor",
@@ -36,6 +40,7 @@ __all__ = [
     "VirtualBall",
     "ball_contact",
     "grasp_threshold_m",
+    "grip_opening_m",
     "penalty_contact",
     "penalty_force_n",
     "saturate",

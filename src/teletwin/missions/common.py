@@ -1,17 +1,17 @@
-"""What every mission shares: its settings, link counters, a parking move."""
+"""What every mission shares: its settings and a parking move."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from teletwin.errors import MissionError
 from teletwin.master.plans import Plan, Waypoint
 from teletwin.missions.runtime import Session
 
-__all__ = ["MissionSettings", "link_counters", "park_plan"]
+__all__ = ["MissionSettings", "park_plan"]
 
 Mode = Literal["stream", "rehearse"]
 
@@ -22,8 +22,9 @@ class MissionSettings:
 
     Attributes:
         seed: reproduces the run (sensor noise, link jitter, the operator's clicks).
-        delay_s: one-way link delay τ, s (None: the mission's default).
-        smoke_beta_per_m: smoke density when it rises, 1/m (None: the mission's "thick").
+        delay_s: one-way link delay τ, s (None: the mission's default, see
+            :mod:`~teletwin.missions.registry`).
+        smoke_beta_per_m: smoke density when it rises, 1/m (None: the mission's default).
         mode: ``stream`` or ``rehearse`` (Zhu §6).
         calibrate: run the calibration step (smoke-lever).
         out_dir: where figures go (None: no figures).
@@ -49,27 +50,6 @@ class MissionSettings:
             )
         if self.mode not in ("stream", "rehearse"):
             raise MissionError(f"mode must be stream or rehearse, got {self.mode!r}")
-
-
-def link_counters(session: Session) -> dict[str, Any]:
-    """Link and guard counters of a session, for metrics.json."""
-    g = session.server.guard.stats()
-    up, down = session.link.uplink.stats(), session.link.downlink.stats()
-    return {
-        "commands_accepted": g.accepted,
-        "commands_dropped": dict(g.dropped),
-        "watchdog_trips": g.watchdog_trips,
-        "site_rejected": dict(session.server.rejected),
-        "site_guard": {
-            "accepted": session.site.stats.accepted,
-            "clamped": session.site.stats.clamped,
-            "rejected": session.site.stats.rejected,
-        },
-        "uplink": asdict(up),
-        "downlink": asdict(down),
-        "master_decoder_dropped": dict(session.link.master.decoder.dropped),
-        "site_decoder_dropped": dict(session.link.site.decoder.dropped),
-    }
 
 
 def park_plan(

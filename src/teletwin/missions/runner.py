@@ -7,70 +7,51 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from teletwin.errors import MissionError
 from teletwin.missions.common import MissionSettings
-from teletwin.missions.smoke_lever import run_smoke_lever
-from teletwin.missions.space_ball import run_space_ball
+from teletwin.missions.registry import MISSIONS, get_mission
 from teletwin.report.html import Figure, Section, write_report
 from teletwin.scene import load_world
 
-__all__ = ["MISSIONS", "MissionName", "run_missions", "summarise_trials"]
-
-MissionName = Literal["smoke-lever", "space-ball"]
-MISSIONS: dict[str, Callable[..., dict[str, Any]]] = {
-    "smoke-lever": run_smoke_lever,
-    "space-ball": run_space_ball,
-}
-
-_FIGURES: dict[str, list[tuple[str, str]]] = {
-    "smoke-lever": [
-        (
-            "overlay_before.png",
-            "Before calibration: the design data's wireframe on the real "
-            "left image (Oyama Fig. 9a); crosses are the operator's clicks.",
-        ),
-        ("overlay_after.png", "After calibration (Oyama Fig. 9b)."),
-        (
-            "smoke_wireframe.png",
-            "Thick smoke: the camera shows nothing useful; the calibrated "
-            "wireframe still does (Oyama Fig. 12b).",
-        ),
-        ("virtual_view.png", "The twin the operator works in (Oyama Fig. 12c)."),
-    ],
-    "space-ball": [
-        ("cloud_fit.png", "RGB-D cloud around the ball and the fitted sphere (Zhu Fig. 3)."),
-        (
-            "phantom_ghost.png",
-            "Phantom (Zhu eq. 7) vs the delayed measured robot (ghost) and "
-            "the site's real path shifted by τ (Zhu Fig. 5).",
-        ),
-        (
-            "force.png",
-            "Virtual vs measured grasp force and their error in % of full scale (Zhu Fig. 6).",
-        ),
-    ],
-}
+__all__ = ["run_missions", "summarise_trials"]
 
 
 def _rows(name: str, m: dict[str, Any]) -> list[tuple[str, str]]:
     def f(v: Any, fmt: str = ".2f") -> str:
-        return format(v, fmt) if isinstance(v, int | float) and math.isfinite(v) else str(v)
+        # "z": a value that rounds to zero prints 0, never -0
+        return format(v, "z" + fmt) if isinstance(v, int | float) and math.isfinite(v) else str(v)
 
     if name == "smoke-lever":
         b, a = m.get("calibration_error_before", {}), m.get("calibration_error_after", {})
-        rows = [
-            ("lever angle", f"{f(m.get('lever_angle_deg'), '.1f')}° (shut at ≥ 45°)"),
-            ("fan on", str(m.get("fan_on"))),
+        shut_rad = get_mission(name).judge.lever_shut_rad or math.nan
+        lever_error = (
             (
-                "lever error before → after (along / across LOS)",
+                "lever error before → after calibration (along / across LOS)",
                 f"{f(b.get('along_mm'), '.1f')} / {f(b.get('across_mm'), '.1f')} mm → "
                 f"{f(a.get('along_mm'))} / {f(a.get('across_mm'))} mm",
+            )
+            if m.get("calibrated")
+            else (
+                "lever error, not calibrated (along / across LOS)",
+                f"{f(a.get('along_mm'), '.1f')} / {f(a.get('across_mm'), '.1f')} mm "
+                "(the design data's)",
+            )
+        )
+        rows = [
+            (
+                "lever angle",
+                f"{f(m.get('lever_angle_deg'), '.1f')}° (shut at ≥ {math.degrees(shut_rad):.0f}°)",
             ),
-            ("yaw error after", f"{f(a.get('yaw_deg'))}°"),
+            ("fan on", str(m.get("fan_on"))),
+            lever_error,
+            (
+                "yaw error after calibration" if m.get("calibrated") else "yaw error",
+                f"{f(a.get('yaw_deg'))}°",
+            ),
             (
                 "peak contact force",
                 f"{f(m.get('peak_contact_force_n'), '.1f')} N "
@@ -161,7 +142,9 @@ def run_missions(
     """Run each mission (``trials`` seeds from ``settings.seed``); write the run folder."""
     unknown = [n for n in names if n not in MISSIONS]
     if unknown:
-        raise MissionError(f"unknown mission(s) {unknown}; valid: {sorted(MISSIONS)}")
+        raise MissionError(f"unknown mission(s) {unknown}; valid: {', '.join(MISSIONS)}")
+    if trials < 1:
+        raise MissionError(f"trials must be at least 1, got {trials}")
     say = progress or (lambda _t: None)
     metrics: dict[str, Any] = {}
     sections: list[Section] = []
@@ -174,7 +157,7 @@ def run_missions(
                 fig_dir.mkdir(parents=True, exist_ok=True)
             say(f"{name} (seed {seed}{', with figures' if fig_dir else ''})")
             run_settings = replace(settings, seed=seed, out_dir=fig_dir)
-            m = MISSIONS[name](load_world(name), run_settings, step=lambda t: say(f"  {t}"))
+            m = get_mission(name).run(load_world(name), run_settings, step=lambda t: say(f"  {t}"))
             m["seed"] = seed
             runs.append(m)
         entry: dict[str, Any] = dict(runs[0])
@@ -184,7 +167,7 @@ def run_missions(
                 {k: v for k, v in r.items() if k not in ("link", "perception")} for r in runs
             ]
         metrics[name] = entry
-        figs = [Figure(out_dir / name / fn, cap) for fn, cap in _FIGURES[name]]
+        figs = [Figure(out_dir / name / fn, cap) for fn, cap in get_mission(name).figures]
         summary = ""
         if trials > 1:
             summary = f"{trials} seeds: success rate {100 * entry['trials']['success_rate']:.0f} %."

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +26,7 @@ from teletwin.master.phantom import PhantomPredictor
 from teletwin.master.plans import Plan
 from teletwin.master.station import MasterStation
 from teletwin.master.twin import Twin
+from teletwin.missions.registry import get_mission
 from teletwin.missions.site_server import SiteServer, SiteServerConfig
 from teletwin.scene import World
 from teletwin.scene.robot import hand_pitch_rad
@@ -61,6 +63,17 @@ class SessionConfig:
     truth_period_s: float = 0.01
     hand_max_force_n: float = 10.0
     watchdog_s: float = 0.5
+
+    @classmethod
+    def for_mission(cls, name: str, *, delay_s: float | None = None) -> SessionConfig:
+        """The settings mission ``name`` runs with (its registry defaults), with ``delay_s``
+        instead of its delay when given — what the scripted run and the console both use.
+
+        Raises:
+            MissionError: an unknown mission.
+        """
+        d = get_mission(name).defaults
+        return cls(delay_s=d.delay_s if delay_s is None else delay_s, site_lag_s=d.site_lag_s)
 
 
 @dataclass
@@ -136,6 +149,31 @@ class Session:
     def now_s(self) -> float:
         return self.clock.now_s()
 
+    @property
+    def step_s(self) -> float:
+        """Simulated time one :meth:`step` advances, s (the site's physics step)."""
+        return TIMESTEP_S
+
+    def link_counters(self) -> dict[str, Any]:
+        """Link, guard and decoder counters of the session, for metrics.json and the console."""
+        g = self.server.guard.stats()
+        up, down = self.link.uplink.stats(), self.link.downlink.stats()
+        return {
+            "commands_accepted": g.accepted,
+            "commands_dropped": dict(g.dropped),
+            "watchdog_trips": g.watchdog_trips,
+            "site_rejected": dict(self.server.rejected),
+            "site_guard": {
+                "accepted": self.site.stats.accepted,
+                "clamped": self.site.stats.clamped,
+                "rejected": self.site.stats.rejected,
+            },
+            "uplink": asdict(up),
+            "downlink": asdict(down),
+            "master_decoder_dropped": dict(self.link.master.decoder.dropped),
+            "site_decoder_dropped": dict(self.link.site.decoder.dropped),
+        }
+
     def perform(self, plan: Plan) -> ScriptedOperator:
         """Start streaming ``plan`` now."""
         self.operator = ScriptedOperator(self.station, plan, start_s=self.now_s)
@@ -153,7 +191,7 @@ class Session:
 
     def step(self) -> None:
         """One millisecond: site side, then master side, then the operator's hand."""
-        self.clock.advance(TIMESTEP_S)
+        self.clock.advance(self.step_s)
         self.server.tick()
         if self.operator is not None:
             self.operator.tick()

@@ -25,18 +25,16 @@ from teletwin.errors import CalibrationError
 from teletwin.master.eye import click_features
 from teletwin.master.operator import rehearse
 from teletwin.master.plans import Plan, button_press_plan, lever_pull_plan
-from teletwin.missions.common import MissionSettings, link_counters, park_plan
+from teletwin.missions.common import MissionSettings, park_plan
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
+from teletwin.missions.registry import get_mission
 from teletwin.missions.runtime import Session, SessionConfig
 from teletwin.render import draw_wireframe, render_virtual
 from teletwin.report import overlay_figure, save_png
 from teletwin.scene import World
-from teletwin.sim.smoke import THICK_SMOKE_BETA_PER_M
-from teletwin.sim.tasks import LEVER_SHUT_RAD
 
-__all__ = ["DEFAULT_DELAY_S", "run_smoke_lever"]
+__all__ = ["run_smoke_lever"]
 
-DEFAULT_DELAY_S = 0.1
 _PARK = (0.22, -0.32, 0.38)
 _CAMERAS = ("left", "right")
 
@@ -80,16 +78,25 @@ def run_smoke_lever(
 ) -> dict[str, Any]:
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
     t_wall = time.perf_counter()
-    delay = DEFAULT_DELAY_S if settings.delay_s is None else settings.delay_s
+    mission = get_mission("smoke-lever")
+    config = SessionConfig.for_mission(mission.name, delay_s=settings.delay_s)
+    delay = config.delay_s
     beta = (
-        THICK_SMOKE_BETA_PER_M if settings.smoke_beta_per_m is None else settings.smoke_beta_per_m
+        mission.defaults.smoke_beta_per_m
+        if settings.smoke_beta_per_m is None
+        else settings.smoke_beta_per_m
     )
-    session = Session(world, seed=settings.seed, config=SessionConfig(delay_s=delay))
+    session = Session(world, seed=settings.seed, config=config)
     rng = np.random.default_rng(settings.seed + 1)
     note = step or (lambda _text: None)
     out = settings.out_dir
     truth = world.true_scene()
-    metrics: dict[str, Any] = {"delay_s": delay, "smoke_beta_per_m": beta, "mode": settings.mode}
+    metrics: dict[str, Any] = {
+        "delay_s": delay,
+        "smoke_beta_per_m": beta,
+        "mode": settings.mode,
+        "calibrated": False,  # True once a calibration result is applied to the twin
+    }
 
     note("parking the arm out of the cameras' view")
     _perform(session, park_plan(session, p_world=_PARK), settings)
@@ -122,6 +129,7 @@ def run_smoke_lever(
                 break
             guide = result.apply(nominal)
         if result is not None:
+            metrics["calibrated"] = True
             session.twin.apply_calibration(result, t_s=session.now_s)
             session.station.refresh_twin()
             if out is not None:
@@ -204,15 +212,17 @@ def run_smoke_lever(
     fan_on = bool(obs.task.fan_on["fan"])
     limit = session.site.gains.force_limit_n
     peak = max(session.truth.wrist_force_n) if session.truth.wrist_force_n else 0.0
+    shut_rad = mission.judge.lever_shut_rad
+    assert shut_rad is not None  # the registry's smoke-lever has a lever
     metrics.update(
         {
-            "success": bool(angle >= LEVER_SHUT_RAD and fan_on and peak <= limit),
+            "success": bool(angle >= shut_rad and fan_on and peak <= limit),
             "lever_angle_deg": math.degrees(angle),
             "fan_on": fan_on,
             "events_at_master": [(e.name, round(e.t_s, 3)) for e in session.station.events],
             "peak_contact_force_n": peak,
             "force_limit_n": limit,
-            "link": link_counters(session),
+            "link": session.link_counters(),
             "sim_s": session.now_s,
             "wall_s": time.perf_counter() - t_wall,
         }

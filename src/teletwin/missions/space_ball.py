@@ -25,18 +25,18 @@ import numpy.typing as npt
 from teletwin.camera import Intrinsics
 from teletwin.master.operator import rehearse
 from teletwin.master.plans import ball_grasp_plan
-from teletwin.missions.common import MissionSettings, link_counters
+from teletwin.missions.common import MissionSettings
+from teletwin.missions.registry import get_mission
 from teletwin.missions.runtime import Session, SessionConfig
 from teletwin.perception.cloud import depth_to_cloud
 from teletwin.perception.pipeline import perceive_ball
 from teletwin.report.plots import plot_cloud_fit, plot_forces, plot_trajectories
 from teletwin.scene import World
 
-__all__ = ["DEFAULT_DELAY_S", "force_comparison", "held_lift", "run_space_ball"]
+__all__ = ["force_comparison", "held_lift", "run_space_ball"]
 
 FloatArray = npt.NDArray[np.float64]
 
-DEFAULT_DELAY_S = 3.0
 _SETTLE_AFTER_GRASP_S = 1.0
 
 
@@ -111,8 +111,10 @@ def run_space_ball(
 ) -> dict[str, Any]:
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
     t_wall = time.perf_counter()
-    delay = DEFAULT_DELAY_S if settings.delay_s is None else settings.delay_s
-    session = Session(world, seed=settings.seed, config=SessionConfig(delay_s=delay))
+    mission = get_mission("space-ball")
+    config = SessionConfig.for_mission(mission.name, delay_s=settings.delay_s)
+    delay = config.delay_s
+    session = Session(world, seed=settings.seed, config=config)
     note = step or (lambda _text: None)
     out = settings.out_dir
     truth = world.true_scene()
@@ -191,7 +193,9 @@ def run_space_ball(
     tr = session.truth.arrays()
     lg = session.station.log.arrays()
     ball_z = tr["object.ball"][:, 2]
-    held_s = held_lift(tr["t_s"], ball_z)
+    lift_m, hold_s = mission.judge.ball_lift_m, mission.judge.ball_hold_s
+    assert lift_m is not None  # the registry's space-ball has a ball
+    held_s = held_lift(tr["t_s"], ball_z, lift_m=lift_m, hold_s=hold_s)
     lift_mm = 1000 * float(ball_z.max() - ball_z[0])
     spec = world.scene.robot
     finger_limit = spec.finger_force_limit_n
@@ -223,7 +227,9 @@ def run_space_ball(
     metrics.update(
         {
             "success": bool(
-                held_s >= 2.0 and peak_finger <= finger_limit + 1e-6 and peak_wrist <= wrist_limit
+                held_s >= hold_s
+                and peak_finger <= finger_limit + 1e-6
+                and peak_wrist <= wrist_limit
             ),
             "ball_lift_mm": lift_mm,
             "ball_held_s": held_s,
@@ -239,7 +245,7 @@ def run_space_ball(
             if cmd_err.size
             else math.nan,
             "tau_estimated_s": tau,
-            "link": link_counters(session),
+            "link": session.link_counters(),
             "sim_s": session.now_s,
             "wall_s": time.perf_counter() - t_wall,
         }
