@@ -1,21 +1,35 @@
-"""`teletwin demo`: bad input gets a message and exit code 2, not a traceback."""
+"""`teletwin demo`: bad input is refused in one line before any work; what it prints is true."""
+
+import io
+import itertools
 
 import pytest
 
+from teletwin.cli.demo_cmd import _Say, _summary
 from teletwin.cli.main import main
 
 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["demo", "--delay", "-1"], "delay must be between 0 and 30 s"),
-        (["demo", "--smoke", "80"], "smoke density must be between 0 and 50 per metre"),
-        (["demo", "--trials", "0"], "--trials must be ≥ 1"),
+        (["--delay", "-1"], "delay must be between 0 and 30 s, got '-1'"),
+        (["--delay", "nan"], "expected a finite number, got 'nan'"),
+        (["--delay", "soon"], "expected seconds, got 'soon'"),
+        (["--smoke", "80"], "smoke density must be between 0 and 50 per metre, got '80'"),
+        (["--trials", "0"], "--trials must be between 1 and 1000, got '0'"),
+        (["--trials", "2.5"], "expected a whole number, got '2.5'"),
+        (["--seed", "-5"], "expected a whole number from 0 to 4294967295, got '-5'"),
+        (["--mission", "moon-walk"], "invalid choice: 'moon-walk'"),
+        (["--mode", "fly"], "invalid choice: 'fly'"),
     ],
 )
-def test_bad_settings_are_reported(argv: list[str], message: str, tmp_path, capsys) -> None:
-    assert main([*argv, "--out", str(tmp_path)]) == 2
-    assert message in capsys.readouterr().err
+def test_bad_options_are_refused_in_one_line(argv, message, tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["demo", *argv, "--out", str(tmp_path / "run")])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("teletwin demo: error: argument ") and message in err[-1]
+    assert not (tmp_path / "run" / "metrics.json").exists()
 
 
 def test_unknown_mission_lists_the_valid_ones(capsys) -> None:
@@ -23,10 +37,77 @@ def test_unknown_mission_lists_the_valid_ones(capsys) -> None:
         main(["demo", "--mission", "moon-walk"])
     assert info.value.code == 2
     err = capsys.readouterr().err
-    assert "smoke-lever" in err and "space-ball" in err
+    assert "smoke-lever" in err and "space-ball" in err and "all" in err
 
 
-def test_delay_must_be_a_number(capsys) -> None:
-    with pytest.raises(SystemExit):
-        main(["demo", "--delay", "soon"])
-    assert "expected a number" in capsys.readouterr().err
+def test_out_onto_a_file_is_refused(tmp_path, capsys) -> None:
+    f = tmp_path / "taken.txt"
+    f.write_text("not a folder")
+    with pytest.raises(SystemExit) as info:
+        main(["demo", "--out", str(f)])
+    assert info.value.code == 2
+    assert "is a file; expected a folder" in capsys.readouterr().err
+    assert f.read_text() == "not a folder"
+
+
+def _lever(**kw) -> dict:
+    m = {
+        "success": False,
+        "lever_angle_deg": -0.3,  # the un-pulled lever springs a hair past its stop
+        "fan_on": False,
+        "calibration_error_before": {"along_mm": 45.0, "across_mm": 1.0, "yaw_deg": 0.0},
+        "calibration_error_after": {"along_mm": 45.0, "across_mm": 1.0, "yaw_deg": 0.0},
+        "calibrated": False,
+    }
+    m.update(kw)
+    return m
+
+
+def test_without_calibration_the_summary_does_not_claim_one() -> None:
+    line = _summary("smoke-lever", _lever())
+    assert "after calibration" not in line
+    assert "not calibrated: the design data's lever error 45.0 mm along" in line
+    assert "lever 0°," in line and "-0" not in line  # a signed zero prints as 0°
+
+
+def test_after_calibration_the_summary_says_so() -> None:
+    after = {"along_mm": 3.2, "across_mm": 0.4, "yaw_deg": 0.1}
+    line = _summary(
+        "smoke-lever",
+        _lever(success=True, lever_angle_deg=52.0, calibration_error_after=after, calibrated=True),
+    )
+    assert "SUCCESS" in line and "lever 52°" in line
+    assert "lever error after calibration 3.2 mm along / 0.4 mm across" in line
+
+
+def test_a_missing_number_prints_nan_not_a_crash() -> None:
+    line = _summary("space-ball", {"success": False, "failure": "no RGB-D frame arrived"})
+    assert "ball r nan mm" in line and line.endswith("— no RGB-D frame arrived")
+
+
+def test_progress_times_are_the_runs_elapsed_time_and_its_total_stands_alone() -> None:
+    # One run: its stages at 0, 2.5 and 12.25 s of the run, done at 16.77 s.
+    ticks = itertools.chain([100.0, 100.0, 102.5, 112.25, 116.77], itertools.repeat(116.77))
+    out = io.StringIO()
+    say = _Say(1, stream=out, timer=lambda: next(ticks))
+    say("smoke-lever (seed 0, with figures)")
+    say("  parking the arm out of the cameras' view")
+    say("  pulling the lever down through the twin")
+    say("  pressing the fan button through the twin")
+    say.close()
+    assert out.getvalue().splitlines() == [
+        "[1/1] smoke-lever (seed 0, with figures)",
+        "      at   0.0 s  parking the arm out of the cameras' view",
+        "      at   2.5 s  pulling the lever down through the twin",
+        "      at  12.2 s  pressing the fan button through the twin",
+        "      done after 16.8 s",
+    ]
+
+
+def test_quiet_progress_prints_nothing() -> None:
+    out = io.StringIO()
+    say = _Say(1, stream=out, quiet=True, timer=lambda: 0.0)
+    say("space-ball (seed 0)")
+    say("  perception")
+    say.close()
+    assert out.getvalue() == ""

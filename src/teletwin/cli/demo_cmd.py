@@ -5,38 +5,60 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import math
 import sys
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
 
-from teletwin.cli.argtypes import bounded
-from teletwin.cli.progress import Progress
-from teletwin.errors import MissionError
-from teletwin.missions.common import MissionSettings
-from teletwin.missions.runner import MISSIONS, run_missions
-from teletwin.report import new_run_dir
+from teletwin.cli.argtypes import bounded, output_dir, seed
+from teletwin.missions import MISSIONS, get_mission, mission_names
 
 __all__ = ["register"]
 
+_NAN = float("nan")
+_delay = bounded(float, expected="seconds", name="delay", low=0.0, high=30.0, unit=" s")
+_smoke = bounded(
+    float,
+    expected="a density per metre",
+    name="smoke density",
+    low=0.0,
+    high=50.0,
+    unit=" per metre",
+)
+_trials = bounded(int, expected="a whole number", name="--trials", low=1, high=1000)
 
-_float = bounded(float, expected="a number")
+
+def _num(v: Any, fmt: str) -> str:
+    """``v`` formatted, "nan" for a missing value; never "-0" for a value that rounds to 0."""
+    return format(v, "z" + fmt) if isinstance(v, int | float) and math.isfinite(v) else "nan"
 
 
-def _summary(name: str, m: dict) -> str:
+def _summary(name: str, m: dict[str, Any]) -> str:
     ok = "SUCCESS" if m.get("success") else "FAILED"
     if name == "smoke-lever":
         a = m.get("calibration_error_after", {})
+        error = (
+            f"{_num(a.get('along_mm'), '.1f')} mm along / "
+            f"{_num(a.get('across_mm'), '.1f')} mm across the line of sight"
+        )
         text = (
-            f"lever {m.get('lever_angle_deg', float('nan')):.0f}°, fan "
-            f"{'on' if m.get('fan_on') else 'off'}; lever error after calibration "
-            f"{a.get('along_mm', float('nan')):.1f} mm along / "
-            f"{a.get('across_mm', float('nan')):.1f} mm across the line of sight"
+            f"lever {_num(m.get('lever_angle_deg'), '.0f')}°, fan "
+            f"{'on' if m.get('fan_on') else 'off'}; "
+            + (
+                f"lever error after calibration {error}"
+                if m.get("calibrated")
+                else f"not calibrated: the design data's lever error {error}"
+            )
         )
     else:
         fc = m.get("force", {})
         text = (
-            f"ball r {m.get('ball_radius_mm', float('nan')):.2f} mm, lifted "
-            f"{m.get('ball_lift_mm', float('nan')):.0f} mm for {m.get('ball_held_s', 0):.1f} s; "
-            f"force error {fc.get('error_max_pct_fs', float('nan')):.1f} % F.S.; phantom "
-            f"{m.get('phantom_free_motion_rms_mm', float('nan')):.1f} mm RMS"
+            f"ball r {_num(m.get('ball_radius_mm'), '.2f')} mm, lifted "
+            f"{_num(m.get('ball_lift_mm'), '.0f')} mm for "
+            f"{_num(m.get('ball_held_s', 0), '.1f')} s; "
+            f"force error {_num(fc.get('error_max_pct_fs'), '.1f')} % F.S.; phantom "
+            f"{_num(m.get('phantom_free_motion_rms_mm'), '.1f')} mm RMS"
         )
     if m.get("failure"):
         text += f" — {m['failure']}"
@@ -49,9 +71,59 @@ def _summary(name: str, m: dict) -> str:
     return line
 
 
+class _Say:
+    """Prints the runner's progress on stderr: a numbered line per mission run, a line per
+    stage saying when it began (wall time since the run's start), and the run's total on a
+    line of its own — so no time can be read as one stage's duration.
+
+    Args:
+        total: number of mission runs.
+        stream: where to print (stderr).
+        quiet: print nothing (``--json``).
+        timer: wall time in seconds (tests inject one).
+    """
+
+    def __init__(
+        self,
+        total: int,
+        *,
+        stream: TextIO,
+        quiet: bool = False,
+        timer: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self._total = total
+        self._done = 0
+        self._stream = stream
+        self._quiet = quiet
+        self._timer = timer
+        self._t0: float | None = None
+
+    def _print(self, text: str) -> None:
+        if not self._quiet:
+            print(text, file=self._stream, flush=True)
+
+    def __call__(self, text: str) -> None:
+        if text.startswith("  "):  # a stage of the current run
+            at = 0.0 if self._t0 is None else self._timer() - self._t0
+            self._print(f"      at {at:5.1f} s  {text.strip()}")
+            return
+        self.close()
+        self._done += 1
+        self._print(f"[{self._done}/{self._total}] {text}")
+        self._t0 = self._timer()
+
+    def close(self) -> None:
+        """End the current run's lines with its total wall time."""
+        if self._t0 is not None:
+            self._print(f"      done after {self._timer() - self._t0:.1f} s")
+            self._t0 = None
+
+
 def _demo(args: argparse.Namespace) -> int:
-    names = sorted(MISSIONS) if args.mission == "all" else [args.mission]
-    names = sorted(names, key=lambda n: n != "smoke-lever")
+    from teletwin.missions import MissionSettings, run_missions
+    from teletwin.report import new_run_dir
+
+    names = list(mission_names()) if args.mission == "all" else [get_mission(args.mission).name]
     settings = MissionSettings(
         seed=args.seed,
         delay_s=args.delay,
@@ -59,30 +131,8 @@ def _demo(args: argparse.Namespace) -> int:
         mode=args.mode,
         calibrate=not args.no_calibration,
     )
-    if args.trials < 1:
-        raise MissionError(f"--trials must be ≥ 1, got {args.trials}")
-    out = new_run_dir(args.out or None, now=dt.datetime.now())
-    progress = Progress(len(names) * args.trials, quiet=args.json)
-
-    class _Say:
-        def __init__(self) -> None:
-            self._ctx = None
-
-        def __call__(self, text: str) -> None:
-            if text.startswith("  "):
-                progress.note(text.strip())
-                return
-            if self._ctx is not None:
-                self._ctx.__exit__(None, None, None)
-            self._ctx = progress.step(text)
-            self._ctx.__enter__()
-
-        def close(self) -> None:
-            if self._ctx is not None:
-                self._ctx.__exit__(None, None, None)
-                self._ctx = None
-
-    say = _Say()
+    out = new_run_dir(args.out, now=dt.datetime.now())
+    say = _Say(len(names) * args.trials, stream=sys.stderr, quiet=args.json)
     try:
         metrics = run_missions(names, settings, out_dir=out, trials=args.trials, progress=say)
     finally:
@@ -101,33 +151,66 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    d = sub.add_parser("demo", help="run the missions end to end on the embedded default")
-    d.add_argument("--mission", choices=[*sorted(MISSIONS), "all"], default="all")
-    d.add_argument("--seed", type=int, default=0)
+    d = sub.add_parser(
+        "demo",
+        help="run the missions end to end on the embedded default",
+        description="Run the built-in missions on the simulated site with a scripted "
+        "operator; write metrics.json, figures and report.html into a run folder. "
+        + " ".join(f"{m.name}: {m.summary}." for m in MISSIONS.values()),
+    )
+    delays = ", ".join(f"{m.defaults.delay_s:g} {m.name}" for m in MISSIONS.values())
+    lever = get_mission("smoke-lever").defaults.smoke_beta_per_m
+    d.add_argument(
+        "--mission",
+        choices=[*mission_names(), "all"],
+        default="all",
+        help="which mission to run (default: all, in this order)",
+    )
+    d.add_argument(
+        "--seed",
+        type=seed,
+        default=0,
+        help="random seed of the first run, 0 to 2³²−1 "
+        "(default 0); with --trials N, seeds SEED … SEED+N−1",
+    )
     d.add_argument(
         "--delay",
-        type=_float,
+        type=_delay,
         default=None,
-        help="one-way delay τ in s (default: 0.1 smoke-lever, 3 space-ball)",
+        metavar="S",
+        help=f"one-way delay τ in s, 0 to 30 (default: the mission's, {delays})",
     )
     d.add_argument(
         "--smoke",
-        type=_float,
+        type=_smoke,
         default=None,
-        help="smoke density β in 1/m once it rises (default: thick, 5)",
+        metavar="BETA",
+        help=f"smoke density β in 1/m once it rises, 0 to 50 (default: thick, {lever:g})",
     )
     d.add_argument(
         "--mode",
         choices=["stream", "rehearse"],
         default="stream",
-        help="stream commands as the hand moves, or rehearse in the twin first",
+        help="stream commands as the hand moves, or rehearse in the twin first (default: stream)",
     )
     d.add_argument(
         "--no-calibration",
         action="store_true",
-        help="skip the calibration step (shows why it matters)",
+        help="skip the calibration step: the twin keeps the design data (shows why it matters)",
     )
-    d.add_argument("--trials", type=int, default=1, help="run this many seeds per mission")
-    d.add_argument("--out", default="", help="run folder (default runs/<timestamp>)")
-    d.add_argument("--json", action="store_true", help="print a JSON summary")
+    d.add_argument(
+        "--trials",
+        type=_trials,
+        default=1,
+        metavar="N",
+        help="run N seeds per mission, 1 to 1000 (default 1)",
+    )
+    d.add_argument(
+        "--out",
+        type=output_dir,
+        default=None,
+        metavar="DIR",
+        help="run folder, created if missing (default: runs/<timestamp>)",
+    )
+    d.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     d.set_defaults(func=_demo)
