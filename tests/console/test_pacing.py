@@ -48,3 +48,20 @@ def test_bad_settings_are_refused(kw):
     args = {"step_s": 0.001, "start_wall_s": 0.0, **kw}
     with pytest.raises(ConsoleError):
         RealtimePacer(**args)
+
+
+def test_every_wall_second_is_simulated_owed_or_dropped():
+    # A machine at a quarter of this one's speed: a 1 ms step costs 1.33 ms of wall time, and
+    # now and then it stalls. The simulation falls behind and drops backlog, and the books
+    # balance at every report.
+    pacer = RealtimePacer(step_s=0.001, start_wall_s=50.0, start_sim_s=2.0, max_steps=20)
+    sim, wall = 2.0, 50.0
+    rep = pacer.plan(wall, sim)
+    for k in range(400):
+        rep = pacer.plan(wall, sim)
+        sim += rep.steps * 0.001
+        assert rep.wall_s == wall
+        assert sim + rep.behind_s + rep.dropped_s == pytest.approx(wall - 48.0, abs=1e-6)
+        assert sim <= wall - 48.0 + 1e-9  # never ahead
+        wall += 0.0005 + rep.steps * 0.00133 + (0.3 if k % 100 == 99 else 0.0)
+    assert rep.dropped_s > 0.3 and rep.falling_behind

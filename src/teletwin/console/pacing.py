@@ -25,11 +25,17 @@ class PaceReport:
         steps: simulation steps to run now.
         behind_s: how far the simulation is behind the wall clock after those steps, s.
         dropped_s: total wall time skipped so far because the simulation fell too far behind, s.
+        wall_s: the wall time the report was made for, s (NaN before the first plan).
+
+    Once the steps have run, the simulated time plus ``behind_s`` plus ``dropped_s`` is the
+    wall time ``wall_s`` less a constant (the pacer's start): every wall second is simulated,
+    still owed, or dropped and counted.
     """
 
     steps: int
     behind_s: float
     dropped_s: float
+    wall_s: float = math.nan
 
     @property
     def falling_behind(self) -> bool:
@@ -88,4 +94,4 @@ class RealtimePacer:
         # A small tolerance so floating sums of 1 ms steps do not starve a step.
         n = math.floor(behind / self.step_s + 1e-6) if behind > 0 else 0
         n = min(n, self.max_steps)
-        return PaceReport(n, max(0.0, behind - n * self.step_s), self._dropped_s)
+        return PaceReport(n, max(0.0, behind - n * self.step_s), self._dropped_s, wall_s)
