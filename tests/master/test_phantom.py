@@ -208,8 +208,24 @@ def test_history_is_trimmed_but_still_covers_history_s():
         lambda p: (p.record_command(1.0, [0, 0, 0], 0.0), p.record_command(0.5, [0, 0, 0], 0.0)),
         lambda p: p.record_command(0.0, [math.nan, 0, 0], 0.0),
         lambda p: p.record_measurement(2.0, 1.0, [0, 0, 0], 0.0),
+        lambda p: p.record_command(0.0, [0, 0, 0], 0.0, wxyz=[0.0, 0.0, 0.0, 0.0]),
+        lambda p: p.record_command(0.0, [0, 0, 0], 0.0, wxyz=[math.inf, 0.0, 0.0, 0.0]),
+        lambda p: p.record_command(0.0, [0, 0, 0], 0.0, wxyz=[1.0, 0.0, 0.0]),
+        lambda p: p.record_command(0.0, [0, 0, 0], 0.0, wxyz=np.eye(4)),
+        lambda p: p.record_command(0.0, [0, 0, 0], 0.0, wxyz="up"),
     ],
 )
 def test_bad_input_raises_master_error(call):
     with pytest.raises(MasterError):
         call(PhantomPredictor())
+
+
+def test_orientation_between_commands_is_interpolated_on_the_shorter_arc():
+    p = PhantomPredictor()
+    p.record_command(0.0, [0.0, 0.0, 0.0], 0.0, wxyz=SO3.identity().wxyz)
+    # The same 0.4 rad about z, given as the negated quaternion: the arc is 0.4, not 2π − 0.4.
+    p.record_command(1.0, [0.0, 0.0, 0.0], 0.0, wxyz=-SO3.from_z_radians(0.4).wxyz)
+    pose, ghost = p.predict_pose(0.5)
+    assert ghost is None
+    # Normalised linear interpolation at the midpoint is exact: half the angle.
+    np.testing.assert_allclose(pose.rotation().log(), [0.0, 0.0, 0.2], atol=1e-12)

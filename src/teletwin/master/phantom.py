@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.errors import MasterError
+from teletwin.errors import GeometryError, MasterError
 from teletwin.geometry import SE3, SO3
 from teletwin.link.messages import SiteState
 
@@ -102,12 +102,12 @@ class PhantomPredictor:
         # Command history: times and model values (x, y, z, gripper), lag-filtered if T > 0.
         self._t: list[float] = []
         self._x: list[_Vec4] = []
-        self._q: list[_Vec4] = []  # orientation wxyz per command (identity if not given)
+        self._q: list[SO3] = []  # orientation per command (identity if not given)
         self._raw_last: _Vec4 | None = None  # last raw command, the lag model's input
         self._delays: deque[float] = deque(maxlen=tau_window)
         self._round_trips: deque[float] = deque(maxlen=tau_window)
         self._tau_s: float | None = None
-        self._ghost: tuple[float, _Vec4, _Vec4, float | None] | None = None
+        self._ghost: tuple[float, _Vec4, SO3, float | None] | None = None
         self._correction: _Vec4 = (0.0, 0.0, 0.0, 0.0)
 
     # ----------------------------------------------------------------- inputs
@@ -125,7 +125,7 @@ class PhantomPredictor:
         """
         px, py, pz = _xyz(position_m)
         raw = (px, py, pz, float(gripper_m))
-        q = _unit4(wxyz) if wxyz is not None else (1.0, 0.0, 0.0, 0.0)
+        q = _rotation(wxyz)
         if not all(math.isfinite(v) for v in raw):
             raise MasterError(f"record_command: non-finite command {raw} at t_s={t_s!r}")
         if self._t and t_s < self._t[-1]:
@@ -181,7 +181,7 @@ class PhantomPredictor:
             return
         px, py, pz = _xyz(position_m)
         x2 = (px, py, pz, float(gripper_m))
-        q2 = _unit4(wxyz) if wxyz is not None else (1.0, 0.0, 0.0, 0.0)
+        q2 = _rotation(wxyz)
         self._ghost = (float(site_t_s), x2, q2, executed_command_t_s)
         if self._t:
             x1 = self._history_at(self._pair_time())
@@ -230,13 +230,11 @@ class PhantomPredictor:
         q1_now = self._q[-1] if t_s >= self._t[-1] else self._q_at(t_s)
         ghost = self._ghost
         if ghost is None:
-            return SE3.from_rotation_and_translation(SO3(np.array(q1_now)), est.position_m), None
+            return SE3.from_rotation_and_translation(q1_now, est.position_m), None
         q1_then = self._q_at(self._pair_time())
-        err = _qmul(ghost[2], _qconj(q1_then))
-        phantom = SE3.from_rotation_and_translation(
-            SO3(np.array(_qmul(err, q1_now))), est.position_m
-        )
-        ghost_pose = SE3.from_rotation_and_translation(SO3(np.array(ghost[2])), ghost[1][:3])
+        err = ghost[2] @ q1_then.inverse()
+        phantom = SE3.from_rotation_and_translation(err @ q1_now, est.position_m)
+        ghost_pose = SE3.from_rotation_and_translation(ghost[2], ghost[1][:3])
         return phantom, ghost_pose
 
     # ----------------------------------------------------------------- internals
@@ -273,7 +271,7 @@ class PhantomPredictor:
             a[3] + w * (b[3] - a[3]),
         )
 
-    def _q_at(self, t_s: float) -> _Vec4:
+    def _q_at(self, t_s: float) -> SO3:
         t, q = self._t, self._q
         i = bisect_right(t, t_s)
         if i == 0:
@@ -281,7 +279,10 @@ class PhantomPredictor:
         if i == len(t):
             return q[-1]
         w = (t_s - t[i - 1]) / (t[i] - t[i - 1]) if t[i] > t[i - 1] else 1.0
-        return _nlerp(q[i - 1], q[i], w)
+        # Normalised linear interpolation on the shorter arc (SO3 normalises its quaternion).
+        a, b = q[i - 1].wxyz, q[i].wxyz
+        sign = -1.0 if float(a @ b) < 0.0 else 1.0
+        return SO3(a + w * (sign * b - a))
 
     def _lagged(self, y: _Vec4, u: _Vec4, dt_s: float) -> _Vec4:
         # Exact first-order lag T ẏ = u − y over dt with u held constant (zero-order hold).
@@ -307,31 +308,15 @@ def _xyz(value: npt.ArrayLike) -> tuple[float, float, float]:
     return float(a[0]), float(a[1]), float(a[2])
 
 
-def _unit4(wxyz: npt.ArrayLike) -> _Vec4:
-    q = np.asarray(wxyz, dtype=np.float64).reshape(4)
-    n = float(np.linalg.norm(q))
-    if not (math.isfinite(n) and n > 1e-12):
-        raise MasterError(f"phantom: orientation {q.tolist()} is not a valid quaternion")
-    return (float(q[0]) / n, float(q[1]) / n, float(q[2]) / n, float(q[3]) / n)
-
-
-def _qmul(a: _Vec4, b: _Vec4) -> _Vec4:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def _qconj(q: _Vec4) -> _Vec4:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def _nlerp(a: _Vec4, b: _Vec4, w: float) -> _Vec4:
-    sign = -1.0 if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] < 0.0 else 1.0
-    q = tuple(a[i] + w * (sign * b[i] - a[i]) for i in range(4))
-    n = math.sqrt(sum(v * v for v in q))
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+def _rotation(wxyz: npt.ArrayLike | None) -> SO3:
+    if wxyz is None:
+        return SO3.identity()
+    try:
+        q = SO3(np.asarray(wxyz, dtype=np.float64))
+    except (GeometryError, TypeError, ValueError) as exc:
+        raise MasterError(
+            f"phantom: orientation {wxyz!r} is not a valid quaternion: {exc}"
+        ) from exc
+    if q.batch_shape != ():
+        raise MasterError(f"phantom: orientation must be one quaternion wxyz, got {wxyz!r}")
+    return q
