@@ -154,3 +154,17 @@ def test_writer_round_trips(tmp_path: Path) -> None:
 def test_parse_scene_rejects_empty() -> None:
     with pytest.raises(SceneError, match="objects: required"):
         parse_scene({"objects": {}})
+
+
+def test_numpy_numbers_from_python_callers_are_numbers() -> None:
+    crate = {
+        "kind": "box",
+        "position": np.array([1.0, 0.0, 0.5]),
+        "size": [np.float32(0.2), np.int64(1), 0.4],
+        "mass_kg": np.int64(3),
+        "fixed": np.bool_(True),
+    }
+    obj = parse_scene({"objects": {"crate": crate}}).objects["crate"]
+    assert obj.values["size.y"] == 1.0 and obj.mass_kg == 3.0 and obj.fixed is True
+    with pytest.raises(SceneError, match=r"crate\.mass_kg: expected a number, got np\.True_"):
+        parse_scene({"objects": {"crate": {**crate, "mass_kg": np.bool_(True)}}})

@@ -10,6 +10,7 @@ or deeply shared input cannot make a huge message.
 from __future__ import annotations
 
 import math
+import numbers
 import reprlib
 from collections.abc import Collection, Mapping, Sequence
 from typing import Any
@@ -64,8 +65,9 @@ def mapping(raw: Any, where: str, what: str) -> Mapping[Any, Any]:
 
 
 def number(raw: Any, where: str, *, positive: bool = False) -> float:
-    """A finite number (int or float, not bool, not a string); > 0 if ``positive``."""
-    if isinstance(raw, bool) or not isinstance(raw, int | float):
+    """A finite number (int, float or a NumPy number; not bool, not a string); > 0 if
+    ``positive``."""
+    if isinstance(raw, bool) or not isinstance(raw, numbers.Real):
         raise SceneError(f"{where}: expected a number, got {shown(raw)}")
     try:
         v = float(raw)
@@ -80,21 +82,23 @@ def number(raw: Any, where: str, *, positive: bool = False) -> float:
 
 def integer(raw: Any, where: str, *, positive: bool = False) -> int:
     """A whole number (``640``, not ``640.5`` or ``"640"``); > 0 if ``positive``."""
-    if isinstance(raw, bool) or not isinstance(raw, int) or (positive and raw <= 0):
+    if isinstance(raw, bool) or not isinstance(raw, numbers.Integral) or (positive and raw <= 0):
         kind = "positive whole number" if positive else "whole number"
         raise SceneError(f"{where}: expected a {kind}, got {shown(raw)}")
-    return raw
+    return int(raw)
 
 
 def vector(raw: Any, n: int | tuple[int, ...], where: str) -> npt.NDArray[np.float64]:
     """A list of ``n`` finite numbers (or one of several lengths ``n``) as float64."""
     lengths = (n,) if isinstance(n, int) else n
     want = " or ".join(str(k) for k in lengths)
+    if isinstance(raw, np.ndarray) and raw.ndim == 1 and raw.dtype.kind in "iuf":
+        raw = raw.tolist()
     if (
         isinstance(raw, str | bytes)
         or not isinstance(raw, Sequence)
         or len(raw) not in lengths
-        or any(isinstance(v, bool) or not isinstance(v, int | float) for v in raw)
+        or any(isinstance(v, bool) or not isinstance(v, numbers.Real) for v in raw)
     ):
         raise SceneError(f"{where}: expected {want} numbers, got {shown(raw)}")
     v = np.array([number(x, where) for x in raw], dtype=np.float64)
@@ -103,9 +107,9 @@ def vector(raw: Any, n: int | tuple[int, ...], where: str) -> npt.NDArray[np.flo
 
 def boolean(raw: Any, where: str) -> bool:
     """``true`` or ``false`` — not ``'false'`` (a string), not 0 or 1."""
-    if not isinstance(raw, bool):
+    if not isinstance(raw, bool | np.bool_):
         raise SceneError(f"{where}: expected true or false (unquoted), got {shown(raw)}")
-    return raw
+    return bool(raw)
 
 
 def text(raw: Any, where: str) -> str:
