@@ -1,6 +1,6 @@
 """Sphere: 4-point minimal solver, MSAC model, and the final ray-aligned refinement.
 
-Minimal solver. For samples p₀…p₃ and qᵢ = pᵢ − p₀ the centre c = p₀ + x solves
+Minimal solver. For samples p₀…p₃ and qᵢ = pᵢ − p₀ the center c = p₀ + x solves
 ``2 qᵢ·x = |qᵢ|²`` (i = 1, 2, 3), in closed form (Cramer, with triple products)::
 
     x = (|q₁|² (q₂ × q₃) + |q₂|² (q₃ × q₁) + |q₃|² (q₁ × q₂)) / (2 q₁·(q₂ × q₃))
@@ -123,6 +123,8 @@ def _geometric_step(points: FloatArray, params: FloatArray, iterations: int) -> 
             step = np.linalg.solve(J.T @ J, -(J.T @ (n - params[3])))
         except np.linalg.LinAlgError:
             break
+        if not np.all(np.isfinite(step)):
+            break
         params = params + step
         if np.max(np.abs(step)) < 1e-10:
             break
@@ -164,42 +166,12 @@ class SphereModel:
 
     def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
         # Kåsa on (at most ~512 evenly strided) inliers, then one geometric step: LO only has
-        # to land in the right basin, the final refinement does the rest. (3, n) layout.
-        pT = self._pT[:, idx[:: max(1, len(idx) // 512)]]
-        n = pT.shape[1]
-        mu = pT.mean(axis=1)
-        q = pT - mu[:, None]
-        sq = np.einsum("ij,ij->j", q, q)
-        scale = float(np.sqrt(sq.mean()))
-        if not scale > 0:
+        # to land in the right basin, the final refinement does the rest.
+        sub = np.asarray(self.points, dtype=np.float64)[idx[:: max(1, len(idx) // 512)]]
+        start = fit_sphere_algebraic(sub)
+        if start is None:
             return None
-        q /= scale
-        sq /= scale * scale
-        M = np.empty((4, 4))
-        M[:3, :3] = 4.0 * (q @ q.T)
-        M[:3, 3] = M[3, :3] = 2.0 * q.sum(axis=1)
-        M[3, 3] = n
-        rhs = np.concatenate([2.0 * (q @ sq), [sq.sum()]])
-        try:
-            sol = np.linalg.solve(M, rhs)
-        except np.linalg.LinAlgError:
-            return None
-        r2 = sol[3] + sol[:3] @ sol[:3]
-        if not (np.all(np.isfinite(sol)) and r2 > 0):
-            return None
-        c, r = mu + scale * sol[:3], scale * float(np.sqrt(r2))
-        d = pT - c[:, None]
-        nd = np.sqrt(np.einsum("ij,ij->j", d, d))
-        if np.any(nd <= 0):
-            return None
-        J = np.empty((4, n))
-        J[:3] = -d / nd
-        J[3] = -1.0
-        try:
-            step = np.linalg.solve(J @ J.T, -(J @ (nd - r)))
-        except np.linalg.LinAlgError:
-            return None
-        new = np.array([*c, r]) + step
+        new = _geometric_step(sub, start, 1)
         if not (np.all(np.isfinite(new)) and self.radius_min_m <= new[3] <= self.radius_max_m):
             return None
         return new
@@ -319,12 +291,15 @@ def refine_sphere(
             raise FitError("no sphere found: the refinement diverged (non-finite parameters)")
         if it > _HUBER_ITERATIONS and np.max(np.abs(step)) < 1e-6:  # 1 µm: far below any σ
             break
-    dof = max(int(np.count_nonzero(w > 0)) - 4, 1)  # points the redescending weights kept
-    chi2 = float(np.sum(w * res * res)) / dof
+    # Residual variance from the points the redescending weights kept; with no more of them
+    # than parameters the sphere passes through them exactly and says nothing of the noise.
+    dof = int(np.count_nonzero(w > 0)) - 4
     try:
-        cov = np.asarray(np.linalg.inv(JtWJ), dtype=np.float64) * chi2
+        cov = np.asarray(np.linalg.inv(JtWJ), dtype=np.float64)
     except np.linalg.LinAlgError as exc:
         raise FitError("no sphere found: the refinement's covariance is singular") from exc
+    cov = cov * (float(np.sum(w * res * res)) / dof) if dof > 0 else np.full((4, 4), np.inf)
+    # (fit_sphere takes the σ from the diagonal; an unknown variance is inf everywhere.)
     d = rel - params[:3, None]
     surf = np.sqrt(np.einsum("ij,ij->j", d, d)) - params[3]
     params[:3] += o
