@@ -1,9 +1,12 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from teletwin.camera.kinect import add_kinect_noise
 from teletwin.errors import FitError
 from teletwin.perception.cloud import Cloud, depth_to_cloud
+from teletwin.perception.cloud_io import read_cloud
 from teletwin.perception.cylinder import cylinder_from_two
 from teletwin.perception.fit import fit_cylinder
 from teletwin.perception.normals import estimate_normals
@@ -71,3 +74,53 @@ def test_cylinder_failures_are_typed() -> None:
     flat = np.column_stack([np.random.default_rng(0).uniform(-1, 1, (200, 2)), np.ones(200)])
     with pytest.raises(FitError, match="no cylinder found"):
         fit_cylinder(flat, threshold_m=0.002, rng=np.random.default_rng(0))
+
+
+# PCL's own case (test/sample_consensus/test_sample_consensus_quadric_models.cpp,
+# SampleConsensusModelCylinder.RANSAC): 20 points with normals on a cylinder about z through
+# (-0.5, 1.7), r = 0.5; PCL expects 20 inliers, axis point x -0.5, y 1.7 and r 0.5, ± 1e-3, at
+# threshold 0.03. The file holds those numbers (written by pypcd4/liblzf, binary_compressed).
+PCL_CYLINDER = Path(__file__).parent / "data" / "pcl_cylinder_binary_compressed.pcd"
+
+
+@pytest.mark.parametrize("weight", [0.0, 0.1, 0.5])
+def test_pcl_cylinder_case_with_its_normals(weight: float) -> None:
+    c = read_cloud(PCL_CYLINDER)
+    fit = fit_cylinder(c.points, normals=c.normals, threshold_m=0.03,
+                       rng=np.random.default_rng(0), normal_distance_weight=weight)  # fmt: skip
+    assert fit.n_inliers == 20
+    assert fit.axis_point_m[0] == pytest.approx(-0.5, abs=1e-3)
+    assert fit.axis_point_m[1] == pytest.approx(1.7, abs=1e-3)
+    assert fit.radius_m == pytest.approx(0.5, abs=1e-3)
+    assert abs(fit.axis_direction[2]) > np.cos(np.radians(0.1))
+
+
+def test_normal_distance_weight_drops_points_whose_normals_disagree() -> None:
+    # 300 points of a pipe with radial normals, 100 more on the same surface whose normals
+    # are tilted 60° along the axis: with W = 0.1 their score is ≥ 0.1 · 1.05 rad ≫ 5 mm.
+    rng = np.random.default_rng(3)
+    ang = rng.uniform(-1.2, 1.2, 400)
+    pts = np.column_stack([R * np.sin(ang), rng.uniform(-0.15, 0.15, 400), Z0 - R * np.cos(ang)])
+    radial = np.column_stack([np.sin(ang), np.zeros(400), -np.cos(ang)])
+    nrm = radial.copy()
+    nrm[300:] = 0.5 * radial[300:] + [0.0, np.sin(np.radians(60)), 0.0]
+    kw = {"threshold_m": 0.005, "normals": nrm, "rng": np.random.default_rng(0)}
+    assert fit_cylinder(pts, **kw).n_inliers == 400
+    weighted = fit_cylinder(pts, normal_distance_weight=0.1, **kw)
+    assert weighted.n_inliers == 300 and not weighted.inliers[300:].any()
+    assert weighted.radius_m == pytest.approx(R, abs=1e-6)
+
+
+def test_bad_normals_and_weights_are_fit_errors() -> None:
+    c = read_cloud(PCL_CYLINDER)
+    assert c.normals is not None
+    rng = np.random.default_rng(0)
+    with pytest.raises(FitError, match=r"normals must be \(20, 3\) like the points"):
+        fit_cylinder(c.points, normals=c.normals[:5], threshold_m=0.03, rng=rng)
+    with pytest.raises(FitError, match=r"normal_distance_weight must be in \[0, 1\]"):
+        fit_cylinder(c.points, normals=c.normals, threshold_m=0.03, rng=rng,
+                     normal_distance_weight=1.5)  # fmt: skip
+    nan = c.normals.copy()
+    nan[4:] = np.nan  # PCL marks normals it could not estimate with NaN: those points sit out
+    with pytest.raises(FitError, match="only 4 points have a normal, need ≥ 5"):
+        fit_cylinder(c.points, normals=nan, threshold_m=0.03, rng=rng)

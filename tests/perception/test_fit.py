@@ -3,7 +3,7 @@ import pytest
 
 from teletwin.errors import FitError
 from teletwin.perception.cloud import Cloud
-from teletwin.perception.fit import fit_sphere
+from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
 
 
 def _ball(rng, n=400, c=(0.05, -0.02, 0.8), r=0.035, noise=0.0005):
@@ -64,3 +64,79 @@ def test_duplicate_points_are_a_degenerate_failure() -> None:
     c = Cloud.from_points(np.tile([0.0, 0.0, 1.0], (10, 1)))
     with pytest.raises(FitError, match="degenerate"):
         fit_sphere(c, threshold_m=0.002, rng=np.random.default_rng(0))
+
+
+def _uniform_noise(n=3000, seed=0):
+    """Points with no surface: uniform in a 1 m cube 1.5 m ahead of the sensor."""
+    return np.random.default_rng(seed).uniform(-0.5, 0.5, (n, 3)) + np.array([0.0, 0.0, 1.5])
+
+
+@pytest.mark.parametrize("fit", [fit_sphere, fit_plane, fit_cylinder])
+def test_uniform_noise_is_no_shape(fit) -> None:
+    # Before: a plane of 39 (here 59) of 3,000 chance inliers was returned as found. Near the
+    # best chance model as many points lie 5–10 mm away as within 5 mm (59 against 36 for the
+    # plane, 86/68 cylinder, 102/89 sphere): below the 2× the support test asks for.
+    pts = _uniform_noise()
+    name = fit.__name__.removeprefix("fit_")
+    with pytest.raises(FitError, match=rf"no {name} found: .* a {name} needs ≥ 2× as many"):
+        fit(pts, threshold_m=0.005, rng=np.random.default_rng(1))
+    lowered = fit(pts, threshold_m=0.005, rng=np.random.default_rng(1), min_support=0.0)
+    assert 0 < lowered.n_inliers < 0.05 * len(pts)  # what the old code reported as a shape
+
+
+def test_a_real_ball_among_uniform_noise_keeps_its_support() -> None:
+    rng = np.random.default_rng(4)
+    pts = np.vstack([_ball(rng, n=300, c=(0.0, 0.0, 1.5)), _uniform_noise(2700, seed=5)])
+    fit = fit_sphere(pts, threshold_m=0.002, rng=rng, noise="none")
+    assert fit.radius_m == pytest.approx(0.035, abs=5e-4) and fit.inliers[:300].mean() > 0.95
+
+
+def test_as_many_points_as_parameters_is_undetermined_not_exact() -> None:
+    # Before: 4 points gave rms 8.6e-17 and σ ≈ 1e-15, an "exact" sphere; 4 points fix the
+    # sphere whatever the noise, so their residual says nothing of σ.
+    rng = np.random.default_rng(6)
+    fit = fit_sphere(_ball(rng, n=4, noise=0.0), threshold_m=0.001, rng=rng, noise="none")
+    assert not fit.determined and np.all(np.isinf(fit.center_sigma_m))
+    assert np.isinf(fit.radius_sigma_m) and np.all(np.isinf(np.diag(fit.covariance)))
+    assert fit.warnings == (
+        "undetermined: the fit kept 4 points for the sphere's 4 parameters, so it passes "
+        "through them exactly; σ is infinite (it needs ≥ 5 points)",
+    )
+    d = fit.to_dict()
+    assert d["sigma"] == {"center": [None, None, None], "radius": None}  # JSON null, not 1e-15
+    plane = fit_plane(np.array([[0, 0, 1.0], [1, 0, 1], [0, 1, 1]]), threshold_m=1e-3, rng=rng)
+    assert np.isinf(plane.d_sigma_m) and np.all(np.isinf(plane.normal_sigma))
+    assert "plane's 3 parameters" in plane.warnings[0]
+    more = fit_sphere(_ball(rng, n=12, noise=1e-4), threshold_m=0.001, rng=rng, noise="none")
+    assert more.determined and more.warnings == () and 0 < more.radius_sigma_m < 1e-3
+
+
+def test_a_large_cloud_is_fitted_on_a_seeded_subsample_and_counted_on_all() -> None:
+    rng = np.random.default_rng(7)
+    pts = np.vstack([_ball(rng, n=60_000), np.array([0.05, -0.02, 0.8]) + rng.uniform(
+        -0.1, 0.1, (20_000, 3))])  # fmt: skip
+    kw = {"threshold_m": 0.002, "noise": "none", "max_points": 5_000}
+    fit = fit_sphere(pts, rng=np.random.default_rng(8), **kw)
+    again = fit_sphere(pts, rng=np.random.default_rng(8), **kw)
+    assert fit.n_fitted == 5_000 and fit.n_points == 80_000
+    assert fit.to_dict()["points"] == {"total": 80_000, "fitted": 5_000}
+    assert np.array_equal(fit.center_m, again.center_m)  # seeded: the same subsample
+    # The inliers are those of the whole cloud (not of the 5,000): all but a few of the 60,000.
+    assert fit.inliers.shape == (80_000,) and fit.inliers[:60_000].mean() > 0.99
+    assert fit.radius_m == pytest.approx(0.035, abs=3e-4)
+    whole = fit_sphere(pts[:4000], rng=np.random.default_rng(8), **kw)
+    assert whole.n_fitted == 4000  # at or below max_points nothing is dropped
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"max_points": 3}, "max_points must be ≥ 10"),
+        ({"min_support": -1.0}, "min_support must be a finite number ≥ 0"),
+        ({"min_support": float("nan")}, "min_support must be a finite number ≥ 0"),
+    ],
+)
+def test_bad_options_are_fit_errors(kw, message) -> None:
+    with pytest.raises(FitError, match=message):
+        fit_sphere(_ball(np.random.default_rng(0)), threshold_m=0.002, rng=np.random.default_rng(0),
+                   **kw)  # fmt: skip

@@ -38,3 +38,21 @@ def test_plane_failures_are_typed() -> None:
         refine_plane(line)
     with pytest.raises(FitError, match="degenerate"):
         fit_plane(line, threshold_m=0.01, rng=np.random.default_rng())
+
+
+def test_normal_distance_weight_as_pcl_normal_plane() -> None:
+    # A table at z = 1 m: 300 points with normals (0, 0, -1), 100 whose normals are 60° off
+    # (an edge, a blur). PCL's SampleConsensusModelNormalPlane score w·θ + (1 − w)·|d| with
+    # w = 0.1 puts those at ≥ 0.105 > the 0.02 threshold; unweighted all 400 are inliers.
+    rng = np.random.default_rng(2)
+    pts = np.column_stack([rng.uniform(-0.5, 0.5, (400, 2)), np.ones(400)])
+    nrm = np.tile([0.0, 0.0, -1.0], (400, 1))
+    nrm[300:] = [np.sin(np.radians(60)), 0.0, -np.cos(np.radians(60))]
+    kw = {"threshold_m": 0.02, "rng": np.random.default_rng(0), "normals": nrm}
+    assert fit_plane(pts, **kw).n_inliers == 400
+    w = fit_plane(pts, normal_distance_weight=0.1, **kw)
+    assert w.n_inliers == 300 and not w.inliers[300:].any()
+    assert w.d_m == pytest.approx(1.0, abs=1e-9) and np.allclose(w.normal, [0, 0, -1])
+    # Without normals a weight makes the fit estimate them (PCA of neighbours): all agree here.
+    est = fit_plane(pts, threshold_m=0.02, rng=np.random.default_rng(0), normal_distance_weight=0.1)
+    assert est.n_inliers == 400

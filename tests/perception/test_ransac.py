@@ -10,6 +10,7 @@ from teletwin.perception.ransac import (
     required_iterations,
     run_msac,
     sample_indices,
+    support,
 )
 from teletwin.perception.sphere import SphereModel
 
@@ -67,3 +68,12 @@ def test_options_are_validated() -> None:
         RansacOptions(threshold_m=0.0)
     with pytest.raises(FitError, match="confidence"):
         RansacOptions(threshold_m=0.01, confidence=1.0)
+
+
+def test_support_counts_inliers_and_the_band_beside_them() -> None:
+    e = np.array([0.0, -0.0049, 0.005, -0.0099, 0.01, 0.5])
+    assert support(e, 0.005) == (2, 2)  # |e| < t; t ≤ |e| < 2t; the rest is neither
+    # Gaussian noise of σ = t/2: 95.45 % within t, 4.54 % in 2σ–4σ, a ratio of 21.
+    g = np.random.default_rng(0).normal(0.0, 0.0025, 100_000)
+    n_in, n_band = support(g, 0.005)
+    assert n_in / n_band == pytest.approx(0.9545 / 0.0454, rel=0.05)

@@ -10,24 +10,61 @@ Public surface, one concept per module:
 - :mod:`~teletwin.perception.pipeline` — ``perceive_ball`` on an RGB-D frame;
   :mod:`~teletwin.perception.reconstruct` — ``BallEstimate`` in the world, ``parameter_updates``;
 - :mod:`~teletwin.perception.cloud_io` — PCD / PLY / XYZ / NPY files;
+  :mod:`~teletwin.perception.lzf` — the LZF of PCL's ``binary_compressed`` PCD;
 - :mod:`~teletwin.perception.synthetic` — ray-cast test frames.
 """
 
-from teletwin.perception.bilateral import bilateral_depth, bilateral_depth_roi
-from teletwin.perception.cloud import Cloud, depth_to_cloud
-from teletwin.perception.cloud_io import CloudFile, read_cloud, write_cloud
-from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
-from teletwin.perception.hue import hue_mask, rgb_to_hsl
-from teletwin.perception.normals import estimate_normals
-from teletwin.perception.outliers import radius_outlier_mask
-from teletwin.perception.pipeline import (
-    BallPipelineOptions,
-    PerceptionResult,
-    ball_from_mask,
-    perceive_ball,
-)
-from teletwin.perception.reconstruct import BallEstimate, ball_estimate, parameter_updates
-from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from teletwin.perception.bilateral import bilateral_depth, bilateral_depth_roi
+    from teletwin.perception.cloud import Cloud, depth_to_cloud
+    from teletwin.perception.cloud_io import CloudFile, read_cloud, write_cloud
+    from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
+    from teletwin.perception.hue import hue_mask, rgb_to_hsl
+    from teletwin.perception.normals import estimate_normals
+    from teletwin.perception.outliers import radius_outlier_mask
+    from teletwin.perception.pipeline import (
+        BallPipelineOptions,
+        PerceptionResult,
+        ball_from_mask,
+        perceive_ball,
+    )
+    from teletwin.perception.reconstruct import BallEstimate, ball_estimate, parameter_updates
+    from teletwin.perception.results import CylinderFit, PlaneFit, PrimitiveFit, SphereFit
+
+# public name → module that defines it; imported on first use (PEP 562) so that ``teletwin fit``
+# on a small file loads neither OpenCV (the image filters) nor SciPy (neighbour searches).
+_WHERE = {
+    "bilateral_depth": "bilateral",
+    "bilateral_depth_roi": "bilateral",
+    "Cloud": "cloud",
+    "depth_to_cloud": "cloud",
+    "CloudFile": "cloud_io",
+    "read_cloud": "cloud_io",
+    "write_cloud": "cloud_io",
+    "fit_cylinder": "fit",
+    "fit_plane": "fit",
+    "fit_sphere": "fit",
+    "hue_mask": "hue",
+    "rgb_to_hsl": "hue",
+    "estimate_normals": "normals",
+    "radius_outlier_mask": "outliers",
+    "BallPipelineOptions": "pipeline",
+    "PerceptionResult": "pipeline",
+    "ball_from_mask": "pipeline",
+    "perceive_ball": "pipeline",
+    "BallEstimate": "reconstruct",
+    "ball_estimate": "reconstruct",
+    "parameter_updates": "reconstruct",
+    "CylinderFit": "results",
+    "PlaneFit": "results",
+    "PrimitiveFit": "results",
+    "SphereFit": "results",
+}
 
 __all__ = [
     "BallEstimate",
@@ -37,6 +74,7 @@ __all__ = [
     "CylinderFit",
     "PerceptionResult",
     "PlaneFit",
+    "PrimitiveFit",
     "SphereFit",
     "ball_estimate",
     "ball_from_mask",
@@ -55,3 +93,14 @@ __all__ = [
     "rgb_to_hsl",
     "write_cloud",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'teletwin.perception' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"teletwin.perception.{module}"), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -12,6 +12,11 @@ A sample is degenerate when the normals are within ~3° of parallel. The residua
 distance to the surface, ``|(p − a) × u| − r`` for the unit axis u. The refinement is
 Gauss–Newton on that residual with 5 local parameters (axis tilt δ₁ δ₂, axis shift ε₁ ε₂
 perpendicular to u, radius) and Tukey weights; σ comes from ``(JᵀWJ)⁻¹`` scaled by the residual.
+
+With a normal-distance weight w (PCL's ``setNormalDistanceWeight``) the RANSAC score of a point
+is ``w·θ + (1 − w)·|d|``, θ the angle between its normal and the radial direction (rad), so
+points whose normals disagree with the surface do not count as inliers; the refinement stays
+geometric.
 """
 
 from __future__ import annotations
@@ -23,7 +28,13 @@ import numpy.typing as npt
 
 from teletwin.errors import FitError
 
-__all__ = ["CylinderModel", "CylinderRefinement", "cylinder_from_two", "refine_cylinder"]
+__all__ = [
+    "CylinderModel",
+    "CylinderRefinement",
+    "cylinder_from_two",
+    "normal_angle_rad",
+    "refine_cylinder",
+]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -69,6 +80,19 @@ def _distances(params: FloatArray, p: FloatArray) -> FloatArray:
     return np.sqrt(np.maximum(perp2, 0.0)) - r
 
 
+def normal_angle_rad(params: FloatArray, p: FloatArray, n: FloatArray) -> FloatArray:
+    """(M, N) angle in [0, π/2] between each point's normal and the cylinder's radial direction.
+
+    The radial direction is the point minus its projection on the axis (PCL's ``dir``).
+    """
+    a, u = params[:, None, :3], params[:, None, 3:6]
+    v = p[None, :, :] - a
+    radial = v - np.einsum("mnk,mnk->mn", v, u)[..., None] * u
+    norm = np.sqrt(np.einsum("mnk,mnk->mn", radial, radial))
+    cos = np.abs(np.einsum("mnk,nk->mn", radial, n)) / np.maximum(norm, 1e-300)
+    return np.arccos(np.clip(cos, 0.0, 1.0))
+
+
 @dataclass(frozen=True)
 class CylinderModel:
     """:class:`~teletwin.perception.ransac.SacModel` for a cylinder over points and normals."""
@@ -77,6 +101,7 @@ class CylinderModel:
     normals: FloatArray
     radius_min_m: float = 0.0
     radius_max_m: float = np.inf
+    normal_weight: float = 0.0
     name: str = "cylinder"
     sample_size: int = 2
 
@@ -89,7 +114,18 @@ class CylinderModel:
         )
 
     def residuals(self, params: FloatArray, idx: IntArray | None) -> FloatArray:
-        return _distances(params, self.points if idx is None else self.points[idx])
+        """Surface distances, or with ``normal_weight`` w PCL's ``w·θ + (1 − w)·|d|``.
+
+        θ is the angle (rad) between a point's normal and the radial direction, as in
+        PCL's ``SampleConsensusModelCylinder::getDistancesToModel``.
+        """
+        p = self.points if idx is None else self.points[idx]
+        d = _distances(params, p)
+        if self.normal_weight == 0.0:
+            return d
+        n = self.normals if idx is None else self.normals[idx]
+        w = self.normal_weight
+        return w * normal_angle_rad(params, p, n) + (1.0 - w) * np.abs(d)
 
     def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
         try:
@@ -108,6 +144,11 @@ class CylinderRefinement:
     axis_direction_sigma: FloatArray
     radius_sigma_m: float
     residuals_m: FloatArray
+
+
+def _sigma(cov: FloatArray, known: bool) -> FloatArray:
+    """1-σ of each coordinate, or all inf when the residual variance is unknown."""
+    return np.sqrt(np.maximum(np.diag(cov), 0.0)) if known else np.full(len(cov), np.inf)
 
 
 def _basis(u: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -170,12 +211,15 @@ def refine_cylinder(
             break
     e1, e2 = _basis(params[3:6])
     res = _distances(params[None], points)[0]
-    dof = max(int(np.count_nonzero(w > 0)) - 5, 1)
-    s2 = float(np.sum(w * res * res)) / dof
+    # No more kept points than the 5 parameters: the surface passes through them exactly and
+    # their residual says nothing of the noise, so σ is unknown (inf), not zero.
+    dof = int(np.count_nonzero(w > 0)) - 5
     try:
-        cov = np.linalg.inv(JtWJ) * s2
+        cov = np.linalg.inv(JtWJ)
     except np.linalg.LinAlgError as exc:
         raise FitError("no cylinder found: singular covariance") from exc
+    known = dof > 0
+    cov = cov * (float(np.sum(w * res * res)) / dof if known else 1.0)
     Bu = np.column_stack([e1, e2])
     cov_u = Bu @ cov[:2, :2] @ Bu.T
     cov_a = Bu @ cov[2:4, 2:4] @ Bu.T
@@ -186,8 +230,8 @@ def refine_cylinder(
     params[:3] = a
     return CylinderRefinement(
         params=params,
-        axis_point_sigma_m=np.sqrt(np.maximum(np.diag(cov_a), 0.0)),
-        axis_direction_sigma=np.sqrt(np.maximum(np.diag(cov_u), 0.0)),
-        radius_sigma_m=float(np.sqrt(max(cov[4, 4], 0.0))),
+        axis_point_sigma_m=_sigma(cov_a, known),
+        axis_direction_sigma=_sigma(cov_u, known),
+        radius_sigma_m=float(np.sqrt(max(cov[4, 4], 0.0))) if known else np.inf,
         residuals_m=res,
     )

@@ -3,9 +3,22 @@
 Each ``fit_*`` returns a frozen result from :mod:`teletwin.perception.results` or raises
 :class:`~teletwin.errors.FitError` with a message that says what was found and what was needed
 ("no sphere found: 3 points, need ≥ 4").
+
+Three rules hold for every primitive:
+
+- **Support.** The model must be a surface, not a chance alignment: it needs at least
+  ``min_support`` times as many points within the threshold as in the band just outside it
+  (:func:`~teletwin.perception.ransac.support` explains why); otherwise "no … found".
+- **Determined.** With no more points than parameters the fit is exact whatever the noise, so
+  its σ is infinite and the result carries a warning — never a σ of 1e-15.
+- **Large clouds.** Beyond ``max_points`` the search and the refinement run on a seeded random
+  subsample of that many points (the result's ``n_fitted``); the inliers, the rms and the
+  support are then counted on the whole cloud, in chunks.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -15,13 +28,19 @@ from teletwin.perception.cloud import Cloud
 from teletwin.perception.cylinder import CylinderModel, refine_cylinder
 from teletwin.perception.normals import estimate_normals
 from teletwin.perception.plane import PlaneModel, refine_plane
-from teletwin.perception.ransac import RansacOptions, run_msac
+from teletwin.perception.ransac import RansacOptions, run_msac, support
 from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
 from teletwin.perception.sphere import NoiseModel, SphereModel, refine_sphere
 
-__all__ = ["as_cloud", "fit_cylinder", "fit_plane", "fit_sphere"]
+__all__ = ["DEFAULT_MAX_POINTS", "as_cloud", "fit_cylinder", "fit_plane", "fit_sphere"]
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+# 200,000 points pin a primitive's parameters far below any sensor's noise (σ shrinks as
+# 1/√n: 0.2 % of the single-point σ) and keep a fit under a few seconds and a few hundred MB.
+DEFAULT_MAX_POINTS = 200_000
+_CHUNK = 1 << 18
 
 
 def as_cloud(points: Cloud | npt.ArrayLike, what: str) -> Cloud:
@@ -53,18 +72,77 @@ def _options(base: RansacOptions | None, threshold_m: float, confidence: float) 
     )
 
 
-def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
-    """Largest angle, seen from the centre, between an inlier and the inliers' mean direction.
+def _check_common(max_points: int, min_support: float, weight: float | None = None) -> None:
+    if max_points < 10:
+        raise FitError(f"max_points must be ≥ 10, got {max_points}")
+    if not (np.isfinite(min_support) and min_support >= 0):
+        raise FitError(f"min_support must be a finite number ≥ 0, got {min_support}")
+    if weight is not None and not 0.0 <= weight <= 1.0:
+        raise FitError(f"normal_distance_weight must be in [0, 1], got {weight}")
 
-    Computed on at most ~512 evenly strided inliers: it is a degeneracy test against a
-    threshold of tens of degrees, not a measurement.
-    """
-    sub = points[:: max(1, len(points) // 512)]
-    v = np.ascontiguousarray((sub - center).T)
-    v /= np.sqrt(np.einsum("ij,ij->j", v, v))
-    m = v.mean(axis=1)
-    m /= max(float(np.linalg.norm(m)), 1e-300)
-    return float(np.degrees(np.arccos(np.clip(np.min(m @ v), -1.0, 1.0))))
+
+def _subsample(n: int, max_points: int, rng: np.random.Generator) -> IntArray | None:
+    """Sorted indices of a random subsample of ``max_points`` of ``n``, or None if n fits."""
+    if n <= max_points:
+        return None
+    return np.sort(rng.choice(n, max_points, replace=False))
+
+
+def _unit_normals(normals: npt.ArrayLike, n: int, what: str) -> tuple[FloatArray, np.ndarray]:
+    """(N, 3) unit normals and (N,) whether each is usable (finite, non-zero)."""
+    nrm = np.asarray(normals, dtype=np.float64)
+    if nrm.shape != (n, 3):
+        raise FitError(
+            f"no {what} found: normals must be ({n}, 3) like the points, got {nrm.shape}"
+        )
+    length = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
+    ok = np.isfinite(length) & (length > 1e-12)
+    out = np.zeros_like(nrm)
+    out[ok] = nrm[ok] / length[ok, None]
+    return out, ok
+
+
+def _chunked(n: int, residuals: Callable[[slice], FloatArray]) -> FloatArray:
+    """|residuals| of every point, ``_CHUNK`` points at a time (bounded memory)."""
+    out = np.empty(n)
+    for start in range(0, n, _CHUNK):
+        sl = slice(start, min(start + _CHUNK, n))
+        out[sl] = np.abs(residuals(sl))
+    return out
+
+
+def _judge(
+    what: str,
+    score: FloatArray,
+    threshold_m: float,
+    min_support: float,
+    sigma_known: bool,
+    n_params: int,
+    n_kept: int,
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Inlier mask over the whole cloud and warnings; FitError on too little support."""
+    n_in, n_band = support(score, threshold_m)
+    if n_in < min_support * n_band or n_in == 0:
+        t = threshold_m * 1e3
+        raise FitError(
+            f"no {what} found: the best {what} has {n_in} of {len(score)} points within "
+            f"{t:g} mm but {n_band} at {t:g}–{2 * t:g} mm, which is what points with no surface "
+            f"give; a {what} needs ≥ {min_support:g}× as many within the threshold as beside it "
+            "(lower it with --min-support / min_support)"
+        )
+    warnings: tuple[str, ...] = ()
+    if not sigma_known:
+        warnings = (
+            f"undetermined: the fit kept {n_kept} points for the {what}'s {n_params} "
+            f"parameters, so it passes through them exactly; σ is infinite (it needs "
+            f"≥ {n_params + 1} points)",
+        )
+    return score < threshold_m, warnings
+
+
+def _rms(distances: FloatArray, inliers: np.ndarray) -> float:
+    d = distances[inliers]
+    return float(np.sqrt(np.mean(d * d))) if len(d) else 0.0
 
 
 def fit_sphere(
@@ -79,6 +157,8 @@ def fit_sphere(
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
     refine_cloud: Cloud | None = None,
     min_coverage_deg: float = 20.0,
+    min_support: float = 2.0,
+    max_points: int = DEFAULT_MAX_POINTS,
     options: RansacOptions | None = None,
 ) -> SphereFit:
     """Fit a sphere: MSAC with 4-point samples, then the ray-aligned refinement.
@@ -86,7 +166,7 @@ def fit_sphere(
     Args:
         cloud: the points to search (sensor frame, metres), a :class:`Cloud` or (N, 3).
         threshold_m: inlier distance to the sphere's surface, metres.
-        rng: random generator for the samples.
+        rng: random generator for the samples (and the subsample of a large cloud).
         radius_min_m, radius_max_m: radius limits, metres.
         confidence: probability of drawing at least one all-inlier sample.
         noise: ``"kinect-v1"`` (ray-aligned σ_z-weighted refinement) or ``"none"``.
@@ -94,21 +174,24 @@ def fit_sphere(
         refine_cloud: point-for-point the same pixels as ``cloud`` but unfiltered; when given the
             final refinement uses these points (smoothing correlates the noise and flattens
             the cap, which biases the radius), while the search uses ``cloud``.
-        min_coverage_deg: the inliers must span at least this angle seen from the centre;
+        min_coverage_deg: the inliers must span at least this angle seen from the center;
             a patch of a plane fitted by a huge sphere does not.
+        min_support: inliers needed per point in the band beside the threshold (module doc).
+        max_points: clouds larger than this are fitted on a seeded subsample of this size.
         options: RANSAC options (threshold and confidence above override theirs).
 
     Returns:
-        The fitted sphere.
+        The fitted sphere; ``inliers`` and ``rms_m`` over the whole cloud.
 
     Raises:
         FitError: too few or non-finite points, no valid sample, no sphere within the limits,
-            or inliers consistent with a plane rather than a sphere.
+            too little support, or inliers consistent with a plane rather than a sphere.
     """
     if not 0 <= radius_min_m <= radius_max_m:
         raise FitError(
             f"radius limits must satisfy 0 <= min <= max, got {radius_min_m}, {radius_max_m}"
         )
+    _check_common(max_points, min_support)
     c = as_cloud(cloud, "sphere")
     n = len(c)
     if n < 4:
@@ -116,12 +199,16 @@ def fit_sphere(
     if refine_cloud is not None and len(refine_cloud) != n:
         raise PerceptionError(f"refine_cloud has {len(refine_cloud)} points, the cloud has {n}")
     opts = _options(options, threshold_m, confidence)
-    model = SphereModel(c.points, radius_min_m=radius_min_m, radius_max_m=radius_max_m)
-    found = run_msac(model, n, opts, rng)
+    sel = _subsample(n, max_points, rng)
+    cs = c if sel is None else c.select(sel)
+    model = SphereModel(cs.points, radius_min_m=radius_min_m, radius_max_m=radius_max_m)
+    found = run_msac(model, len(cs), opts, rng)
     inl = np.flatnonzero(found.inliers)
     if len(inl) < 4:
         raise FitError(f"no sphere found: best model has {len(inl)} inliers, need ≥ 4")
     src = refine_cloud if refine_cloud is not None else c
+    if sel is not None:
+        src = src.select(sel)
     ref = refine_sphere(
         src.points[inl],
         found.params,
@@ -135,24 +222,47 @@ def fit_sphere(
             f"no sphere found: refined radius {radius * 1e3:.2f} mm is outside the limits "
             f"[{radius_min_m * 1e3:.2f}, {radius_max_m * 1e3:.2f}] mm"
         )
-    coverage = _coverage_deg(c.points[inl], center)
+    final = ref.params[None]
+    dist = _chunked(n, lambda sl: SphereModel(c.points[sl]).residuals(final, None)[0])
+    sig = np.sqrt(np.maximum(np.diag(ref.covariance), 0.0))
+    inliers, warnings = _judge(
+        "sphere", dist, threshold_m, min_support, bool(np.all(np.isfinite(sig))), 4, len(inl)
+    )
+    coverage = _coverage_deg(c.points[inliers], center)
     if coverage < min_coverage_deg:
         raise FitError(
-            f"no sphere found: the {len(inl)} inliers span only {coverage:.1f}° of a "
+            f"no sphere found: the {int(inliers.sum())} inliers span only {coverage:.1f}° of a "
             f"{radius * 1e3:.0f} mm sphere (need ≥ {min_coverage_deg:.0f}°); the points look "
             "planar — fit a plane instead or set a radius limit"
         )
-    sig = np.sqrt(np.maximum(np.diag(ref.covariance), 0.0))
     return SphereFit(
         center_m=center,
         radius_m=radius,
         center_sigma_m=sig[:3],
         radius_sigma_m=float(sig[3]),
         covariance=ref.covariance,
-        inliers=found.inliers,
-        rms_m=float(np.sqrt(np.mean(ref.surface_residuals_m**2))),
+        inliers=inliers,
+        rms_m=_rms(dist, inliers),
         iterations=found.iterations,
+        n_fitted=len(cs),
+        warnings=warnings,
     )
+
+
+def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
+    """Largest angle, seen from the center, between an inlier and the inliers' mean direction.
+
+    Computed on at most ~512 evenly strided inliers: it is a degeneracy test against a
+    threshold of tens of degrees, not a measurement.
+    """
+    if len(points) == 0:
+        return 0.0
+    sub = points[:: max(1, len(points) // 512)]
+    v = np.ascontiguousarray((sub - center).T)
+    v /= np.maximum(np.sqrt(np.einsum("ij,ij->j", v, v)), 1e-300)
+    m = v.mean(axis=1)
+    m /= max(float(np.linalg.norm(m)), 1e-300)
+    return float(np.degrees(np.arccos(np.clip(np.min(m @ v), -1.0, 1.0))))
 
 
 def fit_plane(
@@ -162,35 +272,83 @@ def fit_plane(
     rng: np.random.Generator,
     confidence: float = 0.99,
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+    normals: npt.ArrayLike | None = None,
+    normal_distance_weight: float = 0.0,
+    min_support: float = 2.0,
+    max_points: int = DEFAULT_MAX_POINTS,
     options: RansacOptions | None = None,
 ) -> PlaneFit:
     """Fit a plane: MSAC with 3-point samples, then total least squares on the inliers.
 
     Args:
         cloud: the points (metres), a :class:`Cloud` or (N, 3).
-        threshold_m: inlier distance to the plane, metres.
-        rng: random generator for the samples.
+        threshold_m: inlier distance to the plane, metres (with a normal-distance weight w,
+            the bound on ``w·θ + (1 − w)·|d|``, as PCL's SACSegmentationFromNormals).
+        rng: random generator for the samples (and the subsample of a large cloud).
         confidence: probability of drawing at least one all-inlier sample.
         origin_m: sensor origin; the normal is oriented toward it.
+        normals: optional (N, 3) point normals (e.g. from the file); estimated when a weight
+            is set and none are given. Points whose normal is NaN or zero are left out.
+        normal_distance_weight: w in [0, 1]; 0 scores by distance alone.
+        min_support: inliers needed per point in the band beside the threshold (module doc).
+        max_points: clouds larger than this are fitted on a seeded subsample of this size.
         options: RANSAC options (threshold and confidence above override theirs).
 
     Raises:
-        FitError: too few or non-finite points, or all samples collinear.
+        FitError: too few or non-finite points, all samples collinear, or too little support.
     """
+    _check_common(max_points, min_support, normal_distance_weight)
     c = as_cloud(cloud, "plane")
     n = len(c)
     if n < 3:
         raise FitError(f"no plane found: {n} points, need ≥ 3")
-    found = run_msac(PlaneModel(c.points), n, _options(options, threshold_m, confidence), rng)
-    ref = refine_plane(c.points[found.inliers], origin_m=origin_m)
+    w = float(normal_distance_weight)
+    nrm: FloatArray | None = None
+    idx = np.arange(n)
+    if w > 0 or normals is not None:
+        if normals is None:
+            nrm, ok = estimate_normals(c, origin_m=origin_m)
+        else:
+            nrm, ok = _unit_normals(normals, n, "plane")
+        if w > 0:
+            idx = np.flatnonzero(ok)
+    sel = _subsample(len(idx), max_points, rng)
+    use = idx if sel is None else idx[sel]
+    if len(use) < 3:
+        raise FitError(f"no plane found: only {len(use)} points have a normal, need ≥ 3")
+    pts = c.points[use]
+    model = PlaneModel(pts, None if nrm is None else nrm[use], normal_weight=w)
+    found = run_msac(model, len(use), _options(options, threshold_m, confidence), rng)
+    ref = refine_plane(pts[found.inliers], origin_m=origin_m)
+    final = ref.params[None]
+    dist = _chunked(n, lambda sl: PlaneModel(c.points[sl]).residuals(final, None)[0])
+    if w > 0 and nrm is not None:
+        score = np.full(n, np.inf)
+        score[idx] = _chunked(
+            len(idx),
+            lambda sl: PlaneModel(c.points[idx[sl]], nrm[idx[sl]], w).residuals(final, None)[0],
+        )
+    else:
+        score = dist
+    inliers, warnings = _judge(
+        "plane",
+        score,
+        threshold_m,
+        min_support,
+        bool(np.isfinite(ref.d_sigma_m)),
+        3,
+        int(found.inliers.sum()),
+    )
     return PlaneFit(
         normal=ref.params[:3],
         d_m=float(ref.params[3]),
         normal_sigma=ref.normal_sigma,
         d_sigma_m=ref.d_sigma_m,
-        inliers=found.inliers,
-        rms_m=float(np.sqrt(np.mean(ref.residuals_m**2))),
+        inliers=inliers,
+        rms_m=_rms(dist, inliers),
         iterations=found.iterations,
+        n_fitted=len(use),
+        warnings=warnings,
     )
 
 
@@ -204,6 +362,9 @@ def fit_cylinder(
     confidence: float = 0.99,
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
     normals: npt.ArrayLike | None = None,
+    normal_distance_weight: float = 0.0,
+    min_support: float = 2.0,
+    max_points: int = DEFAULT_MAX_POINTS,
     options: RansacOptions | None = None,
 ) -> CylinderFit:
     """Fit a cylinder: MSAC with samples of 2 points + normals, then a geometric refinement.
@@ -211,36 +372,58 @@ def fit_cylinder(
     Args:
         cloud: the points (metres), a :class:`Cloud` or (N, 3); organised clouds get their
             normals from the pixel grid, others from k-NN PCA.
-        threshold_m: inlier distance to the surface, metres.
-        rng: random generator for the samples.
+        threshold_m: inlier distance to the surface, metres (with a normal-distance weight w,
+            the bound on ``w·θ + (1 − w)·|d|``, as PCL's SampleConsensusModelCylinder).
+        rng: random generator for the samples (and the subsample of a large cloud).
         radius_min_m, radius_max_m: radius limits, metres.
         confidence: probability of drawing at least one all-inlier sample.
         origin_m: sensor origin (normals are oriented toward it).
-        normals: optional (N, 3) unit normals to use instead of estimating them.
+        normals: optional (N, 3) normals to use instead of estimating them (e.g. the file's
+            ``normal_x normal_y normal_z``); points whose normal is NaN or zero are left out.
+        normal_distance_weight: w in [0, 1]; 0 scores by distance alone (PCL's default).
+        min_support: inliers needed per point in the band beside the threshold (module doc).
+        max_points: clouds larger than this are fitted on a seeded subsample of this size.
         options: RANSAC options (threshold and confidence above override theirs).
 
     Raises:
-        FitError: too few or non-finite points, no usable normals, or no cylinder found.
+        FitError: too few or non-finite points, no usable normals, no cylinder found, or too
+            little support.
     """
     if not 0 <= radius_min_m <= radius_max_m:
         raise FitError(
             f"radius limits must satisfy 0 <= min <= max, got {radius_min_m}, {radius_max_m}"
         )
+    _check_common(max_points, min_support, normal_distance_weight)
     c = as_cloud(cloud, "cylinder")
-    if len(c) < 5:
-        raise FitError(f"no cylinder found: {len(c)} points, need ≥ 5")
-    if normals is None:
+    n = len(c)
+    if n < 5:
+        raise FitError(f"no cylinder found: {n} points, need ≥ 5")
+    w = float(normal_distance_weight)
+    sel: IntArray | None = None
+    if normals is not None:
+        nrm, ok = _unit_normals(normals, n, "cylinder")
+    elif c.is_organised:  # grid normals need the grid: estimate before any subsampling
         nrm, ok = estimate_normals(c, origin_m=origin_m)
     else:
-        nrm = np.asarray(normals, dtype=np.float64)
-        if nrm.shape != c.points.shape or not np.all(np.isfinite(nrm)):
-            raise FitError(f"normals must be finite and {c.points.shape}, got {nrm.shape}")
-        ok = np.ones(len(c), dtype=bool)
+        sel = _subsample(n, max_points, rng)
+        sub = c if sel is None else c.select(sel)
+        nrm_sub, ok_sub = estimate_normals(sub, origin_m=origin_m)
+        nrm, ok = np.zeros((n, 3)), np.zeros(n, dtype=bool)
+        where = np.arange(n) if sel is None else sel
+        nrm[where], ok[where] = nrm_sub, ok_sub
     idx = np.flatnonzero(ok)
+    if sel is None:
+        s2 = _subsample(len(idx), max_points, rng)
+        if s2 is not None:
+            idx = idx[s2]
     if len(idx) < 5:
         raise FitError(f"no cylinder found: only {len(idx)} points have a normal, need ≥ 5")
     model = CylinderModel(
-        c.points[idx], nrm[idx], radius_min_m=radius_min_m, radius_max_m=radius_max_m
+        c.points[idx],
+        nrm[idx],
+        radius_min_m=radius_min_m,
+        radius_max_m=radius_max_m,
+        normal_weight=w,
     )
     found = run_msac(model, len(idx), _options(options, threshold_m, confidence), rng)
     ref = refine_cylinder(model.points[found.inliers], found.params)
@@ -249,8 +432,28 @@ def fit_cylinder(
         raise FitError(
             f"no cylinder found: refined radius {radius * 1e3:.2f} mm is outside the limits"
         )
-    inliers = np.zeros(len(c), dtype=bool)
-    inliers[idx[found.inliers]] = True
+    final = ref.params[None]
+    dist = _chunked(n, lambda sl: CylinderModel(c.points[sl], nrm[sl]).residuals(final, None)[0])
+    if w > 0:
+        score = np.full(n, np.inf)
+        usable = np.flatnonzero(ok)
+        score[usable] = _chunked(
+            len(usable),
+            lambda sl: CylinderModel(
+                c.points[usable[sl]], nrm[usable[sl]], normal_weight=w
+            ).residuals(final, None)[0],
+        )
+    else:
+        score = dist
+    inliers, warnings = _judge(
+        "cylinder",
+        score,
+        threshold_m,
+        min_support,
+        bool(np.isfinite(ref.radius_sigma_m)),
+        5,
+        int(found.inliers.sum()),
+    )
     return CylinderFit(
         axis_point_m=ref.params[:3],
         axis_direction=ref.params[3:6],
@@ -259,6 +462,8 @@ def fit_cylinder(
         axis_direction_sigma=ref.axis_direction_sigma,
         radius_sigma_m=ref.radius_sigma_m,
         inliers=inliers,
-        rms_m=float(np.sqrt(np.mean(ref.residuals_m**2))),
+        rms_m=_rms(dist, inliers),
         iterations=found.iterations,
+        n_fitted=len(idx),
+        warnings=warnings,
     )

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import KDTree
 
 from teletwin.errors import PerceptionError
 from teletwin.perception.cloud import Cloud
@@ -45,6 +44,8 @@ def _organised(cloud: Cloud, step: int, max_gap_m: float) -> tuple[FloatArray, n
 
 
 def _unorganised(cloud: Cloud, k: int) -> tuple[FloatArray, np.ndarray]:
+    from scipy.spatial import KDTree  # 0.2 s to import: only clouds without a grid need it
+
     p = cloud.points
     kk = min(k, len(p))
     _, idx = KDTree(p).query(p, k=kk)

@@ -38,9 +38,18 @@ def plane_from_three(p: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
 
 @dataclass(frozen=True)
 class PlaneModel:
-    """:class:`~teletwin.perception.ransac.SacModel` for a plane over (N, 3) points."""
+    """:class:`~teletwin.perception.ransac.SacModel` for a plane over (N, 3) points.
+
+    With ``normals`` (N, 3) and ``normal_weight`` w > 0 the score of a point is PCL's
+    ``SampleConsensusModelNormalPlane`` distance ``w·θ + (1 − w)·|d|``, θ the angle (rad, in
+    [0, π/2]) between the point's normal and the plane's; PCL further scales w by
+    ``1 − curvature``, which is taken as 0 here (flat surfaces, where the normal is most
+    reliable).
+    """
 
     points: FloatArray
+    normals: FloatArray | None = None
+    normal_weight: float = 0.0
     name: str = "plane"
     sample_size: int = 3
 
@@ -49,7 +58,13 @@ class PlaneModel:
 
     def residuals(self, params: FloatArray, idx: IntArray | None) -> FloatArray:
         p = self.points if idx is None else self.points[idx]
-        return params[:, :3] @ p.T + params[:, 3:4]
+        d = params[:, :3] @ p.T + params[:, 3:4]
+        if self.normal_weight == 0.0 or self.normals is None:
+            return d
+        n = self.normals if idx is None else self.normals[idx]
+        theta = np.arccos(np.clip(np.abs(params[:, :3] @ n.T), 0.0, 1.0))
+        w = self.normal_weight
+        return w * theta + (1.0 - w) * np.abs(d)
 
     def refit(self, params: FloatArray, idx: IntArray) -> FloatArray | None:
         try:
@@ -89,12 +104,14 @@ def refine_plane(
         normal = -normal
     d = -float(normal @ c)
     res = points @ normal + d
-    s2 = float(res @ res) / max(n_pts - 3, 1)
+    # Three points determine the plane exactly: their residual says nothing of the noise.
+    known = n_pts > 3
+    s2 = float(res @ res) / (n_pts - 3) if known else 1.0
     cov_n = sum(s2 / (n_pts * lam[i]) * np.outer(vec[:, i], vec[:, i]) for i in (1, 2))
     var_d = s2 / n_pts + sum((c @ vec[:, i]) ** 2 * s2 / (n_pts * lam[i]) for i in (1, 2))
     return PlaneRefinement(
         params=np.array([*normal, d]),
-        normal_sigma=np.sqrt(np.maximum(np.diag(cov_n), 0.0)),
-        d_sigma_m=float(np.sqrt(var_d)),
+        normal_sigma=np.sqrt(np.maximum(np.diag(cov_n), 0.0)) if known else np.full(3, np.inf),
+        d_sigma_m=float(np.sqrt(var_d)) if known else np.inf,
         residuals_m=res,
     )

@@ -5,6 +5,8 @@ The pieces are small functions, each testable alone (as scikit-image's ``measure
 - :func:`required_iterations` — the stopping rule, ``k = log(1 − p) / log(1 − wˢ)``
   (Fischler & Bolles 1981) for confidence p, inlier ratio w and sample size s;
 - :func:`msac_cost` — MSAC score ``Σ min(e², t²)`` (Torr & Zisserman 2000);
+- :func:`support` — is the best model a surface or a chance alignment (inliers against the
+  points just outside the threshold);
 - :func:`run_msac` — the loop. Hypotheses come in batches; each batch is first scored on a
   fixed random preview subset of the points (cheap), and only the best of the batch is scored
   on all points. A new best model is locally optimised (LO-RANSAC, Chum et al. 2003): refit
@@ -34,6 +36,7 @@ __all__ = [
     "required_iterations",
     "run_msac",
     "sample_indices",
+    "support",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -123,6 +126,25 @@ def required_iterations(inlier_ratio: float, sample_size: int, confidence: float
 def msac_cost(residuals: FloatArray, threshold_m: float) -> FloatArray:
     """MSAC cost ``Σ min(e², t²)`` along the last axis (Torr & Zisserman 2000)."""
     return np.minimum(residuals * residuals, threshold_m * threshold_m).sum(axis=-1)
+
+
+def support(residuals: FloatArray, threshold_m: float) -> tuple[int, int]:
+    """(inliers, points in the band beside them): counts of ``|e| < t`` and ``t ≤ |e| < 2t``.
+
+    Why this is the support test: RANSAC always returns *some* model, and on points with no
+    surface (uniform noise) the best of thousands of samples still collects a band of chance
+    inliers — 39 of 3,000 for a plane in a 1 m cube at t = 5 mm. Near such a model the points'
+    density is smooth, so the band just outside the threshold (t ≤ |e| < 2t, as wide as the
+    inlier band) holds about as many: the ratio is ≈ 1 (1.2–1.5 after RANSAC's selection). A
+    real surface whose noise is within the threshold puts its points inside and leaves the band
+    nearly empty: Gaussian noise with t = 2σ gives 95 % against 4.5 %, a ratio of 21; even
+    t = σ gives 2.5. Counting both on the whole cloud needs no model of the outliers, only the
+    inlier threshold and the data, and the same rule serves every primitive.
+    """
+    a = np.abs(np.asarray(residuals))
+    return int(np.count_nonzero(a < threshold_m)), int(
+        np.count_nonzero((a >= threshold_m) & (a < 2.0 * threshold_m))
+    )
 
 
 def sample_indices(rng: np.random.Generator, n: int, m: int, s: int) -> IntArray:
