@@ -35,3 +35,28 @@ def test_perceive_bad_file(tmp_path, capsys) -> None:
     np.savez(tmp_path / "x.npz", rgb=np.zeros((4, 4, 3), np.uint8))
     assert run([str(tmp_path / "x.npz")]) == 2
     assert "missing array 'depth'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda p: p.write_bytes(b""), "x.npz: is empty (0 bytes); valid: np.savez"),
+        (lambda p: np.save(p.with_suffix(".npy"), np.zeros((4, 4))) or
+         p.with_suffix(".npy").rename(p), "is a single .npy array, not an .npz archive"),
+        (lambda p: p.write_text("rgb depth K\n"), "cannot read as .npz"),
+        (lambda p: np.savez(p, rgb=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4), bool),
+                            K=np.eye(3)), "depth must be H×W real numbers"),
+        (lambda p: np.savez(p, rgb=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4)),
+                            K=np.array(["a"] * 9).reshape(3, 3)), "K must be a finite 3×3 real"),
+        (lambda p: np.savez(p, rgb=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4)),
+                            K=np.eye(3), T_world_sensor=np.eye(3)),
+         "T_world_sensor must be a 4×4 real matrix"),
+    ],
+)  # fmt: skip
+def test_perceive_refuses_files_that_are_not_frames(tmp_path, capsys, make, message) -> None:
+    # Before: a 0-byte file was EOFError and a renamed .npy a TypeError, both tracebacks.
+    path = tmp_path / "x.npz"
+    make(path)
+    assert run([str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
