@@ -1,7 +1,13 @@
 """The site side never trusts the link: guard drops, watchdog hold, requests, corrupt bytes."""
 
-import numpy as np
+import math
 
+import numpy as np
+import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
+
+from teletwin.geometry import SO3
 from teletwin.link.codec import encode
 from teletwin.link.messages import Command
 from teletwin.missions import Session, SessionConfig
@@ -169,3 +175,77 @@ def test_the_master_clock_offset_shifts_expiry_into_site_time() -> None:
     assert server.guard.stats().accepted == 10
     assert server.site.stats.accepted == 10  # not "expired": 1 s left, in site time too
     assert not server.guard.should_hold(clock.now_s())
+
+
+# --------------------------------------------------------------- end to end (issue 10)
+hostile = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**63), 2**64 - 1),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([1e308, -1e308, 5e-324, 1e-300]),
+    st.text(max_size=4),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=8),
+)
+translations = st.lists(st.floats(-2.0, 2.0) | st.sampled_from([1e308, -1e308, 1e-300]),
+                        min_size=3, max_size=3)  # fmt: skip
+
+
+@st.composite
+def wire_commands(draw, now_s, seq):
+    """A command's wire map: mostly plausible values, any field possibly hostile."""
+    t_s = now_s - draw(st.just(0.0) | st.floats(0.0, 0.3))
+    q = SO3.from_rpy_radians(*draw(st.lists(st.floats(-3.2, 3.2), min_size=3, max_size=3)))
+    fields = {
+        "seq": seq + draw(st.integers(0, 3)),
+        "t_s": t_s,
+        "expires_s": t_s + draw(st.floats(0.0, 2.0)),
+        "T_world_ee_target": [*q.wxyz.tolist(), *draw(translations)],
+        "gripper_target_m": draw(st.floats(0.0, 0.2)),
+        "gripper_force_n": draw(st.floats(0.0, 30.0)),
+        "mode": draw(st.sampled_from(["move", "hold"])),
+    }
+    for name in draw(st.just([]) | st.lists(st.sampled_from(sorted(fields)), max_size=2)):
+        fields[name] = draw(hostile)
+    return {"kind": "command", "version": 1, **fields}
+
+
+@pytest.fixture(scope="module")
+def e2e():
+    s = Session(load_world("smoke-lever"), seed=0, config=SessionConfig(delay_s=0.0))
+    applied = []
+    real_apply = s.site.apply
+
+    def spy(cmd):
+        verdict = real_apply(cmd)
+        applied.append((cmd, verdict))
+        return verdict
+
+    s.site.apply = spy  # type: ignore[method-assign]
+    return s, applied
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.data())
+def test_no_decoded_command_puts_a_non_finite_value_into_the_site(e2e, data) -> None:
+    import msgpack
+
+    s, applied = e2e
+    seq = s.server.guard.current.seq + 1 if s.server.guard.current is not None else 0
+    wire = data.draw(wire_commands(s.now_s, seq))
+    del applied[:]
+    s.link.master.send(msgpack.packb(wire, use_bin_type=True))
+    s.run_for(0.003)  # the site loop must survive whatever arrived
+    for cmd, verdict in applied:
+        event("site accepted" if verdict.accepted else "site rejected")
+        if not verdict.accepted:
+            continue
+        assert math.isfinite(cmd.stamp_s) and not math.isnan(cmd.expires_s)
+        if cmd.hold:
+            continue
+        assert verdict.p_goal_world is not None and np.all(np.isfinite(verdict.p_goal_world))
+        assert math.isfinite(cmd.pitch_rad)
+        assert cmd.gripper is not None
+        assert math.isfinite(cmd.gripper.opening_m) and math.isfinite(cmd.gripper.force_n)
+    obs = s.site.observe()
+    assert np.all(np.isfinite(obs.T_world_tcp.wxyz_xyz)) and np.all(np.isfinite(obs.q_rad))
