@@ -48,10 +48,12 @@ def _unorganised(cloud: Cloud, k: int) -> tuple[FloatArray, np.ndarray]:
 
     p = cloud.points
     kk = min(k, len(p))
-    _, idx = KDTree(p).query(p, k=kk)
+    # An unbalanced, non-compact tree builds and queries faster on sensor clouds (SciPy docs).
+    tree = KDTree(p, balanced_tree=False, compact_nodes=False)
+    _, idx = tree.query(p, k=kk)
     nb = p[np.asarray(idx).reshape(len(p), kk)]
     q = nb - nb.mean(axis=1, keepdims=True)
-    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", q, q))
+    _, vec = np.linalg.eigh(np.matmul(q.transpose(0, 2, 1), q))  # batched 3×3 scatter
     return vec[:, :, 0], np.full(len(p), kk >= 3)
 
 
