@@ -236,3 +236,12 @@ def test_check_command_never_raises_and_never_accepts_nan_or_inf(
         assert np.all(np.isfinite(verdict.p_goal_world))
     if cmd.gripper is not None:
         assert math.isfinite(cmd.gripper.opening_m) and math.isfinite(cmd.gripper.force_n)
+
+
+def test_rejection_reasons_are_a_bounded_set(scene) -> None:
+    # Reasons are counted by text (SiteServer.rejected): a flood of targets at ever other
+    # distances, or of other bad values, must not grow that counter without bound.
+    far = {_check(ArmCommand(stamp_s=0.0, p_world=(x, 0.0, 0.5)), scene).reason for x in (3, 7)}
+    bad_stamps = {_check(ArmCommand(stamp_s=v), scene).reason for v in ("a", None, NAN)}
+    assert len(far) == 1 and len(bad_stamps) == 1
+    assert "outside the workspace" in far.pop() and "stamp_s" in bad_stamps.pop()

@@ -183,14 +183,16 @@ def check_command(
     :class:`ImpedanceGains` (or None) within ``limits``, and (unless holding) a target of
     3 finite numbers within ``clamp_tolerance_m`` of the workspace. So no NaN and no inf but
     the expiry's ever reaches the arm. Everything else is a rejected :class:`Verdict` whose
-    reason names the field.
+    reason names the field (a fixed text per check, so that counting reasons stays bounded).
     """
     if not isinstance(cmd, ArmCommand):
         return Verdict(False, f"not an ArmCommand: {type(cmd).__name__}")
     stamp_s, pitch_rad = _finite(cmd.stamp_s), _finite(cmd.pitch_rad)
     expires_s = _real(cmd.expires_s)
-    if stamp_s is None or pitch_rad is None:
-        return Verdict(False, "non-finite stamp or pitch")
+    if stamp_s is None:
+        return Verdict(False, "stamp_s is not a finite number")
+    if pitch_rad is None:
+        return Verdict(False, "pitch_rad is not a finite number")
     if expires_s is None or math.isnan(expires_s):
         return Verdict(False, "expires_s is not a number (inf = never)")
     if stamp_s < last_stamp_s:
@@ -231,7 +233,9 @@ def check_command(
         clamped = workspace.clamp(p, pitch_rad)
         off = float(np.linalg.norm(clamped - p))
     if not off <= limits.clamp_tolerance_m:
-        return Verdict(False, f"target {off:.3f} m outside the workspace")
+        return Verdict(
+            False, f"target more than {limits.clamp_tolerance_m} m outside the workspace"
+        )
     return Verdict(True, "ok", p_goal_world=clamped, clamped=off > 1e-9)
 
 
