@@ -49,6 +49,7 @@ class Case:
 def run_case(case: Case, *, src: Path, cwd: Path) -> tuple[Outcome, str]:
     """Run ``case`` with ``src`` first on the import path; (outcome, first stderr line)."""
     if case.call is not None:
+        os.environ["TELETWIN_ATTACK_SRC"] = str(src)  # a call may run its attack under src
         try:
             return case.call(), ""
         except Exception as exc:  # an escaping non-project exception is the defect measured
