@@ -1,6 +1,8 @@
-"""``teletwin site render WORLD …`` and ``teletwin site info WORLD``: look at the simulated site.
+"""``teletwin site render|capture|info WORLD``: look at the simulated site.
 
-WORLD is a world file, or a built-in scene name for its default world.
+WORLD is a world file, or a built-in scene name for its default world. ``capture`` writes the
+depth sensor's RGB-D frame as the ``.npz`` that ``teletwin perceive`` reads and, with
+``--cloud``, its point cloud (sensor frame, metres) as a file ``teletwin fit`` reads.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teletwin.cli.argtypes import SEED_HELP, ArgumentParser, bounded, output_file, seed
 from teletwin.clock import SimClock
 from teletwin.errors import RenderError, SimError
 from teletwin.scene import load_world
@@ -18,6 +21,11 @@ from teletwin.scene import load_world
 __all__ = ["register", "run"]
 
 _SETTLE_S = 0.2  # let free bodies come to rest before the picture
+_IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+_CLOUD_SUFFIXES = (".pcd", ".ply", ".xyz", ".txt", ".npy")
+_WORLD_HELP = "world file, or built-in scene name for its default world"
+_beta = bounded(float, expected="a density in 1/m", name="smoke", low=0.0, high=1000.0, unit="/m")
+_hue = bounded(float, expected="an angle in degrees", name="hue", low=0.0, high=360.0, unit="°")
 
 
 def _site(world: str, seed: int):
@@ -44,43 +52,115 @@ def _render(args: argparse.Namespace) -> int:
     import cv2
 
     site = _site(args.world, args.seed)
-    if args.camera not in site.camera_names:
-        raise SimError(f"camera {args.camera!r} is not in this world; cameras: {site.camera_names}")
-    if args.smoke is not None:
-        site.set_smoke(args.smoke)
-    if args.depth:
-        if args.camera == "rgbd":
-            depth = site.rgbd().depth_m
+    try:
+        if args.camera not in site.camera_names:
+            raise SimError(
+                f"camera {args.camera!r} is not in this world; cameras: {site.camera_names}"
+            )
+        if args.smoke is not None:
+            site.set_smoke(args.smoke)
+        if args.depth:
+            if args.camera == "rgbd":
+                depth = site.rgbd().depth_m
+            else:
+                depth = site.true_depth(args.camera).astype(np.float32)
+                depth[depth > 4.0] = 0.0
+            bgr = _depth_png(depth)
         else:
-            depth = site.true_depth(args.camera).astype(np.float32)
-            depth[depth > 4.0] = 0.0
-        bgr = _depth_png(depth)
-    else:
-        bgr = site.render(args.camera).rgb[..., ::-1]
-    out = Path(args.output)
-    if not cv2.imwrite(str(out), np.ascontiguousarray(bgr)):
-        raise RenderError(f"could not write {out}; use a .png path in an existing folder")
-    what = "depth" if args.depth else "image"
-    print(
-        f"wrote {out}: {args.camera} {what} of {site.scene.name!r}, "
-        f"smoke β={site.smoke_beta_per_m:g}/m"
-    )
-    site.close()
+            bgr = site.render(args.camera).rgb[..., ::-1]
+        out = Path(args.output)
+        if not cv2.imwrite(str(out), np.ascontiguousarray(bgr)):
+            raise RenderError(f"could not write {out}")
+        what = "depth" if args.depth else "image"
+        print(
+            f"wrote {out}: {args.camera} {what} of {site.scene.name!r}, "
+            f"smoke β={site.smoke_beta_per_m:g}/m"
+        )
+    finally:
+        site.close()
     return 0
+
+
+def _capture(args: argparse.Namespace) -> int:
+    from teletwin.perception import BallPipelineOptions, depth_to_cloud, hue_mask, write_cloud
+
+    site = _site(args.world, args.seed)
+    try:
+        frame = site.rgbd()
+    finally:
+        site.close()
+    k = frame.camera.intrinsics
+    if np.any(k.distortion):
+        raise SimError(
+            f"the depth sensor of {site.scene.name!r} has lens distortion {k.distortion.tolist()}; "
+            "a frame file holds K only, so it cannot be captured faithfully"
+        )
+    K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+    np.savez_compressed(
+        args.output,
+        rgb=frame.rgb,
+        depth=frame.depth_m.astype(np.float32),
+        K=K,
+        T_world_sensor=frame.camera.T_world_camera.as_matrix(),
+    )
+    n_valid = int(np.count_nonzero(frame.depth_m > 0))
+    print(
+        f"wrote {args.output}: RGB-D frame {k.width}x{k.height} of {site.scene.name!r} "
+        f"({n_valid} pixels with depth; rgb, depth [m], K, T_world_sensor)"
+    )
+    if args.cloud is not None:
+        mask = None
+        if args.hue is not None:  # the colour filter of `teletwin perceive`, at its limits
+            opts = BallPipelineOptions()
+            mask = hue_mask(
+                frame.rgb,
+                hue_deg=(args.hue[0], args.hue[1]),
+                min_saturation=opts.min_saturation,
+                lightness=opts.lightness,
+            )
+        cloud = depth_to_cloud(frame.depth_m, k, mask=mask)
+        write_cloud(args.cloud, cloud.points)
+        which = "all" if args.hue is None else f"hue {args.hue[0]:g}–{args.hue[1]:g}°"
+        print(f"wrote {args.cloud}: {len(cloud.points)} points ({which}), sensor frame, metres")
+    return 0
+
+
+_JOINT_TYPES = {0: "free", 1: "ball", 2: "slide", 3: "hinge"}
 
 
 def _info(args: argparse.Namespace) -> int:
     from teletwin.sim._mj import mujoco
 
     site = _site(args.world, 0)
+    try:
+        _print_info(site, mujoco)
+    finally:
+        site.close()
+    return 0
+
+
+def _print_info(site, mujoco) -> None:
     m = site.model
-    print(f"site {site.scene.name!r}: {m.nbody} bodies, {m.njnt} joints, {m.nu} actuators, "
+    # MuJoCo's body 0 is the world itself; it is not listed, so it is not counted either.
+    print(f"site {site.scene.name!r}: {m.nbody - 1} bodies, {m.njnt} joints, {m.nu} actuators, "
           f"timestep {m.opt.timestep * 1e3:g} ms")  # fmt: skip
-    print("bodies:")
+    print(f"bodies ({m.nbody - 1}, besides the world):")
     for i in range(1, m.nbody):
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i)
         x, y, z = site.data.xpos[i]
         print(f"  {name:<26} mass {m.body_mass[i]:7.3f} kg  at [{x:+.3f} {y:+.3f} {z:+.3f}] m")
+    print(f"joints ({m.njnt}):")
+    for j in range(m.njnt):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint {j}"
+        kind = _JOINT_TYPES.get(int(m.jnt_type[j]), "?")
+        q = site.data.qpos[m.jnt_qposadr[j]]
+        value = {"hinge": f"{np.degrees(q):+.1f}°", "slide": f"{q * 1e3:+.1f} mm"}.get(
+            kind, "6 DoF" if kind == "free" else "3 DoF"
+        )
+        print(f"  {name:<26} {kind:<6} {value}")
+    print(f"actuators ({m.nu}):")
+    for a in range(m.nu):
+        print(f"  {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)}")
     print("cameras:")
     for name, cam in sorted(site.compiled.cameras.items()):
         k = cam.intrinsics
@@ -88,7 +168,7 @@ def _info(args: argparse.Namespace) -> int:
               f"{np.round(cam.position_world, 3).tolist()} m")  # fmt: skip
     obs = site.observe()
     print("sensors:")
-    print(f"  joints q [rad]        {np.round(obs.q_rad, 3).tolist()}")
+    print(f"  arm joints q [rad]    {np.round(obs.q_rad, 3).tolist()}")
     print(f"  TCP [m]               {np.round(obs.T_world_tcp.translation(), 3).tolist()}")
     print(f"  wrist F/T [N, N·m]    {np.round(obs.wrist_wrench_ft, 2).tolist()}")
     print(f"  finger pads [N]       {np.round(obs.finger_force_n, 2).tolist()}")
@@ -101,30 +181,75 @@ def _info(args: argparse.Namespace) -> int:
     for name, on in t.fan_on.items():
         print(f"  fan {name}: on={on}")
     print("  RGB-D: " + ("camera 'rgbd'" if "rgbd" in site.camera_names else "none in this world"))
-    site.close()
-    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add ``site render`` and ``site info`` to the ``teletwin`` parser."""
-    p = sub.add_parser("site", help="render and inspect the simulated remote site")
-    s = p.add_subparsers(dest="site_cmd", required=True)
-    r = s.add_parser("render", help="render one camera of the site to a PNG")
-    r.add_argument("world", help="world file, or built-in scene name for its default world")
-    r.add_argument("--camera", choices=["left", "right", "rgbd"], default="left")
-    r.add_argument("--smoke", type=float, default=None, metavar="BETA", help="density, 1/m")
+    """Add ``site render``, ``site capture`` and ``site info`` to the ``teletwin`` parser."""
+    p = sub.add_parser("site", help="render, capture and inspect the simulated remote site")
+    s = p.add_subparsers(dest="site_cmd", required=True, metavar="SITE_COMMAND")
+    r = s.add_parser("render", help="render one camera of the site to an image file")
+    r.add_argument("world", help=_WORLD_HELP)
+    r.add_argument("--camera", choices=["left", "right", "rgbd"], default="left", help="camera")
+    r.add_argument(
+        "--smoke",
+        type=_beta,
+        default=None,
+        metavar="BETA",
+        help="smoke density β, 1/m (default: the world's, none)",
+    )
     r.add_argument("--depth", action="store_true", help="write the depth image (colour-mapped)")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("-o", "--output", required=True, metavar="FILE.png")
+    r.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    r.add_argument(
+        "-o",
+        "--output",
+        type=output_file(suffixes=_IMAGE_SUFFIXES),
+        required=True,
+        metavar="FILE.png",
+        help="image to write (.png, .jpg); a missing folder is created",
+    )
     r.set_defaults(func=_render)
-    i = s.add_parser("info", help="print the site's bodies, cameras and sensors")
-    i.add_argument("world", help="world file, or built-in scene name for its default world")
+
+    c = s.add_parser(
+        "capture",
+        help="write the depth sensor's RGB-D frame (for perceive) and its cloud (for fit)",
+    )
+    c.add_argument("world", help=_WORLD_HELP + " (with an RGB-D sensor, e.g. space-ball)")
+    c.add_argument(
+        "-o",
+        "--output",
+        type=output_file(suffixes=(".npz",)),
+        required=True,
+        metavar="FRAME.npz",
+        help="frame file to write: rgb, depth [m], K, T_world_sensor; a missing folder is created",
+    )
+    c.add_argument(
+        "--cloud",
+        type=output_file(suffixes=_CLOUD_SUFFIXES),
+        default=None,
+        metavar="CLOUD.pcd",
+        help="also write the frame's point cloud, sensor frame, metres (.pcd, .ply, .xyz, "
+        ".npy; default: no cloud)",
+    )
+    c.add_argument(
+        "--hue",
+        type=_hue,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="keep only the cloud's pixels of this HSL hue, degrees, as `perceive` selects them "
+        "(LO > HI wraps through 0; 340 20 is the red ball; default: every pixel with depth)",
+    )
+    c.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    c.set_defaults(func=_capture)
+
+    i = s.add_parser("info", help="print the site's bodies, joints, cameras and sensors")
+    i.add_argument("world", help=_WORLD_HELP)
     i.set_defaults(func=_info)
 
 
 def run(argv: Sequence[str]) -> int:
     """Parse ``argv`` (after ``teletwin``) with only the site commands, and run it."""
-    parser = argparse.ArgumentParser(prog="teletwin")
+    parser = ArgumentParser(prog="teletwin")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(list(argv))
     return int(args.func(args))
