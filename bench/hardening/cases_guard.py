@@ -116,6 +116,7 @@ def _site_stream(s: Any, first_seq: int, n: int, p: Any) -> int:
 
 
 FAR_P = (5.0, 0.0, 0.6)
+NAN, INF = float("nan"), float("inf")
 
 
 def _site_lockout(bad_seq: int | None, lead_s: float, p: Any) -> Callable[[], Result]:
@@ -147,8 +148,23 @@ def _watchdog(p: Any | None) -> Callable[[], Result]:
     return run
 
 
+def _sim_site_lockout(stamp_s: float, p: Any) -> Callable[[], Result]:
+    def run() -> Result:
+        from teletwin.sim import ArmCommand, SimSite
+
+        s = _session()  # only for its clock and site: SimSite.apply is called directly
+        site: SimSite = s.site
+        good = (0.45, 0.0, 0.65)
+        bad = site.apply(ArmCommand(stamp_s=stamp_s, p_world=p))
+        n = sum(site.apply(ArmCommand(stamp_s=0.01 * k, p_world=good)).accepted for k in range(100))
+        if n < 100:
+            return "silent_wrong", f"{n} of 100 later commands accepted"
+        return ("silent_wrong" if bad.accepted else "clean"), bad.reason
+
+    return run
+
+
 # --------------------------------------------------------------------------- check_command
-NAN, INF = float("nan"), float("inf")
 MALFORMED: list[tuple[str, dict[str, Any]]] = [
     ("stamp_s None", {"stamp_s": None}),
     ("stamp_s '0.0'", {"stamp_s": "0.0"}),
@@ -242,6 +258,8 @@ SCENARIOS: dict[str, Callable[[], Result]] = {
     "site lockout: far target the site rejects, seq +100": _site_lockout(None, 0.0, FAR_P),
     "site lockout: seq 2**63-1": _site_lockout(2**63 - 1, 0.0, (0.45, 0.0, 0.65)),
     "site lockout: t_s 1e6 s ahead": _site_lockout(5, 1e6, (0.45, 0.0, 0.65)),
+    "site guard: stamp 1e6 s ahead, then 100 valid": _sim_site_lockout(1e6, (0.45, 0.0, 0.65)),
+    "site guard: NaN target stamped 1e6 s ahead": _sim_site_lockout(1e6, (NAN, 0.0, 0.65)),
     "watchdog: 2 s of commands the site rejects": _watchdog(FAR_P),
     "watchdog: 2 s of silence": _watchdog(None),
     **{f"check_command: {n}": _check(f, expect_accept=False) for n, f in MALFORMED},

@@ -245,3 +245,22 @@ def test_rejection_reasons_are_a_bounded_set(scene) -> None:
     bad_stamps = {_check(ArmCommand(stamp_s=v), scene).reason for v in ("a", None, NAN)}
     assert len(far) == 1 and len(bad_stamps) == 1
     assert "outside the workspace" in far.pop() and "stamp_s" in bad_stamps.pop()
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ArmCommand(stamp_s=1e6, p_world=GOOD_P),  # far ahead of the site's clock
+        ArmCommand(stamp_s=1e6, p_world=(NAN, 0.0, 0.45)),
+        ArmCommand(stamp_s=1e6, p_world=(5.0, 0.0, 0.45)),  # far outside the workspace
+    ],
+)
+def test_a_rejected_command_does_not_advance_the_sites_last_stamp(scene, bad) -> None:
+    # Issue 10: a command stamped far ahead (or one that is rejected) must not make every
+    # later command "out of order" and hold the arm forever.
+    clock = SimClock()
+    site = SimSite(scene, clock=clock)
+    verdict = site.apply(bad)
+    later = [site.apply(ArmCommand(stamp_s=0.01 * k, p_world=GOOD_P)) for k in range(100)]
+    assert sum(v.accepted for v in later) == 100
+    assert not verdict.accepted

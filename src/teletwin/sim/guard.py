@@ -87,6 +87,8 @@ class GuardLimits:
         pitch_range_rad: allowed hand pitch.
         max_speed_m_s, max_pitch_rate_rad_s: rate limit of the impedance anchor.
         max_stiffness_n_per_m, max_force_limit_n: largest gains a command may set.
+        max_stamp_lead_s: a command stamped more than this ahead of the site's time is
+            rejected: accepted, it would make every later command "out of order".
     """
 
     clamp_tolerance_m: float = 0.10
@@ -95,6 +97,7 @@ class GuardLimits:
     max_pitch_rate_rad_s: float = 1.5
     max_stiffness_n_per_m: float = 5000.0
     max_force_limit_n: float = 80.0
+    max_stamp_lead_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -176,14 +179,16 @@ def check_command(
 ) -> Verdict:
     """Validate one command from outside; never raises, whatever ``cmd`` holds.
 
-    Accepted commands have a finite ``stamp_s`` no older than ``last_stamp_s``, an
-    ``expires_s`` (a number, ``inf`` = never) not before ``now_s``, a finite pitch within
-    ``limits``, a bool ``hold``, a :class:`GripperCommand` (or None) whose mode is known and
-    whose opening and force are finite and within the robot's range, an
-    :class:`ImpedanceGains` (or None) within ``limits``, and (unless holding) a target of
-    3 finite numbers within ``clamp_tolerance_m`` of the workspace. So no NaN and no inf but
-    the expiry's ever reaches the arm. Everything else is a rejected :class:`Verdict` whose
-    reason names the field (a fixed text per check, so that counting reasons stays bounded).
+    Accepted commands have a finite ``stamp_s`` no older than ``last_stamp_s`` and at most
+    ``max_stamp_lead_s`` ahead of ``now_s`` (site time), an ``expires_s`` (a number, ``inf``
+    = never) not before ``now_s``, a finite pitch within ``limits``, a bool ``hold``, a
+    :class:`GripperCommand` (or None) whose mode is known and whose opening and force are
+    finite and within the robot's range, an :class:`ImpedanceGains` (or None) within
+    ``limits``, and (unless holding) a target of 3 finite numbers within
+    ``clamp_tolerance_m`` of the workspace. So no NaN and no inf but the expiry's ever
+    reaches the arm. Everything else is a rejected :class:`Verdict` whose reason names the
+    field (a fixed text per check, so that counting reasons stays bounded). Nothing here
+    changes state: the caller records ``stamp_s`` as ``last_stamp_s`` only when accepted.
     """
     if not isinstance(cmd, ArmCommand):
         return Verdict(False, f"not an ArmCommand: {type(cmd).__name__}")
@@ -197,6 +202,8 @@ def check_command(
         return Verdict(False, "expires_s is not a number (inf = never)")
     if stamp_s < last_stamp_s:
         return Verdict(False, "out of order (older than the last accepted command)")
+    if stamp_s > now_s + limits.max_stamp_lead_s:
+        return Verdict(False, f"stamp_s more than {limits.max_stamp_lead_s} s ahead of the site")
     if expires_s < now_s:
         return Verdict(False, "expired")
     if not isinstance(cmd.hold, bool | np.bool_):
