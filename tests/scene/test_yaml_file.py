@@ -9,9 +9,11 @@ from teletwin.scene import load_scene, load_world
 
 CRATE = "objects:\n  crate: {kind: box, position: [1, 0, 0.5], size: [0.2, 0.3, 0.4]%s}\n"
 
-# 9 levels of 9 aliases: 9⁹ ≈ 3.9e8 strings from ~700 bytes when expanded.
-LAUGHS = 'l0: &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]\n' + "".join(
-    f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 9)}]\n" for i in range(1, 9)
+# 9 levels of 9 aliases under a free-text field: 9⁹ ≈ 3.9e8 strings from ~700 bytes. The old
+# loader built and printed them (8 levels: 21 s, 1 GB, a 300 MB error message).
+LAUGHS = (
+    'description:\n  - &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]\n'
+    + "".join(f"  - &l{i} [{', '.join([f'*l{i - 1}'] * 9)}]\n" for i in range(1, 9))
 )
 
 
@@ -67,7 +69,7 @@ def test_small_aliases_are_allowed(tmp_path: Path) -> None:
 
 def test_six_levels_of_laughs_give_a_short_message(tmp_path: Path) -> None:
     # 9⁶ = 531,441 strings: cheap enough that the old loader got here and printed them all.
-    body = LAUGHS.split("l6:")[0] + "objects:\n  crate: {kind: box, size: *l5}\n"
+    body = LAUGHS.split("  - &l6")[0] + "objects:\n  crate: {kind: box, size: *l5}\n"
     _refused(_write(tmp_path, body), "aliases expand to more than 100000 values")
 
 
