@@ -4,23 +4,33 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from teletwin.calibrate import (
+    MAX_STARTS,
+    PRIOR_LIMIT_SIGMA,
     CalibrationResult,
     calibrate,
     load_correspondences,
     save_correspondences,
     simulate_clicks,
 )
-from teletwin.cli.progress import Progress
+from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, output_file, seed
 from teletwin.errors import CalibrationError
 from teletwin.scene import load_scene, load_world
 from teletwin.scene.writer import save_scene
 
-__all__ = ["format_report", "register"]
+__all__ = ["EXIT_NOT_TRUSTED", "format_report", "register"]
+
+# Exit codes of ``teletwin calibrate``: 0 trusted, 2 bad input (every command), 3 the solve
+# ran but its result is not trusted (not converged, a parameter outside its prior or not
+# determined by the points, or the points do not fit); then --out is written only with
+# --force.
+EXIT_NOT_TRUSTED = 3
+SIGMA_PX_RANGE = (0.001, 100.0)
 
 
 def format_report(result: CalibrationResult) -> str:
@@ -49,6 +59,8 @@ def format_report(result: CalibrationResult) -> str:
         )
     for u in result.unobservable:
         lines.append(f"unobservable: {u.text}")
+    for why in result.problems:
+        lines.append(f"NOT TRUSTED: {why}")
     return "\n".join(lines)
 
 
@@ -69,10 +81,8 @@ def _clicks(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    progress = Progress(3, quiet=args.json)
-    with progress.step("loading scene and correspondences"):
-        scene = load_scene(args.scene)
-        corr = load_correspondences(args.correspondences)
+    scene = load_scene(args.scene)
+    corr = load_correspondences(args.correspondences)
     estimate = (
         [e.strip() for e in args.estimate.split(",")] if args.estimate else list(corr.estimate)
     )
@@ -81,22 +91,31 @@ def _calibrate(args: argparse.Namespace) -> int:
             "nothing to estimate: give --estimate a,b,c or an 'estimate' list in the file; "
             f"parameters of this scene include {list(scene.parameters)[:6]}"
         )
-    with progress.step(f"solving for {len(estimate)} parameters from {args.starts} starts"):
-        result = calibrate(
-            scene, corr.points, estimate, starts=args.starts, rng=np.random.default_rng(args.seed)
-        )
-    with progress.step("writing results"):
-        if args.out:
-            out = Path(args.out)
-            out.mkdir(parents=True, exist_ok=True)
-            save_scene(result.apply(scene), out / "scene.yaml")
-            (out / "calibration.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
-            progress.note(f"updated scene → {out / 'scene.yaml'}")
-    if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+    # No progress lines: the solve takes a fraction of a second, and stderr is kept for the
+    # one line that says why the input or the result is refused.
+    result = calibrate(
+        scene, corr.points, estimate, starts=args.starts, rng=np.random.default_rng(args.seed)
+    )
+    print(json.dumps(result.to_json(), indent=2) if args.json else format_report(result))
+    out: Path | None = args.out
+    if out is not None and (result.trusted or args.force):
+        save_scene(result.apply(scene), out / "scene.yaml")
+        (out / "calibration.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        if not args.json:
+            print(f"updated scene → {out / 'scene.yaml'} (report: {out / 'calibration.json'})")
+    if result.trusted:
+        return 0
+    n = len(result.problems)
+    what = f"calibration not trusted ({n} problem{'s' * (n > 1)}: {result.problems[0]}"
+    what += "; see the report)" if n > 1 else ")"
+    if args.out is None:
+        tail = ""
+    elif args.force:
+        tail = f"; written to {args.out} anyway (--force)"
     else:
-        print(format_report(result))
-    return 0 if result.converged else 1
+        tail = f"; nothing written to {args.out} (--force writes it anyway)"
+    print(f"teletwin: error: {what}{tail}", file=sys.stderr)
+    return EXIT_NOT_TRUSTED
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -104,18 +123,58 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("world", help="world file, or a built-in scene name for its default world")
     c.add_argument("--cameras", default="left,right", help="comma-separated camera names")
     c.add_argument("--features", default="*", help="feature name glob, e.g. 'lever.*'")
-    c.add_argument("--sigma-px", type=float, default=0.5, help="click scatter, px")
-    c.add_argument("--estimate", default="", help="parameters to record in the file")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("-o", "--output", required=True, help="correspondences JSON to write")
+    c.add_argument(
+        "--sigma-px",
+        type=bounded(
+            float,
+            expected="a number of pixels",
+            name="--sigma-px",
+            low=SIGMA_PX_RANGE[0],
+            high=SIGMA_PX_RANGE[1],
+            unit=" px",
+        ),
+        default=0.5,
+        help=f"click scatter and the sigma written for each point, {SIGMA_PX_RANGE[0]:g} to "
+        f"{SIGMA_PX_RANGE[1]:g} px (default %(default)s)",
+    )
+    c.add_argument("--estimate", default="", help="parameters to record in the file (default none)")
+    c.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    c.add_argument(
+        "-o",
+        "--output",
+        type=output_file(suffixes=(".json",)),
+        required=True,
+        help="correspondences JSON to write; a missing folder is created",
+    )
     c.set_defaults(func=_clicks)
 
     k = sub.add_parser("calibrate", help="estimate scene parameters from clicked points")
     k.add_argument("scene", help="built-in scene name or scene YAML (the model to correct)")
     k.add_argument("correspondences", help="correspondences JSON")
-    k.add_argument("--estimate", default="", help="comma-separated parameter names")
-    k.add_argument("--starts", type=int, default=8, help="number of LM starts")
-    k.add_argument("--seed", type=int, default=0)
-    k.add_argument("--out", default="", help="folder for scene.yaml and calibration.json")
+    k.add_argument(
+        "--estimate",
+        default="",
+        help="comma-separated parameter names (default: the file's 'estimate' list)",
+    )
+    k.add_argument(
+        "--starts",
+        type=bounded(int, expected="a whole number", name="--starts", low=1, high=MAX_STARTS),
+        default=8,
+        help=f"number of LM starts: the nominal values and draws from the prior, 1 to "
+        f"{MAX_STARTS} (default %(default)s)",
+    )
+    k.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    k.add_argument(
+        "--out",
+        type=output_dir,
+        help="folder for scene.yaml and calibration.json, created if missing (default: none)",
+    )
+    k.add_argument(
+        "--force",
+        action="store_true",
+        help="write --out even when the result is not trusted (an estimate more than "
+        f"{PRIOR_LIMIT_SIGMA:g} prior sigma from nominal, a parameter the points cannot "
+        f"determine, no convergence); the exit code stays {EXIT_NOT_TRUSTED}",
+    )
     k.add_argument("--json", action="store_true", help="print JSON instead of a table")
     k.set_defaults(func=_calibrate)
