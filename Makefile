@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test bench lint console clean
+.PHONY: demo test test-fast bench lint console clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -23,8 +23,13 @@ $(VENV)/.stamp-base: pyproject.toml | $(PY)
 demo: $(VENV)/.stamp-base
 	$(VENV)/bin/teletwin demo
 
+# Everything, the end-to-end missions and the browser tests included (what CI runs).
 test: $(VENV)/.stamp-test,console
 	$(PY) -m pytest
+
+# Without the tests marked slow (whole missions, a real browser): under a minute.
+test-fast: $(VENV)/.stamp-test,console
+	$(PY) -m pytest -m "not slow"
 
 bench: $(VENV)/.stamp-bench
 	$(PY) -m bench

@@ -1,6 +1,7 @@
 """Shared test helpers."""
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -27,3 +28,17 @@ def one_camera_scene(
 def make_scene() -> SceneFactory:
     """``make_scene(objects, camera_at=…, look_at=…, f_px=…)`` → a one-camera scene."""
     return one_camera_scene
+
+
+# Modules whose every test is slow (a real Chromium): marked here rather than in the file.
+# Slow tests elsewhere carry @pytest.mark.slow themselves.
+SLOW_MODULES = frozenset({"console/test_browser.py"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of :data:`SLOW_MODULES` ``slow``."""
+    here = Path(__file__).parent
+    for item in items:
+        rel = item.path.relative_to(here) if item.path.is_relative_to(here) else item.path
+        if rel.as_posix() in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)

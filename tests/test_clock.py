@@ -1,7 +1,9 @@
 import math
+from types import SimpleNamespace
 
 import pytest
 
+import teletwin.clock
 from teletwin.clock import Clock, SimClock, WallClock
 from teletwin.errors import ClockError
 
@@ -36,13 +38,13 @@ def test_sim_clock_rejects_non_finite_start():
         SimClock(math.nan)
 
 
-def test_wall_clock_starts_near_start_and_is_monotonic():
+def test_wall_clock_is_monotonic_time_shifted_to_its_start(monkeypatch):
+    # The system's monotonic clock injected: exact, whatever this machine's speed or load.
+    ticks = iter([5000.0, 5000.25, 5003.5])
+    monkeypatch.setattr(teletwin.clock, "time", SimpleNamespace(monotonic=lambda: next(ticks)))
     clock = WallClock(100.0)
-    a = clock.now_s()
-    b = clock.now_s()
-    # Constructed a moment ago: well under a second has passed even on a loaded machine.
-    assert 100.0 <= a < 101.0
-    assert b >= a
+    assert clock.now_s() == 100.25
+    assert clock.now_s() == 103.5
 
 
 def test_both_satisfy_the_protocol():

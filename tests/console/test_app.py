@@ -16,7 +16,9 @@ from teletwin.errors import ConsoleError
 @pytest.fixture(scope="module")
 def console():
     wall = SimClock(100.0)
-    cs = ConsoleSession(ConsoleConfig(mission="smoke-lever", delay_s=0.2), wall=wall)
+    # Zhu eq. 7 alone (no lag model): the page draws a new target's phantom at once
+    config = ConsoleConfig(mission="smoke-lever", delay_s=0.2, site_lag_s=0.0)
+    cs = ConsoleSession(config, wall=wall)
     cs.start(threaded=False)
     app = ConsoleApp(cs, port=0, pixel_ratio=0.5)
     yield app, wall

@@ -196,16 +196,17 @@ def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever, wait_unt
     view0 = np.asarray(client.camera.position).copy()
     for _ in range(5):
         page.keyboard.press("k")  # target −x by 1 cm (a keyboard shortcut)
-    t_keys = time.monotonic()
     assert wait_until(lambda: app.session.snapshot().target_m[0] < p0[0] - 0.04, 5)
     # the shortcut moves the target only, not the viewer (viser flies it on W/A/S/D/Q/E
     # and the arrows)
     time.sleep(0.3)
     assert np.linalg.norm(np.asarray(client.camera.position) - view0) < 1e-6
+    # the phantom has moved 4 cm (its lag model follows within ~0.1 s), the ghost not yet:
+    # its newest state is stamped before the site could have had the first nudge, sent
+    # after s0 and τ = 1 s on the way (simulated time: a slow machine only simulates less)
+    assert wait_until(lambda: p0[0] - app.session.snapshot().estimate.position_m[0] > 0.04, 5)
     s1 = app.session.snapshot()
-    # all within the one-way delay τ = 1 s: the phantom has moved 5 cm, the ghost not yet
-    assert time.monotonic() - t_keys < 0.7 * LEVER_DELAY_S
-    assert p0[0] - s1.estimate.position_m[0] > 0.04
+    assert s1.estimate.ghost_t_s < s0.t_s + LEVER_DELAY_S
     assert abs(g0[0] - s1.estimate.ghost_position_m[0]) < 0.005
     page.screenshot(path=str(ARTIFACTS / "target_moved.png"))
     assert wait_until(lambda: g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04, 5)

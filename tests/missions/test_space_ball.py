@@ -16,6 +16,7 @@ def streamed(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     return run_space_ball(load_world("space-ball"), MissionSettings(seed=0, out_dir=out)), out
 
 
+@pytest.mark.slow
 def test_ball_is_reconstructed_grasped_and_lifted_under_3_s_delay(streamed) -> None:
     m, out = streamed
     assert m["delay_s"] == 3.0
@@ -27,6 +28,7 @@ def test_ball_is_reconstructed_grasped_and_lifted_under_3_s_delay(streamed) -> N
         assert (out / name).stat().st_size > 10_000, name
 
 
+@pytest.mark.slow
 def test_virtual_force_matches_the_measured_finger_force(streamed) -> None:
     m, _ = streamed
     fc = m["force"]
@@ -36,12 +38,14 @@ def test_virtual_force_matches_the_measured_finger_force(streamed) -> None:
     assert fc["virtual_mean_n"] == pytest.approx(6.0, abs=0.1)  # the grip the plan asked for
 
 
+@pytest.mark.slow
 def test_phantom_beats_the_raw_command_in_free_motion(streamed) -> None:
     m, _ = streamed
     assert m["phantom_free_motion_rms_mm"] <= 2.0
     assert m["phantom_free_motion_rms_mm"] < 0.5 * m["command_free_motion_rms_mm"]
 
 
+@pytest.mark.slow
 def test_rehearse_mode_sends_only_an_accepted_trajectory() -> None:
     m = run_space_ball(load_world("space-ball"), MissionSettings(seed=1, mode="rehearse"))
     assert m["rehearsal"]["accepted"] is True and m["rehearsal"]["best_case"] == 4
