@@ -318,7 +318,7 @@ class ConsoleSession:
             self._thread.join(timeout=5.0)
             self._thread = None
         elif self._session is not None:
-            self._session.site.close()
+            self._session.close()
 
     def _run(self) -> None:
         import time
@@ -335,7 +335,7 @@ class ConsoleSession:
                 if self.advance().steps == 0:
                     time.sleep(self.session.step_s)  # about until the next step is due
         finally:
-            self.session.site.close()
+            self.session.close()
 
     def advance(self) -> PaceReport:
         """One pacing round: run the steps the wall clock allows (tests call this directly)."""
@@ -431,8 +431,7 @@ class ConsoleSession:
                 self._streaming = value
             elif kind == "camera":
                 self._stream_camera = value
-                srv = self.session.server
-                srv.config = replace(srv.config, stream_cameras=(value,))
+                self.session.stream_cameras((value,))
             elif kind == "rgbd":
                 self.station.request("request.rgbd")
         return moved
@@ -546,4 +545,4 @@ class ConsoleSession:
         return a[:, 0], a[:, 1], a[:, 2]
 
     def force_limit_n(self) -> float:
-        return float(self.session.site.gains.force_limit_n)
+        return self.session.force_limit_n

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -153,6 +153,19 @@ class Session:
     def step_s(self) -> float:
         """Simulated time one :meth:`step` advances, s (the site's physics step)."""
         return TIMESTEP_S
+
+    @property
+    def force_limit_n(self) -> float:
+        """The site's contact force limit, N (what its guard holds the wrist force under)."""
+        return float(self.site.gains.force_limit_n)
+
+    def stream_cameras(self, cameras: tuple[str, ...]) -> None:
+        """Have the site stream ``cameras`` at its image rate from now on."""
+        self.server.config = replace(self.server.config, stream_cameras=tuple(cameras))
+
+    def close(self) -> None:
+        """Release the site's renderer (on the thread that built the session)."""
+        self.site.close()
 
     def link_counters(self) -> dict[str, Any]:
         """Link, guard and decoder counters of the session, for metrics.json and the console."""

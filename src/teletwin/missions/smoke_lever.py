@@ -78,17 +78,26 @@ def run_smoke_lever(
 ) -> dict[str, Any]:
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
     t_wall = time.perf_counter()
+    config = SessionConfig.for_mission("smoke-lever", delay_s=settings.delay_s)
+    session = Session(world, seed=settings.seed, config=config)
+    try:
+        return _smoke_lever(session, settings, note=step or (lambda _text: None), t_wall=t_wall)
+    finally:
+        session.close()  # the site's renderer, whichever way the run ends
+
+
+def _smoke_lever(
+    session: Session, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
+) -> dict[str, Any]:
     mission = get_mission("smoke-lever")
-    config = SessionConfig.for_mission(mission.name, delay_s=settings.delay_s)
-    delay = config.delay_s
+    world = session.world
+    delay = session.config.delay_s
     beta = (
         mission.defaults.smoke_beta_per_m
         if settings.smoke_beta_per_m is None
         else settings.smoke_beta_per_m
     )
-    session = Session(world, seed=settings.seed, config=config)
     rng = np.random.default_rng(settings.seed + 1)
-    note = step or (lambda _text: None)
     out = settings.out_dir
     truth = world.true_scene()
     metrics: dict[str, Any] = {
@@ -210,7 +219,7 @@ def run_smoke_lever(
     obs = session.site.observe()
     angle = float(obs.task.lever_angle_rad["lever"])
     fan_on = bool(obs.task.fan_on["fan"])
-    limit = session.site.gains.force_limit_n
+    limit = session.force_limit_n
     peak = max(session.truth.wrist_force_n) if session.truth.wrist_force_n else 0.0
     shut_rad = mission.judge.lever_shut_rad
     assert shut_rad is not None  # the registry's smoke-lever has a lever
@@ -227,5 +236,4 @@ def run_smoke_lever(
             "wall_s": time.perf_counter() - t_wall,
         }
     )
-    session.site.close()
     return metrics

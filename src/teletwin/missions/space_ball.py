@@ -111,11 +111,20 @@ def run_space_ball(
 ) -> dict[str, Any]:
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
     t_wall = time.perf_counter()
-    mission = get_mission("space-ball")
-    config = SessionConfig.for_mission(mission.name, delay_s=settings.delay_s)
-    delay = config.delay_s
+    config = SessionConfig.for_mission("space-ball", delay_s=settings.delay_s)
     session = Session(world, seed=settings.seed, config=config)
-    note = step or (lambda _text: None)
+    try:
+        return _space_ball(session, settings, note=step or (lambda _text: None), t_wall=t_wall)
+    finally:
+        session.close()  # the site's renderer, whichever way the run ends
+
+
+def _space_ball(
+    session: Session, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
+) -> dict[str, Any]:
+    mission = get_mission("space-ball")
+    world = session.world
+    delay = session.config.delay_s
     out = settings.out_dir
     truth = world.true_scene()
     metrics: dict[str, Any] = {"delay_s": delay, "mode": settings.mode}
@@ -199,7 +208,7 @@ def run_space_ball(
     lift_mm = 1000 * float(ball_z.max() - ball_z[0])
     spec = world.scene.robot
     finger_limit = spec.finger_force_limit_n
-    wrist_limit = session.site.gains.force_limit_n
+    wrist_limit = session.force_limit_n
     peak_finger = float(tr["finger_n"].max())
     peak_wrist = float(tr["wrist_force_n"].max())
     tau = session.station.phantom.tau_s or delay
@@ -275,5 +284,4 @@ def run_space_ball(
                 settled=settled,
                 title="grasp force per finger: virtual (twin) vs measured (site, at t + τ)",
             )
-    session.site.close()
     return metrics
