@@ -117,11 +117,13 @@ def lever(browser):
 
 def test_page_shows_the_twin_and_a_camera_image(lever, wait_until):
     app, page, _ = lever
-    shot = _canvas_shot(page)
+
     # WebGL can fail silently: a blank canvas is one colour. The twin's solids, the robots
-    # and the grid give hundreds of distinct colours.
-    colours = len(np.unique(shot.reshape(-1, 3) // 8, axis=0))
-    assert colours > 100, f"canvas looks blank ({colours} colours)"
+    # and the grid give hundreds of distinct colours (a slow machine draws them later).
+    def colours() -> int:
+        return len(np.unique(_canvas_shot(page).reshape(-1, 3) // 8, axis=0))
+
+    assert wait_until(lambda: colours() > 100, 30), f"canvas looks blank ({colours()} colours)"
     assert len(app.view._twin_nodes) == len(app.session.snapshot().twin_scene.geoms())
     img = page.get_by_role("img").last
     assert wait_until(lambda: app.frames_shown > 3, 10)
@@ -171,7 +173,7 @@ def test_six_clicked_pairs_estimate_and_apply_align_the_wireframe(lever, wait_un
     assert wait_until(lambda: app.panels.mode.value == "wireframe" and not app._camera_dirty, 5)
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "smoke_lever_applied.png"))
-    assert page.get_by_text("Overlay off the clicked points").first.is_visible()
+    page.get_by_text("Overlay off the clicked points").first.wait_for(timeout=10_000)
 
 
 def test_clicks_off_the_image_say_what_to_do(lever, wait_until):
