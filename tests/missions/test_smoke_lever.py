@@ -4,10 +4,10 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.slow  # each run is a whole mission: ~20 s here
-
 from teletwin.missions import MissionSettings, run_smoke_lever
 from teletwin.scene import load_world
+
+pytestmark = pytest.mark.slow  # each run is a whole mission: ~20 s here
 
 
 @pytest.fixture(scope="module")
