@@ -88,8 +88,7 @@ def test_uniform_noise_is_no_shape_and_says_how_to_accept_it(tmp_path, capsys) -
         assert run([model, str(path)]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and f"no {model} found: the best {model} has" in err
-        assert "needs ≥ 2× as many within the threshold as beside it" in err
-        assert "--min-support" in err
+        assert "points with no surface" in err and "--min-support 1.5 × chance" in err
     assert run(["plane", str(path), "--min-support", "0"]) == 0
 
 

@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -72,16 +74,20 @@ def _uniform_noise(n=3000, seed=0):
 
 
 @pytest.mark.parametrize("fit", [fit_sphere, fit_plane, fit_cylinder])
-def test_uniform_noise_is_no_shape(fit) -> None:
-    # Before: a plane of 39 (here 59) of 3,000 chance inliers was returned as found. Near the
-    # best chance model as many points lie 5–10 mm away as within 5 mm (59 against 36 for the
-    # plane, 86/68 cylinder, 102/89 sphere): below the 2× the support test asks for.
-    pts = _uniform_noise()
+@pytest.mark.parametrize("n", [300, 3000])
+def test_uniform_noise_is_no_shape(fit, n: int) -> None:
+    # Before: a plane of 39 of 3,000 chance inliers was returned as found. The best of the
+    # RANSAC hypotheses collects 55–67 of 3,000 (14–16 of 300) by chance against 21–50 (1–8)
+    # in the band beside the threshold: below 1.5 × the chance count for the best of M models.
+    pts = _uniform_noise(n)
     name = fit.__name__.removeprefix("fit_")
-    with pytest.raises(FitError, match=rf"no {name} found: .* a {name} needs ≥ 2× as many"):
+    with pytest.raises(FitError, match=rf"no {name} found") as exc:
         fit(pts, threshold_m=0.005, rng=np.random.default_rng(1))
-    lowered = fit(pts, threshold_m=0.005, rng=np.random.default_rng(1), min_support=0.0)
-    assert 0 < lowered.n_inliers < 0.05 * len(pts)  # what the old code reported as a shape
+    if n == 3000:  # (on 300 the sphere's refinement gives up first: too few points agree)
+        assert re.search(rf"the best {name} has .* random {name}s gets that many .*"
+                         r"--min-support 1\.5 × chance", str(exc.value))  # fmt: skip
+        lowered = fit(pts, threshold_m=0.005, rng=np.random.default_rng(1), min_support=0.0)
+        assert 0 < lowered.n_inliers < 0.05 * n  # what the old code reported as a shape
 
 
 def test_a_real_ball_among_uniform_noise_keeps_its_support() -> None:

@@ -6,6 +6,7 @@ import pytest
 from teletwin.errors import FitError
 from teletwin.perception.ransac import (
     RansacOptions,
+    chance_inliers,
     msac_cost,
     required_iterations,
     run_msac,
@@ -77,3 +78,12 @@ def test_support_counts_inliers_and_the_band_beside_them() -> None:
     g = np.random.default_rng(0).normal(0.0, 0.0025, 100_000)
     n_in, n_band = support(g, 0.005)
     assert n_in / n_band == pytest.approx(0.9545 / 0.0454, rel=0.05)
+
+
+def test_chance_inliers_is_the_bound_on_the_best_of_m_poisson_counts() -> None:
+    # λ = 30 + 1, M = 20,000: 31 + √(2 · 31 · ln 20000) + ln 20000 = 31 + 24.8 + 9.9.
+    assert chance_inliers(30, 20_000) == pytest.approx(65.7, abs=0.05)
+    assert chance_inliers(0, 64) == pytest.approx(1 + math.sqrt(2 * math.log(64)) + math.log(64))
+    # It does bound the largest of M Poisson(λ) draws (checked by drawing them).
+    draws = np.random.default_rng(1).poisson(31.0, (50, 20_000)).max(axis=1)
+    assert np.all(draws <= chance_inliers(30, 20_000))

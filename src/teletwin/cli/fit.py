@@ -8,10 +8,11 @@ sphere refinement, ``--noise none`` a point-to-surface fit. Normals stored in th
 the k nearest neighbours. Rows with NaN or inf (organised PCD files mark missing pixels that
 way) are dropped and counted.
 
-A fit needs support: at least ``--min-support`` times as many points within the threshold as
-in the band just beyond it (points with no surface give about as many), else "no … found"
-and exit 2. Clouds larger than ``--max-points`` are fitted on a seeded random subsample of
-that size; the inliers and the rms are counted on all points, and the output says so.
+A fit needs support: at least ``--min-support`` times the inliers that the best of its
+RANSAC hypotheses would collect by chance from points with no surface (estimated from the
+band just beyond the threshold), else "no … found" and exit 2. Clouds larger than
+``--max-points`` are fitted on a seeded random subsample of that size; the inliers and the rms
+are counted on all points, and the output says so.
 """
 
 from __future__ import annotations
@@ -91,10 +92,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--min-support",
         type=bounded(float, expected="a ratio", name="--min-support", low=0.0),
-        default=2.0,
+        default=1.5,
         metavar="R",
-        help="inliers needed per point in the band just beyond the threshold; 0 accepts any "
-        "fit (default 2)",
+        help="inliers needed, in multiples of what the best RANSAC hypothesis collects by "
+        "chance from points with no surface; 0 accepts any fit (default 1.5)",
     )
     p.add_argument(
         "--max-points",

@@ -7,8 +7,10 @@ Each ``fit_*`` returns a frozen result from :mod:`teletwin.perception.results` o
 Three rules hold for every primitive:
 
 - **Support.** The model must be a surface, not a chance alignment: it needs at least
-  ``min_support`` times as many points within the threshold as in the band just outside it
-  (:func:`~teletwin.perception.ransac.support` explains why); otherwise "no … found".
+  ``min_support`` (1.5) times the inliers that the best of its RANSAC hypotheses would collect
+  by chance at the density of the band just beyond the threshold
+  (:func:`~teletwin.perception.ransac.chance_inliers` explains why); otherwise "no … found".
+  A model with every point an inlier has no background to compare with and passes.
 - **Determined.** With no more points than parameters the fit is exact whatever the noise, so
   its σ is infinite and the result carries a warning — never a σ of 1e-15.
 - **Large clouds.** Beyond ``max_points`` the search and the refinement run on a seeded random
@@ -28,7 +30,7 @@ from teletwin.perception.cloud import Cloud
 from teletwin.perception.cylinder import CylinderModel, refine_cylinder
 from teletwin.perception.normals import estimate_normals
 from teletwin.perception.plane import PlaneModel, refine_plane
-from teletwin.perception.ransac import RansacOptions, run_msac, support
+from teletwin.perception.ransac import RansacOptions, chance_inliers, run_msac, support
 from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
 from teletwin.perception.sphere import NoiseModel, SphereModel, refine_sphere
 
@@ -116,19 +118,21 @@ def _judge(
     score: FloatArray,
     threshold_m: float,
     min_support: float,
+    hypotheses: int,
     sigma_known: bool,
     n_params: int,
     n_kept: int,
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """Inlier mask over the whole cloud and warnings; FitError on too little support."""
     n_in, n_band = support(score, threshold_m)
-    if n_in < min_support * n_band or n_in == 0:
+    need = min_support * chance_inliers(n_band, hypotheses)
+    if n_in == 0 or (n_in < len(score) and n_in < need):
         t = threshold_m * 1e3
         raise FitError(
             f"no {what} found: the best {what} has {n_in} of {len(score)} points within "
-            f"{t:g} mm but {n_band} at {t:g}–{2 * t:g} mm, which is what points with no surface "
-            f"give; a {what} needs ≥ {min_support:g}× as many within the threshold as beside it "
-            "(lower it with --min-support / min_support)"
+            f"{t:g} mm and {n_band} at {t:g}–{2 * t:g} mm; the best of {hypotheses} random "
+            f"{what}s gets that many from points with no surface: a {what} needs "
+            f"≥ {need:.0f} inliers (--min-support {min_support:g} × chance; lower it to accept)"
         )
     warnings: tuple[str, ...] = ()
     if not sigma_known:
@@ -157,7 +161,7 @@ def fit_sphere(
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
     refine_cloud: Cloud | None = None,
     min_coverage_deg: float = 20.0,
-    min_support: float = 2.0,
+    min_support: float = 1.5,
     max_points: int = DEFAULT_MAX_POINTS,
     options: RansacOptions | None = None,
 ) -> SphereFit:
@@ -176,7 +180,7 @@ def fit_sphere(
             the cap, which biases the radius), while the search uses ``cloud``.
         min_coverage_deg: the inliers must span at least this angle seen from the center;
             a patch of a plane fitted by a huge sphere does not.
-        min_support: inliers needed per point in the band beside the threshold (module doc).
+        min_support: inliers needed, in multiples of the chance count (module doc); 0 accepts.
         max_points: clouds larger than this are fitted on a seeded subsample of this size.
         options: RANSAC options (threshold and confidence above override theirs).
 
@@ -226,7 +230,14 @@ def fit_sphere(
     dist = _chunked(n, lambda sl: SphereModel(c.points[sl]).residuals(final, None)[0])
     sig = np.sqrt(np.maximum(np.diag(ref.covariance), 0.0))
     inliers, warnings = _judge(
-        "sphere", dist, threshold_m, min_support, bool(np.all(np.isfinite(sig))), 4, len(inl)
+        "sphere",
+        dist,
+        threshold_m,
+        min_support,
+        found.iterations,
+        bool(np.all(np.isfinite(sig))),
+        4,
+        len(inl),
     )
     coverage = _coverage_deg(c.points[inliers], center)
     if coverage < min_coverage_deg:
@@ -274,7 +285,7 @@ def fit_plane(
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
     normals: npt.ArrayLike | None = None,
     normal_distance_weight: float = 0.0,
-    min_support: float = 2.0,
+    min_support: float = 1.5,
     max_points: int = DEFAULT_MAX_POINTS,
     options: RansacOptions | None = None,
 ) -> PlaneFit:
@@ -290,7 +301,7 @@ def fit_plane(
         normals: optional (N, 3) point normals (e.g. from the file); estimated when a weight
             is set and none are given. Points whose normal is NaN or zero are left out.
         normal_distance_weight: w in [0, 1]; 0 scores by distance alone.
-        min_support: inliers needed per point in the band beside the threshold (module doc).
+        min_support: inliers needed, in multiples of the chance count (module doc); 0 accepts.
         max_points: clouds larger than this are fitted on a seeded subsample of this size.
         options: RANSAC options (threshold and confidence above override theirs).
 
@@ -335,6 +346,7 @@ def fit_plane(
         score,
         threshold_m,
         min_support,
+        found.iterations,
         bool(np.isfinite(ref.d_sigma_m)),
         3,
         int(found.inliers.sum()),
@@ -363,7 +375,7 @@ def fit_cylinder(
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
     normals: npt.ArrayLike | None = None,
     normal_distance_weight: float = 0.0,
-    min_support: float = 2.0,
+    min_support: float = 1.5,
     max_points: int = DEFAULT_MAX_POINTS,
     options: RansacOptions | None = None,
 ) -> CylinderFit:
@@ -381,7 +393,7 @@ def fit_cylinder(
         normals: optional (N, 3) normals to use instead of estimating them (e.g. the file's
             ``normal_x normal_y normal_z``); points whose normal is NaN or zero are left out.
         normal_distance_weight: w in [0, 1]; 0 scores by distance alone (PCL's default).
-        min_support: inliers needed per point in the band beside the threshold (module doc).
+        min_support: inliers needed, in multiples of the chance count (module doc); 0 accepts.
         max_points: clouds larger than this are fitted on a seeded subsample of this size.
         options: RANSAC options (threshold and confidence above override theirs).
 
@@ -450,6 +462,7 @@ def fit_cylinder(
         score,
         threshold_m,
         min_support,
+        found.iterations,
         bool(np.isfinite(ref.radius_sigma_m)),
         5,
         int(found.inliers.sum()),

@@ -5,8 +5,8 @@ The pieces are small functions, each testable alone (as scikit-image's ``measure
 - :func:`required_iterations` — the stopping rule, ``k = log(1 − p) / log(1 − wˢ)``
   (Fischler & Bolles 1981) for confidence p, inlier ratio w and sample size s;
 - :func:`msac_cost` — MSAC score ``Σ min(e², t²)`` (Torr & Zisserman 2000);
-- :func:`support` — is the best model a surface or a chance alignment (inliers against the
-  points just outside the threshold);
+- :func:`support`, :func:`chance_inliers` — is the best model a surface or a chance
+  alignment (its inliers against what the best of M models collects from shapeless points);
 - :func:`run_msac` — the loop. Hypotheses come in batches; each batch is first scored on a
   fixed random preview subset of the points (cheap), and only the best of the batch is scored
   on all points. A new best model is locally optimised (LO-RANSAC, Chum et al. 2003): refit
@@ -32,6 +32,7 @@ __all__ = [
     "RansacOptions",
     "RansacResult",
     "SacModel",
+    "chance_inliers",
     "msac_cost",
     "required_iterations",
     "run_msac",
@@ -131,20 +132,35 @@ def msac_cost(residuals: FloatArray, threshold_m: float) -> FloatArray:
 def support(residuals: FloatArray, threshold_m: float) -> tuple[int, int]:
     """(inliers, points in the band beside them): counts of ``|e| < t`` and ``t ≤ |e| < 2t``.
 
-    Why this is the support test: RANSAC always returns *some* model, and on points with no
-    surface (uniform noise) the best of thousands of samples still collects a band of chance
-    inliers — 39 of 3,000 for a plane in a 1 m cube at t = 5 mm. Near such a model the points'
-    density is smooth, so the band just outside the threshold (t ≤ |e| < 2t, as wide as the
-    inlier band) holds about as many: the ratio is ≈ 1 (1.2–1.5 after RANSAC's selection). A
-    real surface whose noise is within the threshold puts its points inside and leaves the band
-    nearly empty: Gaussian noise with t = 2σ gives 95 % against 4.5 %, a ratio of 21; even
-    t = σ gives 2.5. Counting both on the whole cloud needs no model of the outliers, only the
-    inlier threshold and the data, and the same rule serves every primitive.
+    The band is as wide as the inlier band, so on points with no surface near the model it
+    holds about as many points as the inlier band would by chance (see :func:`chance_inliers`).
     """
     a = np.abs(np.asarray(residuals))
     return int(np.count_nonzero(a < threshold_m)), int(
         np.count_nonzero((a >= threshold_m) & (a < 2.0 * threshold_m))
     )
+
+
+def chance_inliers(n_band: int, hypotheses: int) -> float:
+    """Inliers the best of ``hypotheses`` random models collects from points with no surface.
+
+    Why the support test needs it: RANSAC always returns *some* model. Near a model the
+    density of shapeless points is smooth, so the band beside the threshold (``n_band``, as
+    wide as the inlier band) estimates what one model collects by chance: λ = n_band + 1 (the
+    1 keeps λ > 0 for an empty band). But the model returned is the best of M hypotheses, and
+    the largest of M Poisson(λ) counts lies near ``λ + √(2 λ ln M) + ln M`` (its Chernoff
+    bound): on 3,000 points of uniform noise at t = 5 mm the best plane holds 55–67 points
+    against a band of 21–50, on 300 points 14–16 against 1–8 — ratios up to 16, which a plain
+    ratio test cannot tell from a surface. A real surface whose noise is within t leaves the
+    band nearly empty (Gaussian noise with t = 2σ: 95 % within, 4.5 % beside).
+
+    Args:
+        n_band: points with t ≤ |e| < 2t.
+        hypotheses: models scored (RANSAC's samples drawn, M ≥ 1).
+    """
+    lam = n_band + 1.0
+    log_m = math.log(max(hypotheses, 2))
+    return lam + math.sqrt(2.0 * lam * log_m) + log_m
 
 
 def sample_indices(rng: np.random.Generator, n: int, m: int, s: int) -> IntArray:
