@@ -13,7 +13,7 @@ from teletwin.errors import RenderError
 from teletwin.render import draw_wireframe
 from teletwin.scene import Scene
 
-__all__ = ["overlay_figure", "save_png"]
+__all__ = ["caption_strip", "overlay_figure", "save_png"]
 
 Image = npt.NDArray[np.uint8]
 
@@ -51,11 +51,28 @@ def overlay_figure(
     if points is not None and len(points) and zoom > 1:
         img = _inset(img, points, zoom)
     if caption:
-        cv2.rectangle(img, (0, 0), (img.shape[1], 22), (0, 0, 0), -1)
-        cv2.putText(
-            img, caption, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA
-        )
+        img = img.copy()
+        strip = caption_strip(caption, width_px=img.shape[1])
+        img[: strip.shape[0]] = strip
     return img
+
+
+def caption_strip(text: str, *, width_px: int, height_px: int = 22) -> Image:
+    """White ``text`` on a black (height, width, 3) strip.
+
+    Drawn by matplotlib (DejaVu Sans): OpenCV's Hershey fonts are ASCII only and drew
+    "β = 5/m" as "? = 5/m".
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    dpi = 100.0
+    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, facecolor="black")
+    fig.text(6 / width_px, 0.5, text, color="white", fontsize=9.5, va="center", ha="left")
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba())
+    return np.ascontiguousarray(rgba[:height_px, :width_px, :3])
 
 
 def _inset(img: Image, points: npt.NDArray[np.float64], zoom: int) -> Image:

@@ -10,7 +10,7 @@ import numpy.typing as npt
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["plot_cloud_fit", "plot_forces", "plot_trajectories"]
+__all__ = ["cloud_fit_figure", "plot_cloud_fit", "plot_forces", "plot_trajectories"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -86,17 +86,16 @@ def plot_forces(
     _save(fig, path)
 
 
-def plot_cloud_fit(
+def cloud_fit_figure(
     points: FloatArray,
     center: FloatArray,
     radius: float,
-    path: Path,
     *,
     inliers: npt.NDArray[np.bool_] | None = None,
     title: str = "",
     max_points: int = 4000,
     rng: np.random.Generator | None = None,
-) -> None:
+) -> Figure:
     """The cloud around the fit and the fitted sphere, in three views (Zhu Fig. 3)."""
     pts = np.asarray(points)
     keep = np.ones(len(pts), dtype=bool) if inliers is None else np.asarray(inliers)
@@ -104,7 +103,9 @@ def plot_cloud_fit(
         gen = rng if rng is not None else np.random.default_rng(0)
         idx = gen.choice(len(pts), max_points, replace=False)
         pts, keep = pts[idx], keep[idx]
-    fig = Figure(figsize=(11, 3.9))
+    # Constrained layout keeps each panel's labels clear of its neighbour; "datalim" keeps
+    # the panels full size with equal axes; one legend for all three sits below them.
+    fig = Figure(figsize=(11, 4.3), layout="constrained")
     axes = fig.subplots(1, 3)
     a = np.linspace(0, 2 * np.pi, 200)
     for ax, (i, j, name) in zip(axes, [(0, 1, "x–y"), (0, 2, "x–z"), (1, 2, "y–z")], strict=True):
@@ -119,12 +120,31 @@ def plot_cloud_fit(
             lw=1.5,
             label=f"fit r = {1000 * radius:.2f} mm",
         )
-        ax.set_aspect("equal")
+        ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel(f"{'xyz'[i]} (mm)")
         ax.set_ylabel(f"{'xyz'[j]} (mm)")
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=9, markerscale=4)
     if title:
         fig.suptitle(title)
+    return fig
+
+
+def plot_cloud_fit(
+    points: FloatArray,
+    center: FloatArray,
+    radius: float,
+    path: Path,
+    *,
+    inliers: npt.NDArray[np.bool_] | None = None,
+    title: str = "",
+    max_points: int = 4000,
+    rng: np.random.Generator | None = None,
+) -> None:
+    """:func:`cloud_fit_figure` written as a PNG at ``path``."""
+    fig = cloud_fit_figure(
+        points, center, radius, inliers=inliers, title=title, max_points=max_points, rng=rng
+    )
     _save(fig, path)
