@@ -22,6 +22,18 @@ Inputs (all generated here, reproducible from the seeds):
 * 3,000 points — 20 frames (seeds 1000–1019) at 0.65 m: 3,000 of the ball's raw points, and
   900 ball + 2,100 outlier points (70 %).
 
+* noise not of the estimator's model (issue 10) — seeds 0–29, the same scenes rendered
+  without noise, then one of: the Kinect v1 model the ray-weighted fit assumes ("model");
+  that model after *lateral* noise (each pixel reads the true depth of a pixel displaced by
+  N(0, 0.8 px) per axis, rounded: Nguyen 2012's lateral σ at 1 m); *flying pixels* (that
+  model, then half of the pixels at depth edges — a 4-neighbour differing by > 5 cm — take a
+  depth drawn uniformly between the nearest and farthest of their 3×3 neighbours); or a
+  *different σ_z law* (Gaussian σ_z = 3 mm at every depth, no quantisation: a ToF-like
+  sensor, against Nguyen's 1.2 + 1.9 (z − 0.4)² mm). The full pipeline runs on each with the
+  ray-aligned σ_z-weighted refinement (``noise="kinect-v1"``) and, beside it, the
+  point-to-surface one (``noise="none"``). ``python -m bench.bench_perception noise`` runs
+  this part alone and updates its key in the results file.
+
 Timing: ``time.perf_counter``, single thread, median over repeats; PCL times itself in-process
 (file reading excluded). Rerun on a quiet machine: the 2 cores here are shared.
 """
@@ -41,6 +53,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +61,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from teletwin.camera import add_kinect_noise
 from teletwin.errors import FitError
 from teletwin.perception.cloud import Cloud
 from teletwin.perception.cloud_io import read_cloud, write_cloud
@@ -68,6 +82,10 @@ RADIUS_LIMITS_M = (0.01, 0.2)
 ROR = (0.01, 8)
 OPTS = BallPipelineOptions()
 SUCCESS = (0.001, 0.002)  # |Δr|, |Δc| in metres
+NOISE_SEEDS = range(30)
+LATERAL_SIGMA_PX = 0.8
+EDGE_JUMP_M = 0.05
+TOF_SIGMA_M = 0.003
 
 
 def _median_time(fn: Any, repeats: int) -> tuple[float, Any]:
@@ -122,6 +140,89 @@ def _stats(errs: list[tuple[float, float] | None]) -> dict[str, Any]:
             "center_err_mm_p95": float(np.percentile(c, 95)),
         }
     return out
+
+
+def _lateral(depth_true: npt.NDArray, rng: np.random.Generator) -> npt.NDArray:
+    """Each pixel reads the true depth of a pixel displaced by N(0, σ) per axis (rounded)."""
+    h, w = depth_true.shape
+    r, c = np.mgrid[0:h, 0:w]
+    dr = np.rint(rng.normal(0.0, LATERAL_SIGMA_PX, (h, w))).astype(int)
+    dc = np.rint(rng.normal(0.0, LATERAL_SIGMA_PX, (h, w))).astype(int)
+    return add_kinect_noise(depth_true[np.clip(r + dr, 0, h - 1), np.clip(c + dc, 0, w - 1)], rng)
+
+
+def _flying_pixels(depth_true: npt.NDArray, rng: np.random.Generator) -> npt.NDArray:
+    """The Kinect model, then half the edge pixels take a depth between their neighbours'."""
+    d = add_kinect_noise(depth_true, rng).astype(np.float64)
+    pad = np.pad(np.where(d > 0, d, np.nan), 1, mode="edge")
+    h, w = d.shape
+    shifts = [pad[1 + i : 1 + i + h, 1 + j : 1 + j + w] for i in (-1, 0, 1) for j in (-1, 0, 1)]
+    stack = np.stack(shifts)
+    with warnings.catch_warnings():  # pixels with no valid neighbour: all-NaN, never edges
+        warnings.simplefilter("ignore", RuntimeWarning)
+        jump = np.nanmax(np.abs(stack[[1, 3, 5, 7]] - d), axis=0)
+        lo, hi = np.nanmin(stack, axis=0), np.nanmax(stack, axis=0)
+    edge = (d > 0) & (jump > EDGE_JUMP_M) & (rng.random(d.shape) < 0.5)
+    d[edge] = lo[edge] + rng.random(int(edge.sum())) * (hi[edge] - lo[edge])
+    return d.astype(np.float32)
+
+
+def _tof(depth_true: npt.NDArray, rng: np.random.Generator) -> npt.NDArray:
+    """Gaussian σ_z = 3 mm at every depth, no quantisation (another sensor's law)."""
+    d = depth_true + TOF_SIGMA_M * rng.standard_normal(depth_true.shape)
+    return np.where(depth_true > 0, d, 0.0).astype(np.float32)
+
+
+NOISE_VARIANTS = {
+    "model": lambda d, rng: add_kinect_noise(d, rng),
+    "lateral": _lateral,
+    "flying_pixels": _flying_pixels,
+    "sigma_z_tof_3mm": _tof,
+}
+
+
+def noise_mismatch() -> dict[str, Any]:
+    """Pipeline accuracy on frames whose noise is, and is not, the estimator's model."""
+    out: dict[str, Any] = {}
+    frames = []
+    for seed in NOISE_SEEDS:
+        rng = np.random.default_rng(seed)
+        frames.append(render_ball_scene(rng, distance_m=float(rng.uniform(0.6, 1.0)), noise=False))
+    for name, make in NOISE_VARIANTS.items():
+        entry: dict[str, Any] = {}
+        depths = [
+            make(f.depth_true_m, np.random.default_rng(20_000 + i)) for i, f in enumerate(frames)
+        ]
+        for model in ("kinect-v1", "none"):
+            opts = BallPipelineOptions(noise=model)  # type: ignore[arg-type]
+            errs: list[tuple[float, float] | None] = []
+            for seed, f, depth in zip(NOISE_SEEDS, frames, depths, strict=True):
+                res = perceive_ball(f.rgb, depth, f.intrinsics, rng=np.random.default_rng(seed),
+                                    options=opts)  # fmt: skip
+                errs.append(
+                    None if res.fit is None else _errors(res.fit.center_m, res.fit.radius_m, f)
+                )
+            entry[model] = _stats(errs)
+        out[name] = entry
+        print(f"  noise {name} done", flush=True)
+    return out
+
+
+def main_noise() -> dict[str, Any]:
+    """Run :func:`noise_mismatch` alone and update its key in the results file."""
+    result = json.loads(RESULT.read_text()) if RESULT.exists() else {}
+    result["noise_mismatch"] = noise_mismatch()
+    result.setdefault("inputs", {})["noise_mismatch"] = {
+        "seeds": [NOISE_SEEDS.start, NOISE_SEEDS.stop - 1],
+        "lateral_sigma_px": LATERAL_SIGMA_PX,
+        "edge_jump_m": EDGE_JUMP_M,
+        "flying_fraction_of_edge_pixels": 0.5,
+        "tof_sigma_m": TOF_SIGMA_M,
+    }
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result["noise_mismatch"], indent=1))
+    return result
 
 
 def _ours_on_points(pts: npt.NDArray[np.float64], seed: int):
@@ -408,8 +509,10 @@ def main() -> dict[str, Any]:
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps({"pipeline": result["pipeline"], "speed": speed}, indent=1))
-    return result
+    return main_noise()
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main_noise() if sys.argv[1:] == ["noise"] else main()

@@ -2,6 +2,8 @@
 
 Skipped, with how to install Chromium, on a machine without it — except when ``CI=true``,
 where these tests must run. Screenshots of every step go to ``test-artifacts/console/``.
+Each page is a context of its own (its own cookies): the pages opened with the console's URL
+hold its token, the others must be refused.
 """
 
 from __future__ import annotations
@@ -113,6 +115,83 @@ def lever(browser):
     yield app, page, client
     page.close()
     app.stop()
+
+
+def test_without_the_token_the_page_shows_nothing_and_moves_nothing(browser, lever):
+    app, _, _ = lever
+    port = app.server.get_port()
+    before = app.session.snapshot()
+    clients = len(app.server.get_clients())
+    page = browser.new_page(viewport={"width": 1100, "height": 700})  # no cookie
+    try:
+        response = page.goto(f"http://127.0.0.1:{port}/")
+        assert response is not None and response.status == 403
+        assert "a token is needed" in page.inner_text("body")
+        assert page.locator("canvas").count() == 0
+        # viser's page connects and takes shortcuts within a second or two: give a page
+        # without the token 3 s, then press the target shortcut, and wait 2 s more
+        time.sleep(3.0)
+        for _ in range(5):
+            page.keyboard.press("k")
+        time.sleep(2.0)
+        page.screenshot(path=str(ARTIFACTS / "no_token.png"))
+        after = app.session.snapshot()
+        assert len(app.server.get_clients()) == clients
+        assert after.targets_taken == before.targets_taken
+        assert np.array_equal(after.target_m, before.target_m)
+    finally:
+        page.close()
+
+
+def _serve_page(html: bytes):
+    """Serve ``html`` at ``http://127.0.0.1:PORT/`` (a free port) from a thread; the server."""
+    import http.server
+    import threading
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(html)))
+            self.end_headers()
+            self.wfile.write(html)
+
+        def log_message(self, format: str, *args: object) -> None:
+            del format, args  # quiet: no line per request
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
+
+
+def test_a_foreign_page_cannot_open_the_websocket_even_with_the_token(browser, lever):
+    # What another site's page could do: open the console's websocket from its own origin.
+    # It is served from 127.0.0.1 (another port): Chromium itself blocks a public page's
+    # connection to 127.0.0.1 (Local Network Access), other browsers do not, and only a
+    # local page shows that the console's own check refuses it.
+    import viser
+
+    app, _, _ = lever
+    port = app.server.get_port()
+    clients = len(app.server.get_clients())
+    html = f"""<html><body><script>
+      window.result = "pending";
+      const ws = new WebSocket("ws://127.0.0.1:{port}/?token={app.token}",
+                               ["viser-v{viser.__version__}"]);
+      ws.onopen = () => {{ window.result = "open"; }};
+      ws.onclose = (e) => {{ if (window.result === "pending") window.result = "closed"; }};
+    </script></body></html>"""
+    other = _serve_page(html.encode())
+    page = browser.new_page()
+    try:
+        page.goto(f"http://127.0.0.1:{other.server_address[1]}/")
+        page.wait_for_function("window.result !== 'pending'", timeout=15_000)
+        assert page.evaluate("window.result") == "closed"
+        assert len(app.server.get_clients()) == clients
+    finally:
+        page.close()
+        other.shutdown()
+        other.server_close()
 
 
 def test_page_shows_the_twin_and_a_camera_image(lever, wait_until):

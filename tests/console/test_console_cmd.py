@@ -1,4 +1,4 @@
-"""``teletwin console``: its arguments and the refusal of a taken port."""
+"""``teletwin console``: its arguments, a bad host, a taken port, the token file and URL."""
 
 import socket
 
@@ -43,3 +43,70 @@ def test_a_taken_port_says_what_to_do(capsys):
         assert main(["console", "--port", str(port)]) == 2
     err = capsys.readouterr().err
     assert f"port {port} on 127.0.0.1 is taken" in err
+
+
+def _one_error_line(capsys) -> str:
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1, err
+    return err[0]
+
+
+@pytest.mark.parametrize(
+    ("host", "message"),
+    [
+        ("256.1.1.1", "--host 256.1.1.1 is not a valid IPv4 address"),
+        ("", "--host is empty"),
+        ("192.0.2.1", "--host 192.0.2.1 is not an address of this machine"),
+    ],
+)
+def test_a_bad_host_says_what_is_wrong_not_that_the_port_is_taken(capsys, host, message):
+    # the port is free: the old message blamed it ("port … is taken (Name or service not known)")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert main(["console", "--host", host, "--port", str(port)]) == 2
+    line = _one_error_line(capsys)
+    assert message in line and "taken" not in line
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "no such file"),
+        ("", "is empty"),
+        ("abc", "the token has 3 characters, fewer than 16"),
+    ],
+)
+def test_a_bad_token_file_is_one_line_naming_it(tmp_path, capsys, content, message):
+    f = tmp_path / "token.txt"
+    if content is not None:
+        f.write_text(content)
+    assert main(["console", "--port", "0", "--token-file", str(f)]) == 2
+    line = _one_error_line(capsys)
+    assert line.startswith(f"teletwin: error: --token-file {f}: {message}")
+
+
+def test_the_printed_url_carries_the_token_of_the_token_file(tmp_path, capsys):
+    import threading
+    import urllib.parse
+
+    token = "operator-token-0123456789"
+    f = tmp_path / "token.txt"
+    f.write_text(token + "\n")
+    args = build_parser().parse_args(["console", "--port", "0", "--token-file", str(f)])
+    args.stop = threading.Event()
+    ready = threading.Event()
+    codes: list[int] = []
+    t = threading.Thread(target=lambda: codes.append(args.func(args, ready=ready)), daemon=True)
+    t.start()
+    try:
+        assert ready.wait(120), "the console did not start in 120 s"
+    finally:
+        args.stop.set()
+        t.join(60)
+    assert codes == [0]
+    out = capsys.readouterr()
+    url = next(ln for ln in out.out.splitlines() if ln.startswith("teletwin console"))
+    query = urllib.parse.parse_qs(urllib.parse.urlsplit(url.split(": ", 1)[1]).query)
+    assert query["token"] == [token]
+    assert "warning" not in out.err  # 127.0.0.1 is not reachable from the network

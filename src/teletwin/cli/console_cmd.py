@@ -2,7 +2,8 @@
 
 Runs the mission's simulated site and the master in real time (wall clock) behind the
 delayed link, in a process of their own (:class:`~teletwin.console.process.SessionProcess`),
-serves the console with viser on 127.0.0.1 by default, prints the URL and runs until Ctrl-C.
+serves the console with viser on 127.0.0.1 by default, prints the URL (with the token a
+browser needs to open it, see :mod:`teletwin.console.access`) and runs until Ctrl-C.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from teletwin.cli.argtypes import bounded
 from teletwin.errors import ConsoleError
@@ -32,7 +34,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "operator console (viser) in the browser. Prints the URL; Ctrl-C stops it.",
     )
     p.add_argument("--mission", choices=mission_names(), default="smoke-lever")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="IP address (or name) of this machine to listen on (default 127.0.0.1: this "
+        "machine only; 0.0.0.0: every interface, reachable from the network)",
+    )
     p.add_argument("--port", type=_port, default=8080, help="port (default 8080; 0: any free)")
     p.add_argument(
         "--delay",
@@ -49,6 +56,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="draw the 3D view at R canvas pixels per CSS pixel (put in the printed URL); "
         "0.5 quarters the work of a browser without a GPU (default: the display's)",
     )
+    p.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="read the token a browser needs from FILE (one line, at least 16 letters, digits "
+        "or - _ . ~; default: a random one per start, printed in the URL)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run)
 
@@ -59,18 +74,18 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
     from teletwin.console.session import ConsoleConfig
 
     try:
-        from teletwin.console.app import ConsoleApp, check_port_free
+        from teletwin.console.access import bind_warning, check_port_free, read_token_file
+        from teletwin.console.app import ConsoleApp
     except ImportError as exc:  # viser is the console extra
         raise ConsoleError(
             f"the console needs viser ({exc}); install it with: pip install 'teletwin[console]'"
         ) from exc
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
-        print(
-            f"teletwin: warning: serving on {args.host}: anyone who can reach it can move "
-            "the robot",
-            file=sys.stderr,
-        )
+    token_file = getattr(args, "token_file", None)
+    token = read_token_file(token_file) if token_file is not None else None
     check_port_free(args.host, args.port)
+    warning = bind_warning(args.host)
+    if warning is not None:
+        print(f"teletwin: warning: {warning}", file=sys.stderr)
     session = SessionProcess(
         ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed)
     )
@@ -82,6 +97,7 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
             port=args.port,
             seed=args.seed,
             pixel_ratio=getattr(args, "pixel_ratio", None),
+            token=token,
         )
     except BaseException:
         session.stop()

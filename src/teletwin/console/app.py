@@ -3,7 +3,9 @@
 The page offers the 3D view (twin, phantom, translucent ghost, camera images on their image
 planes, RGB-D cloud and fitted ball, a gizmo on the end-effector target), the camera view in
 the paper's display modes with an opacity and a smoke control, the calibration workflow,
-the force bars and plot, and the status. viser's callbacks run on its threads; they queue
+the force bars and plot, and the status. Only a browser holding the console's token, on the
+console's own origin, may load the page or open its websocket
+(:mod:`~teletwin.console.access`). viser's callbacks run on its threads; they queue
 operator input into the :class:`~teletwin.console.session.ConsoleSession` and never step the
 simulation. One UI thread redraws from snapshots at 30 Hz, and at once when a new target has
 reached the phantom; a target move draws its phantom at once on the callback's thread (Zhu
@@ -15,7 +17,6 @@ from __future__ import annotations
 
 import collections
 import math
-import socket
 import threading
 import time
 from typing import Any
@@ -23,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from teletwin.console.access import check_port_free, netloc, new_token, start_gated
 from teletwin.console.calibration import CalibrationWorkflow
 from teletwin.console.calibration_panel import CalibrationPanel
 from teletwin.console.display import DISPLAY_MODES, Compositor, DisplayMode, draw_markers
@@ -34,27 +36,11 @@ from teletwin.console.scene_view import SceneView
 from teletwin.console.session import ConsoleSession, ConsoleSnapshot
 from teletwin.errors import ConsoleError
 
-__all__ = ["ConsoleApp", "check_port_free"]
+__all__ = ["ConsoleApp"]
 
 _UI_PERIOD_S = 1.0 / 30.0
 _STATUS_PERIOD_S = 0.25
 _DEFAULT_VIEW = ((-0.9, -1.3, 1.5), (0.6, 0.0, 0.45))
-
-
-def check_port_free(host: str, port: int) -> None:
-    """Raise :class:`ConsoleError` when ``host:port`` is taken (viser would silently move
-    to the next port, and a second console would end up where nobody looks)."""
-    if port == 0:
-        return
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            raise ConsoleError(
-                f"port {port} on {host} is taken ({exc.strerror}) — is another console "
-                f"running? Stop it, or start this one with --port {port + 1} (or --port 0 "
-                "for any free port)"
-            ) from exc
 
 
 class ConsoleApp:
@@ -65,13 +51,15 @@ class ConsoleApp:
             ``teletwin console`` runs) or in-process
             :class:`~teletwin.console.session.ConsoleSession` (tests that step it by hand).
         host, port: where to serve (port 0: any free port).
+        token: the token a browser needs (in :attr:`url`); None: a fresh random one.
         seed: seed of the calibration's random starts.
         pixel_ratio: canvas pixels per CSS pixel of the 3D view, carried in :attr:`url`
             (viser's ``fixedDpr``); None: the display's, adapted by viser. A browser that
             renders WebGL in software pays per pixel: 0.5 quarters its work.
 
     Raises:
-        ConsoleError: the port is taken, or ``pixel_ratio`` is not in [0.1, 4].
+        ConsoleError: the host is not an address of this machine, the port is taken, or
+            ``pixel_ratio`` is not in [0.1, 4].
     """
 
     def __init__(
@@ -82,6 +70,7 @@ class ConsoleApp:
         port: int = 8080,
         seed: int = 0,
         pixel_ratio: float | None = None,
+        token: str | None = None,
     ) -> None:
         import viser
 
@@ -92,11 +81,16 @@ class ConsoleApp:
         self.pixel_ratio = pixel_ratio
         check_port_free(host, port)
         self.session = session
-        self.server = viser.ViserServer(
+        self.token = new_token() if token is None else token
+        self.server = start_gated(
+            lambda: viser.ViserServer(
+                host=host,
+                port=port,
+                label=f"teletwin console — {session.config.mission}",
+                verbose=False,
+            ),
+            token=self.token,
             host=host,
-            port=port,
-            label=f"teletwin console — {session.config.mission}",
-            verbose=False,
         )
         if port and self.server.get_port() != port:
             self.server.stop()
@@ -150,8 +144,9 @@ class ConsoleApp:
     # ----------------------------------------------------------------- lifecycle
     @property
     def url(self) -> str:
-        base = f"http://{self.host}:{self.server.get_port()}"
-        return base if self.pixel_ratio is None else f"{base}/?fixedDpr={self.pixel_ratio:g}"
+        """The page's address, with the token (and the pixel ratio, if set)."""
+        url = f"http://{netloc(self.host, self.server.get_port())}/?token={self.token}"
+        return url if self.pixel_ratio is None else f"{url}&fixedDpr={self.pixel_ratio:g}"
 
     def start(self) -> None:
         """Start the UI thread (the session must be started already)."""
