@@ -74,8 +74,9 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
     from teletwin.console.session import ConsoleConfig
 
     try:
-        from teletwin.console.access import bind_warning, check_port_free, read_token_file
+        from teletwin.console.access import read_token_file
         from teletwin.console.app import ConsoleApp
+        from teletwin.console.listen import bind_warning, check_port_free
     except ImportError as exc:  # viser is the console extra
         raise ConsoleError(
             f"the console needs viser ({exc}); install it with: pip install 'teletwin[console]'"

@@ -1,7 +1,7 @@
-"""Who may open the console, and where it listens: a per-start token, a same-origin websocket.
+"""Who may open the console: a per-start token and a same-origin websocket, as in Jupyter.
 
 Any web page the operator visits can make the browser connect to ``ws://127.0.0.1:8080``;
-without a check it could move the robot. The console does what Jupyter does:
+without a check it could move the robot. So:
 
 - a random token per start (:func:`new_token`, or one read with :func:`read_token_file`),
   printed in the console's URL (``/?token=…``);
@@ -29,24 +29,16 @@ a lock, restored in ``finally``), and only for viser's own call (its handler liv
 :func:`gate` in front of it and changes nothing else. The check is in place before the
 socket listens, so no connection can slip in first. If viser ever stops calling ``serve``
 that way the console refuses to start (fail closed) rather than serve without the check.
-
-Where it listens: :func:`check_host` says what is wrong with a ``--host`` (not an IPv4
-address, not a name, cannot be resolved) and :func:`check_port_free` probes the port with
-``SO_REUSEADDR`` — as asyncio's ``create_server`` (hence viser) binds it — so the sockets of a
-console just stopped, still in ``TIME_WAIT``, do not make a restart fail.
 """
 
 from __future__ import annotations
 
 import contextlib
-import errno
 import hmac
 import http
 import http.cookies
-import ipaddress
 import re
 import secrets
-import socket
 import threading
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -54,20 +46,16 @@ from pathlib import Path
 from typing import Any, Protocol, TypeVar
 from urllib.parse import parse_qs, urlsplit
 
+from teletwin.console.listen import is_loopback, is_wildcard, netloc
 from teletwin.errors import ConsoleError
 
 __all__ = [
     "TOKEN_MIN_CHARS",
     "Decision",
     "allowed_origins",
-    "bind_warning",
-    "check_host",
-    "check_port_free",
     "cookie_name",
     "decide",
     "gate",
-    "is_loopback",
-    "netloc",
     "new_token",
     "read_token_file",
     "start_gated",
@@ -75,8 +63,6 @@ __all__ = [
 
 TOKEN_MIN_CHARS = 16
 _TOKEN_RE = re.compile(r"[A-Za-z0-9_.~-]+")  # RFC 3986 unreserved: no quoting in URL or cookie
-_NAME_RE = re.compile(r"(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?\.?)+")
-_WILDCARD = ("0.0.0.0", "::")
 _TOKEN_FILE_MAX_BYTES = 4096
 _MAKE_TOKEN = 'python -c "import secrets; print(secrets.token_urlsafe())"'
 
@@ -147,35 +133,10 @@ def cookie_name(port: int) -> str:
 
 
 # ------------------------------------------------------------------------- origins
-def is_loopback(host: str) -> bool:
-    """``host`` is only reachable from this machine (``localhost``, 127.0.0.0/8, ``::1``)."""
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def bind_warning(host: str) -> str | None:
-    """The warning to print before serving on ``host``, or None for a loopback host."""
-    if is_loopback(host):
-        return None
-    return (
-        f"serving on {host}: the console is reachable from the network, and anyone with its "
-        "URL (token included, sent in clear over http) can move the robot"
-    )
-
-
-def netloc(host: str, port: int) -> str:
-    """``host:port`` as in a URL (an IPv6 address in brackets)."""
-    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
-
-
 def allowed_origins(host: str, port: int) -> frozenset[str] | None:
     """The websocket origins of a console bound to ``host:port``, lower case; None for a
     wildcard bind (0.0.0.0, ::), whose origin is the page's own ``Host``."""
-    if host in _WILDCARD:
+    if is_wildcard(host):
         return None
     hosts = {host.lower()}
     if is_loopback(host):
@@ -330,88 +291,3 @@ def start_gated(start: Callable[[], S], *, token: str, host: str) -> S:
             "console cannot check its token; install the viser version in pyproject.toml"
         )
     return server
-
-
-# ------------------------------------------------------------------------- where it listens
-Resolver = Callable[..., list[tuple[Any, ...]]]
-
-
-def check_host(host: str, *, resolve: Resolver = socket.getaddrinfo) -> None:
-    """Raise :class:`ConsoleError` saying what is wrong with ``host`` (``--host``).
-
-    An IP address is taken as is; a name must be a valid host name and resolve
-    (``resolve`` is :func:`socket.getaddrinfo`, injected for tests).
-    """
-    valid = "give an address of this machine: 127.0.0.1 (the default), or 0.0.0.0 for every "
-    valid += "interface"
-    if not host:
-        raise ConsoleError(f"--host is empty; {valid}")
-    try:
-        ipaddress.ip_address(host)
-        return
-    except ValueError:
-        pass
-    if re.fullmatch(r"[0-9.]+", host):
-        raise ConsoleError(
-            f"--host {host} is not a valid IPv4 address (four numbers from 0 to 255 "
-            f"separated by dots); {valid}"
-        )
-    if not _NAME_RE.fullmatch(host):
-        raise ConsoleError(f"--host {host!r} is neither an IP address nor a host name; {valid}")
-    try:
-        resolve(host, None, type=socket.SOCK_STREAM)
-    except (socket.gaierror, UnicodeError) as exc:
-        why = exc.strerror if isinstance(exc, socket.gaierror) else str(exc)
-        raise ConsoleError(f"--host {host} cannot be resolved ({why}); {valid}") from None
-
-
-def _bind_probe(family: int, addr: tuple[Any, ...]) -> None:
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        # As asyncio's create_server (and so viser) binds: a port whose last connections
-        # are in TIME_WAIT is free for a new listener; one with a listener is not.
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        if family == socket.AF_INET6:
-            s.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
-        s.bind(addr)
-
-
-def check_port_free(host: str, port: int) -> None:
-    """Raise :class:`ConsoleError` unless the console can listen on ``host:port``.
-
-    Checks ``host`` (:func:`check_host`), then binds every address it stands for as the
-    server will; port 0 (any free port) checks the host only. viser would silently move to
-    the next port, and a second console end up where nobody looks.
-    """
-    check_host(host)
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
-    except socket.gaierror as exc:
-        raise ConsoleError(f"--host {host} cannot be resolved ({exc.strerror})") from None
-    bound = 0
-    for family, _, _, _, addr in infos:
-        try:
-            _bind_probe(family, addr)
-            bound += 1
-        except OSError as exc:
-            if exc.errno == errno.EADDRINUSE:
-                raise ConsoleError(
-                    f"port {port} on {host} is taken ({exc.strerror}) — is another console "
-                    f"running? Stop it, or start this one with --port {port + 1} (or --port 0 "
-                    "for any free port)"
-                ) from None
-            if exc.errno == errno.EADDRNOTAVAIL and family == socket.AF_INET6 and len(infos) > 1:
-                continue  # IPv6 off: asyncio skips that address too
-            if exc.errno == errno.EADDRNOTAVAIL:
-                raise ConsoleError(
-                    f"--host {host} is not an address of this machine ({exc.strerror}); give "
-                    "one of its own addresses: 127.0.0.1 (the default), or 0.0.0.0 for every "
-                    "interface"
-                ) from None
-            if exc.errno == errno.EACCES:
-                raise ConsoleError(
-                    f"port {port} needs more privileges than this user has; use a port from "
-                    "1024 to 65535, or --port 0 for any free port"
-                ) from None
-            raise ConsoleError(f"cannot listen on {host} port {port} ({exc.strerror})") from None
-    if not bound:
-        raise ConsoleError(f"--host {host}: none of its addresses can be bound on this machine")

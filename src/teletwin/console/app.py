@@ -24,11 +24,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from teletwin.console.access import check_port_free, netloc, new_token, start_gated
+from teletwin.console.access import new_token, start_gated
 from teletwin.console.calibration import CalibrationWorkflow
 from teletwin.console.calibration_panel import CalibrationPanel
 from teletwin.console.display import DISPLAY_MODES, Compositor, DisplayMode, draw_markers
 from teletwin.console.image_plane import ImagePlane, ViewerCamera, viewer_camera_for
+from teletwin.console.listen import check_port_free, netloc
 from teletwin.console.panels import Panels
 from teletwin.console.process import SessionProcess
 from teletwin.console.robot_view import robot_pose, robot_pose_from_tcp
