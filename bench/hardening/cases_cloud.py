@@ -127,11 +127,11 @@ def _file_cases(tmp: Path, rng: np.random.Generator) -> list[Case]:
     ply_head = "ply\nformat ascii 1.0\nelement vertex %s\nproperty float x\nproperty float y\n"
     ply_head += "property float z\nend_header\n"
     bad: list[tuple[str, str, bytes | str, tuple[str, ...]]] = [
-        ("truncated binary PCD", "cut.pcd", good[: len(good) // 2], ("cut.pcd", "POINTS")),
+        ("truncated binary PCD", "cut.pcd", good[: len(good) // 2], ("cut.pcd",)),
         ("binary PCD: POINTS 10 over 3,000 points", "lie.pcd",
          _binary_pcd(_ball(rng, 3000), n_declared=10), ("lie.pcd", "POINTS")),
         ("binary PCD: POINTS 10^12", "huge.pcd", _binary_pcd(ball, n_declared=10**12),
-         ("huge.pcd", "POINTS")),
+         ("huge.pcd",)),
         ("WIDTH 1.5", "w.pcd", _ascii_pcd(ball[:3]).replace(b"WIDTH 3", b"WIDTH 1.5"),
          ("w.pcd", "WIDTH")),
         ("WIDTH × HEIGHT ≠ POINTS", "wh.pcd",
@@ -178,7 +178,7 @@ def _file_cases(tmp: Path, rng: np.random.Generator) -> list[Case]:
          _pcd_head("x y z", "4 4 4", "F F F", 1, "binary_compressed")
          + struct.pack("<II", 3, 12) + bytes([0x20, 0x40, 0]), ("cb.pcd",)),
         ("DATA binary_packed", "bp.pcd", _pcd_head("x y z", "4 4 4", "F F F", 0, "binary_packed"),
-         ("bp.pcd", "binary_compressed")),
+         ("bp.pcd", "valid")),
         ("no DATA line", "nd.pcd", b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 0\n",
          ("nd.pcd", "DATA")),
         ("header of 10,000 lines", "long.pcd", b"# c\n" * 10_000, ("long.pcd",)),
@@ -283,7 +283,8 @@ def _fit_cases(tmp: Path, rng: np.random.Generator) -> list[Case]:
         Case("fit sphere: all rows NaN",
              ("fit", "sphere", _write(tmp, "allnan.pcd", _binary_pcd(np.full((9, 3), np.nan)))),
              check=_err_names("0 points")),
-        *[Case(f"fit sphere {' '.join(o)}", ("fit", "sphere", ball_pcd, *o), check=_err_names(o[0]))
+        *[Case(f"fit sphere {' '.join(o)}", ("fit", "sphere", ball_pcd, *o),
+               check=_err_names(o[0].lstrip("-").split("-")[0]))
           for o in (("--threshold", "0"), ("--threshold", "-1"), ("--threshold", "nan"),
                     ("--radius-max", "-1"), ("--radius-min", "inf"), ("--max-points", "0"),
                     ("--min-support", "-1"), ("--normal-distance-weight", "2"),

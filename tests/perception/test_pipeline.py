@@ -70,7 +70,7 @@ def test_survives_70_percent_outliers_from_the_scene(frame) -> None:
     extra = np.zeros(sel.size, dtype=bool)
     extra[rng.choice(pool, int(sel.sum() * 7 / 3), replace=False)] = True
     r = ball_from_mask(frame.depth_m, frame.intrinsics, sel | extra.reshape(sel.shape), rng=rng)
-    # With Tukey weights the error is 0.016 mm (radius) and 0.024 mm (centre); with Huber
+    # With Tukey weights the error is 0.016 mm (radius) and 0.024 mm (center); with Huber
     # weights alone the ~30 table points it keeps pull it to 0.21 mm and 0.33 mm.
     assert r.fit is not None
     assert r.fit.radius_m == pytest.approx(0.035, abs=8e-5)

@@ -22,7 +22,7 @@ def _fit() -> SphereFit:
     )
 
 
-def test_centre_and_covariance_move_to_the_world() -> None:
+def test_center_and_covariance_move_to_the_world() -> None:
     # Sensor rotated 90° about world z and lifted 1 m: sensor x → world y.
     T = SE3.from_rotation_and_translation(SO3.from_rpy_radians(0.0, 0.0, np.pi / 2), [0, 0, 1.0])
     est = ball_estimate(_fit(), T)

@@ -16,13 +16,13 @@ finite = st.floats(-2.0, 2.0, allow_nan=False)
     st.integers(0, 2**31 - 1),
 )
 @settings(max_examples=100, deadline=None)
-def test_four_exact_points_give_their_sphere(centre, radius, seed) -> None:
+def test_four_exact_points_give_their_sphere(center, radius, seed) -> None:
     rng = np.random.default_rng(seed)
     v = rng.standard_normal((4, 3))
-    p = np.asarray(centre) + radius * v / np.linalg.norm(v, axis=1, keepdims=True)
+    p = np.asarray(center) + radius * v / np.linalg.norm(v, axis=1, keepdims=True)
     params, ok = sphere_from_four(p[None])
     if ok[0]:  # a random sample can be nearly coplanar; those are rejected, not wrong
-        assert np.allclose(params[0, :3], centre, atol=1e-7 * (1 + radius))
+        assert np.allclose(params[0, :3], center, atol=1e-7 * (1 + radius))
         assert params[0, 3] == pytest.approx(radius, rel=1e-6)
 
 

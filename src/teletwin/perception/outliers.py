@@ -81,8 +81,8 @@ def _count_organised(cloud: Cloud, radius_m: float, k: int, half: tuple[int, int
     height = int(rows.max()) + hr + 1
     # A padded image of the points (NaN where there is none): one gather per neighbour.
     image = np.full((height * width, 3), np.nan)
-    centre = rows * width + cols
-    image[centre] = cloud.points
+    center = rows * width + cols
+    image[center] = cloud.points
     dr, dc = np.mgrid[-hr : hr + 1, -hc : hc + 1]
     dr, dc = dr.ravel(), dc.ravel()
     order = np.argsort(dr * dr + dc * dc, kind="stable")[1:]  # skip (0, 0): the point itself
@@ -95,7 +95,7 @@ def _count_organised(cloud: Cloud, radius_m: float, k: int, half: tuple[int, int
         off = offsets[start : start + batch]
         start += batch
         batch *= 2
-        diff = image[centre[active][:, None] + off] - cloud.points[active][:, None, :]
+        diff = image[center[active][:, None] + off] - cloud.points[active][:, None, :]
         d2 = np.einsum("abk,abk->ab", diff, diff)
         with np.errstate(invalid="ignore"):
             counts[active] += np.count_nonzero(d2 <= r2, axis=1)  # NaN (no point) is never ≤

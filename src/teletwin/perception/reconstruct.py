@@ -1,8 +1,8 @@
 """Reconstruction: a fitted sphere becomes the twin's ball, in the world frame, with σ.
 
-The fit lives in the sensor frame; with the sensor's pose ``T_world_sensor`` the centre maps
+The fit lives in the sensor frame; with the sensor's pose ``T_world_sensor`` the center maps
 as ``c_w = R c_s + t`` and its covariance as ``Σ_w = R Σ_s Rᵀ`` (the radius is frame-free;
-its cross-covariance with the centre rotates with R). :func:`parameter_updates` turns the
+its cross-covariance with the center rotates with R). :func:`parameter_updates` turns the
 estimate into the scene's named parameters (``ball.position.x`` … ``ball.radius``), the plain
 form the twin applies.
 """
@@ -34,9 +34,9 @@ class BallEstimate:
     """A ball seen by the RGB-D sensor, in the world frame.
 
     Attributes:
-        center_world_m: (3,) centre, metres, world frame.
+        center_world_m: (3,) center, metres, world frame.
         radius_m: radius, metres.
-        center_sigma_world_m: (3,) 1-σ of the world centre coordinates, metres.
+        center_sigma_world_m: (3,) 1-σ of the world center coordinates, metres.
         radius_sigma_m: 1-σ of the radius, metres.
         covariance_world: (4, 4) covariance of (cx, cy, cz, r) in the world frame, m².
         n_inliers: points that supported the fit.

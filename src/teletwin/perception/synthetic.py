@@ -1,6 +1,6 @@
 """Synthetic RGB-D frames: a ball on a table among clutter, ray-cast analytically.
 
-The sensor is a registered Kinect v1 (640×480, f = 580 px): one pixel-centre ray per pixel,
+The sensor is a registered Kinect v1 (640×480, f = 580 px): one pixel-center ray per pixel,
 intersected in closed form with a sphere (the ball), a table plane (world z = 0) and vertical
 cylinders and spheres of other colours (clutter). Colour is Lambertian under one light plus
 pixel noise; depth is the exact z of the hit, then :func:`add_kinect_noise`. Used by the tests,
@@ -38,8 +38,8 @@ class SyntheticFrame:
         depth_true_m: (H, W) float32 exact depth, metres, 0 = no surface.
         intrinsics: the sensor's pinhole model.
         T_world_sensor: sensor pose in the world (world z up, table at z = 0).
-        ball_center_sensor: (3,) true ball centre, metres, sensor frame.
-        ball_center_world: (3,) true ball centre, metres, world frame.
+        ball_center_sensor: (3,) true ball center, metres, sensor frame.
+        ball_center_world: (3,) true ball center, metres, world frame.
         ball_radius_m: true ball radius, metres.
         ball_mask: (H, W) bool, pixels whose ray hits the ball first.
     """
@@ -56,7 +56,7 @@ class SyntheticFrame:
 
 
 def kinect_v1_intrinsics() -> Intrinsics:
-    """The Kinect v1 depth camera: 640×480 px, fx = fy = 580 px, centre (319.5, 239.5)."""
+    """The Kinect v1 depth camera: 640×480 px, fx = fy = 580 px, center (319.5, 239.5)."""
     return Intrinsics(580.0, 580.0, 319.5, 239.5, 640, 480)
 
 
@@ -100,7 +100,7 @@ def render_ball_scene(
     rgb_noise: float = 3.0,
     intrinsics: Intrinsics | None = None,
 ) -> SyntheticFrame:
-    """Render a red ball on a table, seen from ``distance_m`` (sensor origin to ball centre).
+    """Render a red ball on a table, seen from ``distance_m`` (sensor origin to ball center).
 
     The azimuth, the elevation (when not given: 25°–55°), where in the image the ball lands
     (within the central 60 %), and the clutter (green, blue, yellow cylinders and spheres,
@@ -108,7 +108,7 @@ def render_ball_scene(
 
     Args:
         rng: random generator (pose, clutter, colour and depth noise).
-        distance_m: distance from the sensor origin to the ball centre, metres.
+        distance_m: distance from the sensor origin to the ball center, metres.
         ball_radius_m: ball radius, metres.
         elevation_rad: angle of the line of sight below horizontal, rad.
         n_clutter: number of clutter objects.
@@ -120,18 +120,18 @@ def render_ball_scene(
         The frame and its ground truth.
     """
     K = intrinsics or kinect_v1_intrinsics()
-    centre_w = np.array([0.0, 0.0, ball_radius_m])
+    center_w = np.array([0.0, 0.0, ball_radius_m])
     az = rng.uniform(0, 2 * np.pi)
     el = rng.uniform(np.radians(25), np.radians(55)) if elevation_rad is None else elevation_rad
-    eye = centre_w + distance_m * np.array(
+    eye = center_w + distance_m * np.array(
         [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
     )
-    # Aim so the ball lands off-centre: pick its pixel, then look at the point on that ray's
+    # Aim so the ball lands off-center: pick its pixel, then look at the point on that ray's
     # complement. Done by looking at a target displaced perpendicular to the line of sight.
-    T0 = look_at(eye, centre_w)
+    T0 = look_at(eye, center_w)
     shift_px = rng.uniform(-0.3, 0.3, size=2) * np.array([K.width, K.height])
     shift_sensor = np.array([shift_px[0] / K.fx, shift_px[1] / K.fy, 0.0]) * distance_m
-    target = centre_w - T0.rotation().apply(shift_sensor)
+    target = center_w - T0.rotation().apply(shift_sensor)
     T_world_sensor = look_at(eye, target)
 
     v, u = np.mgrid[0 : K.height, 0 : K.width]
@@ -140,7 +140,7 @@ def render_ball_scene(
     R = T_world_sensor.rotation().as_matrix()
     d_world = d_sensor @ R.T
 
-    hits = [_sphere_hit(eye, d_world, centre_w, ball_radius_m)]
+    hits = [_sphere_hit(eye, d_world, center_w, ball_radius_m)]
     colours = [BALL_RGB]
     with np.errstate(divide="ignore"):
         t_table = np.where(d_world[:, 2] < 0, -eye[2] / d_world[:, 2], np.inf)
@@ -174,7 +174,7 @@ def render_ball_scene(
     normals = np.zeros_like(p_world)
     normals[:, 2] = 1.0
     ball = hit & (first == 0)
-    normals[ball] = (p_world[ball] - centre_w) / ball_radius_m
+    normals[ball] = (p_world[ball] - center_w) / ball_radius_m
     for k, (kind, c, size, _height) in enumerate(shapes):
         sel = hit & (first == k + 2)
         if kind == "sphere":
@@ -195,15 +195,15 @@ def render_ball_scene(
 
     depth_true32 = depth_true.astype(np.float32)
     depth = add_kinect_noise(depth_true32, rng) if noise else depth_true32.copy()
-    centre_s = T_world_sensor.inverse().apply(centre_w)
+    center_s = T_world_sensor.inverse().apply(center_w)
     return SyntheticFrame(
         rgb=rgb_img,
         depth_m=depth,
         depth_true_m=depth_true32,
         intrinsics=K,
         T_world_sensor=T_world_sensor,
-        ball_center_sensor=centre_s,
-        ball_center_world=centre_w,
+        ball_center_sensor=center_s,
+        ball_center_world=center_w,
         ball_radius_m=ball_radius_m,
         ball_mask=ball.reshape(K.height, K.width),
     )
