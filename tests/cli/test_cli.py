@@ -3,6 +3,7 @@
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -220,3 +221,48 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(argv: list[str]) -> No
     proc = _with_stdout_to_a_closed_pipe(argv)
     assert (proc.returncode, proc.stderr) == (EXIT_BROKEN_PIPE, "")
     assert EXIT_BROKEN_PIPE == 128 + signal.SIGPIPE
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def readme_examples(text: str) -> list[tuple[str, int]]:
+    """(command, expected exit code) of each line of the README's "Using it" block; a
+    trailing comment ``# exits N: …`` gives the code, else 0."""
+    block = text.split("## Using it", 1)[1].split("```sh\n", 1)[1].split("```", 1)[0]
+    out = []
+    for line in block.replace("\\\n", " ").splitlines():
+        command, _, comment = line.partition("  #")
+        if command.strip() and not command.startswith("source "):
+            m = re.match(r"\s*exits (\d+)", comment)
+            out.append((" ".join(command.split()), int(m[1]) if m else 0))
+    return out
+
+
+def test_readme_examples_are_found() -> None:
+    examples = readme_examples((ROOT / "README.md").read_text())
+    commands = [c for c, _ in examples]
+    assert all(c.startswith("teletwin ") for c in commands) and len(commands) >= 10
+    # what perceive and fit read is written by an example before them
+    capture = next(i for i, c in enumerate(commands) if c.startswith("teletwin site capture"))
+    assert "out/frame.npz" in commands[capture] and "out/ball.pcd" in commands[capture]
+    assert capture < next(i for i, c in enumerate(commands) if "perceive out/frame.npz" in c)
+    assert capture < next(i for i, c in enumerate(commands) if "fit sphere out/ball.pcd" in c)
+    assert "out/" in (ROOT / ".gitignore").read_text().split()
+
+
+@pytest.mark.slow
+def test_readme_examples_run_as_written_in_order(tmp_path: Path) -> None:
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env["MUJOCO_GL"] = "egl"
+    for command, code in readme_examples((ROOT / "README.md").read_text()):
+        proc = subprocess.run(
+            ["bash", "-c", command], cwd=tmp_path, env=env, capture_output=True, text=True,
+            timeout=300,
+        )  # fmt: skip
+        assert proc.returncode == code, f"{command}: exit {proc.returncode}\n{proc.stderr}"
+        assert "Traceback" not in proc.stderr, command
+    # everything the examples wrote is in the one ignored folder
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    for name in ("corr.json", "cal/scene.yaml", "run/report.html", "smoke.png", "ball.pcd"):
+        assert (tmp_path / "out" / name).is_file(), name
