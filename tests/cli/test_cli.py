@@ -196,6 +196,8 @@ def test_help_and_the_parser_import_no_heavy_library() -> None:
         "    main(['--help'])"
     )
     assert _imported_after(help_run) == []
+    # Registering every command's options (each command's --help) stays as light.
+    assert _imported_after("from teletwin.cli.main import build_parser; build_parser()") == []
 
 
 def _with_stdout_to_a_closed_pipe(argv: list[str]) -> subprocess.CompletedProcess[str]:
