@@ -14,7 +14,7 @@ import sys
 import threading
 from pathlib import Path
 
-from teletwin.cli.argtypes import bounded
+from teletwin.cli.argtypes import SEED_HELP, bounded, seed
 from teletwin.errors import ConsoleError
 from teletwin.missions import mission_names
 
@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run a mission's simulated site and the master in real time and serve the "
         "operator console (viser) in the browser. Prints the URL; Ctrl-C stops it.",
     )
-    p.add_argument("--mission", choices=mission_names(), default="smoke-lever")
+    p.add_argument("--mission", choices=mission_names(), default="smoke-lever", help="mission")
     p.add_argument(
         "--host",
         default="127.0.0.1",
@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="read the token a browser needs from FILE (one line, at least 16 letters, digits "
         "or - _ . ~; default: a random one per start, printed in the URL)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
     p.set_defaults(func=run)
 
 
