@@ -268,3 +268,14 @@ def test_readme_examples_run_as_written_in_order(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
     for name in ("corr.json", "cal/scene.yaml", "run/report.html", "smoke.png", "ball.pcd"):
         assert (tmp_path / "out" / name).is_file(), name
+
+
+def test_ctrl_c_is_one_line_and_exit_130(monkeypatch, capsys) -> None:
+    from teletwin.cli import scene_cmd
+
+    def interrupted(args: argparse.Namespace) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(scene_cmd, "_check", interrupted)
+    assert main(["scene", "check", "smoke-lever"]) == 130
+    assert capsys.readouterr().err == "teletwin: interrupted\n"
