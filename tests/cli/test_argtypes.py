@@ -15,6 +15,7 @@ from teletwin.cli.argtypes import (
     output_dir,
     output_file,
     seed,
+    smoke_beta,
 )
 
 
@@ -80,3 +81,10 @@ def test_help_appends_defaults_once_and_leaves_flags_alone() -> None:
     assert "hue range (default 340.0 20.0)" in text
     assert "4294967295 (default 0)" in text
     assert "print JSON" in text and "default False" not in text
+
+
+@pytest.mark.parametrize("text", ["-1", "50.5", "nan", "inf", "thick"])
+def test_smoke_beta_is_a_density_from_0_to_50_per_metre(text: str) -> None:
+    with pytest.raises(argparse.ArgumentTypeError):
+        smoke_beta(text)
+    assert (smoke_beta("0"), smoke_beta("5"), smoke_beta("50")) == (0.0, 5.0, 50.0)

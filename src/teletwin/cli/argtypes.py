@@ -17,12 +17,14 @@ from typing import TypeVar
 __all__ = [
     "SEED_HELP",
     "SEED_MAX",
+    "SMOKE_BETA_MAX_PER_M",
     "ArgumentParser",
     "DefaultsHelpFormatter",
     "bounded",
     "output_dir",
     "output_file",
     "seed",
+    "smoke_beta",
 ]
 
 T = TypeVar("T", int, float)
@@ -66,6 +68,18 @@ def bounded(
         return v
 
     return parse
+
+
+SMOKE_BETA_MAX_PER_M = 50.0  # far past "the camera shows nothing" (5/m over a metre or two)
+smoke_beta = bounded(
+    float,
+    expected="a density per metre",
+    name="smoke density",
+    low=0.0,
+    high=SMOKE_BETA_MAX_PER_M,
+    unit=" per metre",
+)
+"""A ``type=`` for ``--smoke``: the smoke's extinction β, 1/m, in [0, 50]."""
 
 
 def seed(text: str) -> int:

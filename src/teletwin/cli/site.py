@@ -13,7 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from teletwin.cli.argtypes import SEED_HELP, ArgumentParser, bounded, output_file, seed
+from teletwin.cli.argtypes import (
+    SEED_HELP,
+    SMOKE_BETA_MAX_PER_M,
+    ArgumentParser,
+    bounded,
+    output_file,
+    seed,
+    smoke_beta,
+)
 from teletwin.clock import SimClock
 from teletwin.errors import RenderError, SimError
 from teletwin.scene import load_world
@@ -24,7 +32,6 @@ _SETTLE_S = 0.2  # let free bodies come to rest before the picture
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 _CLOUD_SUFFIXES = (".pcd", ".ply", ".xyz", ".txt", ".npy")
 _WORLD_HELP = "world file, or built-in scene name for its default world"
-_beta = bounded(float, expected="a density in 1/m", name="smoke", low=0.0, high=1000.0, unit="/m")
 _hue = bounded(float, expected="an angle in degrees", name="hue", low=0.0, high=360.0, unit="°")
 
 
@@ -192,10 +199,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--camera", choices=["left", "right", "rgbd"], default="left", help="camera")
     r.add_argument(
         "--smoke",
-        type=_beta,
+        type=smoke_beta,
         default=None,
         metavar="BETA",
-        help="smoke density β, 1/m (default: the world's, none)",
+        help=f"smoke density β, 1/m, 0 to {SMOKE_BETA_MAX_PER_M:g} (default: the world's, none)",
     )
     r.add_argument("--depth", action="store_true", help="write the depth image (colour-mapped)")
     r.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
