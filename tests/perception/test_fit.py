@@ -1,4 +1,5 @@
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -64,8 +65,11 @@ def test_radius_limits_exclude_the_ball() -> None:
 
 def test_duplicate_points_are_a_degenerate_failure() -> None:
     c = Cloud.from_points(np.tile([0.0, 0.0, 1.0], (10, 1)))
-    with pytest.raises(FitError, match="degenerate"):
+    with pytest.raises(FitError, match="the 10 points span 0 m, less than twice the threshold"):
         fit_sphere(c, threshold_m=0.002, rng=np.random.default_rng(0))
+    two = Cloud.from_points(np.repeat([[0.0, 0.0, 1.0], [0.0, 0.1, 1.0]], 5, axis=0))
+    with pytest.raises(FitError, match="degenerate"):  # every sample repeats a point
+        fit_sphere(two, threshold_m=0.002, rng=np.random.default_rng(0))
 
 
 def _uniform_noise(n=3000, seed=0):
@@ -146,3 +150,27 @@ def test_bad_options_are_fit_errors(kw, message) -> None:
     with pytest.raises(FitError, match=message):
         fit_sphere(_ball(np.random.default_rng(0)), threshold_m=0.002, rng=np.random.default_rng(0),
                    **kw)  # fmt: skip
+
+
+def test_a_cloud_smaller_than_the_inlier_band_is_no_measurement() -> None:
+    tiny = np.random.default_rng(9).normal(size=(100, 3)) * 1e-4  # spans ~0.6 mm
+    with pytest.raises(FitError, match=r"span 0\.000\d+ m, less than twice the threshold"):
+        fit_plane(tiny, threshold_m=0.005, rng=np.random.default_rng(0))
+
+
+def test_a_point_at_the_sensor_origin_does_not_break_the_ray_fit() -> None:
+    # Some drivers write "no return" as (0, 0, 0): it has no ray; the refinement leaves it out
+    # (before, its NaN ray direction made the refinement diverge).
+    rng = np.random.default_rng(10)
+    pts = np.vstack([_ball(rng), np.zeros((1, 3))])
+    fit = fit_sphere(pts, threshold_m=0.002, rng=rng)
+    assert fit.radius_m == pytest.approx(0.035, abs=3e-4) and not fit.inliers[-1]
+
+
+def test_extreme_coordinates_fail_cleanly_without_numpy_warnings() -> None:
+    big = np.random.default_rng(11).choice([-1.0, 1.0], (50, 3)) * 3.4e38
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an overflow warning would be a second stderr line
+        for fit in (fit_sphere, fit_plane, fit_cylinder):
+            with pytest.raises(FitError):
+                fit(big, threshold_m=0.005, rng=np.random.default_rng(0))

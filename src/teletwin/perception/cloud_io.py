@@ -45,6 +45,8 @@ _PLY_TYPES = {"char": "i1", "uchar": "u1", "short": "i2", "ushort": "u2", "int":
               "float64": "f8"}  # fmt: skip
 _NORMAL_NAMES = (("normal_x", "normal_y", "normal_z"), ("nx", "ny", "nz"))
 _MAX_HEADER_LINES = 200
+_MAX_COUNT = 1 << 16  # PCL's widest descriptors (SHOT: 352 + 9) are far below
+_SCALAR_FIELDS = ("x", "y", "z", "normal_x", "normal_y", "normal_z", "nx", "ny", "nz")
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,7 +151,20 @@ def _parse_ascii(path: Path, rows: list[tuple[int, str]], width: int) -> FloatAr
 
 
 def _take(rec: np.ndarray, names: tuple[str, ...]) -> FloatArray:
-    return np.column_stack([rec[a].astype(np.float64) for a in names]).reshape(-1, 3)
+    # Signalling-NaN bit patterns raise numpy's "invalid value in cast" as float64: muted (a
+    # second stderr line); they come out as NaN, which the callers count and drop.
+    with np.errstate(invalid="ignore"):
+        return np.column_stack([rec[a].astype(np.float64) for a in names]).reshape(-1, 3)
+
+
+def _as_declared(values: FloatArray, dtype: np.dtype) -> FloatArray:
+    """ascii values through the declared type (float32 for TYPE F SIZE 4), as PCL reads them.
+
+    An integer field holding NaN or an out-of-range number casts to whatever the C cast gives
+    (as in PCL); numpy's warning about it would be a second line on stderr, so it is muted.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        return values.astype(dtype).astype(np.float64)
 
 
 def _normals_of(names: list[str], take) -> FloatArray | None:
@@ -191,13 +206,15 @@ def _read_pcd(path: Path, data: bytes) -> CloudFile:
                                       strict=True):  # fmt: skip
         c = _count(path, counts[0] or t_ln, f"COUNT of field {name!r}", count)
         key = (typ.upper(), _count(path, head["SIZE"][0], f"SIZE of field {name!r}", size))
-        if key not in _PCD_TYPES or c < 1:
+        if key not in _PCD_TYPES or not 1 <= c <= _MAX_COUNT:
             raise _err(
                 path,
                 t_ln,
-                f"field {name!r}: unsupported TYPE {typ} SIZE {size} COUNT {count}; valid: "
-                "TYPE F with SIZE 4 or 8, TYPE I or U with SIZE 1, 2, 4 or 8, COUNT ≥ 1",
+                f"field {name!r}: unsupported TYPE {typ} SIZE {size} COUNT {count}; valid: TYPE "
+                f"F with SIZE 4 or 8, TYPE I or U with SIZE 1, 2, 4 or 8, COUNT 1–{_MAX_COUNT}",
             )
+        if c != 1 and name in _SCALAR_FIELDS:
+            raise _err(path, counts[0] or t_ln, f"field {name!r} must have COUNT 1, got {c}")
         dtype_fields.append((name, _PCD_TYPES[key], (c,)) if c > 1 else (name, _PCD_TYPES[key]))
     dt = np.dtype(dtype_fields)
     p_ln, vals = head["POINTS"]
@@ -230,11 +247,9 @@ def _read_pcd(path: Path, data: bytes) -> CloudFile:
         offsets = np.cumsum([0] + [int(c) for c in counts[1]])
         col = {a: offsets[names.index(a)] for a in names}
 
-        # Values are of the declared type (float32 for TYPE F SIZE 4), as PCL reads them.
         def take(axes: tuple[str, ...]) -> FloatArray:
-            return np.column_stack(
-                [flat[:, col[a]].astype(dt[a].base).astype(np.float64) for a in axes]
-            ).reshape(-1, 3)
+            cols = [_as_declared(flat[:, col[a]], dt[a].base) for a in axes]
+            return np.column_stack(cols).reshape(-1, 3)
 
     elif kind in ("binary", "binary_compressed"):
         need = n * dt.itemsize

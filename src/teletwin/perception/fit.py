@@ -20,7 +20,9 @@ Three rules hold for every primitive:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
+from typing import ParamSpec, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -38,11 +40,39 @@ __all__ = ["DEFAULT_MAX_POINTS", "as_cloud", "fit_cylinder", "fit_plane", "fit_s
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
+P = ParamSpec("P")
+R = TypeVar("R")
 
 # 200,000 points pin a primitive's parameters far below any sensor's noise (σ shrinks as
 # 1/√n: 0.2 % of the single-point σ) and keep a fit under a few seconds and a few hundred MB.
 DEFAULT_MAX_POINTS = 200_000
 _CHUNK = 1 << 18
+
+
+def _quiet(fit: Callable[P, R]) -> Callable[P, R]:
+    """Run a fit with numpy's floating-point warnings off.
+
+    Extreme inputs (1e38, a point at the sensor origin) overflow or divide by zero on the way;
+    every result is checked for finiteness and a bad one is a FitError, so the warnings would
+    only be extra lines on the user's terminal.
+    """
+
+    @functools.wraps(fit)
+    def quiet(*args: P.args, **kwargs: P.kwargs) -> R:
+        with np.errstate(all="ignore"):
+            return fit(*args, **kwargs)
+
+    return quiet
+
+
+def _check_extent(points: FloatArray, threshold_m: float, what: str) -> None:
+    """A cloud no larger than the inlier band fits any model: that is no measurement."""
+    span = float(np.linalg.norm(np.ptp(points, axis=0)))
+    if span < 2.0 * threshold_m:
+        raise FitError(
+            f"no {what} found: the {len(points)} points span {span:.3g} m, less than twice the "
+            f"threshold ({threshold_m:g} m), so any {what} near them fits; lower the threshold"
+        )
 
 
 def as_cloud(points: Cloud | npt.ArrayLike, what: str) -> Cloud:
@@ -149,6 +179,7 @@ def _rms(distances: FloatArray, inliers: np.ndarray) -> float:
     return float(np.sqrt(np.mean(d * d))) if len(d) else 0.0
 
 
+@_quiet
 def fit_sphere(
     cloud: Cloud | npt.ArrayLike,
     *,
@@ -200,6 +231,7 @@ def fit_sphere(
     n = len(c)
     if n < 4:
         raise FitError(f"no sphere found: {n} points, need ≥ 4")
+    _check_extent(c.points, threshold_m, "sphere")
     if refine_cloud is not None and len(refine_cloud) != n:
         raise PerceptionError(f"refine_cloud has {len(refine_cloud)} points, the cloud has {n}")
     opts = _options(options, threshold_m, confidence)
@@ -276,6 +308,7 @@ def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
     return float(np.degrees(np.arccos(np.clip(np.min(m @ v), -1.0, 1.0))))
 
 
+@_quiet
 def fit_plane(
     cloud: Cloud | npt.ArrayLike,
     *,
@@ -313,6 +346,7 @@ def fit_plane(
     n = len(c)
     if n < 3:
         raise FitError(f"no plane found: {n} points, need ≥ 3")
+    _check_extent(c.points, threshold_m, "plane")
     w = float(normal_distance_weight)
     nrm: FloatArray | None = None
     idx = np.arange(n)
@@ -364,6 +398,7 @@ def fit_plane(
     )
 
 
+@_quiet
 def fit_cylinder(
     cloud: Cloud | npt.ArrayLike,
     *,
@@ -410,6 +445,7 @@ def fit_cylinder(
     n = len(c)
     if n < 5:
         raise FitError(f"no cylinder found: {n} points, need ≥ 5")
+    _check_extent(c.points, threshold_m, "cylinder")
     w = float(normal_distance_weight)
     sel: IntArray | None = None
     if normals is not None:

@@ -241,10 +241,14 @@ def refine_sphere(
     Raises:
         FitError: fewer than 4 points, or the normal equations are singular.
     """
+    o = np.asarray(origin_m, dtype=np.float64)
+    at_origin = np.all(points == o, axis=1)
+    if np.any(at_origin):  # no ray: such a point (a driver's "no return") cannot be refined
+        points = points[~at_origin]
+        sigma_z_m = np.asarray(sigma_z_m)[~at_origin]
     n = len(points)
     if n < 4:
         raise FitError(f"no sphere found: {n} points, need ≥ 4")
-    o = np.asarray(origin_m, dtype=np.float64)
     rel = np.ascontiguousarray((points - o).T)  # (3, N): row-wise maths is much faster
     params = np.asarray(params0, dtype=np.float64).copy()
     params[:3] -= o
