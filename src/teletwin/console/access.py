@@ -26,7 +26,8 @@ server object cannot be reached before it accepts connections. :func:`start_gate
 replaces ``websockets.asyncio.server.serve`` *only while* ``ViserServer.__init__`` runs (under
 a lock, restored in ``finally``), and only for viser's own call (its handler lives in
 ``viser.infra._infra``): the replacement passes viser's ``process_request`` through the
-:func:`gate` in front of it and changes nothing else. The check is in place before the
+:func:`gate` in front of it (and asks for ``reuse_address``, asyncio's default on Unix)
+and changes nothing else. The check is in place before the
 socket listens, so no connection can slip in first. If viser ever stops calling ``serve``
 that way the console refuses to start (fail closed) rather than serve without the check.
 """
@@ -275,6 +276,9 @@ def start_gated(start: Callable[[], S], *, token: str, host: str) -> S:
     def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
         if getattr(handler, "__module__", None) == "viser.infra._infra":
             process_request = gate(process_request, token=token, host=host)
+            # asyncio's default on Unix, said here: a restart binds the port its predecessor
+            # left with connections in TIME_WAIT (see teletwin.console.listen)
+            kwargs.setdefault("reuse_address", True)
             gated.append(1)
         return real(handler, *args, process_request=process_request, **kwargs)
 
