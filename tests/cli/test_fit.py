@@ -116,7 +116,8 @@ def test_a_large_cloud_is_subsampled_and_the_output_says_so(tmp_path, capsys) ->
     )
     assert run(["sphere", str(path), "--threshold", "0.002", "--max-points", "1000"]) == 0
     text = capsys.readouterr().out
-    assert ("fitted on 1000 of 3000 points (seeded random subsample, --max-points 1000); "
+    assert ("fitted on 1000 of 3000 points (seeded random subsample, --max-points 1000; σ from "
+            "those); "
             "inliers and rms over all 3000") in text  # fmt: skip
     assert run(["sphere", str(path), "--threshold", "0.002", "--max-points", "1000", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["points"] == {"total": 3000, "fitted": 1000}

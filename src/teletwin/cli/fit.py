@@ -176,7 +176,7 @@ def handle(args: argparse.Namespace) -> int:
     if n_fitted < len(pts):
         print(
             f"  fitted on {n_fitted} of {len(pts)} points (seeded random subsample, "
-            f"--max-points {args.max_points}); inliers and rms over all {len(pts)}"
+            f"--max-points {args.max_points}; σ from those); inliers and rms over all {len(pts)}"
         )
     if isinstance(fit, SphereFit):
         print(f"  center  {_pm(fit.center_m, fit.center_sigma_m)} m")
