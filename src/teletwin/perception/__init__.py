@@ -9,8 +9,10 @@ Public surface, one concept per module:
   ``fit_sphere``, ``fit_plane``, ``fit_cylinder`` returning frozen results;
 - :mod:`~teletwin.perception.pipeline` — ``perceive_ball`` on an RGB-D frame;
   :mod:`~teletwin.perception.reconstruct` — ``BallEstimate`` in the world, ``parameter_updates``;
-- :mod:`~teletwin.perception.cloud_io` — PCD / PLY / XYZ / NPY files;
-  :mod:`~teletwin.perception.lzf` — the LZF of PCL's ``binary_compressed`` PCD;
+- :mod:`~teletwin.perception.cloud_io` — PCD / PLY / XYZ / NPY files (the formats in
+  :mod:`~teletwin.perception.pcd` and :mod:`~teletwin.perception.ply`, what they share in
+  :mod:`~teletwin.perception.cloud_file`, the LZF of ``binary_compressed`` in
+  :mod:`~teletwin.perception.lzf`);
 - :mod:`~teletwin.perception.synthetic` — ray-cast test frames.
 """
 
