@@ -9,10 +9,12 @@ under ``TYPE_CHECKING`` alike — is checked against the layers of ``docs/design
 
 A package may import its own modules, and any package of a lower layer; never one of a higher
 layer, nor another package of its own layer — except ``errors``, the exception base every module
-raises from, which is the floor beneath all layers (``clock`` and ``pickling`` use it too). The
-console — the part a remote site would talk to — must in addition use other packages only
-through the names their ``__init__`` lists in ``__all__``, and nothing of the simulator at all:
-what it needs of the site comes over the link or from the mission registry.
+raises from, which is the floor beneath all layers (``clock`` and ``pickling`` use it too).
+Every package must in addition use other packages only through the names their ``__init__``
+lists in ``__all__`` (``from teletwin.scene import tcp_pose``, never
+``from teletwin.scene.tcp import …``), and the console — the part a remote site would talk
+to — nothing of the simulator at all: what it needs of the site comes over the link or from
+the mission registry.
 """
 
 from __future__ import annotations
@@ -40,8 +42,13 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 # Importable from every layer, its own included.
 FLOOR: tuple[str, ...] = ("errors",)
-# Packages held to "other packages only through their ``__init__``'s ``__all__``".
-PUBLIC_ONLY: tuple[str, ...] = ("console",)
+# Packages not yet held to "other packages only through their ``__init__``'s ``__all__``";
+# the list shrinks to nothing (a package leaves it once its imports are public).
+NOT_YET_PUBLIC_ONLY: tuple[str, ...] = ("cli", "perception")
+# Packages held to it: every other one.
+PUBLIC_ONLY: tuple[str, ...] = tuple(
+    pkg for layer in LAYERS for pkg in layer if pkg not in NOT_YET_PUBLIC_ONLY
+)
 # Lower packages a package must not import even though the layers would allow it.
 NEVER: dict[str, tuple[str, ...]] = {"console": ("sim",)}
 
@@ -172,6 +179,17 @@ def check_imports(
 def test_teletwin_keeps_its_layers():
     found = check_imports(SRC)
     assert not found, "import contract broken:\n" + "\n".join(map(str, found))
+
+
+def test_each_package_not_yet_public_only_still_needs_to_be():
+    # A package whose imports have become public leaves NOT_YET_PUBLIC_ONLY, so that a new
+    # private import there fails test_teletwin_keeps_its_layers.
+    clean = []
+    for pkg in NOT_YET_PUBLIC_ONLY:
+        found = check_imports(SRC, public_only=(pkg,))
+        if not any(v.path.startswith(f"{SRC.name}/{pkg}/") for v in found):
+            clean.append(pkg)
+    assert clean == [], f"remove {clean} from NOT_YET_PUBLIC_ONLY: their imports are all public"
 
 
 def test_every_package_is_in_a_layer():

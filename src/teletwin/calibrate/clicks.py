@@ -13,8 +13,7 @@ import numpy as np
 
 from teletwin.calibrate.correspondences import Correspondence, Correspondences
 from teletwin.errors import CalibrationError
-from teletwin.scene import Scene
-from teletwin.scene.visibility import visible_features
+from teletwin.scene import Scene, visible_features
 
 __all__ = ["simulate_clicks"]
 

@@ -22,9 +22,7 @@ import numpy.typing as npt
 from teletwin.calibrate.correspondences import Correspondence
 from teletwin.errors import CalibrationError, SceneError
 from teletwin.geometry import SE3
-from teletwin.scene import Scene
-from teletwin.scene.params import closest_names, split_name
-from teletwin.scene.primitives import expand_object
+from teletwin.scene import Scene, closest_names, expand_object
 
 __all__ = ["MeasurementModel"]
 
@@ -267,4 +265,4 @@ class MeasurementModel:
         return dict(zip(self.names, np.asarray(x, dtype=np.float64).tolist(), strict=True))
 
     def unit(self, name: str) -> str:
-        return "rad" if split_name(name)[1] in ("roll", "pitch", "yaw") else "m"
+        return self.scene.parameters[name].unit

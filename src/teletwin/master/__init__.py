@@ -10,6 +10,7 @@ from teletwin.master.contact import (
     penalty_force_n,
     saturate,
 )
+from teletwin.master.eye import click_features
 from teletwin.master.force import (
     BallContact,
     ContactCase,
@@ -18,9 +19,18 @@ from teletwin.master.force import (
     grasp_threshold_m,
 )
 from teletwin.master.haptics import ForceRecord, HandController, SimulatedHandController
+from teletwin.master.operator import ScriptedOperator, rehearse
 from teletwin.master.phantom import PhantomEstimate, PhantomPredictor
-from teletwin.master.plans import grip_opening_m
+from teletwin.master.plans import (
+    Plan,
+    Waypoint,
+    ball_grasp_plan,
+    button_press_plan,
+    grip_opening_m,
+    lever_pull_plan,
+)
 from teletwin.master.station import ForceSample, MasterStation
+from teletwin.master.twin import Twin
 
 __all__ = [
     "BallContact",
@@ -34,14 +44,23 @@ __all__ = [
     "PenaltyContact",
     "PhantomEstimate",
     "PhantomPredictor",
+    "Plan",
+    "ScriptedOperator",
     "Shape",
     "SimulatedHandController",
     "Sphere",
+    "Twin",
     "VirtualBall",
+    "Waypoint",
     "ball_contact",
+    "ball_grasp_plan",
+    "button_press_plan",
+    "click_features",
     "grasp_threshold_m",
     "grip_opening_m",
+    "lever_pull_plan",
     "penalty_contact",
     "penalty_force_n",
+    "rehearse",
     "saturate",
 ]

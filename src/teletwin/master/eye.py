@@ -21,8 +21,7 @@ import numpy.typing as npt
 from teletwin.calibrate import Correspondence
 from teletwin.camera import Camera
 from teletwin.render import visible_segments
-from teletwin.scene import Scene
-from teletwin.scene.visibility import visible_features
+from teletwin.scene import Scene, visible_features
 
 __all__ = ["click_features", "edge_distance_map", "model_edge_pixels"]
 

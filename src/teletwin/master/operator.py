@@ -13,7 +13,7 @@ from typing import Literal
 from teletwin.master.force import ContactCase, VirtualBall
 from teletwin.master.plans import Plan
 from teletwin.master.station import MasterStation, compliant_pads
-from teletwin.scene.robot import inverse_kinematics
+from teletwin.scene import inverse_kinematics
 
 __all__ = ["Mode", "Rehearsal", "ScriptedOperator", "rehearse"]
 

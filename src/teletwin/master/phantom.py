@@ -35,7 +35,7 @@ import numpy.typing as npt
 
 from teletwin.errors import GeometryError, MasterError
 from teletwin.geometry import SE3, SO3
-from teletwin.link.messages import SiteState
+from teletwin.link import SiteState
 
 __all__ = ["PhantomEstimate", "PhantomPredictor"]
 

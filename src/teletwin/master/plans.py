@@ -16,8 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.errors import MissionError
-from teletwin.scene import Scene
-from teletwin.scene.tcp import tcp_pose
+from teletwin.scene import Scene, tcp_pose
 
 __all__ = [
     "Plan",

@@ -24,14 +24,13 @@ import numpy.typing as npt
 
 from teletwin.clock import Clock
 from teletwin.errors import MasterError
-from teletwin.link.delay import Endpoint, Received
-from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
+from teletwin.link import CameraImage, Command, Endpoint, Event, Received, RgbdFrame, SiteState
 from teletwin.master.contact import penalty_force_n, saturate
 from teletwin.master.force import ContactCase
 from teletwin.master.haptics import HandController
 from teletwin.master.phantom import PhantomEstimate, PhantomPredictor
 from teletwin.master.twin import Twin
-from teletwin.scene.tcp import closing_axis_world, tcp_pose
+from teletwin.scene import closing_axis_world, tcp_pose
 
 __all__ = ["ForceSample", "MasterLog", "MasterStation", "compliant_pads"]
 

@@ -18,7 +18,7 @@ import numpy.typing as npt
 from teletwin.calibrate import CalibrationResult
 from teletwin.master.contact import Box, Cylinder, Shape, Sphere
 from teletwin.master.force import VirtualBall
-from teletwin.perception.reconstruct import BallEstimate, parameter_updates
+from teletwin.perception import BallEstimate, parameter_updates
 from teletwin.scene import Scene
 
 __all__ = ["Twin", "TwinUpdate"]

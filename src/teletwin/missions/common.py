@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Literal
 
 from teletwin.errors import MissionError
-from teletwin.master.plans import Plan, Waypoint
+from teletwin.master import Plan, Waypoint
 from teletwin.missions.runtime import Session
 
 __all__ = ["MissionSettings", "park_plan"]

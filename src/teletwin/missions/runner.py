@@ -14,7 +14,7 @@ import numpy as np
 from teletwin.errors import MissionError
 from teletwin.missions.common import MissionSettings
 from teletwin.missions.registry import MISSIONS, get_mission
-from teletwin.report.html import Figure, Section, write_report
+from teletwin.report import Figure, Section, write_report
 from teletwin.scene import load_world
 
 __all__ = ["run_missions", "summarise_trials"]

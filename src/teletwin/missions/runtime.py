@@ -19,19 +19,19 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.clock import SimClock
-from teletwin.link.delay import InProcessLink, LinkConfig
-from teletwin.master.haptics import SimulatedHandController
-from teletwin.master.operator import ScriptedOperator
-from teletwin.master.phantom import PhantomPredictor
-from teletwin.master.plans import Plan
-from teletwin.master.station import MasterStation
-from teletwin.master.twin import Twin
+from teletwin.link import InProcessLink, LinkConfig
+from teletwin.master import (
+    MasterStation,
+    PhantomPredictor,
+    Plan,
+    ScriptedOperator,
+    SimulatedHandController,
+    Twin,
+)
 from teletwin.missions.registry import get_mission
 from teletwin.missions.site_server import SiteServer, SiteServerConfig
-from teletwin.scene import World
-from teletwin.scene.robot import hand_pitch_rad
-from teletwin.scene.tcp import tcp_pitch_rad
-from teletwin.sim.sim_site import TIMESTEP_S, SimSite
+from teletwin.scene import World, hand_pitch_rad, tcp_pitch_rad
+from teletwin.sim import TIMESTEP_S, SimSite
 
 __all__ = ["Session", "SessionConfig", "TruthLog"]
 

@@ -22,13 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from teletwin.clock import Clock
-from teletwin.link.delay import Endpoint
-from teletwin.link.guard import CommandGuard
-from teletwin.link.messages import CameraImage, Command, Event, RgbdFrame, SiteState
-from teletwin.scene.tcp import tcp_pitch_rad
-from teletwin.sim.command import ArmCommand, GripperCommand
-from teletwin.sim.sim_site import SimSite
-from teletwin.sim.site import Observation
+from teletwin.link import CameraImage, Command, CommandGuard, Endpoint, Event, RgbdFrame, SiteState
+from teletwin.scene import tcp_pitch_rad
+from teletwin.sim import ArmCommand, GripperCommand, Observation, SimSite
 
 __all__ = ["SiteServer", "SiteServerConfig"]
 

@@ -22,9 +22,7 @@ import numpy as np
 
 from teletwin.calibrate import Correspondence, calibrate
 from teletwin.errors import CalibrationError
-from teletwin.master.eye import click_features
-from teletwin.master.operator import rehearse
-from teletwin.master.plans import Plan, button_press_plan, lever_pull_plan
+from teletwin.master import Plan, button_press_plan, click_features, lever_pull_plan, rehearse
 from teletwin.missions.common import MissionSettings, park_plan
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.missions.registry import get_mission

@@ -23,14 +23,12 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.camera import Intrinsics
-from teletwin.master.operator import rehearse
-from teletwin.master.plans import ball_grasp_plan
+from teletwin.master import ball_grasp_plan, rehearse
 from teletwin.missions.common import MissionSettings
 from teletwin.missions.registry import get_mission
 from teletwin.missions.runtime import Session, SessionConfig
-from teletwin.perception.cloud import depth_to_cloud
-from teletwin.perception.pipeline import perceive_ball
-from teletwin.report.plots import plot_cloud_fit, plot_forces, plot_trajectories
+from teletwin.perception import depth_to_cloud, perceive_ball
+from teletwin.report import plot_cloud_fit, plot_forces, plot_trajectories
 from teletwin.scene import World
 
 __all__ = ["force_comparison", "held_lift", "run_space_ball"]

@@ -15,8 +15,7 @@ import numpy.typing as npt
 
 from teletwin.camera import Camera
 from teletwin.errors import RenderError
-from teletwin.scene import Scene
-from teletwin.scene.visibility import edge_faces_camera
+from teletwin.scene import Scene, edge_faces_camera
 
 __all__ = ["PALETTE", "draw_wireframe", "visible_segments"]
 

@@ -3,14 +3,22 @@
 from teletwin.scene.fields import check_keys, shown
 from teletwin.scene.loader import builtin_scene_names, load_scene, parse_scene
 from teletwin.scene.model import Scene, SceneObject
-from teletwin.scene.params import LOCAL_PARAMETERS, Parameter
-from teletwin.scene.primitives import Edge, Feature, Geom, Joint
-from teletwin.scene.robot import RobotSpec, forward_kinematics, inverse_kinematics
-from teletwin.scene.visibility import visible_features
+from teletwin.scene.params import LOCAL_PARAMETERS, Parameter, closest_names
+from teletwin.scene.primitives import Edge, Feature, Geom, Joint, expand_object
+from teletwin.scene.robot import (
+    JOINT_NAMES,
+    RobotSpec,
+    forward_kinematics,
+    hand_pitch_rad,
+    inverse_kinematics,
+)
+from teletwin.scene.tcp import closing_axis_world, tcp_pitch_rad, tcp_pose
+from teletwin.scene.visibility import edge_faces_camera, visible_features
 from teletwin.scene.world import World, load_world, parse_world
 from teletwin.scene.yaml_file import read_text
 
 __all__ = [
+    "JOINT_NAMES",
     "LOCAL_PARAMETERS",
     "Edge",
     "Feature",
@@ -23,7 +31,12 @@ __all__ = [
     "World",
     "builtin_scene_names",
     "check_keys",
+    "closest_names",
+    "closing_axis_world",
+    "edge_faces_camera",
+    "expand_object",
     "forward_kinematics",
+    "hand_pitch_rad",
     "inverse_kinematics",
     "load_scene",
     "load_world",
@@ -31,5 +44,7 @@ __all__ = [
     "parse_world",
     "read_text",
     "shown",
+    "tcp_pitch_rad",
+    "tcp_pose",
     "visible_features",
 ]

@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.errors import SimError
-from teletwin.scene.robot import JOINT_NAMES
+from teletwin.scene import JOINT_NAMES
 from teletwin.sim._mj import MjModel, mujoco
 from teletwin.sim.robot_mjcf import (
     ARM_ACTUATORS,

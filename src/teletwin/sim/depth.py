@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.camera.kinect import add_kinect_noise
+from teletwin.camera import add_kinect_noise
 from teletwin.sim.smoke import depth_survival
 
 __all__ = ["EDGE_JUMP_FRACTION", "depth_edges", "simulate_kinect_depth"]

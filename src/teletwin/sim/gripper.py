@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.scene.robot import RobotSpec
+from teletwin.scene import RobotSpec
 from teletwin.sim.command import GripperCommand
 
 __all__ = ["FINGER_KD_NS_PER_M", "FINGER_KP_N_PER_M", "finger_forces"]

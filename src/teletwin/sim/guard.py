@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.scene.robot import RobotSpec
+from teletwin.scene import RobotSpec
 from teletwin.sim.command import ArmCommand, GripperCommand
 from teletwin.sim.impedance import ImpedanceGains
 

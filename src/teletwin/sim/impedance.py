@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.errors import SimError
-from teletwin.scene.robot import RobotSpec
+from teletwin.scene import RobotSpec
 from teletwin.sim._mj import MjData, MjModel, mujoco
 from teletwin.sim.arm_model import ArmModel
 

@@ -29,8 +29,7 @@ import numpy as np
 from teletwin.camera import Camera
 from teletwin.errors import SimError
 from teletwin.geometry import SE3, SO3
-from teletwin.scene import Scene
-from teletwin.scene.primitives import Geom
+from teletwin.scene import Geom, Scene
 from teletwin.sim.robot_mjcf import PAD_GEOMS, robot_mjcf
 
 __all__ = [

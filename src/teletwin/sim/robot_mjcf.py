@@ -14,7 +14,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 from teletwin.errors import SimError
-from teletwin.scene.robot import JOINT_NAMES, RobotSpec
+from teletwin.scene import JOINT_NAMES, RobotSpec
 
 __all__ = [
     "ARM_ACTUATORS",

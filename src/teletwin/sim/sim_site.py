@@ -18,8 +18,7 @@ import numpy as np
 from teletwin.clock import Clock
 from teletwin.errors import SimError
 from teletwin.geometry import SE3, SO3
-from teletwin.scene import Scene, World
-from teletwin.scene.robot import RobotSpec, hand_pitch_rad
+from teletwin.scene import RobotSpec, Scene, World, hand_pitch_rad
 from teletwin.sim._mj import mujoco
 from teletwin.sim.arm_model import ArmModel
 from teletwin.sim.command import ArmCommand, GripperCommand
