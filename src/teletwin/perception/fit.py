@@ -4,25 +4,11 @@ Each ``fit_*`` returns a frozen result from :mod:`teletwin.perception.results` o
 :class:`~teletwin.errors.FitError` with a message that says what was found and what was needed
 ("no sphere found: 3 points, need ≥ 4").
 
-Three rules hold for every primitive:
-
-- **Support.** The model must be a surface, not a chance alignment: it needs at least
-  ``min_support`` (1.5) times the inliers that the best of its RANSAC hypotheses would collect
-  by chance at the density of the band just beyond the threshold
-  (:func:`~teletwin.perception.ransac.chance_inliers` explains why); otherwise "no … found".
-  A model with every point an inlier has no background to compare with and passes.
-- **Determined.** With no more points than parameters the fit is exact whatever the noise, so
-  its σ is infinite and the result carries a warning — never a σ of 1e-15.
-- **Large clouds.** Beyond ``max_points`` the search and the refinement run on a seeded random
-  subsample of that many points (the result's ``n_fitted``); the inliers, the rms and the
-  support are then counted on the whole cloud, in chunks.
+Every fit follows the rules of :mod:`~teletwin.perception.fit_rules` (support, determined
+σ, large clouds).
 """
 
 from __future__ import annotations
-
-import functools
-from collections.abc import Callable
-from typing import ParamSpec, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -30,9 +16,22 @@ import numpy.typing as npt
 from teletwin.errors import FitError, PerceptionError
 from teletwin.perception.cloud import Cloud
 from teletwin.perception.cylinder import CylinderModel, refine_cylinder
+from teletwin.perception.fit_rules import (
+    DEFAULT_MAX_POINTS,
+    as_cloud,
+    check_extent,
+    check_options,
+    chunked,
+    inlier_rms,
+    judge,
+    quiet,
+    ransac_options,
+    subsample,
+    unit_normals,
+)
 from teletwin.perception.normals import estimate_normals
 from teletwin.perception.plane import PlaneModel, refine_plane
-from teletwin.perception.ransac import RansacOptions, chance_inliers, run_msac, support
+from teletwin.perception.ransac import RansacOptions, run_msac
 from teletwin.perception.results import CylinderFit, PlaneFit, SphereFit
 from teletwin.perception.sphere import NoiseModel, SphereModel, refine_sphere
 
@@ -40,146 +39,9 @@ __all__ = ["DEFAULT_MAX_POINTS", "as_cloud", "fit_cylinder", "fit_plane", "fit_s
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-P = ParamSpec("P")
-R = TypeVar("R")
-
-# 200,000 points pin a primitive's parameters far below any sensor's noise (σ shrinks as
-# 1/√n: 0.2 % of the single-point σ) and keep a fit under a few seconds and a few hundred MB.
-DEFAULT_MAX_POINTS = 200_000
-_CHUNK = 1 << 18
 
 
-def _quiet(fit: Callable[P, R]) -> Callable[P, R]:
-    """Run a fit with numpy's floating-point warnings off.
-
-    Extreme inputs (1e38, a point at the sensor origin) overflow or divide by zero on the way;
-    every result is checked for finiteness and a bad one is a FitError, so the warnings would
-    only be extra lines on the user's terminal.
-    """
-
-    @functools.wraps(fit)
-    def quiet(*args: P.args, **kwargs: P.kwargs) -> R:
-        with np.errstate(all="ignore"):
-            return fit(*args, **kwargs)
-
-    return quiet
-
-
-def _check_extent(points: FloatArray, threshold_m: float, what: str) -> None:
-    """A cloud no larger than the inlier band fits any model: that is no measurement."""
-    span = float(np.linalg.norm(np.ptp(points, axis=0)))
-    if span < 2.0 * threshold_m:
-        raise FitError(
-            f"no {what} found: the {len(points)} points span {span:.3g} m, less than twice the "
-            f"threshold ({threshold_m:g} m), so any {what} near them fits; lower the threshold"
-        )
-
-
-def as_cloud(points: Cloud | npt.ArrayLike, what: str) -> Cloud:
-    """A :class:`Cloud` from a cloud or an (N, 3) array, with NaN/inf reported as a FitError."""
-    if isinstance(points, Cloud):
-        return points
-    p = np.asarray(points, dtype=np.float64)
-    if p.size == 0:
-        raise FitError(f"no {what} found: 0 points (empty cloud)")
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise FitError(f"no {what} found: points must be (N, 3), got shape {p.shape}")
-    bad = ~np.all(np.isfinite(p), axis=1)
-    if np.any(bad):
-        raise FitError(
-            f"no {what} found: {int(bad.sum())} of {len(p)} points have NaN or inf coordinates"
-        )
-    return Cloud.from_points(p)
-
-
-def _options(base: RansacOptions | None, threshold_m: float, confidence: float) -> RansacOptions:
-    b = base or RansacOptions(threshold_m=threshold_m)
-    return RansacOptions(
-        threshold_m=threshold_m,
-        confidence=confidence,
-        max_iterations=b.max_iterations,
-        batch=b.batch,
-        preview_points=b.preview_points,
-        lo_rounds=b.lo_rounds,
-    )
-
-
-def _check_common(max_points: int, min_support: float, weight: float | None = None) -> None:
-    if max_points < 10:
-        raise FitError(f"max_points must be ≥ 10, got {max_points}")
-    if not (np.isfinite(min_support) and min_support >= 0):
-        raise FitError(f"min_support must be a finite number ≥ 0, got {min_support}")
-    if weight is not None and not 0.0 <= weight <= 1.0:
-        raise FitError(f"normal_distance_weight must be in [0, 1], got {weight}")
-
-
-def _subsample(n: int, max_points: int, rng: np.random.Generator) -> IntArray | None:
-    """Sorted indices of a random subsample of ``max_points`` of ``n``, or None if n fits."""
-    if n <= max_points:
-        return None
-    return np.sort(rng.choice(n, max_points, replace=False))
-
-
-def _unit_normals(normals: npt.ArrayLike, n: int, what: str) -> tuple[FloatArray, np.ndarray]:
-    """(N, 3) unit normals and (N,) whether each is usable (finite, non-zero)."""
-    nrm = np.asarray(normals, dtype=np.float64)
-    if nrm.shape != (n, 3):
-        raise FitError(
-            f"no {what} found: normals must be ({n}, 3) like the points, got {nrm.shape}"
-        )
-    length = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
-    ok = np.isfinite(length) & (length > 1e-12)
-    out = np.zeros_like(nrm)
-    out[ok] = nrm[ok] / length[ok, None]
-    return out, ok
-
-
-def _chunked(n: int, residuals: Callable[[slice], FloatArray]) -> FloatArray:
-    """|residuals| of every point, ``_CHUNK`` points at a time (bounded memory)."""
-    out = np.empty(n)
-    for start in range(0, n, _CHUNK):
-        sl = slice(start, min(start + _CHUNK, n))
-        out[sl] = np.abs(residuals(sl))
-    return out
-
-
-def _judge(
-    what: str,
-    score: FloatArray,
-    threshold_m: float,
-    min_support: float,
-    hypotheses: int,
-    sigma_known: bool,
-    n_params: int,
-    n_kept: int,
-) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Inlier mask over the whole cloud and warnings; FitError on too little support."""
-    n_in, n_band = support(score, threshold_m)
-    need = min_support * chance_inliers(n_band, hypotheses)
-    if n_in == 0 or (n_in < len(score) and n_in < need):
-        t = threshold_m * 1e3
-        raise FitError(
-            f"no {what} found: the best {what} has {n_in} of {len(score)} points within "
-            f"{t:g} mm and {n_band} at {t:g}–{2 * t:g} mm; the best of {hypotheses} random "
-            f"{what}s gets that many from points with no surface: a {what} needs "
-            f"≥ {need:.0f} inliers (--min-support {min_support:g} × chance; lower it to accept)"
-        )
-    warnings: tuple[str, ...] = ()
-    if not sigma_known:
-        warnings = (
-            f"undetermined: the fit kept {n_kept} points for the {what}'s {n_params} "
-            f"parameters, so it passes through them exactly; σ is infinite (it needs "
-            f"≥ {n_params + 1} points)",
-        )
-    return score < threshold_m, warnings
-
-
-def _rms(distances: FloatArray, inliers: np.ndarray) -> float:
-    d = distances[inliers]
-    return float(np.sqrt(np.mean(d * d))) if len(d) else 0.0
-
-
-@_quiet
+@quiet
 def fit_sphere(
     cloud: Cloud | npt.ArrayLike,
     *,
@@ -226,16 +88,16 @@ def fit_sphere(
         raise FitError(
             f"radius limits must satisfy 0 <= min <= max, got {radius_min_m}, {radius_max_m}"
         )
-    _check_common(max_points, min_support)
+    check_options(max_points, min_support)
     c = as_cloud(cloud, "sphere")
     n = len(c)
     if n < 4:
         raise FitError(f"no sphere found: {n} points, need ≥ 4")
-    _check_extent(c.points, threshold_m, "sphere")
+    check_extent(c.points, threshold_m, "sphere")
     if refine_cloud is not None and len(refine_cloud) != n:
         raise PerceptionError(f"refine_cloud has {len(refine_cloud)} points, the cloud has {n}")
-    opts = _options(options, threshold_m, confidence)
-    sel = _subsample(n, max_points, rng)
+    opts = ransac_options(options, threshold_m, confidence)
+    sel = subsample(n, max_points, rng)
     cs = c if sel is None else c.select(sel)
     model = SphereModel(cs.points, radius_min_m=radius_min_m, radius_max_m=radius_max_m)
     found = run_msac(model, len(cs), opts, rng)
@@ -259,9 +121,9 @@ def fit_sphere(
             f"[{radius_min_m * 1e3:.2f}, {radius_max_m * 1e3:.2f}] mm"
         )
     final = ref.params[None]
-    dist = _chunked(n, lambda sl: SphereModel(c.points[sl]).residuals(final, None)[0])
+    dist = chunked(n, lambda sl: SphereModel(c.points[sl]).residuals(final, None)[0])
     sig = np.sqrt(np.maximum(np.diag(ref.covariance), 0.0))
-    inliers, warnings = _judge(
+    inliers, warnings = judge(
         "sphere",
         dist,
         threshold_m,
@@ -285,7 +147,7 @@ def fit_sphere(
         radius_sigma_m=float(sig[3]),
         covariance=ref.covariance,
         inliers=inliers,
-        rms_m=_rms(dist, inliers),
+        rms_m=inlier_rms(dist, inliers),
         iterations=found.iterations,
         n_fitted=len(cs),
         warnings=warnings,
@@ -308,7 +170,7 @@ def _coverage_deg(points: FloatArray, center: FloatArray) -> float:
     return float(np.degrees(np.arccos(np.clip(np.min(m @ v), -1.0, 1.0))))
 
 
-@_quiet
+@quiet
 def fit_plane(
     cloud: Cloud | npt.ArrayLike,
     *,
@@ -341,12 +203,12 @@ def fit_plane(
     Raises:
         FitError: too few or non-finite points, all samples collinear, or too little support.
     """
-    _check_common(max_points, min_support, normal_distance_weight)
+    check_options(max_points, min_support, normal_distance_weight)
     c = as_cloud(cloud, "plane")
     n = len(c)
     if n < 3:
         raise FitError(f"no plane found: {n} points, need ≥ 3")
-    _check_extent(c.points, threshold_m, "plane")
+    check_extent(c.points, threshold_m, "plane")
     w = float(normal_distance_weight)
     nrm: FloatArray | None = None
     idx = np.arange(n)
@@ -354,28 +216,28 @@ def fit_plane(
         if normals is None:
             nrm, ok = estimate_normals(c, origin_m=origin_m)
         else:
-            nrm, ok = _unit_normals(normals, n, "plane")
+            nrm, ok = unit_normals(normals, n, "plane")
         if w > 0:
             idx = np.flatnonzero(ok)
-    sel = _subsample(len(idx), max_points, rng)
+    sel = subsample(len(idx), max_points, rng)
     use = idx if sel is None else idx[sel]
     if len(use) < 3:
         raise FitError(f"no plane found: only {len(use)} points have a normal, need ≥ 3")
     pts = c.points[use]
     model = PlaneModel(pts, None if nrm is None else nrm[use], normal_weight=w)
-    found = run_msac(model, len(use), _options(options, threshold_m, confidence), rng)
+    found = run_msac(model, len(use), ransac_options(options, threshold_m, confidence), rng)
     ref = refine_plane(pts[found.inliers], origin_m=origin_m)
     final = ref.params[None]
-    dist = _chunked(n, lambda sl: PlaneModel(c.points[sl]).residuals(final, None)[0])
+    dist = chunked(n, lambda sl: PlaneModel(c.points[sl]).residuals(final, None)[0])
     if w > 0 and nrm is not None:
         score = np.full(n, np.inf)
-        score[idx] = _chunked(
+        score[idx] = chunked(
             len(idx),
             lambda sl: PlaneModel(c.points[idx[sl]], nrm[idx[sl]], w).residuals(final, None)[0],
         )
     else:
         score = dist
-    inliers, warnings = _judge(
+    inliers, warnings = judge(
         "plane",
         score,
         threshold_m,
@@ -391,14 +253,14 @@ def fit_plane(
         normal_sigma=ref.normal_sigma,
         d_sigma_m=ref.d_sigma_m,
         inliers=inliers,
-        rms_m=_rms(dist, inliers),
+        rms_m=inlier_rms(dist, inliers),
         iterations=found.iterations,
         n_fitted=len(use),
         warnings=warnings,
     )
 
 
-@_quiet
+@quiet
 def fit_cylinder(
     cloud: Cloud | npt.ArrayLike,
     *,
@@ -440,20 +302,20 @@ def fit_cylinder(
         raise FitError(
             f"radius limits must satisfy 0 <= min <= max, got {radius_min_m}, {radius_max_m}"
         )
-    _check_common(max_points, min_support, normal_distance_weight)
+    check_options(max_points, min_support, normal_distance_weight)
     c = as_cloud(cloud, "cylinder")
     n = len(c)
     if n < 5:
         raise FitError(f"no cylinder found: {n} points, need ≥ 5")
-    _check_extent(c.points, threshold_m, "cylinder")
+    check_extent(c.points, threshold_m, "cylinder")
     w = float(normal_distance_weight)
     sel: IntArray | None = None
     if normals is not None:
-        nrm, ok = _unit_normals(normals, n, "cylinder")
+        nrm, ok = unit_normals(normals, n, "cylinder")
     elif c.is_organised:  # grid normals need the grid: estimate before any subsampling
         nrm, ok = estimate_normals(c, origin_m=origin_m)
     else:
-        sel = _subsample(n, max_points, rng)
+        sel = subsample(n, max_points, rng)
         sub = c if sel is None else c.select(sel)
         nrm_sub, ok_sub = estimate_normals(sub, origin_m=origin_m)
         nrm, ok = np.zeros((n, 3)), np.zeros(n, dtype=bool)
@@ -461,7 +323,7 @@ def fit_cylinder(
         nrm[where], ok[where] = nrm_sub, ok_sub
     idx = np.flatnonzero(ok)
     if sel is None:
-        s2 = _subsample(len(idx), max_points, rng)
+        s2 = subsample(len(idx), max_points, rng)
         if s2 is not None:
             idx = idx[s2]
     if len(idx) < 5:
@@ -473,7 +335,7 @@ def fit_cylinder(
         radius_max_m=radius_max_m,
         normal_weight=w,
     )
-    found = run_msac(model, len(idx), _options(options, threshold_m, confidence), rng)
+    found = run_msac(model, len(idx), ransac_options(options, threshold_m, confidence), rng)
     ref = refine_cylinder(model.points[found.inliers], found.params)
     radius = float(ref.params[6])
     if not radius_min_m <= radius <= radius_max_m:
@@ -481,11 +343,11 @@ def fit_cylinder(
             f"no cylinder found: refined radius {radius * 1e3:.2f} mm is outside the limits"
         )
     final = ref.params[None]
-    dist = _chunked(n, lambda sl: CylinderModel(c.points[sl], nrm[sl]).residuals(final, None)[0])
+    dist = chunked(n, lambda sl: CylinderModel(c.points[sl], nrm[sl]).residuals(final, None)[0])
     if w > 0:
         score = np.full(n, np.inf)
         usable = np.flatnonzero(ok)
-        score[usable] = _chunked(
+        score[usable] = chunked(
             len(usable),
             lambda sl: CylinderModel(
                 c.points[usable[sl]], nrm[usable[sl]], normal_weight=w
@@ -493,7 +355,7 @@ def fit_cylinder(
         )
     else:
         score = dist
-    inliers, warnings = _judge(
+    inliers, warnings = judge(
         "cylinder",
         score,
         threshold_m,
@@ -511,7 +373,7 @@ def fit_cylinder(
         axis_direction_sigma=ref.axis_direction_sigma,
         radius_sigma_m=ref.radius_sigma_m,
         inliers=inliers,
-        rms_m=_rms(dist, inliers),
+        rms_m=inlier_rms(dist, inliers),
         iterations=found.iterations,
         n_fitted=len(idx),
         warnings=warnings,
