@@ -2,8 +2,10 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from teletwin.calibrate import Correspondence
 from teletwin.missions import MissionSettings, run_smoke_lever
 from teletwin.scene import load_world
 
@@ -50,3 +52,30 @@ def test_without_calibration_the_design_error_makes_the_pull_fail() -> None:
     assert m["calibrated"] is False and "calibration" not in m
     assert m["success"] is False
     assert m["lever_angle_deg"] < 45.0
+
+
+def test_an_untrusted_calibration_does_not_become_the_twin(monkeypatch) -> None:
+    # Issue 10: the mission applied whatever the solver returned. Clicks in a 3 px blob (no
+    # real image looks like that) make the fit run off to kilometres: not trusted.
+    import teletwin.missions.smoke_lever as mission
+
+    blob = np.random.default_rng(1)
+
+    def blob_clicks(rgb, twin, camera, *, features, rng):
+        del rgb, twin, rng
+        return [
+            Correspondence(camera.name, f, tuple(blob.normal([300.0, 200.0], 3.0)), 1.0)
+            for f in features
+        ]
+
+    monkeypatch.setattr(mission, "click_features", blob_clicks)
+    notes: list[str] = []
+    m = run_smoke_lever(load_world("smoke-lever"), MissionSettings(seed=0), step=notes.append)
+    cal = m["calibration"]
+    assert cal["trusted"] is False and m["calibrated"] is False
+    assert any(p.startswith("lever.position.x: the estimate is") for p in cal["problems"])
+    assert any("not trusted, the twin keeps the design data: lever.position.x" in n for n in notes)
+    # The twin kept the design data: its lever is still the paper's 4.5 cm off.
+    assert m["calibration_error_after"] == m["calibration_error_before"]
+    assert m["calibration_error_after"]["along_mm"] == pytest.approx(45.0, abs=0.5)
+    assert m["success"] is False  # as without calibration: the fingers miss the handle

@@ -59,6 +59,9 @@ def _rows(name: str, m: dict[str, Any]) -> list[tuple[str, str]]:
             ),
         ]
         cal = m.get("calibration")
+        verdict = _calibration_verdict(m)
+        if verdict:
+            rows.append(("calibration", verdict))
         if cal:
             rows.append(("clicked points / flagged", f"{cal['points']} / {len(cal['outliers'])}"))
             rows.append(
@@ -85,10 +88,33 @@ def _rows(name: str, m: dict[str, Any]) -> list[tuple[str, str]]:
             ),
             ("estimated one-way delay", f"{f(m.get('tau_estimated_s'), '.3f')} s"),
         ]
+    link = m.get("link")
+    if link:
+        rows.append(
+            (
+                "messages dropped",
+                f"{sum(link.get('commands_dropped', {}).values())} commands at the site's "
+                f"link guard, {sum(link.get('master_dropped', {}).values())} site states "
+                "at the master",
+            )
+        )
     rows.append(
         ("simulated / wall time", f"{f(m.get('sim_s'), '.1f')} s / {f(m.get('wall_s'), '.1f')} s")
     )
     return rows
+
+
+def _calibration_verdict(m: dict[str, Any]) -> str:
+    """What became of smoke-lever's calibration, in words ("" when none was run)."""
+    if m.get("calibration_failure"):
+        return f"refused, the twin keeps the design data: {m['calibration_failure']}"
+    cal = m.get("calibration")
+    if not cal:
+        return ""
+    if m.get("calibrated"):
+        return "trusted, applied to the twin"
+    problems = "; ".join(cal.get("problems", [])) or "no reason given"
+    return f"not trusted, the twin keeps the design data: {problems}"
 
 
 def summarise_trials(name: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any]:

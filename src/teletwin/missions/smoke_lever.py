@@ -68,6 +68,16 @@ def _perform(session: Session, plan: Plan, settings: MissionSettings) -> dict[st
     return info
 
 
+def _after_caption(metrics: dict[str, Any]) -> str:
+    if metrics["calibrated"]:
+        return "after calibration"
+    if "calibration_failure" in metrics:
+        return "calibration refused: the twin keeps the design data"
+    if "calibration" in metrics:
+        return "calibration not trusted: the twin keeps the design data"
+    return "no calibration (design data)"
+
+
 def run_smoke_lever(
     world: World,
     settings: MissionSettings,
@@ -136,9 +146,18 @@ def _smoke_lever(
                 break
             guide = result.apply(nominal)
         if result is not None:
-            metrics["calibrated"] = True
-            session.twin.apply_calibration(result, t_s=session.now_s)
-            session.station.refresh_twin()
+            if result.trusted:
+                metrics["calibrated"] = True
+                session.twin.apply_calibration(result, t_s=session.now_s)
+                session.station.refresh_twin()
+            else:
+                # An estimate the solver does not trust (a parameter outside its prior or
+                # undetermined, no convergence, clicks far from the model) never becomes the
+                # twin: the design data is the better guess, and the run says so.
+                note(
+                    "the calibration is not trusted, the twin keeps the design data: "
+                    + "; ".join(result.problems)
+                )
             if out is not None:
                 record = {"result": result.to_json(), "clicks": [c.to_json() for c in clicks]}
                 (out / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
@@ -148,6 +167,8 @@ def _smoke_lever(
                 "rms_px_before": result.rms_px_before,
                 "rms_px_after": result.rms_px_after,
                 "converged": result.converged,
+                "trusted": result.trusted,
+                "problems": list(result.problems),
                 "unobservable": [u.text for u in result.unobservable],
                 "parameters": result.to_json()["parameters"],
             }
@@ -174,9 +195,7 @@ def _smoke_lever(
                 twin,
                 twin.camera(cam),
                 points=pix,
-                caption="after calibration"
-                if settings.calibrate
-                else "no calibration (design data)",
+                caption=_after_caption(metrics),
             ),
             out / "overlay_after.png",
         )
