@@ -285,6 +285,7 @@ class Panels:
         link = snap.link or {}
         up, down = link.get("uplink", {}), link.get("downlink", {})
         dropped = sum(link.get("commands_dropped", {}).values())
+        states_dropped = sum(link.get("master_dropped", {}).values())
         st = snap.state
         hold = (
             "—"
@@ -301,6 +302,7 @@ class Panels:
         self.status_md.content = (
             f"t = {snap.t_s:.1f} s · link delay {self.session.config.effective_delay_s:.2f} s · "
             f"lost ↑{up.get('lost', 0)} ↓{down.get('lost', 0)} · commands dropped {dropped} · "
+            f"states dropped {states_dropped} · "
             f"watchdog trips {link.get('watchdog_trips', 0)} · site {hold}{behind}"
         )
         wrist = float(np.linalg.norm(st.wrist_wrench_n_nm[:3])) if st is not None else math.nan

@@ -168,7 +168,11 @@ class Session:
         self.site.close()
 
     def link_counters(self) -> dict[str, Any]:
-        """Link, guard and decoder counters of the session, for metrics.json and the console."""
+        """Link, guard and decoder counters of the session, for metrics.json and the console.
+
+        ``master_dropped`` counts the messages the master station decoded but dropped, by
+        reason (see :attr:`~teletwin.master.MasterStation.dropped`).
+        """
         g = self.server.guard.stats()
         up, down = self.link.uplink.stats(), self.link.downlink.stats()
         return {
@@ -185,6 +189,7 @@ class Session:
             "downlink": asdict(down),
             "master_decoder_dropped": dict(self.link.master.decoder.dropped),
             "site_decoder_dropped": dict(self.link.site.decoder.dropped),
+            "master_dropped": dict(self.station.dropped),
         }
 
     def perform(self, plan: Plan) -> ScriptedOperator:
