@@ -114,3 +114,45 @@ def test_markers_follow_the_pairs():
     assert virt[0].kind == "feature"
     assert virt[0].pixel == pytest.approx(_pixel(NOMINAL, "left", name))
     assert wf.markers("right", NOMINAL, virtual=False) == []
+
+
+def _blob_workflow() -> CalibrationWorkflow:
+    """Six pairs whose real-image points lie in a 3 px blob: the fit runs off to kilometres."""
+    wf = CalibrationWorkflow(sigma_px=0.5)
+    rng = np.random.default_rng(1)
+    for cam in ("left", "right"):
+        for name in _corners(cam)[:3]:
+            uv = rng.normal([300.0, 200.0], 3.0)
+            wf.click_real(cam, (float(uv[0]), float(uv[1])), size=SIZE)
+            wf.click_virtual(cam, _pixel(NOMINAL, cam, name), NOMINAL)
+    return wf
+
+
+def test_apply_refuses_an_untrusted_estimate_naming_its_problems_unless_confirmed():
+    # Issue 10: Apply handed any estimate to the twin, even one kilometres away.
+    wf = _blob_workflow()
+    with pytest.raises(ConsoleError, match="press Estimate first"):
+        wf.result_to_apply()
+    result = wf.estimate(NOMINAL, LEVER_POSE, rng=np.random.default_rng(0))
+    assert not result.trusted
+    with pytest.raises(ConsoleError, match="the estimate is not trusted") as refused:
+        wf.result_to_apply()
+    message = str(refused.value)
+    assert "lever.position.x: the estimate is" in message and "'Apply anyway'" in message
+    assert all(p in message for p in result.problems)
+    assert wf.result_to_apply(anyway=True) is result  # the operator confirmed it
+    text = result_markdown(result)
+    assert "**Not trusted**" in text and f"- {result.problems[0]}" in text
+
+
+def test_apply_takes_a_trusted_estimate_at_once():
+    wf = CalibrationWorkflow(sigma_px=0.5)
+    rng = np.random.default_rng(3)
+    for cam in ("left", "right"):
+        for name in _corners(cam)[:3]:
+            uv = np.asarray(_pixel(TRUTH, cam, name)) + rng.normal(0.0, 0.3, 2)
+            wf.click_real(cam, (float(uv[0]), float(uv[1])), size=SIZE)
+            wf.click_virtual(cam, _pixel(NOMINAL, cam, name), NOMINAL)
+    result = wf.estimate(NOMINAL, LEVER_POSE, rng=rng)
+    assert result.trusted and wf.result_to_apply() is result
+    assert "Not trusted" not in result_markdown(result)

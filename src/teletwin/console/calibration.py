@@ -4,8 +4,9 @@ The operator clicks a point on the real image, then the corresponding feature on
 image — the nearest visible model feature to the click is chosen (Oyama §3.2 (3)); the order
 of the two clicks does not matter (§3.2 (4)). The pairs are listed and can be deleted; the
 operator ticks the parameters to estimate (§3.2 (5)) and runs the multi-start estimate
-(§3.2 (6)); Apply hands the result to the twin. Every refusal is a :class:`ConsoleError`
-whose message says what to do.
+(§3.2 (6)); Apply hands the result to the twin — an estimate the solver does not trust
+(:attr:`~teletwin.calibrate.CalibrationResult.problems`) only when the operator confirms it.
+Every refusal is a :class:`ConsoleError` whose message says what to do.
 """
 
 from __future__ import annotations
@@ -175,6 +176,27 @@ class CalibrationWorkflow:
             raise ConsoleError(f"calibration refused: {exc}") from exc
         return self.result
 
+    def result_to_apply(self, *, anyway: bool = False) -> CalibrationResult:
+        """The estimate to hand to the twin.
+
+        Args:
+            anyway: the operator confirmed an estimate that is not trusted.
+
+        Raises:
+            ConsoleError: no estimate yet, or it is not trusted and ``anyway`` is False; the
+                message names its problems.
+        """
+        result = self.result
+        if result is None:
+            raise ConsoleError("press Estimate first; there is no result to apply")
+        if not result.trusted and not anyway:
+            raise ConsoleError(
+                "the estimate is not trusted, so the twin keeps its data: "
+                + "; ".join(result.problems)
+                + ". Check the pairs and estimate again, or press 'Apply anyway'."
+            )
+        return result
+
     # ----------------------------------------------------------------- display
     def misalignment_px(self, scene: Scene) -> float:
         """RMS distance (px) between the clicked points and their features as ``scene`` draws
@@ -241,4 +263,7 @@ def result_markdown(result: CalibrationResult) -> str:
         lines += ["", f"**Probable mis-clicks** (left out): {nums} — delete and click again."]
     for u in result.unobservable:
         lines += ["", f"**Unobservable:** {u.text}"]
+    if not result.trusted:
+        lines += ["", "**Not trusted** (Apply refuses it; *Apply anyway* overrides):"]
+        lines += [f"- {p}" for p in result.problems]
     return "\n".join(lines)

@@ -1,6 +1,7 @@
 """The calibration panel (Oyama §3.2) in viser: the click mode, the pair list, the parameter
-ticks, Estimate and Apply. The logic lives in :class:`~teletwin.console.calibration.
-CalibrationWorkflow`; this module wires buttons to it and shows its answers."""
+ticks, Estimate, Apply and — for an estimate that is not trusted — Apply anyway. The logic lives
+in :class:`~teletwin.console.calibration.CalibrationWorkflow`; this module wires buttons to it
+and shows its answers."""
 
 from __future__ import annotations
 
@@ -87,11 +88,14 @@ class CalibrationPanel:
         self.estimate_button = gui.add_button("Estimate", color="blue")
         self.result_md = gui.add_markdown("_No estimate yet._")
         self.apply_button = gui.add_button("Apply to twin", color="green", disabled=True)
+        # Enabled only for an estimate the solver does not trust: the operator's override.
+        self.apply_anyway_button = gui.add_button("Apply anyway", color="red", disabled=True)
         self.align_md = gui.add_markdown("")
         row_delete.on_click(lambda _e: self._guard(self._delete))
         row_clear.on_click(lambda _e: self._guard(self._clear))
         self.estimate_button.on_click(lambda _e: self._guard(self.estimate))
         self.apply_button.on_click(lambda _e: self._guard(self.apply))
+        self.apply_anyway_button.on_click(lambda _e: self._guard(lambda: self.apply(anyway=True)))
         self.refresh()
 
     # ----------------------------------------------------------------- actions
@@ -146,6 +150,7 @@ class CalibrationPanel:
     def _clear(self) -> None:
         self.workflow.clear()
         self.apply_button.disabled = True
+        self.apply_anyway_button.disabled = True
 
     def parameters(self) -> list[str]:
         return [n for n, cb in self.ticks.items() if cb.value]
@@ -166,18 +171,21 @@ class CalibrationPanel:
             self.estimate_button.disabled = False
         self.result_md.content = result_markdown(result)
         self.apply_button.disabled = False
+        self.apply_anyway_button.disabled = result.trusted
 
-    def apply(self) -> None:
-        result = self.workflow.result
-        if result is None:
-            raise ConsoleError("press Estimate first; there is no result to apply")
+    def apply(self, *, anyway: bool = False) -> None:
+        """Hand the estimate to the twin; one that is not trusted only ``anyway``."""
+        result = self.workflow.result_to_apply(anyway=anyway)
         before = self.workflow.misalignment_px(self._twin())
         self._apply(result)
         self._on_applied()
         after = self.workflow.misalignment_px(self._twin())
         self.apply_button.disabled = True
+        self.apply_anyway_button.disabled = True
         self._notify(
-            f"twin updated: overlay off the clicks by {before:.1f} px → {after:.1f} px", False
+            ("untrusted estimate applied: " if not result.trusted else "")
+            + f"twin updated: overlay off the clicks by {before:.1f} px → {after:.1f} px",
+            False,
         )
 
     # ----------------------------------------------------------------- display
