@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.camera import Intrinsics
-from teletwin.camera.kinect import sigma_z_total_m
+from teletwin.camera import Intrinsics, sigma_z_total_m
 from teletwin.errors import PerceptionError
 
 __all__ = ["Cloud", "depth_to_cloud", "sanitize_depth"]

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.camera import Intrinsics, look_at
-from teletwin.camera.kinect import add_kinect_noise
+from teletwin.camera import Intrinsics, add_kinect_noise, look_at
 from teletwin.geometry import SE3
 
 __all__ = ["SyntheticFrame", "kinect_v1_intrinsics", "render_ball_scene"]
