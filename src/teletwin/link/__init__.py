@@ -1,4 +1,4 @@
-"""The link between master and site: messages, codec, delay line, command guard."""
+"""The link between master and site: messages, codec, delay line, command guard, Zenoh."""
 
 from teletwin.link.codec import Decoder, decode, encode
 from teletwin.link.delay import (
@@ -20,6 +20,14 @@ from teletwin.link.messages import (
     Scalar,
     SiteState,
 )
+from teletwin.link.zenoh_link import (
+    SiteKeys,
+    TlsFiles,
+    UserPassword,
+    ZenohEndpoint,
+    build_zenoh_config,
+    open_zenoh_session,
+)
 
 __all__ = [
     "CameraImage",
@@ -39,7 +47,13 @@ __all__ = [
     "Received",
     "RgbdFrame",
     "Scalar",
+    "SiteKeys",
     "SiteState",
+    "TlsFiles",
+    "UserPassword",
+    "ZenohEndpoint",
+    "build_zenoh_config",
     "decode",
     "encode",
+    "open_zenoh_session",
 ]

@@ -1,0 +1,389 @@
+"""The Zenoh link: keys, configuration, and master ↔ site over real sessions and processes.
+
+Every wait is bounded; ports are free ports on 127.0.0.1; no scouting (nothing leaves the
+machine). Timing is never asserted: only what arrives, in what order, and what is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from teletwin.clock import WallClock
+from teletwin.errors import LinkError
+from teletwin.geometry import SE3
+from teletwin.link import Command, Event, Received, RgbdFrame, SiteState
+from teletwin.link.zenoh_link import (
+    QOS,
+    SiteKeys,
+    TlsFiles,
+    UserPassword,
+    ZenohEndpoint,
+    build_zenoh_config,
+    check_endpoint,
+    open_zenoh_session,
+)
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def command(seq: int, *, mode: str = "move") -> Command:
+    return Command(
+        seq=seq,
+        t_s=float(seq),
+        expires_s=float(seq) + 1.0,
+        T_world_ee_target=SE3.identity(),
+        gripper_target_m=0.04,
+        mode=mode,  # type: ignore[arg-type]
+    )
+
+
+def state(seq: int, executed: int | None = None) -> SiteState:
+    return SiteState(
+        seq=seq,
+        t_s=float(seq),
+        q_rad=np.zeros(7),
+        qd_rad_per_s=np.zeros(7),
+        T_world_ee=SE3.identity(),
+        gripper_opening_m=0.04,
+        finger_force_n=np.zeros(2),
+        wrist_wrench_n_nm=np.zeros(6),
+        executed_command_seq=executed,
+    )
+
+
+def receive_until(ep: ZenohEndpoint, n: int, timeout_s: float = 10.0) -> list[Received]:
+    got: list[Received] = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        got += ep.receive()
+        time.sleep(0.01)
+    return got
+
+
+# --------------------------------------------------------------------------- keys
+def test_keys_live_under_the_site_id_and_the_endpoint_never_reads_ground_truth() -> None:
+    k = SiteKeys("lab-1")
+    assert (k.cmd, k.state, k.event, k.rgbd) == (
+        "teletwin/lab-1/cmd",
+        "teletwin/lab-1/state",
+        "teletwin/lab-1/event",
+        "teletwin/lab-1/rgbd",
+    )
+    assert k.image("front") == "teletwin/lab-1/image/front"
+    assert k.eval("lever.angle_rad") == "teletwin/lab-1/eval/lever.angle_rad"
+    assert zenoh.KeyExpr(k.images).includes(k.image("front"))
+    for role in ("site", "master"):
+        for key in k.incoming(role):  # type: ignore[arg-type]
+            assert not zenoh.KeyExpr(key).intersects(k.evals), (role, key)
+    assert k.incoming("site") == (k.cmd,)
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "a*", "x" * 65, "s p"])
+def test_a_bad_site_id_is_refused_with_what_is_valid(bad: str) -> None:
+    with pytest.raises(LinkError, match="letters, digits"):
+        SiteKeys(bad)
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "$x"])
+def test_a_camera_name_that_is_not_one_key_chunk_is_refused(bad: str) -> None:
+    with pytest.raises(LinkError, match="key chunk"):
+        SiteKeys("s").image(bad)
+
+
+def test_commands_and_states_outrank_frames_and_go_express() -> None:
+    # Zenoh's priorities, most urgent first (zenoh.Priority, REAL_TIME = MAX).
+    order = [
+        zenoh.Priority.REAL_TIME,
+        zenoh.Priority.INTERACTIVE_HIGH,
+        zenoh.Priority.INTERACTIVE_LOW,
+        zenoh.Priority.DATA_HIGH,
+        zenoh.Priority.DATA,
+        zenoh.Priority.DATA_LOW,
+        zenoh.Priority.BACKGROUND,
+    ]
+    assert order[0] == zenoh.Priority.MAX
+    rank = {ch: order.index(q.priority) for ch, q in QOS.items()}
+    assert (rank["cmd"], rank["rgbd"]) == (0, 5)
+    assert rank["cmd"] < rank["state"] < rank["event"] < rank["rgbd"]
+    assert rank["image"] == rank["rgbd"]
+    assert QOS["cmd"].express and QOS["state"].express
+    assert not QOS["rgbd"].block and not QOS["image"].block
+
+
+# --------------------------------------------------------------------------- config
+def test_the_config_is_peer_mode_with_explicit_endpoints_scouting_off_and_a_short_lease() -> None:
+    cfg = build_zenoh_config(listen=["tcp/127.0.0.1:7447"], lease_s=0.5)
+    assert cfg["mode"] == "peer"
+    assert cfg["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    assert cfg["connect"]["endpoints"] == []
+    assert cfg["scouting"]["multicast"]["enabled"] is False
+    assert cfg["scouting"]["gossip"]["enabled"] is False
+    assert cfg["transport"]["link"]["tx"]["lease"] == 500
+    assert "auth" not in cfg["transport"]
+    # Zenoh itself accepts it, and reads back what was set.
+    z = zenoh.Config.from_json5(json.dumps(cfg))
+    assert json.loads(z.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(z.get_json("transport/link/tx/lease")) == 500
+
+
+def test_auth_and_tls_land_where_zenoh_reads_them(tmp_path: Path) -> None:
+    tls = TlsFiles.in_dir(tmp_path, "site")
+    cfg = build_zenoh_config(
+        listen=["tls/127.0.0.1:7447"],
+        credentials=UserPassword("site", "pw"),
+        allowed_users=tmp_path / "site.auth",
+        tls=tls,
+    )
+    assert cfg["transport"]["auth"]["usrpwd"] == {
+        "user": "site",
+        "password": "pw",
+        "dictionary_file": str(tmp_path / "site.auth"),
+    }
+    t = cfg["transport"]["link"]["tls"]
+    assert t["root_ca_certificate"] == str(tmp_path / "ca.pem")
+    assert t["listen_certificate"] == str(tmp_path / "site.pem")
+    assert t["connect_private_key"] == str(tmp_path / "site.key")
+    assert t["enable_mtls"] is True
+    z = zenoh.Config.from_json5(json.dumps(cfg))
+    assert json.loads(z.get_json("transport/link/tls/enable_mtls")) is True
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"listen": ["udp/127.0.0.1:1"]}, "expected tcp/HOST:PORT or tls/HOST:PORT"),
+        ({"listen": ["tcp/127.0.0.1:70000"]}, "expected tcp/HOST:PORT"),
+        ({"connect": ["tcp/127.0.0.1"]}, "connect endpoint 'tcp/127.0.0.1' is not valid"),
+        ({"listen": ["tls/127.0.0.1:7447"]}, "is tls/ but no certificates"),
+        ({"listen": ["tcp/0.0.0.0:7447"]}, "is not loopback; listening on it needs tls/"),
+        ({"listen": ["tcp/127.0.0.1:7447"], "lease_s": 5.0}, r"lease_s=5.0 must be .* \[0.1, 1\]"),
+        ({}, "at least one listen or connect endpoint"),
+    ],
+)
+def test_config_errors_name_the_endpoint_and_what_is_valid(kwargs: dict, message: str) -> None:
+    with pytest.raises(LinkError, match=message):
+        build_zenoh_config(**kwargs)
+
+
+def test_a_non_loopback_listener_is_allowed_when_asked_insecure() -> None:
+    cfg = build_zenoh_config(listen=["tcp/0.0.0.0:7447"], insecure=True)
+    assert cfg["listen"]["endpoints"] == ["tcp/0.0.0.0:7447"]
+    assert check_endpoint("tls/[::1]:7447") == ("tls", "::1", 7447)
+
+
+def test_credentials_file_must_be_one_user_password_line(tmp_path: Path) -> None:
+    good = tmp_path / "master.auth"
+    good.write_text("master:s3cret\n")
+    assert UserPassword.from_file(good) == UserPassword("master", "s3cret")
+    bad = tmp_path / "bad.auth"
+    bad.write_text("a:b\nc:d\n")
+    with pytest.raises(LinkError, match=r"bad\.auth: expected one line 'user:password'"):
+        UserPassword.from_file(bad)
+    with pytest.raises(LinkError, match=r"missing\.auth: cannot read"):
+        UserPassword.from_file(tmp_path / "missing.auth")
+
+
+def test_a_port_in_use_is_a_link_error_naming_the_endpoint() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        with pytest.raises(LinkError, match="cannot open the Zenoh session"):
+            open_zenoh_session(build_zenoh_config(listen=[ep]))
+
+
+# --------------------------------------------------------------------------- one process
+def test_two_sessions_exchange_commands_and_states_and_drop_garbage() -> None:
+    port = free_port()
+    keys = SiteKeys("t1")
+    clock = WallClock()
+    with open_zenoh_session(build_zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s_site:
+        site = ZenohEndpoint(s_site, keys, role="site", clock=clock)
+        with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s_master:
+            master = ZenohEndpoint(s_master, keys, role="master", clock=clock)
+            master.wait_for_peer(10.0)
+            site.wait_for_peer(10.0, what="a master")
+            time.sleep(0.2)  # let the subscriptions propagate (declarations are async)
+            master.send(command(0))
+            master.send(b"\xc1 not msgpack")
+            master.send(command(1))
+            got = receive_until(site, 2)
+            assert [r.message.seq for r in got] == [0, 1]
+            assert all(isinstance(r.message, Command) for r in got)
+            deadline = time.monotonic() + 5.0
+            while site.decoder.dropped_total == 0 and time.monotonic() < deadline:
+                site.receive()
+                time.sleep(0.01)
+            assert site.decoder.dropped == {"not_msgpack": 1}
+            site.send(state(0, executed=1))
+            site.send(Event(seq=0, t_s=0.0, name="button.beep"))
+            got = receive_until(master, 2)
+            assert sorted(type(r.message).__name__ for r in got) == ["Event", "SiteState"]
+            assert all(r.arrival_s <= clock.now_s() for r in got)
+            with pytest.raises(LinkError, match="a master does not send SiteState"):
+                master.send(state(1))
+            with pytest.raises(LinkError, match="a site does not send Command"):
+                site.send(command(2))
+            master.close()
+        site.close()
+
+
+def test_frames_travel_on_their_own_key_at_low_priority() -> None:
+    port = free_port()
+    keys = SiteKeys("t2")
+    clock = WallClock()
+    frame = RgbdFrame(
+        seq=0,
+        t_s=0.0,
+        sensor="kinect",
+        rgb=np.zeros((48, 64, 3), np.uint8),
+        depth=np.ones((48, 64), np.float32),
+        K=np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]),
+        T_world_sensor=SE3.identity(),
+    )
+    with (
+        open_zenoh_session(build_zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s_site,
+        open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s_master,
+    ):
+        site = ZenohEndpoint(s_site, keys, role="site", clock=clock)
+        master = ZenohEndpoint(s_master, keys, role="master", clock=clock)
+        master.wait_for_peer(10.0)
+        got_keys: list[tuple[str, zenoh.Priority]] = []
+        spy = s_master.declare_subscriber(
+            keys.rgbd, lambda s: got_keys.append((str(s.key_expr), s.priority))
+        )
+        time.sleep(0.2)
+        site.send(frame)
+        got = receive_until(master, 1)
+        deadline = time.monotonic() + 5.0
+        while not got_keys and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert isinstance(got[0].message, RgbdFrame)
+        np.testing.assert_array_equal(got[0].message.depth, frame.depth)
+        assert got_keys == [(keys.rgbd, zenoh.Priority.DATA_LOW)]
+        spy.undeclare()
+
+
+# --------------------------------------------------------------------------- two processes
+# The site as its own OS process: echoes each command with a state that names it, until a
+# "hold" command or 30 s.
+SITE_PROGRAM = """
+import sys, time
+import numpy as np
+from teletwin.clock import WallClock
+from teletwin.geometry import SE3
+from teletwin.link import Command, SiteState
+from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint, build_zenoh_config, open_zenoh_session
+from pathlib import Path
+
+port, site_id, auth = sys.argv[1], sys.argv[2], sys.argv[3]
+allowed = Path(auth) if auth != "-" else None
+session = open_zenoh_session(build_zenoh_config(listen=[f"tcp/127.0.0.1:{port}"], allowed_users=allowed))
+ep = ZenohEndpoint(session, SiteKeys(site_id), role="site", clock=WallClock())
+print("ready", flush=True)
+deadline = time.monotonic() + 30.0
+seq = 0
+done = False
+while not done and time.monotonic() < deadline:
+    for rec in ep.receive():
+        cmd = rec.message
+        if not isinstance(cmd, Command):
+            continue
+        ep.send(SiteState(seq=seq, t_s=time.monotonic(), q_rad=np.zeros(7),
+                          qd_rad_per_s=np.zeros(7), T_world_ee=SE3.identity(),
+                          gripper_opening_m=0.04, finger_force_n=np.zeros(2),
+                          wrist_wrench_n_nm=np.zeros(6), executed_command_seq=cmd.seq,
+                          holding=cmd.mode == "hold"))
+        seq += 1
+        done = cmd.mode == "hold"
+    time.sleep(0.005)
+print(f"commands {seq} dropped {ep.decoder.dropped_total}", flush=True)
+time.sleep(0.5)  # let the last state leave before the session closes
+session.close()
+"""
+
+
+def start_site(port: int, site_id: str, auth: Path | None = None) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-c", SITE_PROGRAM, str(port), site_id, str(auth or "-")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"},
+    )
+
+
+def exchange(master: ZenohEndpoint, n: int, timeout_s: float = 20.0) -> set[int]:
+    """Send commands 0..n-1 (resending until each is echoed) then "hold"; seqs echoed."""
+    echoed: set[int] = set()
+    deadline = time.monotonic() + timeout_s
+    while len(echoed) < n and time.monotonic() < deadline:
+        for seq in range(n):
+            if seq not in echoed:
+                master.send(command(seq))
+        time.sleep(0.05)
+        for rec in master.receive():
+            if isinstance(rec.message, SiteState) and rec.message.executed_command_seq is not None:
+                echoed.add(rec.message.executed_command_seq)
+    master.send(command(n, mode="hold"))
+    return echoed
+
+
+def stop(proc: subprocess.Popen[str]) -> str:
+    try:
+        out, _ = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate(timeout=10)
+    return out
+
+
+def test_a_master_and_a_site_in_two_processes_exchange_commands_and_states() -> None:
+    port = free_port()
+    site = start_site(port, "two")
+    try:
+        with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+            master = ZenohEndpoint(session, SiteKeys("two"), role="master", clock=WallClock())
+            master.wait_for_peer(20.0)
+            assert exchange(master, 5) == {0, 1, 2, 3, 4}
+            assert master.decoder.dropped_total == 0
+            out = stop(site)
+    finally:
+        if site.poll() is None:
+            site.kill()
+            site.communicate(timeout=10)
+    assert site.returncode == 0, out
+    assert out.splitlines()[0] == "ready"
+    assert "dropped 0" in out.splitlines()[-1]
+
+
+def test_a_master_of_another_site_id_sees_nothing_of_this_site() -> None:
+    port = free_port()
+    site = start_site(port, "here")
+    try:
+        with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+            other = ZenohEndpoint(session, SiteKeys("elsewhere"), role="master", clock=WallClock())
+            other.wait_for_peer(20.0)
+            assert exchange(other, 1, timeout_s=1.5) == set()
+            here = ZenohEndpoint(session, SiteKeys("here"), role="master", clock=WallClock())
+            assert exchange(here, 1) == {0}
+            stop(site)
+    finally:
+        if site.poll() is None:
+            site.kill()
+            site.communicate(timeout=10)
