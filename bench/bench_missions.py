@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from teletwin.missions.common import MissionSettings
 from teletwin.missions import get_mission, summarise_trials
+from teletwin.missions.common import MissionSettings
 from teletwin.scene import load_world
 
 __all__ = ["main"]

@@ -80,6 +80,13 @@ def test_after_calibration_the_summary_says_so() -> None:
     assert "lever error after calibration 3.2 mm along / 0.4 mm across" in line
 
 
+def test_an_untrusted_calibration_is_named_in_the_summary() -> None:
+    untrusted = {"trusted": False, "problems": ["lever.position.x: undetermined"]}
+    line = _summary("smoke-lever", _lever(calibration=untrusted))
+    assert "calibration not trusted, design data kept: lever error 45.0 mm along" in line
+    assert "after calibration" not in line
+
+
 def test_a_missing_number_prints_nan_not_a_crash() -> None:
     line = _summary("space-ball", {"success": False, "failure": "no RGB-D frame arrived"})
     assert "ball r nan mm" in line and line.endswith("— no RGB-D frame arrived")

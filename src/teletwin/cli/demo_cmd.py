@@ -48,6 +48,8 @@ def _summary(name: str, m: dict[str, Any]) -> str:
             + (
                 f"lever error after calibration {error}"
                 if m.get("calibrated")
+                else f"calibration not trusted, design data kept: lever error {error}"
+                if m.get("calibration", {}).get("trusted") is False
                 else f"not calibrated: the design data's lever error {error}"
             )
         )
