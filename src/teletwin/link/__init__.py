@@ -1,5 +1,14 @@
 """The link between master and site: messages, codec, delay line, command guard, Zenoh."""
 
+from teletwin.link.clock_sync import (
+    TIME_ECHO,
+    TIME_REQUEST,
+    ClockEstimate,
+    ClockSample,
+    ClockSync,
+    SampleReject,
+    TimeResponder,
+)
 from teletwin.link.codec import Decoder, decode, encode
 from teletwin.link.delay import (
     DelayLine,
@@ -30,7 +39,12 @@ from teletwin.link.zenoh_link import (
 )
 
 __all__ = [
+    "TIME_ECHO",
+    "TIME_REQUEST",
     "CameraImage",
+    "ClockEstimate",
+    "ClockSample",
+    "ClockSync",
     "Command",
     "CommandGuard",
     "Decoder",
@@ -46,9 +60,11 @@ __all__ = [
     "Message",
     "Received",
     "RgbdFrame",
+    "SampleReject",
     "Scalar",
     "SiteKeys",
     "SiteState",
+    "TimeResponder",
     "TlsFiles",
     "UserPassword",
     "ZenohEndpoint",
