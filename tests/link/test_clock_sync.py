@@ -262,6 +262,21 @@ def test_an_offset_step_is_followed_after_three_samples_and_not_before(new_offse
         assert est.window <= 8
 
 
+def test_a_step_too_small_to_prove_is_followed_once_the_window_has_turned_over():
+    # 50 ms, within δ/2 = 0.1 s of every sample: no sample proves it (each interval still
+    # holds the old estimate), so it is no "step"; the count-based window lets the old
+    # samples out, and after 8 new ones the estimate is the new offset within its bound.
+    run = Run(site_offset_s=5.0).run(10.25, period_s=0.5)
+    step_s = run.world.now_s()
+    run.site_clock.offset_s = 5.05
+    run.run(6.0, period_s=0.5)
+    after = sent_after(run.records, step_s)
+    assert len(after) >= 10
+    for est in after[7:]:
+        assert abs(est.offset_s - 5.05) <= est.error_bound_s
+        assert est.offset_steps == 0
+
+
 def test_asymmetric_delays_bias_the_offset_by_half_their_difference_within_the_bound():
     run = Run(site_offset_s=5.0, up=LinkConfig(delay_s=0.3), down=LinkConfig(delay_s=0.1)).run(5.0)
     est = run.sync.estimate
