@@ -44,7 +44,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 FLOOR: tuple[str, ...] = ("errors",)
 # Packages not yet held to "other packages only through their ``__init__``'s ``__all__``";
 # the list shrinks to nothing (a package leaves it once its imports are public).
-NOT_YET_PUBLIC_ONLY: tuple[str, ...] = ("cli",)
+NOT_YET_PUBLIC_ONLY: tuple[str, ...] = ()
 # Packages held to it: every other one.
 PUBLIC_ONLY: tuple[str, ...] = tuple(
     pkg for layer in LAYERS for pkg in layer if pkg not in NOT_YET_PUBLIC_ONLY

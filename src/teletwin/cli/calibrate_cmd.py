@@ -20,8 +20,7 @@ from teletwin.calibrate import (
 )
 from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, output_file, seed
 from teletwin.errors import CalibrationError
-from teletwin.scene import load_scene, load_world
-from teletwin.scene.writer import save_scene
+from teletwin.scene import load_scene, load_world, save_scene
 
 __all__ = ["EXIT_NOT_TRUSTED", "format_report", "register"]
 

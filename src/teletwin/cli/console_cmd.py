@@ -70,13 +70,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> int:
     """Start the console; block until Ctrl-C (or ``ready``'s owner sets ``args.stop``)."""
-    from teletwin.console.process import SessionProcess
-    from teletwin.console.session import ConsoleConfig
+    from teletwin.console import (
+        ConsoleConfig,
+        SessionProcess,
+        bind_warning,
+        check_port_free,
+        read_token_file,
+    )
 
     try:
-        from teletwin.console.access import read_token_file
-        from teletwin.console.app import ConsoleApp
-        from teletwin.console.listen import bind_warning, check_port_free
+        from teletwin.console import ConsoleApp
     except ImportError as exc:  # viser is the console extra
         raise ConsoleError(
             f"the console needs viser ({exc}); install it with: pip install 'teletwin[console]'"

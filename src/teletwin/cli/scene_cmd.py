@@ -6,8 +6,7 @@ import argparse
 
 import numpy as np
 
-from teletwin.scene import load_scene
-from teletwin.scene.visibility import visible_features
+from teletwin.scene import load_scene, visible_features
 
 __all__ = ["register"]
 

@@ -132,42 +132,34 @@ def _capture(args: argparse.Namespace) -> int:
     return 0
 
 
-_JOINT_TYPES = {0: "free", 1: "ball", 2: "slide", 3: "hinge"}
-
-
 def _info(args: argparse.Namespace) -> int:
-    from teletwin.sim._mj import mujoco
-
     site = _site(args.world, 0)
     try:
-        _print_info(site, mujoco)
+        _print_info(site)
     finally:
         site.close()
     return 0
 
 
-def _print_info(site, mujoco) -> None:
-    m = site.model
-    # MuJoCo's body 0 is the world itself; it is not listed, so it is not counted either.
-    print(f"site {site.scene.name!r}: {m.nbody - 1} bodies, {m.njnt} joints, {m.nu} actuators, "
-          f"timestep {m.opt.timestep * 1e3:g} ms")  # fmt: skip
-    print(f"bodies ({m.nbody - 1}, besides the world):")
-    for i in range(1, m.nbody):
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i)
-        x, y, z = site.data.xpos[i]
-        print(f"  {name:<26} mass {m.body_mass[i]:7.3f} kg  at [{x:+.3f} {y:+.3f} {z:+.3f}] m")
-    print(f"joints ({m.njnt}):")
-    for j in range(m.njnt):
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint {j}"
-        kind = _JOINT_TYPES.get(int(m.jnt_type[j]), "?")
-        q = site.data.qpos[m.jnt_qposadr[j]]
-        value = {"hinge": f"{np.degrees(q):+.1f}°", "slide": f"{q * 1e3:+.1f} mm"}.get(
-            kind, "6 DoF" if kind == "free" else "3 DoF"
-        )
-        print(f"  {name:<26} {kind:<6} {value}")
-    print(f"actuators ({m.nu}):")
-    for a in range(m.nu):
-        print(f"  {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)}")
+def _print_info(site) -> None:
+    from teletwin.sim import site_inventory
+
+    inv = site_inventory(site)
+    print(f"site {site.scene.name!r}: {len(inv.bodies)} bodies, {len(inv.joints)} joints, "
+          f"{len(inv.actuators)} actuators, timestep {inv.timestep_s * 1e3:g} ms")  # fmt: skip
+    print(f"bodies ({len(inv.bodies)}, besides the world):")
+    for b in inv.bodies:
+        x, y, z = b.p_world
+        print(f"  {b.name:<26} mass {b.mass_kg:7.3f} kg  at [{x:+.3f} {y:+.3f} {z:+.3f}] m")
+    print(f"joints ({len(inv.joints)}):")
+    for j in inv.joints:
+        value = {"hinge": f"{np.degrees(j.value or 0.0):+.1f}°",
+                 "slide": f"{(j.value or 0.0) * 1e3:+.1f} mm",
+                 "free": "6 DoF", "ball": "3 DoF"}[j.kind]  # fmt: skip
+        print(f"  {j.name:<26} {j.kind:<6} {value}")
+    print(f"actuators ({len(inv.actuators)}):")
+    for a in inv.actuators:
+        print(f"  {a}")
     print("cameras:")
     for name, cam in sorted(site.compiled.cameras.items()):
         k = cam.intrinsics

@@ -15,6 +15,7 @@ from teletwin.scene.robot import (
 from teletwin.scene.tcp import closing_axis_world, tcp_pitch_rad, tcp_pose
 from teletwin.scene.visibility import edge_faces_camera, visible_features
 from teletwin.scene.world import World, load_world, parse_world
+from teletwin.scene.writer import save_scene, scene_to_mapping
 from teletwin.scene.yaml_file import read_text
 
 __all__ = [
@@ -43,6 +44,8 @@ __all__ = [
     "parse_scene",
     "parse_world",
     "read_text",
+    "save_scene",
+    "scene_to_mapping",
     "shown",
     "tcp_pitch_rad",
     "tcp_pose",

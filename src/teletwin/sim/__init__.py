@@ -7,6 +7,7 @@ before anything else imports ``mujoco`` for that default to take effect.
 from teletwin.sim.command import ArmCommand, GripperCommand
 from teletwin.sim.guard import CommandStats, GuardLimits, Verdict, Workspace
 from teletwin.sim.impedance import ImpedanceGains
+from teletwin.sim.inventory import BodyInfo, JointInfo, SiteInventory, site_inventory
 from teletwin.sim.mjcf import CompiledWorld, compile_scene, compile_world_parts
 from teletwin.sim.sim_site import TIMESTEP_S, SimSite
 from teletwin.sim.site import (
@@ -24,6 +25,7 @@ __all__ = [
     "THICK_SMOKE_BETA_PER_M",
     "TIMESTEP_S",
     "ArmCommand",
+    "BodyInfo",
     "CameraImage",
     "CommandCounts",
     "CommandStats",
@@ -32,15 +34,18 @@ __all__ = [
     "GroundTruth",
     "GuardLimits",
     "ImpedanceGains",
+    "JointInfo",
     "Observation",
     "RgbdFrame",
     "SimSite",
     "Site",
     "SiteEvent",
+    "SiteInventory",
     "TaskState",
     "Verdict",
     "Workspace",
     "apply_smoke",
     "compile_scene",
     "compile_world_parts",
+    "site_inventory",
 ]
