@@ -19,13 +19,8 @@ from cryptography.x509.verification import PolicyBuilder, Store, VerificationErr
 from teletwin.clock import WallClock
 from teletwin.errors import LinkError
 from teletwin.link.keys import DEPLOYMENT_FILES, Deployment, write_deployment
-from teletwin.link.zenoh_link import (
-    SiteKeys,
-    TlsFiles,
-    ZenohEndpoint,
-    build_zenoh_config,
-    open_zenoh_session,
-)
+from teletwin.link.zenoh_config import TlsFiles, build_zenoh_config, open_zenoh_session
+from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint
 
 NOW = dt.datetime(2026, 12, 15, tzinfo=dt.UTC)
 

@@ -1,4 +1,4 @@
-"""The Zenoh link: keys, configuration, and master ↔ site over real sessions and processes.
+"""The Zenoh link: keys, priorities, and master ↔ site over real sessions and processes.
 
 Every wait is bounded; ports are free ports on 127.0.0.1; no scouting (nothing leaves the
 machine). Timing is never asserted: only what arrives, in what order, and what is refused.
@@ -6,7 +6,7 @@ machine). Timing is never asserted: only what arrives, in what order, and what i
 
 from __future__ import annotations
 
-import json
+import datetime as dt
 import socket
 import subprocess
 import sys
@@ -21,16 +21,9 @@ from teletwin.clock import WallClock
 from teletwin.errors import LinkError
 from teletwin.geometry import SE3
 from teletwin.link import Command, Event, Received, RgbdFrame, SiteState
-from teletwin.link.zenoh_link import (
-    QOS,
-    SiteKeys,
-    TlsFiles,
-    UserPassword,
-    ZenohEndpoint,
-    build_zenoh_config,
-    check_endpoint,
-    open_zenoh_session,
-)
+from teletwin.link.keys import write_deployment
+from teletwin.link.zenoh_config import build_zenoh_config, open_zenoh_session
+from teletwin.link.zenoh_link import QOS, SiteKeys, ZenohEndpoint, connect_master
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 
@@ -125,88 +118,6 @@ def test_commands_and_states_outrank_frames_and_go_express() -> None:
     assert not QOS["rgbd"].block and not QOS["image"].block
 
 
-# --------------------------------------------------------------------------- config
-def test_the_config_is_peer_mode_with_explicit_endpoints_scouting_off_and_a_short_lease() -> None:
-    cfg = build_zenoh_config(listen=["tcp/127.0.0.1:7447"], lease_s=0.5)
-    assert cfg["mode"] == "peer"
-    assert cfg["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
-    assert cfg["connect"]["endpoints"] == []
-    assert cfg["scouting"]["multicast"]["enabled"] is False
-    assert cfg["scouting"]["gossip"]["enabled"] is False
-    assert cfg["transport"]["link"]["tx"]["lease"] == 500
-    assert "auth" not in cfg["transport"]
-    # Zenoh itself accepts it, and reads back what was set.
-    z = zenoh.Config.from_json5(json.dumps(cfg))
-    assert json.loads(z.get_json("scouting/multicast/enabled")) is False
-    assert json.loads(z.get_json("transport/link/tx/lease")) == 500
-
-
-def test_auth_and_tls_land_where_zenoh_reads_them(tmp_path: Path) -> None:
-    tls = TlsFiles.in_dir(tmp_path, "site")
-    cfg = build_zenoh_config(
-        listen=["tls/127.0.0.1:7447"],
-        credentials=UserPassword("site", "pw"),
-        allowed_users=tmp_path / "site.auth",
-        tls=tls,
-    )
-    assert cfg["transport"]["auth"]["usrpwd"] == {
-        "user": "site",
-        "password": "pw",
-        "dictionary_file": str(tmp_path / "site.auth"),
-    }
-    t = cfg["transport"]["link"]["tls"]
-    assert t["root_ca_certificate"] == str(tmp_path / "ca.pem")
-    assert t["listen_certificate"] == str(tmp_path / "site.pem")
-    assert t["connect_private_key"] == str(tmp_path / "site.key")
-    assert t["enable_mtls"] is True
-    z = zenoh.Config.from_json5(json.dumps(cfg))
-    assert json.loads(z.get_json("transport/link/tls/enable_mtls")) is True
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"listen": ["udp/127.0.0.1:1"]}, "expected tcp/HOST:PORT or tls/HOST:PORT"),
-        ({"listen": ["tcp/127.0.0.1:70000"]}, "expected tcp/HOST:PORT"),
-        ({"connect": ["tcp/127.0.0.1"]}, "connect endpoint 'tcp/127.0.0.1' is not valid"),
-        ({"listen": ["tls/127.0.0.1:7447"]}, "is tls/ but no certificates"),
-        ({"listen": ["tcp/0.0.0.0:7447"]}, "is not loopback; listening on it needs tls/"),
-        ({"listen": ["tcp/127.0.0.1:7447"], "lease_s": 5.0}, r"lease_s=5.0 must be .* \[0.1, 1\]"),
-        ({}, "at least one listen or connect endpoint"),
-    ],
-)
-def test_config_errors_name_the_endpoint_and_what_is_valid(kwargs: dict, message: str) -> None:
-    with pytest.raises(LinkError, match=message):
-        build_zenoh_config(**kwargs)
-
-
-def test_a_non_loopback_listener_is_allowed_when_asked_insecure() -> None:
-    cfg = build_zenoh_config(listen=["tcp/0.0.0.0:7447"], insecure=True)
-    assert cfg["listen"]["endpoints"] == ["tcp/0.0.0.0:7447"]
-    assert check_endpoint("tls/[::1]:7447") == ("tls", "::1", 7447)
-
-
-def test_credentials_file_must_be_one_user_password_line(tmp_path: Path) -> None:
-    good = tmp_path / "master.auth"
-    good.write_text("master:s3cret\n")
-    assert UserPassword.from_file(good) == UserPassword("master", "s3cret")
-    bad = tmp_path / "bad.auth"
-    bad.write_text("a:b\nc:d\n")
-    with pytest.raises(LinkError, match=r"bad\.auth: expected one line 'user:password'"):
-        UserPassword.from_file(bad)
-    with pytest.raises(LinkError, match=r"missing\.auth: cannot read"):
-        UserPassword.from_file(tmp_path / "missing.auth")
-
-
-def test_a_port_in_use_is_a_link_error_naming_the_endpoint() -> None:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-        with pytest.raises(LinkError, match="cannot open the Zenoh session"):
-            open_zenoh_session(build_zenoh_config(listen=[ep]))
-
-
 # --------------------------------------------------------------------------- one process
 def test_two_sessions_exchange_commands_and_states_and_drop_garbage() -> None:
     port = free_port()
@@ -284,17 +195,18 @@ def test_frames_travel_on_their_own_key_at_low_priority() -> None:
 # "hold" command or 30 s.
 SITE_PROGRAM = """
 import sys, time
+from pathlib import Path
 import numpy as np
+import zenoh
 from teletwin.clock import WallClock
 from teletwin.geometry import SE3
 from teletwin.link import Command, SiteState
-from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint, build_zenoh_config, open_zenoh_session
-from pathlib import Path
+from teletwin.link.zenoh_link import listen_site
 
+zenoh.try_init_log_from_env()  # RUST_LOG, when the test asks for Zenoh's own log
 port, site_id, auth = sys.argv[1], sys.argv[2], sys.argv[3]
-allowed = Path(auth) if auth != "-" else None
-session = open_zenoh_session(build_zenoh_config(listen=[f"tcp/127.0.0.1:{port}"], allowed_users=allowed))
-ep = ZenohEndpoint(session, SiteKeys(site_id), role="site", clock=WallClock())
+ep = listen_site([f"tcp/127.0.0.1:{port}"], site_id=site_id, clock=WallClock(),
+                 allowed_users=Path(auth) if auth != "-" else None)
 print("ready", flush=True)
 deadline = time.monotonic() + 30.0
 seq = 0
@@ -314,17 +226,22 @@ while not done and time.monotonic() < deadline:
     time.sleep(0.005)
 print(f"commands {seq} dropped {ep.decoder.dropped_total}", flush=True)
 time.sleep(0.5)  # let the last state leave before the session closes
-session.close()
+ep.close()
 """
 
 
-def start_site(port: int, site_id: str, auth: Path | None = None) -> subprocess.Popen[str]:
+def start_site(
+    port: int, site_id: str, auth: Path | None = None, *, rust_log: str | None = None
+) -> subprocess.Popen[str]:
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    if rust_log is not None:
+        env |= {"RUST_LOG": rust_log, "NO_COLOR": "1"}
     return subprocess.Popen(
         [sys.executable, "-c", SITE_PROGRAM, str(port), site_id, str(auth or "-")],
         stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
         text=True,
-        env={"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"},
+        env=env,
     )
 
 
@@ -345,6 +262,7 @@ def exchange(master: ZenohEndpoint, n: int, timeout_s: float = 20.0) -> set[int]
 
 
 def stop(proc: subprocess.Popen[str]) -> str:
+    """The site's output once it has ended (killed if still running after 20 s)."""
     try:
         out, _ = proc.communicate(timeout=20)
     except subprocess.TimeoutExpired:
@@ -353,37 +271,105 @@ def stop(proc: subprocess.Popen[str]) -> str:
     return out
 
 
-def test_a_master_and_a_site_in_two_processes_exchange_commands_and_states() -> None:
+@pytest.fixture
+def sites():
+    """Start sites with ``sites(port, site_id, auth)``; any left running are killed."""
+    started: list[subprocess.Popen[str]] = []
+
+    def start(*args, **kwargs) -> subprocess.Popen[str]:
+        started.append(start_site(*args, **kwargs))
+        return started[-1]
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+
+
+def test_a_master_and_a_site_in_two_processes_exchange_commands_and_states(sites) -> None:
     port = free_port()
-    site = start_site(port, "two")
-    try:
-        with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
-            master = ZenohEndpoint(session, SiteKeys("two"), role="master", clock=WallClock())
-            master.wait_for_peer(20.0)
-            assert exchange(master, 5) == {0, 1, 2, 3, 4}
-            assert master.decoder.dropped_total == 0
-            out = stop(site)
-    finally:
-        if site.poll() is None:
-            site.kill()
-            site.communicate(timeout=10)
+    site = sites(port, "two")
+    with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+        master = ZenohEndpoint(session, SiteKeys("two"), role="master", clock=WallClock())
+        master.wait_for_peer(20.0)
+        assert exchange(master, 5) == {0, 1, 2, 3, 4}
+        assert master.decoder.dropped_total == 0
+        out = stop(site)
     assert site.returncode == 0, out
     assert out.splitlines()[0] == "ready"
     assert "dropped 0" in out.splitlines()[-1]
 
 
-def test_a_master_of_another_site_id_sees_nothing_of_this_site() -> None:
+def test_a_master_of_another_site_id_sees_nothing_of_this_site(sites) -> None:
     port = free_port()
-    site = start_site(port, "here")
-    try:
-        with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
-            other = ZenohEndpoint(session, SiteKeys("elsewhere"), role="master", clock=WallClock())
-            other.wait_for_peer(20.0)
-            assert exchange(other, 1, timeout_s=1.5) == set()
-            here = ZenohEndpoint(session, SiteKeys("here"), role="master", clock=WallClock())
-            assert exchange(here, 1) == {0}
-            stop(site)
-    finally:
-        if site.poll() is None:
-            site.kill()
-            site.communicate(timeout=10)
+    site = sites(port, "here")
+    with open_zenoh_session(build_zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+        other = ZenohEndpoint(session, SiteKeys("elsewhere"), role="master", clock=WallClock())
+        other.wait_for_peer(20.0)
+        assert exchange(other, 1, timeout_s=1.5) == set()
+        here = ZenohEndpoint(session, SiteKeys("here"), role="master", clock=WallClock())
+        assert exchange(here, 1) == {0}
+        stop(site)
+
+
+# --------------------------------------------------------------------------- authentication
+@pytest.fixture(scope="module")
+def deployment(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("deploy")
+    write_deployment(d, now=dt.datetime.now(dt.UTC), users=("master", "observer"), force=True)
+    return d
+
+
+def test_a_wrong_password_is_refused_at_connect_and_the_right_one_exchanges(
+    sites, deployment: Path, tmp_path: Path
+) -> None:
+    port = free_port()
+    site_ep = f"tcp/127.0.0.1:{port}"
+    # Zenoh's accept side logs each refusal at debug level: the site's operator can see it.
+    site = sites(
+        port,
+        "auth",
+        deployment / "site.auth",
+        rust_log="zenoh_transport::unicast::establishment::accept=debug",
+    )
+    wrong = tmp_path / "wrong.auth"
+    wrong.write_text("master:not-the-password\n")
+    clock = WallClock()
+    with pytest.raises(LinkError) as info:
+        connect_master(site_ep, site_id="auth", clock=clock, auth_file=wrong, timeout_s=3.0)
+    message = str(info.value)
+    assert message.startswith(f"not connected to the site at {site_ep} within 3 s: check ")
+    assert f"the password in {wrong} (is user 'master' in site.auth?)" in message
+    # Not the password's fault alone: with none at all the site refuses too.
+    with pytest.raises(LinkError, match="whether the site requires a password"):
+        connect_master(site_ep, site_id="auth", clock=clock, timeout_s=1.0)
+    # The same site accepts the right password: the refusals were the credentials.
+    with connect_master(
+        site_ep, site_id="auth", clock=clock, auth_file=deployment / "master.auth", timeout_s=20.0
+    ) as master:
+        assert exchange(master, 3) == {0, 1, 2}
+        out = stop(site)
+    assert "Invalid password" in out
+    assert out.splitlines()[-1] == "commands 4 dropped 0"
+
+
+def test_a_second_allowed_user_connects_and_an_unknown_one_does_not(
+    sites, deployment: Path, tmp_path: Path
+) -> None:
+    port = free_port()
+    site_ep = f"tcp/127.0.0.1:{port}"
+    site = sites(port, "users", deployment / "site.auth")
+    observer_line = (deployment / "site.auth").read_text().splitlines()[1]
+    assert observer_line.startswith("observer:")
+    unknown = tmp_path / "unknown.auth"
+    unknown.write_text("mallory:" + observer_line.split(":")[1] + "\n")  # a known password
+    with pytest.raises(LinkError, match=r"is user 'mallory' in site\.auth"):
+        connect_master(site_ep, site_id="users", clock=WallClock(), auth_file=unknown, timeout_s=2)
+    observer = tmp_path / "observer.auth"
+    observer.write_text(observer_line + "\n")
+    with connect_master(
+        site_ep, site_id="users", clock=WallClock(), auth_file=observer, timeout_s=20.0
+    ) as master:
+        assert exchange(master, 1) == {0}
+        stop(site)

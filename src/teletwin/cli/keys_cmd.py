@@ -21,7 +21,7 @@ __all__ = ["register"]
 
 
 def _init(args: argparse.Namespace) -> int:
-    from teletwin.link.keys import DEPLOYMENT_FILES, write_deployment
+    from teletwin.link import DEPLOYMENT_FILES, write_deployment
 
     deployment = write_deployment(
         Path(args.dir),

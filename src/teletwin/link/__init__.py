@@ -20,6 +20,7 @@ from teletwin.link.delay import (
     Received,
 )
 from teletwin.link.guard import CommandGuard, DropReason, GuardStats
+from teletwin.link.keys import DEPLOYMENT_FILES, Deployment, write_deployment
 from teletwin.link.messages import (
     CameraImage,
     Command,
@@ -29,16 +30,16 @@ from teletwin.link.messages import (
     Scalar,
     SiteState,
 )
-from teletwin.link.zenoh_link import (
-    SiteKeys,
+from teletwin.link.zenoh_config import (
     TlsFiles,
     UserPassword,
-    ZenohEndpoint,
     build_zenoh_config,
     open_zenoh_session,
 )
+from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint, connect_master, listen_site
 
 __all__ = [
+    "DEPLOYMENT_FILES",
     "TIME_ECHO",
     "TIME_REQUEST",
     "CameraImage",
@@ -50,6 +51,7 @@ __all__ = [
     "Decoder",
     "DelayLine",
     "DelayLineStats",
+    "Deployment",
     "DropReason",
     "Endpoint",
     "Event",
@@ -69,7 +71,10 @@ __all__ = [
     "UserPassword",
     "ZenohEndpoint",
     "build_zenoh_config",
+    "connect_master",
     "decode",
     "encode",
+    "listen_site",
     "open_zenoh_session",
+    "write_deployment",
 ]

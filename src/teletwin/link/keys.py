@@ -24,13 +24,13 @@ import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-
-from cryptography import x509
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+from typing import TYPE_CHECKING
 
 from teletwin.errors import LinkError
+
+if TYPE_CHECKING:
+    from cryptography import x509
+    from cryptography.hazmat.primitives.asymmetric import ec
 
 __all__ = ["DEPLOYMENT_FILES", "Deployment", "write_deployment"]
 
@@ -106,6 +106,12 @@ def write_deployment(
             f"users {list(users)!r} must be distinct non-empty names of letters, digits, _ or -"
         )
     _prepare(directory, force=force)
+    # Imported here: cryptography takes ~60 ms to import, and teletwin.link is imported by
+    # every command while only `teletwin keys init` needs it.
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
     not_after = now + dt.timedelta(days=valid_days)
     ca_key = ec.generate_private_key(ec.SECP256R1())
@@ -172,6 +178,8 @@ def _builder(
     now: dt.datetime,
     not_after: dt.datetime,
 ) -> x509.CertificateBuilder:
+    from cryptography import x509
+
     return (
         x509.CertificateBuilder()
         .subject_name(subject)
@@ -185,6 +193,8 @@ def _builder(
 
 
 def _key_usage(*, ca: bool) -> x509.KeyUsage:
+    from cryptography import x509
+
     return x509.KeyUsage(
         digital_signature=not ca,
         content_commitment=False,
@@ -199,6 +209,8 @@ def _key_usage(*, ca: bool) -> x509.KeyUsage:
 
 
 def _pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    from cryptography.hazmat.primitives import serialization
+
     return key.private_bytes(
         serialization.Encoding.PEM,
         serialization.PrivateFormat.PKCS8,

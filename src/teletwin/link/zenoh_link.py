@@ -22,9 +22,6 @@ is never queued behind a multi-megabyte frame. The evaluation keys are outside w
 
 from __future__ import annotations
 
-import ipaddress
-import json
-import math
 import re
 import threading
 import time
@@ -32,7 +29,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import zenoh
 
@@ -41,30 +38,27 @@ from teletwin.errors import LinkError
 from teletwin.link.codec import Decoder, encode
 from teletwin.link.delay import Received
 from teletwin.link.messages import CameraImage, Command, Event, Message, RgbdFrame, SiteState
+from teletwin.link.zenoh_config import (
+    Role,
+    TlsFiles,
+    UserPassword,
+    build_zenoh_config,
+    open_zenoh_session,
+)
 
 __all__ = [
-    "DEFAULT_LEASE_S",
     "QOS",
     "Channel",
     "ChannelQos",
-    "Role",
     "SiteKeys",
-    "TlsFiles",
-    "UserPassword",
     "ZenohEndpoint",
-    "build_zenoh_config",
-    "check_endpoint",
-    "open_zenoh_session",
+    "connect_master",
+    "listen_site",
 ]
 
-DEFAULT_LEASE_S = 1.0
-"""Zenoh lease: a peer silent this long is declared gone (issue 11 asks ≤ 1 s)."""
-
-Role = Literal["site", "master"]
 Channel = Literal["cmd", "state", "event", "image", "rgbd", "eval"]
 
 _SITE_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
-_ENDPOINT = re.compile(r"(tcp|tls)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})")
 _MAX_PENDING = 10_000
 
 
@@ -164,180 +158,17 @@ QOS: dict[Channel, ChannelQos] = {
 }
 
 
-@dataclass(frozen=True)
-class UserPassword:
-    """Zenoh ``usrpwd`` credentials this side presents (``user:password``)."""
-
-    user: str
-    password: str
-
-    def __post_init__(self) -> None:
-        for name in ("user", "password"):
-            value = getattr(self, name)
-            if not isinstance(value, str) or not value or ":" in value or "\n" in value:
-                raise LinkError(f"usrpwd {name} must be a non-empty string without ':' or newline")
-
-    @staticmethod
-    def from_file(path: Path) -> UserPassword:
-        """Read one ``user:password`` line (as ``teletwin keys init`` writes ``master.auth``).
-
-        Raises:
-            LinkError: naming the file if it is unreadable or not one such line.
-        """
-        try:
-            lines = [ln for ln in Path(path).read_text().splitlines() if ln.strip()]
-        except (OSError, UnicodeDecodeError) as exc:
-            raise LinkError(f"{path}: cannot read the credentials file ({exc})") from exc
-        if len(lines) != 1 or lines[0].count(":") != 1:
-            raise LinkError(f"{path}: expected one line 'user:password', got {len(lines)} line(s)")
-        user, password = lines[0].strip().split(":")
-        return UserPassword(user, password)
-
-
-@dataclass(frozen=True)
-class TlsFiles:
-    """PEM files for Zenoh TLS; both sides verify the other against ``root_ca`` (mTLS).
-
-    Attributes:
-        root_ca: the CA certificate peers must be signed by.
-        certificate: this side's certificate, signed by that CA.
-        private_key: this side's private key (PKCS#8 PEM).
-    """
-
-    root_ca: Path
-    certificate: Path
-    private_key: Path
-
-    @staticmethod
-    def in_dir(directory: Path, role: Role) -> TlsFiles:
-        """The files ``teletwin keys init DIR`` writes for ``role``."""
-        d = Path(directory)
-        return TlsFiles(d / "ca.pem", d / f"{role}.pem", d / f"{role}.key")
-
-
-def check_endpoint(endpoint: str, *, where: str = "endpoint") -> tuple[str, str, int]:
-    """Split a Zenoh endpoint ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` into its parts.
-
-    Raises:
-        LinkError: naming ``where`` if ``endpoint`` is not of that form with a port 0–65535.
-    """
-    m = _ENDPOINT.fullmatch(endpoint) if isinstance(endpoint, str) else None
-    if m is None or int(m.group(3)) > 65535:
-        raise LinkError(
-            f"{where} {endpoint!r} is not valid; expected tcp/HOST:PORT or tls/HOST:PORT "
-            "(e.g. tcp/127.0.0.1:7447)"
-        )
-    return m.group(1), m.group(2).strip("[]"), int(m.group(3))
-
-
-def build_zenoh_config(
-    *,
-    listen: Sequence[str] = (),
-    connect: Sequence[str] = (),
-    lease_s: float = DEFAULT_LEASE_S,
-    credentials: UserPassword | None = None,
-    allowed_users: Path | None = None,
-    tls: TlsFiles | None = None,
-    insecure: bool = False,
-) -> dict[str, Any]:
-    """The Zenoh configuration (as a JSON-able dict) of one teletwin side.
-
-    Peer mode, only the endpoints given (no default listener), multicast and gossip scouting
-    off, lease ``lease_s``; connecting retries every 0.1–0.5 s, so a master started before
-    its site connects once the site is up.
-
-    Args:
-        listen: endpoints to accept peers on.
-        connect: endpoints to connect to.
-        lease_s: Zenoh lease, seconds, in [0.1, 1]; keep-alives are sent 4 times per lease.
-        credentials: ``user:password`` this side presents (usrpwd authentication).
-        allowed_users: Zenoh's dictionary file (``user:password`` lines) of peers this side
-            accepts; with it, a peer presenting other credentials is refused at connect.
-        tls: certificates for ``tls/`` endpoints; peers must present one signed by its CA.
-        insecure: allow listening on a non-loopback address without both TLS and
-            ``allowed_users``.
-
-    Raises:
-        LinkError: on a malformed endpoint, a ``tls/`` endpoint without ``tls``, an
-            insecure non-loopback listener, or a ``lease_s`` out of range.
-    """
-    if not (isinstance(lease_s, int | float) and math.isfinite(lease_s) and 0.1 <= lease_s <= 1.0):
-        raise LinkError(f"lease_s={lease_s!r} must be a number of seconds in [0.1, 1]")
-    if not listen and not connect:
-        raise LinkError("a Zenoh side needs at least one listen or connect endpoint")
-    for kind, endpoints in (("listen", listen), ("connect", connect)):
-        for ep in endpoints:
-            proto, host, _ = check_endpoint(ep, where=f"{kind} endpoint")
-            if proto == "tls" and tls is None:
-                raise LinkError(f"{kind} endpoint {ep!r} is tls/ but no certificates were given")
-            if (
-                kind == "listen"
-                and not _is_loopback(host)
-                and not (proto == "tls" and allowed_users is not None)
-                and not insecure
-            ):
-                raise LinkError(
-                    f"listen endpoint {ep!r} is not loopback; listening on it needs tls/ with "
-                    "certificates and an allowed-users file (or --insecure)"
-                )
-    lease_ms = round(lease_s * 1000)
-    config: dict[str, Any] = {
-        "mode": "peer",
-        "listen": {"endpoints": list(listen)},
-        "connect": {
-            "endpoints": list(connect),
-            "exit_on_failure": False,
-            "timeout_ms": -1,
-            "retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
-        },
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"link": {"tx": {"lease": lease_ms, "keep_alive": 4}}},
-    }
-    usrpwd: dict[str, str] = {}
-    if credentials is not None:
-        usrpwd |= {"user": credentials.user, "password": credentials.password}
-    if allowed_users is not None:
-        usrpwd["dictionary_file"] = str(allowed_users)
-    if usrpwd:
-        config["transport"]["auth"] = {"usrpwd": usrpwd}
-    if tls is not None:
-        config["transport"]["link"]["tls"] = {
-            "root_ca_certificate": str(tls.root_ca),
-            "listen_certificate": str(tls.certificate),
-            "listen_private_key": str(tls.private_key),
-            "connect_certificate": str(tls.certificate),
-            "connect_private_key": str(tls.private_key),
-            "enable_mtls": True,
-            "verify_name_on_connect": True,
-        }
-    return config
-
-
-def open_zenoh_session(config: dict[str, Any]) -> zenoh.Session:
-    """Open a Zenoh session from a :func:`build_zenoh_config` dict.
-
-    Raises:
-        LinkError: with Zenoh's reason, if the session cannot open (port in use, unreadable
-            certificate, bad configuration).
-    """
-    try:
-        return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
-    except zenoh.ZError as exc:
-        listen = config.get("listen", {}).get("endpoints", [])
-        raise LinkError(f"cannot open the Zenoh session (listen {listen}): {exc}") from exc
-
-
 class ZenohEndpoint:
     """One side (site or master) of the link, over a Zenoh session.
 
     Args:
-        session: an open Zenoh session (see :func:`open_zenoh_session`); the endpoint does not
-            close it.
+        session: an open Zenoh session (see :func:`open_zenoh_session`).
         keys: the site's keys.
         role: ``"site"`` (sends observations, receives commands) or ``"master"``.
         clock: stamps arrivals (a :class:`~teletwin.clock.WallClock` across processes).
         max_pending: arrivals held between two :meth:`receive` calls; older ones beyond it are
             dropped and counted in :attr:`overflowed`.
+        owns_session: :meth:`close` closes the session too.
 
     Attributes:
         decoder: counts accepted and dropped (malformed) incoming messages by reason.
@@ -352,10 +183,12 @@ class ZenohEndpoint:
         role: Role,
         clock: Clock,
         max_pending: int = _MAX_PENDING,
+        owns_session: bool = False,
     ) -> None:
         if role not in ("site", "master"):
             raise LinkError(f"role {role!r} is not valid; valid: 'site', 'master'")
         self.session = session
+        self._owns_session = owns_session
         self.keys = keys
         self.role: Role = role
         self._clock = clock
@@ -411,32 +244,43 @@ class ZenohEndpoint:
         """Number of Zenoh peers this session is connected to now."""
         return len(self.session.info.peers_zid())
 
-    def wait_for_peer(self, timeout_s: float, *, what: str = "the site") -> None:
+    def wait_for_peer(
+        self,
+        timeout_s: float,
+        *,
+        what: str = "the site",
+        check: str = "the endpoint, that it is running, the password and the certificates",
+    ) -> None:
         """Block until at least one peer is connected, at most ``timeout_s`` wall seconds.
 
         A peer refused at connect (wrong password, certificate of another CA) never appears:
         Zenoh keeps retrying without reporting why, so the message names the likely causes.
 
         Raises:
-            LinkError: ``not connected to <what> within N s: …`` when none came.
+            LinkError: ``not connected to <what> within N s: check <check>`` when none came.
         """
         deadline = time.monotonic() + timeout_s
         while self.peers() == 0:
             if time.monotonic() >= deadline:
-                raise LinkError(
-                    f"zenoh {self.role}: not connected to {what} within {timeout_s:g} s: check "
-                    "the endpoint, that it is running, the password and the certificates"
-                )
+                raise LinkError(f"not connected to {what} within {timeout_s:g} s: check {check}")
             time.sleep(0.02)
 
     def close(self) -> None:
-        """Undeclare this endpoint's publishers and subscribers (the session stays open)."""
+        """Undeclare this endpoint's publishers and subscribers; close the session if owned."""
         for sub in self._subscribers:
             sub.undeclare()
         for pub in self._publishers.values():
             pub.undeclare()
         self._subscribers = []
         self._publishers = {}
+        if self._owns_session and not self.session.is_closed():
+            self.session.close()
+
+    def __enter__(self) -> ZenohEndpoint:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
 
     def _route(self, msg: Message | bytes) -> tuple[str, Channel]:
         k = self.keys
@@ -472,16 +316,96 @@ class ZenohEndpoint:
         return pub
 
 
+def listen_site(
+    listen: Sequence[str],
+    *,
+    site_id: str,
+    clock: Clock,
+    allowed_users: Path | None = None,
+    tls_dir: Path | None = None,
+    insecure: bool = False,
+) -> ZenohEndpoint:
+    """Open the site's side: listen on ``listen`` for masters.
+
+    Args:
+        listen: Zenoh endpoints (``tcp/127.0.0.1:7447``, ``tls/host:port``).
+        site_id: the site's id (the keys' prefix).
+        clock: stamps arrivals.
+        allowed_users: the ``site.auth`` dictionary of masters accepted (usrpwd); None accepts
+            any master that reaches the endpoint.
+        tls_dir: a ``teletwin keys init`` folder (``ca.pem``, ``site.pem``, ``site.key``).
+        insecure: allow a non-loopback listener without TLS and ``allowed_users``.
+
+    Raises:
+        LinkError: on a bad endpoint or site id, or if the session cannot open.
+    """
+    keys = SiteKeys(site_id)
+    tls = TlsFiles.in_dir(tls_dir, "site") if tls_dir is not None else None
+    for path in (allowed_users, *(() if tls is None else (tls.root_ca, tls.certificate))):
+        _check_readable(path)
+    config = build_zenoh_config(
+        listen=listen, allowed_users=allowed_users, tls=tls, insecure=insecure
+    )
+    return ZenohEndpoint(
+        open_zenoh_session(config), keys, role="site", clock=clock, owns_session=True
+    )
+
+
+def connect_master(
+    site: str,
+    *,
+    site_id: str,
+    clock: Clock,
+    auth_file: Path | None = None,
+    tls_dir: Path | None = None,
+    timeout_s: float = 10.0,
+) -> ZenohEndpoint:
+    """Open a master's side, connected to the site at endpoint ``site``.
+
+    Args:
+        site: the site's Zenoh endpoint.
+        site_id: the site's id.
+        clock: stamps arrivals.
+        auth_file: a ``master.auth`` file (one ``user:password`` line).
+        tls_dir: a folder with ``ca.pem``, ``master.pem`` and ``master.key``.
+        timeout_s: how long to wait for the site, wall seconds.
+
+    Raises:
+        LinkError: ``not connected to the site at ENDPOINT within N s: check …`` when the
+            site did not accept this master in time (not running, wrong password, certificate
+            of another CA); the session is closed then.
+    """
+    keys = SiteKeys(site_id)
+    credentials = UserPassword.from_file(auth_file) if auth_file is not None else None
+    tls = TlsFiles.in_dir(tls_dir, "master") if tls_dir is not None else None
+    if tls is not None:
+        for path in (tls.root_ca, tls.certificate, tls.private_key):
+            _check_readable(path)
+    config = build_zenoh_config(connect=[site], credentials=credentials, tls=tls)
+    endpoint = ZenohEndpoint(
+        open_zenoh_session(config), keys, role="master", clock=clock, owns_session=True
+    )
+    causes = ["that it is running and listens there"]
+    if credentials is not None:
+        causes.append(f"the password in {auth_file} (is user {credentials.user!r} in site.auth?)")
+    else:
+        causes.append("whether the site requires a password (--auth)")
+    if tls is not None:
+        causes.append(f"that the certificates in {tls_dir} are from the site's CA")
+    try:
+        endpoint.wait_for_peer(timeout_s, what=f"the site at {site}", check=", ".join(causes))
+    except LinkError:
+        endpoint.close()
+        raise
+    return endpoint
+
+
+def _check_readable(path: Path | None) -> None:
+    if path is not None and not Path(path).is_file():
+        raise LinkError(f"{path}: no such file")
+
+
 def _chunk(what: str, name: str) -> str:
     if not (isinstance(name, str) and name and not set(name) & set("/*$?#") and name.strip()):
         raise LinkError(f"{what} {name!r} cannot be a key chunk: non-empty, no / * $ ? #")
     return name
-
-
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
