@@ -16,6 +16,7 @@ from teletwin.link.zenoh_config import (
     build_zenoh_config,
     check_endpoint,
     open_zenoh_session,
+    read_users,
 )
 
 
@@ -98,3 +99,23 @@ def test_a_port_in_use_is_a_link_error_naming_the_endpoint() -> None:
         ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
         with pytest.raises(LinkError, match="cannot open the Zenoh session"):
             open_zenoh_session(build_zenoh_config(listen=[ep]))
+
+
+def test_read_users_lists_the_dictionarys_names_and_names_a_bad_line(tmp_path: Path) -> None:
+    good = tmp_path / "site.auth"
+    good.write_text("ann:pw1\n\nbo:pw2\n")
+    assert read_users(good) == ("ann", "bo")
+    bad = tmp_path / "bad.auth"
+    bad.write_text("ann:pw1\nbo\n")
+    with pytest.raises(LinkError, match=r"bad\.auth:2: expected 'user:password'"):
+        read_users(bad)
+
+
+def test_access_control_needs_the_allowed_users_file(tmp_path: Path) -> None:
+    acl = {"enabled": True, "default_permission": "deny"}
+    with pytest.raises(LinkError, match=r"needs an allowed-users file \(site\.auth\)"):
+        build_zenoh_config(listen=["tcp/127.0.0.1:7447"], access_control=acl)
+    cfg = build_zenoh_config(
+        listen=["tcp/127.0.0.1:7447"], access_control=acl, allowed_users=tmp_path / "site.auth"
+    )
+    assert cfg["access_control"] == acl

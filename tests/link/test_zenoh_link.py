@@ -23,7 +23,14 @@ from teletwin.geometry import SE3
 from teletwin.link import Command, Event, Received, RgbdFrame, SiteState
 from teletwin.link.keys import write_deployment
 from teletwin.link.zenoh_config import build_zenoh_config, open_zenoh_session
-from teletwin.link.zenoh_link import QOS, SiteKeys, ZenohEndpoint, connect_master
+from teletwin.link.zenoh_link import (
+    QOS,
+    SiteKeys,
+    ZenohEndpoint,
+    connect_master,
+    listen_site,
+    site_access_control,
+)
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 
@@ -204,9 +211,11 @@ from teletwin.link import Command, SiteState
 from teletwin.link.zenoh_link import listen_site
 
 zenoh.try_init_log_from_env()  # RUST_LOG, when the test asks for Zenoh's own log
-port, site_id, auth = sys.argv[1], sys.argv[2], sys.argv[3]
+port, site_id, auth, commanders, observers = sys.argv[1:6]
 ep = listen_site([f"tcp/127.0.0.1:{port}"], site_id=site_id, clock=WallClock(),
-                 allowed_users=Path(auth) if auth != "-" else None)
+                 allowed_users=Path(auth) if auth != "-" else None,
+                 commanders=commanders.split(",") if commanders != "-" else None,
+                 observers=observers.split(",") if observers != "-" else ())
 print("ready", flush=True)
 deadline = time.monotonic() + 30.0
 seq = 0
@@ -231,13 +240,20 @@ ep.close()
 
 
 def start_site(
-    port: int, site_id: str, auth: Path | None = None, *, rust_log: str | None = None
+    port: int,
+    site_id: str,
+    auth: Path | None = None,
+    *,
+    commanders: str = "-",
+    observers: str = "-",
+    rust_log: str | None = None,
 ) -> subprocess.Popen[str]:
     env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    roles = (commanders, observers)
     if rust_log is not None:
         env |= {"RUST_LOG": rust_log, "NO_COLOR": "1"}
     return subprocess.Popen(
-        [sys.executable, "-c", SITE_PROGRAM, str(port), site_id, str(auth or "-")],
+        [sys.executable, "-c", SITE_PROGRAM, str(port), site_id, str(auth or "-"), *roles],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -317,7 +333,8 @@ def test_a_master_of_another_site_id_sees_nothing_of_this_site(sites) -> None:
 @pytest.fixture(scope="module")
 def deployment(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("deploy")
-    write_deployment(d, now=dt.datetime.now(dt.UTC), users=("master", "observer"), force=True)
+    users = ("master", "observer", "guest")
+    write_deployment(d, now=dt.datetime.now(dt.UTC), users=users, force=True)
     return d
 
 
@@ -373,3 +390,101 @@ def test_a_second_allowed_user_connects_and_an_unknown_one_does_not(
     ) as master:
         assert exchange(master, 1) == {0}
         stop(site)
+
+
+# --------------------------------------------------------------------------- access control
+def auth_file(deployment: Path, user: str, tmp_path: Path) -> Path:
+    line = next(
+        ln
+        for ln in (deployment / "site.auth").read_text().splitlines()
+        if ln.startswith(f"{user}:")
+    )
+    path = tmp_path / f"{user}.auth"
+    path.write_text(line + "\n")
+    return path
+
+
+def send_for(ep: ZenohEndpoint, seqs: range, duration_s: float) -> list[Received]:
+    """Send commands ``seqs`` (the last one "hold") every 50 ms for ``duration_s``; what came."""
+    got: list[Received] = []
+    deadline = time.monotonic() + duration_s
+    while time.monotonic() < deadline:
+        for seq in seqs:
+            ep.send(command(seq, mode="hold" if seq == seqs[-1] else "move"))
+        time.sleep(0.05)
+        got += ep.receive()
+    return got
+
+
+def test_acl_lets_only_the_commander_command_and_the_observer_only_watch(
+    sites, deployment: Path, tmp_path: Path
+) -> None:
+    port = free_port()
+    site_ep = f"tcp/127.0.0.1:{port}"
+    site = sites(port, "acl", deployment / "site.auth", commanders="master", observers="observer")
+    clock = WallClock()
+    connect = {"site_id": "acl", "clock": clock, "timeout_s": 20.0}
+    with (
+        connect_master(
+            site_ep, auth_file=auth_file(deployment, "observer", tmp_path), **connect
+        ) as observer,
+        connect_master(
+            site_ep, auth_file=auth_file(deployment, "guest", tmp_path), **connect
+        ) as guest,
+    ):
+        # Both are authenticated peers of the site, yet their commands (a "hold" among them,
+        # which would end the site program) are denied at the site: no state echoes them.
+        assert observer.peers() == guest.peers() == 1
+        assert send_for(observer, range(100, 103), 1.5) == []
+        assert send_for(guest, range(200, 203), 1.0) == []
+        assert site.poll() is None  # the site did not act on either "hold"
+        with connect_master(site_ep, auth_file=deployment / "master.auth", **connect) as master:
+            assert exchange(master, 3) == {0, 1, 2}
+            out = stop(site)
+        watched = {
+            r.message.executed_command_seq
+            for r in observer.receive()
+            if isinstance(r.message, SiteState)
+        }
+        assert guest.receive() == []  # the guest may not even watch
+    # The site received exactly the commander's 3 commands and its "hold": nothing else.
+    assert out.splitlines()[-1] == "commands 4 dropped 0"
+    assert watched and watched <= {0, 1, 2, 3}  # the observer saw the commander's echoes
+
+
+def test_site_access_control_denies_by_default_and_names_users() -> None:
+    keys = SiteKeys("s")
+    acl = site_access_control(keys, commanders=["ann"], observers=["bo"])
+    assert acl["enabled"] is True
+    assert acl["default_permission"] == "deny"
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert rules["commands-in"]["key_exprs"] == [keys.cmd]
+    assert rules["commands-in"]["flows"] == ["ingress"]
+    assert all(r["permission"] == "allow" for r in rules.values())
+    allowed_keys = [k for r in rules.values() for k in r["key_exprs"]]
+    assert not any(zenoh.KeyExpr(k).intersects(keys.evals) for k in allowed_keys)
+    policies = {p["id"]: set(p["rules"]) for p in acl["policies"]}
+    assert "commands-in" in policies["commanders"]
+    assert "commands-in" not in policies["observers"]
+    assert {s["id"]: s["usernames"] for s in acl["subjects"]} == {
+        "commanders": ["ann"],
+        "observers": ["bo"],
+    }
+    with pytest.raises(LinkError, match="at least one commander and distinct names"):
+        site_access_control(keys, commanders=["ann"], observers=["ann"])
+    with pytest.raises(LinkError, match="at least one commander"):
+        site_access_control(keys, commanders=[])
+
+
+def test_listen_site_checks_the_users_it_is_given(deployment: Path) -> None:
+    port = free_port()
+    listen = [f"tcp/127.0.0.1:{port}"]
+    auth = deployment / "site.auth"
+    with pytest.raises(LinkError, match=r"site\.auth: has no user\(s\) \['eve'\]"):
+        listen_site(listen, site_id="s", clock=WallClock(), allowed_users=auth, commanders=["eve"])
+    with pytest.raises(LinkError, match="give --auth too"):
+        listen_site(listen, site_id="s", clock=WallClock(), commanders=["master"])
+    with pytest.raises(LinkError, match=r"nothing\.auth: no such file"):
+        listen_site(
+            listen, site_id="s", clock=WallClock(), allowed_users=deployment / "nothing.auth"
+        )

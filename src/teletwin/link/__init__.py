@@ -36,7 +36,13 @@ from teletwin.link.zenoh_config import (
     build_zenoh_config,
     open_zenoh_session,
 )
-from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint, connect_master, listen_site
+from teletwin.link.zenoh_link import (
+    SiteKeys,
+    ZenohEndpoint,
+    connect_master,
+    listen_site,
+    site_access_control,
+)
 
 __all__ = [
     "DEPLOYMENT_FILES",
@@ -76,5 +82,6 @@ __all__ = [
     "encode",
     "listen_site",
     "open_zenoh_session",
+    "site_access_control",
     "write_deployment",
 ]

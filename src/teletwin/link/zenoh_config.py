@@ -38,6 +38,7 @@ __all__ = [
     "build_zenoh_config",
     "check_endpoint",
     "open_zenoh_session",
+    "read_users",
 ]
 
 DEFAULT_LEASE_S = 1.0
@@ -99,6 +100,28 @@ class TlsFiles:
         return TlsFiles(d / "ca.pem", d / f"{role}.pem", d / f"{role}.key")
 
 
+def read_users(path: Path) -> tuple[str, ...]:
+    """The user names of a Zenoh usrpwd dictionary file (``user:password`` lines).
+
+    Raises:
+        LinkError: naming the file and line if it is unreadable or a line is not
+            ``user:password``.
+    """
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LinkError(f"{path}: cannot read the allowed-users file ({exc})") from exc
+    users: list[str] = []
+    for n, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        user, sep, password = line.strip().partition(":")
+        if not (sep and user and password):
+            raise LinkError(f"{path}:{n}: expected 'user:password'")
+        users.append(user)
+    return tuple(users)
+
+
 def check_endpoint(endpoint: str, *, where: str = "endpoint") -> tuple[str, str, int]:
     """Split a Zenoh endpoint ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` into its parts.
 
@@ -123,6 +146,7 @@ def build_zenoh_config(
     allowed_users: Path | None = None,
     tls: TlsFiles | None = None,
     insecure: bool = False,
+    access_control: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The Zenoh configuration (as a JSON-able dict) of one teletwin side.
 
@@ -140,10 +164,14 @@ def build_zenoh_config(
         tls: certificates for ``tls/`` endpoints; peers must present one signed by its CA.
         insecure: allow listening on a non-loopback address without both TLS and
             ``allowed_users``.
+        access_control: Zenoh's ``access_control`` section (see
+            :func:`~teletwin.link.zenoh_link.site_access_control`); its subjects are user names,
+            so it needs ``allowed_users``.
 
     Raises:
         LinkError: on a malformed endpoint, a ``tls/`` endpoint without ``tls``, an
-            insecure non-loopback listener, or a ``lease_s`` out of range.
+            insecure non-loopback listener, a ``lease_s`` out of range, or access control
+            without ``allowed_users``.
     """
     if not (isinstance(lease_s, int | float) and math.isfinite(lease_s) and 0.1 <= lease_s <= 1.0):
         raise LinkError(f"lease_s={lease_s!r} must be a number of seconds in [0.1, 1]")
@@ -184,6 +212,12 @@ def build_zenoh_config(
         usrpwd["dictionary_file"] = str(allowed_users)
     if usrpwd:
         config["transport"]["auth"] = {"usrpwd": usrpwd}
+    if access_control is not None:
+        if allowed_users is None:
+            raise LinkError(
+                "access control names users, so it needs an allowed-users file (site.auth)"
+            )
+        config["access_control"] = access_control
     if tls is not None:
         config["transport"]["link"]["tls"] = {
             "root_ca_certificate": str(tls.root_ca),

@@ -29,7 +29,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import zenoh
 
@@ -44,6 +44,7 @@ from teletwin.link.zenoh_config import (
     UserPassword,
     build_zenoh_config,
     open_zenoh_session,
+    read_users,
 )
 
 __all__ = [
@@ -54,6 +55,7 @@ __all__ = [
     "ZenohEndpoint",
     "connect_master",
     "listen_site",
+    "site_access_control",
 ]
 
 Channel = Literal["cmd", "state", "event", "image", "rgbd", "eval"]
@@ -316,6 +318,60 @@ class ZenohEndpoint:
         return pub
 
 
+def site_access_control(
+    keys: SiteKeys, *, commanders: Sequence[str], observers: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Zenoh access control for the site's session: who may put and subscribe on what.
+
+    Everything not allowed is denied. A commander may put on the command key and subscribe
+    to the observations; an observer may only subscribe to the observations; anyone else
+    (another user in ``site.auth``) nothing. Nobody may put on the observation or evaluation
+    keys, nor subscribe to the evaluation keys, through the site. Zenoh applies it on the
+    site's side of each connection (``ingress`` for what a master sends, ``egress`` for what
+    the site forwards), keyed by the usrpwd user name a master authenticated with.
+
+    Raises:
+        LinkError: if no commander is named, a name is repeated, or one is both.
+    """
+    commanders, observers = tuple(commanders), tuple(observers)
+    everyone = commanders + observers
+    if not commanders or len(set(everyone)) != len(everyone):
+        raise LinkError(
+            f"access control needs at least one commander and distinct names; got commanders "
+            f"{list(commanders)}, observers {list(observers)}"
+        )
+    observations = [keys.state, keys.event, keys.images, keys.rgbd]
+
+    def rule(rule_id: str, flow: str, message: str, key_exprs: list[str]) -> dict[str, Any]:
+        return {
+            "id": rule_id,
+            "permission": "allow",
+            "flows": [flow],
+            "messages": [message],
+            "key_exprs": key_exprs,
+        }
+
+    rules = [
+        rule("commands-in", "ingress", "put", [keys.cmd]),
+        rule("command-subscriber-out", "egress", "declare_subscriber", [keys.cmd]),
+        rule("observation-subscribers-in", "ingress", "declare_subscriber", observations),
+        rule("observations-out", "egress", "put", observations),
+    ]
+    watch = ["observation-subscribers-in", "observations-out"]
+    subjects = [{"id": "commanders", "usernames": list(commanders)}]
+    policies = [{"id": "commanders", "rules": [r["id"] for r in rules], "subjects": ["commanders"]}]
+    if observers:
+        subjects.append({"id": "observers", "usernames": list(observers)})
+        policies.append({"id": "observers", "rules": watch, "subjects": ["observers"]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
 def listen_site(
     listen: Sequence[str],
     *,
@@ -324,6 +380,8 @@ def listen_site(
     allowed_users: Path | None = None,
     tls_dir: Path | None = None,
     insecure: bool = False,
+    commanders: Sequence[str] | None = None,
+    observers: Sequence[str] = (),
 ) -> ZenohEndpoint:
     """Open the site's side: listen on ``listen`` for masters.
 
@@ -335,16 +393,30 @@ def listen_site(
             any master that reaches the endpoint.
         tls_dir: a ``teletwin keys init`` folder (``ca.pem``, ``site.pem``, ``site.key``).
         insecure: allow a non-loopback listener without TLS and ``allowed_users``.
+        commanders: users of ``allowed_users`` who may command (:func:`site_access_control`);
+            None: no access control, every authenticated master may command.
+        observers: users of ``allowed_users`` who may only watch.
 
     Raises:
-        LinkError: on a bad endpoint or site id, or if the session cannot open.
+        LinkError: on a bad endpoint or site id, a commander or observer not in
+            ``allowed_users``, access control without ``allowed_users``, or if the session
+            cannot open.
     """
     keys = SiteKeys(site_id)
     tls = TlsFiles.in_dir(tls_dir, "site") if tls_dir is not None else None
     for path in (allowed_users, *(() if tls is None else (tls.root_ca, tls.certificate))):
         _check_readable(path)
+    acl = None
+    if commanders is not None:
+        if allowed_users is None:
+            raise LinkError("commanders and observers are users of site.auth: give --auth too")
+        known = read_users(allowed_users)
+        missing = [u for u in (*commanders, *observers) if u not in known]
+        if missing:
+            raise LinkError(f"{allowed_users}: has no user(s) {missing}; it has {list(known)}")
+        acl = site_access_control(keys, commanders=commanders, observers=observers)
     config = build_zenoh_config(
-        listen=listen, allowed_users=allowed_users, tls=tls, insecure=insecure
+        listen=listen, allowed_users=allowed_users, tls=tls, insecure=insecure, access_control=acl
     )
     return ZenohEndpoint(
         open_zenoh_session(config), keys, role="site", clock=clock, owns_session=True
