@@ -163,3 +163,15 @@ def test_corrupt_binary_compressed_bodies(tmp_path, lzf_compress) -> None:
         (tmp_path / name).write_bytes(data)
         with pytest.raises(CloudFileError, match=rf"{name}:\d+: .*{message}"):
             read_cloud(tmp_path / name)
+
+
+def test_binary_compressed_with_padding_after_the_stream_reads_as_pcl_does(
+    tmp_path, lzf_compress
+) -> None:
+    # PCL's test captures (table_scene_mug_stereo_textured.pcd: 3,901 bytes) end in padding
+    # after the LZF stream; PCL reads them, so must we — and the points are the stream's.
+    xyz = np.arange(150, dtype=np.float32).reshape(50, 3)
+    good = _compressed_pcd(lzf_compress, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})
+    (tmp_path / "padded.pcd").write_bytes(good + bytes(3901))
+    c = read_cloud(tmp_path / "padded.pcd")
+    assert np.array_equal(c.points, xyz.astype(np.float64))

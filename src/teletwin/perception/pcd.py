@@ -154,8 +154,9 @@ def _decompress_pcd(
 ) -> np.ndarray:
     """Records (n,) of ``dt`` from a ``binary_compressed`` body (LZF, fields one after another).
 
-    PCL writes two uint32 (compressed size, uncompressed size) and the LZF stream; the
-    uncompressed bytes hold each field's values for all points in turn (field-major).
+    PCL writes two uint32 (compressed size, uncompressed size) and the LZF stream (possibly
+    followed by padding); the uncompressed bytes hold each field's values for all points in
+    turn (field-major).
     """
     if len(data) - body < 8:
         raise err(path, line, "binary_compressed body has no size header (8 bytes)")
@@ -169,7 +170,9 @@ def _decompress_pcd(
             f"{dt.itemsize}-byte points need {need}",
         )
     stream = memoryview(data)[body + 8 :]
-    if c_size > len(stream) or len(stream) - c_size > 1:  # a trailing newline at most
+    # Bytes after the stream are padding: PCL's own test captures carry ~4 kB of it (older
+    # writers sized the file before compressing), and PCL's reader ignores it, as here.
+    if c_size > len(stream):
         raise err(
             path,
             line,
