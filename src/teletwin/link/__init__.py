@@ -30,6 +30,7 @@ from teletwin.link.messages import (
     Scalar,
     SiteState,
 )
+from teletwin.link.presence import Presence, PresenceState
 from teletwin.link.zenoh_config import (
     TlsFiles,
     UserPassword,
@@ -66,6 +67,8 @@ __all__ = [
     "Link",
     "LinkConfig",
     "Message",
+    "Presence",
+    "PresenceState",
     "Received",
     "RgbdFrame",
     "SampleReject",

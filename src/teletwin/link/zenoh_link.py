@@ -126,6 +126,20 @@ class SiteKeys:
         """Ground truth ``name`` for the judge; a :class:`ZenohEndpoint` never subscribes."""
         return f"{self.prefix}/eval/{_chunk('eval name', name)}"
 
+    @property
+    def alive_site(self) -> str:
+        """The site's liveliness token."""
+        return f"{self.prefix}/alive/site"
+
+    def alive_master(self, name: str) -> str:
+        """Liveliness token of master ``name`` (its usrpwd user, or any unique name)."""
+        return f"{self.prefix}/alive/master/{_chunk('master name', name)}"
+
+    @property
+    def alive_masters(self) -> str:
+        """Every master's liveliness token (a wildcard, to watch)."""
+        return f"{self.prefix}/alive/master/*"
+
     def incoming(self, role: Role) -> tuple[str, ...]:
         """What an endpoint of ``role`` subscribes to (never the evaluation keys)."""
         if role == "site":
@@ -328,7 +342,8 @@ def site_access_control(
     (another user in ``site.auth``) nothing. Nobody may put on the observation or evaluation
     keys, nor subscribe to the evaluation keys, through the site. Zenoh applies it on the
     site's side of each connection (``ingress`` for what a master sends, ``egress`` for what
-    the site forwards), keyed by the usrpwd user name a master authenticated with.
+    the site forwards), keyed by the usrpwd user name a master authenticated with. Both may
+    show their presence (a liveliness token) and see the site's.
 
     Raises:
         LinkError: if no commander is named, a name is repeated, or one is both.
@@ -342,22 +357,28 @@ def site_access_control(
         )
     observations = [keys.state, keys.event, keys.images, keys.rgbd]
 
-    def rule(rule_id: str, flow: str, message: str, key_exprs: list[str]) -> dict[str, Any]:
+    def rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
         return {
             "id": rule_id,
             "permission": "allow",
             "flows": [flow],
-            "messages": [message],
+            "messages": messages,
             "key_exprs": key_exprs,
         }
 
+    watch_tokens = ["declare_liveliness_subscriber", "liveliness_query"]
     rules = [
-        rule("commands-in", "ingress", "put", [keys.cmd]),
-        rule("command-subscriber-out", "egress", "declare_subscriber", [keys.cmd]),
-        rule("observation-subscribers-in", "ingress", "declare_subscriber", observations),
-        rule("observations-out", "egress", "put", observations),
+        rule("commands-in", "ingress", ["put"], [keys.cmd]),
+        rule("command-subscriber-out", "egress", ["declare_subscriber"], [keys.cmd]),
+        rule("observation-subscribers-in", "ingress", ["declare_subscriber"], observations),
+        rule("observations-out", "egress", ["put"], observations),
+        # Presence (teletwin.link.presence): each side's token, and watching the other's.
+        rule("site-token-out", "egress", ["liveliness_token"], [keys.alive_site]),
+        rule("site-token-watch-in", "ingress", watch_tokens, [keys.alive_site]),
+        rule("master-tokens-in", "ingress", ["liveliness_token"], [keys.alive_masters]),
+        rule("master-tokens-watch-out", "egress", watch_tokens, [keys.alive_masters]),
     ]
-    watch = ["observation-subscribers-in", "observations-out"]
+    watch = [r["id"] for r in rules if r["id"] not in ("commands-in", "command-subscriber-out")]
     subjects = [{"id": "commanders", "usernames": list(commanders)}]
     policies = [{"id": "commanders", "rules": [r["id"] for r in rules], "subjects": ["commanders"]}]
     if observers:
