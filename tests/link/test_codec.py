@@ -140,7 +140,7 @@ FRAME = RgbdFrame(
     ("mutate", "reason", "field"),
     [
         (lambda w: w.update(kind="teleport"), "unknown_kind", "kind"),
-        (lambda w: w.update(version=2), "bad_version", "version"),
+        (lambda w: w.update(version=CMD.version + 1), "bad_version", "version"),
         (lambda w: w.pop("expires_s"), "missing_field", "expires_s"),
         (lambda w: w.update(colour="red"), "unknown_field", "colour"),
         (lambda w: w.update(expires_s=float("nan")), "bad_field", "expires_s"),

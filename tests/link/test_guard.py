@@ -6,7 +6,7 @@ from teletwin.link.guard import CommandGuard
 from teletwin.link.messages import Command
 
 
-def cmd(seq, t_s, *, ttl_s=1.0, mode="move"):
+def cmd(seq, t_s, *, ttl_s=1.0, mode="move", session_id=0):
     return Command(
         seq=seq,
         t_s=t_s,
@@ -14,6 +14,7 @@ def cmd(seq, t_s, *, ttl_s=1.0, mode="move"):
         T_world_ee_target=SE3.from_translation([0.1 * seq, 0.0, 0.0]),
         gripper_target_m=0.01,
         mode=mode,
+        session_id=session_id,
     )
 
 
@@ -39,6 +40,8 @@ def test_drops_by_reason_and_keeps_the_last_good_command():
     stats = guard.stats()
     assert stats.accepted == 1
     assert stats.dropped == {
+        "old_session": 0,
+        "foreign_session": 0,
         "duplicate": 1,
         "out_of_order": 1,
         "future": 1,
@@ -226,3 +229,75 @@ def test_check_changes_nothing_and_commit_refuses_what_check_drops():
 def test_rejects_bad_plausibility_settings(kwargs):
     with pytest.raises(LinkError, match=next(iter(kwargs))):
         CommandGuard(watchdog_s=0.5, **kwargs)
+
+
+# --------------------------------------------------------------- sessions (issue 11, item 3)
+OLD, NEW = 0x1234_5678_9ABC_DEF0, 0x0FED_CBA9_8765_4321
+
+
+def test_a_restarted_master_is_adopted_after_the_watchdog_not_locked_out():
+    # The old master reached seq 5000 at t = 5 s; restarted, it numbers from 0 again.
+    guard = CommandGuard(watchdog_s=0.5)
+    for k in range(10):
+        assert (
+            guard.accept(cmd(4990 + k, 4.99 + 0.001 * k, session_id=OLD), 5.0 + 0.001 * k) is None
+        )
+    last_s = 5.009
+    # Within the watchdog the old session is still the current one: the newcomer waits.
+    assert guard.accept(cmd(0, 5.2, session_id=NEW), now_s=last_s + 0.4) == "foreign_session"
+    # Just past it (0.5 s without an accepted command): the new session is adopted from seq 0.
+    assert guard.accept(cmd(1, 5.6, session_id=NEW), now_s=last_s + 0.501) is None
+    assert guard.session_id == NEW and guard.current is not None and guard.current.seq == 1
+    assert guard.accept(cmd(2, 5.61, session_id=NEW), now_s=last_s + 0.51) is None
+    assert guard.stats().sessions == 2
+    assert guard.stats().dropped["out_of_order"] == 0  # no lockout
+
+
+def test_old_session_commands_still_in_flight_are_never_executed_after_the_switch():
+    guard = CommandGuard(watchdog_s=0.5)
+    assert guard.accept(cmd(100, 1.0, ttl_s=10.0, session_id=OLD), now_s=1.0) is None
+    assert guard.accept(cmd(0, 2.0, session_id=NEW), now_s=2.0) is None  # old one lapsed
+    # Old commands arrive late: higher seq, newer stamp, unexpired — dropped all the same,
+    # also after the new session has itself lapsed.
+    assert guard.accept(cmd(101, 2.01, ttl_s=10.0, session_id=OLD), now_s=2.02) == "old_session"
+    assert guard.accept(cmd(102, 5.0, ttl_s=10.0, session_id=OLD), now_s=5.0) == "old_session"
+    assert guard.session_id == NEW
+    assert guard.stats().dropped["old_session"] == 2
+    assert guard.should_hold(5.0)  # the watchdog holds; nothing old took over
+
+
+def test_a_second_master_cannot_hijack_a_live_session():
+    guard = CommandGuard(watchdog_s=0.5)
+    t = 0.0
+    hijacks = 0
+    for k in range(3000):  # 3 s of the live master at 1 kHz, an intruder at 100 Hz
+        t = 0.001 * k
+        assert guard.accept(cmd(k, t, session_id=OLD), now_s=t) is None
+        if k % 10 == 5:
+            hijacks += guard.accept(cmd(k, t, session_id=NEW), now_s=t) == "foreign_session"
+    assert hijacks == 300 and guard.stats().dropped["foreign_session"] == 300
+    assert guard.session_id == OLD and guard.stats().accepted == 3000
+    assert not guard.should_hold(t)
+
+
+def test_a_rejected_new_session_command_changes_nothing():
+    guard = CommandGuard(watchdog_s=0.5)
+    guard.accept(cmd(5, 1.0, session_id=OLD), now_s=1.0)
+    # After the lapse, a new session's command that fails its own checks is not adopted:
+    # the old session stays current (not left), and still may continue.
+    assert guard.accept(cmd(0, 9.0, session_id=NEW), now_s=2.0) == "future"
+    assert guard.session_id == OLD
+    assert guard.accept(cmd(6, 2.0, session_id=OLD), now_s=2.0) is None
+
+
+def test_a_version_1_command_without_a_session_is_refused_by_the_codec():
+    import msgpack
+
+    from teletwin.link.codec import Decoder, encode
+
+    wire = msgpack.unpackb(encode(cmd(1, 1.0)))
+    del wire["session_id"]
+    wire["version"] = 1
+    dec = Decoder()
+    assert dec(msgpack.packb(wire, use_bin_type=True)) is None
+    assert dec.dropped == {"bad_version": 1}

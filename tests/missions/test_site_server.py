@@ -207,7 +207,7 @@ def wire_commands(draw, now_s, seq):
     }
     for name in draw(st.just([]) | st.lists(st.sampled_from(sorted(fields)), max_size=2)):
         fields[name] = draw(hostile)
-    return {"kind": "command", "version": 1, **fields}
+    return {"kind": "command", "version": 2, "session_id": 0, **fields}
 
 
 @pytest.fixture(scope="module")

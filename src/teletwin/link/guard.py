@@ -12,6 +12,23 @@ watchdog. When the site has its own checks after this guard (workspace, NaN, ran
 caller asks :meth:`CommandGuard.check` first, runs its own checks, and only then
 :meth:`CommandGuard.commit` s the command, so that acceptance is decided by both.
 
+Sessions (a master restart). A master draws a random ``session_id`` when it starts and
+stamps it on every command; its seq restarts from 0 and its clock may differ, so seq and
+``t_s`` are compared only within one session. The rule, checked before anything else:
+
+- the guard follows one session at a time, the *current* one (the first it accepts);
+- a command of another session is *adopted* (it becomes current, compared afresh from
+  ``(0, 0.0)``) only when the current session has **lapsed**: no command of it accepted
+  for more than ``watchdog_s``, the watchdog's hold. Until then it is dropped as
+  ``foreign_session``: a second master cannot hijack a live one by sending commands, the
+  first step towards "one commander at a time";
+- once a session has been left, its commands are dropped as ``old_session`` forever (the
+  guard remembers the sessions it left), so nothing queued by a dead master runs after the
+  site has moved on, whatever its seq or expiry.
+
+This cannot tell a restarted master from a second one once the first has lapsed: whoever
+commands after a lapse takes over. Authentication and handover belong to the transport.
+
 Clock note: ``t_s`` and ``expires_s`` are on the master's clock. The guard compares them with
 its estimate of the master's clock, ``now_s + master_offset_s`` (site time plus the
 estimated offset master − site). In-process both sides share one clock and the offset is 0;
@@ -30,10 +47,21 @@ from teletwin.link.messages import Command
 
 __all__ = ["DROP_REASONS", "CommandGuard", "DropReason", "GuardStats"]
 
-DropReason = Literal["duplicate", "out_of_order", "future", "seq_jump", "stale", "expired"]
+DropReason = Literal[
+    "old_session",
+    "foreign_session",
+    "duplicate",
+    "out_of_order",
+    "future",
+    "seq_jump",
+    "stale",
+    "expired",
+]
 """Why a command was dropped, in the order the checks run."""
 
 DROP_REASONS: tuple[DropReason, ...] = (
+    "old_session",
+    "foreign_session",
     "duplicate",
     "out_of_order",
     "future",
@@ -52,11 +80,14 @@ class GuardStats:
         dropped: drops by reason (every reason present, zero if none).
         watchdog_trips: times the guard went from "commands flowing" to "hold" because
             ``watchdog_s`` passed without an accepted command (counted by :meth:`should_hold`).
+        sessions: master sessions followed so far (1 after the first command, +1 per
+            session adopted after a lapse).
     """
 
     accepted: int
     dropped: dict[DropReason, int]
     watchdog_trips: int
+    sessions: int = 0
 
     @property
     def dropped_total(self) -> int:
@@ -67,10 +98,14 @@ class CommandGuard:
     """Site-side filter of incoming commands with a hold watchdog.
 
     With ``m = now_s + master_offset_s`` the site's estimate of the master's clock and
-    ``(seq₀, t₀)`` the newest accepted command (before the first one, ``(0, 0.0)``: a master
-    numbers its commands from 0 on a clock that starts at 0, as ``MasterStation`` on a
-    ``SimClock`` or ``WallClock`` does), a command is dropped, in this order of checks, if
+    ``(seq₀, t₀)`` the newest accepted command of the command's session (before the first
+    one, ``(0, 0.0)``: a master numbers its commands from 0 on a clock that starts at 0, as
+    ``MasterStation`` on a ``SimClock`` or ``WallClock`` does), a command is dropped, in this
+    order of checks, if
 
+    - ``old_session``: its session is one the guard has left (see the module docstring);
+    - ``foreign_session``: its session is not the current one, and the current one has not
+      lapsed (a command of it accepted within ``watchdog_s``);
     - ``duplicate``: its seq equals seq₀ (of an accepted command);
     - ``out_of_order``: its seq is below seq₀;
     - ``future``: ``t_s > m + max_lead_s`` — issued later than the master's clock can read
@@ -125,6 +160,8 @@ class CommandGuard:
         self.max_seq_gap = max_seq_gap
         self._offset = master_offset_s
         self._current: Command | None = None
+        self._left_sessions: set[int] = set()
+        self._sessions = 0
         self._accepted_at_s = -math.inf
         self._accepted = 0
         self._dropped: dict[DropReason, int] = dict.fromkeys(DROP_REASONS, 0)
@@ -157,6 +194,12 @@ class CommandGuard:
         """Why ``command`` would be dropped at site time ``now_s``, or None; changes nothing."""
         master_now_s = self.master_time_s(now_s)
         newest = self._current
+        if command.session_id in self._left_sessions:
+            return "old_session"
+        if newest is not None and command.session_id != newest.session_id:
+            if not self._lapsed(now_s):
+                return "foreign_session"
+            newest = None  # a new session: compared afresh
         ref_seq, ref_t_s = (0, 0.0) if newest is None else (newest.seq, newest.t_s)
         if newest is not None:
             if command.seq == newest.seq:
@@ -192,6 +235,11 @@ class CommandGuard:
                 f"CommandGuard.commit: command seq={command.seq} fails the guard ({reason}); "
                 "commit only what check() passed"
             )
+        old = self._current
+        if old is None or old.session_id != command.session_id:
+            if old is not None:
+                self._left_sessions.add(old.session_id)
+            self._sessions += 1
         self._current = command
         self._accepted_at_s = now_s
         self._accepted += 1
@@ -210,12 +258,21 @@ class CommandGuard:
         """
         if self._current is None:
             return True
-        if now_s - self._accepted_at_s > self.watchdog_s:
+        if self._lapsed(now_s):
             if not self._tripped:
                 self._tripped = True
                 self._trips += 1
             return True
         return self._current.mode == "hold"
+
+    def _lapsed(self, now_s: float) -> bool:
+        # The watchdog's condition: no command accepted for more than watchdog_s.
+        return now_s - self._accepted_at_s > self.watchdog_s
+
+    @property
+    def session_id(self) -> int | None:
+        """The current session (of the newest accepted command), or None before the first."""
+        return None if self._current is None else self._current.session_id
 
     def target(self, now_s: float) -> Command | None:
         """The command to track at ``now_s``, or None to hold."""
@@ -224,7 +281,10 @@ class CommandGuard:
     def stats(self) -> GuardStats:
         """A snapshot of the counters."""
         return GuardStats(
-            accepted=self._accepted, dropped=dict(self._dropped), watchdog_trips=self._trips
+            accepted=self._accepted,
+            dropped=dict(self._dropped),
+            watchdog_trips=self._trips,
+            sessions=self._sessions,
         )
 
 

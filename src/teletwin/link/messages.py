@@ -244,10 +244,14 @@ class Command:
         gripper_target_m: target finger opening, m, >= 0.
         gripper_force_n: the most each finger may push to reach that opening, N, > 0.
         mode: ``"move"`` to track the target, ``"hold"`` to hold the current pose.
+        session_id: the issuing master's session, an integer in [0, 2**63) it draws at
+            start; a restarted master has a new one, and seq and ``t_s`` are compared only
+            within one session (see :class:`~teletwin.link.guard.CommandGuard`). Version 2
+            added it.
     """
 
     kind: ClassVar[str] = "command"
-    version: ClassVar[int] = 1
+    version: ClassVar[int] = 2
 
     seq: int
     t_s: float
@@ -256,9 +260,11 @@ class Command:
     gripper_target_m: float
     gripper_force_n: float = 10.0
     mode: Literal["move", "hold"] = "move"
+    session_id: int = 0
 
     def __post_init__(self) -> None:
         _header(self)
+        _integer(self, "session_id", self.session_id)
         _real(self, "expires_s", self.expires_s, minimum=self.t_s)
         _pose(self, "T_world_ee_target", self.T_world_ee_target)
         _real(self, "gripper_target_m", self.gripper_target_m, minimum=0.0)
