@@ -211,9 +211,11 @@ from teletwin.link import Command, SiteState
 from teletwin.link.zenoh_link import listen_site
 
 zenoh.try_init_log_from_env()  # RUST_LOG, when the test asks for Zenoh's own log
-port, site_id, auth, commanders, observers = sys.argv[1:6]
-ep = listen_site([f"tcp/127.0.0.1:{port}"], site_id=site_id, clock=WallClock(),
+port, site_id, auth, commanders, observers, tls = sys.argv[1:7]
+proto = "tls" if tls != "-" else "tcp"
+ep = listen_site([f"{proto}/127.0.0.1:{port}"], site_id=site_id, clock=WallClock(),
                  allowed_users=Path(auth) if auth != "-" else None,
+                 tls_dir=Path(tls) if tls != "-" else None,
                  commanders=commanders.split(",") if commanders != "-" else None,
                  observers=observers.split(",") if observers != "-" else ())
 print("ready", flush=True)
@@ -246,10 +248,11 @@ def start_site(
     *,
     commanders: str = "-",
     observers: str = "-",
+    tls_dir: Path | None = None,
     rust_log: str | None = None,
 ) -> subprocess.Popen[str]:
     env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
-    roles = (commanders, observers)
+    roles = (commanders, observers, str(tls_dir or "-"))
     if rust_log is not None:
         env |= {"RUST_LOG": rust_log, "NO_COLOR": "1"}
     return subprocess.Popen(
@@ -488,3 +491,36 @@ def test_listen_site_checks_the_users_it_is_given(deployment: Path) -> None:
         listen_site(
             listen, site_id="s", clock=WallClock(), allowed_users=deployment / "nothing.auth"
         )
+
+
+# --------------------------------------------------------------------------- TLS
+def test_over_tls_a_master_with_the_deployments_certificates_commands_and_another_cas_not(
+    sites, deployment: Path, tmp_path: Path
+) -> None:
+    other = tmp_path / "other"
+    write_deployment(other, now=dt.datetime.now(dt.UTC))
+    # The impostor trusts the right CA (it would accept the site) but its certificate and
+    # key are from another deployment, with the right password: only the CA is wrong.
+    impostor = tmp_path / "impostor"
+    impostor.mkdir()
+    (impostor / "ca.pem").write_bytes((deployment / "ca.pem").read_bytes())
+    for name in ("master.pem", "master.key"):
+        (impostor / name).write_bytes((other / name).read_bytes())
+    port = free_port()
+    site = sites(port, "tls", deployment / "site.auth", tls_dir=deployment)
+    connect = {"site_id": "tls", "clock": WallClock(), "auth_file": deployment / "master.auth"}
+    with pytest.raises(LinkError) as info:
+        connect_master(f"tls/localhost:{port}", tls_dir=impostor, timeout_s=3.0, **connect)
+    assert f"that the certificates in {impostor} are from the site's CA" in str(info.value)
+    # A tcp/ master cannot reach a tls/ listener at all.
+    with pytest.raises(LinkError, match="not connected to the site"):
+        connect_master(f"tcp/127.0.0.1:{port}", timeout_s=1.0, **connect)
+    # The same site accepts the right certificate, by either name in its SANs; each
+    # exchange ends with a "hold" that stops the site, so the second one gets a fresh site.
+    for n, site_ep in enumerate((f"tls/localhost:{port}", f"tls/127.0.0.1:{port}")):
+        if n:
+            site = sites(port, "tls", deployment / "site.auth", tls_dir=deployment)
+        with connect_master(site_ep, tls_dir=deployment, timeout_s=20.0, **connect) as master:
+            assert exchange(master, 2) == {0, 1}
+            out = stop(site)
+        assert out.splitlines()[-1] == "commands 3 dropped 0", (site_ep, out)
