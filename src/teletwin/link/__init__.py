@@ -19,6 +19,7 @@ from teletwin.link.delay import (
     LinkConfig,
     Received,
 )
+from teletwin.link.emulated import EmulatedEndpoint, RawEndpoint
 from teletwin.link.guard import CommandGuard, DropReason, GuardStats
 from teletwin.link.keys import DEPLOYMENT_FILES, Deployment, write_deployment
 from teletwin.link.messages import (
@@ -60,6 +61,7 @@ __all__ = [
     "DelayLineStats",
     "Deployment",
     "DropReason",
+    "EmulatedEndpoint",
     "Endpoint",
     "Event",
     "GuardStats",
@@ -69,6 +71,7 @@ __all__ = [
     "Message",
     "Presence",
     "PresenceState",
+    "RawEndpoint",
     "Received",
     "RgbdFrame",
     "SampleReject",

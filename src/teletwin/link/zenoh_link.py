@@ -211,7 +211,7 @@ class ZenohEndpoint:
         self.decoder = Decoder(name=f"zenoh {role}")
         self.overflowed = 0
         self._lock = threading.Lock()
-        self._pending: deque[tuple[float, bytes]] = deque()
+        self._pending: deque[tuple[float, str, bytes]] = deque()
         self._max_pending = max_pending
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers = [
@@ -220,7 +220,7 @@ class ZenohEndpoint:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Zenoh's thread: stamp and queue only; decoding happens in the caller's receive().
-        item = (self._clock.now_s(), sample.payload.to_bytes())
+        item = (self._clock.now_s(), str(sample.key_expr), sample.payload.to_bytes())
         with self._lock:
             if len(self._pending) >= self._max_pending:
                 self._pending.popleft()
@@ -237,8 +237,15 @@ class ZenohEndpoint:
             LinkError: if this role does not send that kind of message (a site sends no
                 command, a master nothing but commands), or Zenoh refuses the put.
         """
-        key, channel = self._route(msg)
-        data = msg if isinstance(msg, bytes) else encode(msg)
+        key, channel = self.route(msg)
+        self.put(key, channel, msg if isinstance(msg, bytes) else encode(msg))
+
+    def put(self, key: str, channel: Channel, data: bytes) -> None:
+        """Publish encoded ``data`` on ``key`` with ``channel``'s QoS (see :meth:`route`).
+
+        Raises:
+            LinkError: if Zenoh refuses the put.
+        """
         try:
             self._publisher(key, channel).put(data)
         except zenoh.ZError as exc:
@@ -246,15 +253,23 @@ class ZenohEndpoint:
 
     def receive(self) -> list[Received]:
         """Decoded messages arrived since the last call; malformed ones dropped and counted."""
-        with self._lock:
-            batch = list(self._pending)
-            self._pending.clear()
         out: list[Received] = []
-        for arrival_s, data in batch:
+        for arrival_s, _key, data in self.receive_raw():
             msg = self.decoder(data)
             if msg is not None:
                 out.append(Received(arrival_s, msg))
         return out
+
+    def receive_raw(self) -> list[tuple[float, str, bytes]]:
+        """``(arrival_s, key, bytes)`` arrived since the last call, not decoded.
+
+        For a wrapper that decodes later (the emulated link); decode with :attr:`decoder`
+        so that drops are still counted here.
+        """
+        with self._lock:
+            batch = list(self._pending)
+            self._pending.clear()
+        return batch
 
     def peers(self) -> int:
         """Number of Zenoh peers this session is connected to now."""
@@ -298,7 +313,12 @@ class ZenohEndpoint:
     def __exit__(self, *_exc: object) -> None:
         self.close()
 
-    def _route(self, msg: Message | bytes) -> tuple[str, Channel]:
+    def route(self, msg: Message | bytes) -> tuple[str, Channel]:
+        """The key and channel ``msg`` is published on by this side.
+
+        Raises:
+            LinkError: if this role does not send that kind of message.
+        """
         k = self.keys
         if isinstance(msg, bytes):
             return (k.cmd, "cmd") if self.role == "master" else (k.state, "state")
