@@ -3,6 +3,8 @@
 Public surface, one concept per module:
 
 - :mod:`~teletwin.perception.cloud` — :class:`Cloud`, ``depth_to_cloud``;
+- :mod:`~teletwin.perception.normals` (k-NN PCA, grid differences) and
+  :mod:`~teletwin.perception.integral_normals` (PCL's integral-image covariance normals);
 - :mod:`~teletwin.perception.bilateral`, :mod:`~teletwin.perception.hue`,
   :mod:`~teletwin.perception.outliers` — the filters;
 - :mod:`~teletwin.perception.ransac` — batched MSAC; :mod:`~teletwin.perception.fit` —
@@ -27,6 +29,7 @@ if TYPE_CHECKING:
     from teletwin.perception.cloud_io import CloudFile, read_cloud, write_cloud
     from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
     from teletwin.perception.hue import hue_mask, rgb_to_hsl
+    from teletwin.perception.integral_normals import integral_image_normals
     from teletwin.perception.normals import estimate_normals
     from teletwin.perception.outliers import radius_outlier_mask
     from teletwin.perception.pipeline import (
@@ -54,6 +57,7 @@ _WHERE = {
     "hue_mask": "hue",
     "rgb_to_hsl": "hue",
     "estimate_normals": "normals",
+    "integral_image_normals": "integral_normals",
     "radius_outlier_mask": "outliers",
     "BallPipelineOptions": "pipeline",
     "PerceptionResult": "pipeline",
@@ -88,6 +92,7 @@ __all__ = [
     "fit_plane",
     "fit_sphere",
     "hue_mask",
+    "integral_image_normals",
     "parameter_updates",
     "perceive_ball",
     "radius_outlier_mask",

@@ -16,7 +16,7 @@ import numpy.typing as npt
 from teletwin.errors import PerceptionError
 from teletwin.perception.cloud import Cloud
 
-__all__ = ["estimate_normals"]
+__all__ = ["estimate_normals", "smallest_eigenvectors"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -43,18 +43,73 @@ def _organised(cloud: Cloud, step: int, max_gap_m: float) -> tuple[FloatArray, n
     return out, ok
 
 
+_CHUNK = 8192  # points per PCA chunk: their (3, chunk, k) neighbourhoods stay in cache
+
+
+def smallest_eigenvectors(cov: FloatArray) -> FloatArray:
+    """(N, 3) unit eigenvectors of the smallest eigenvalue of (N, 3, 3) symmetric matrices.
+
+    Closed form, as PCL's ``eigen33``: the eigenvalues are the roots of the characteristic
+    cubic (trigonometric solution, Smith 1961) of the matrix scaled to unit size, and the
+    eigenvector of the smallest, λ₀, is the largest of the cross products of the rows of
+    A − λ₀I (each row is orthogonal to it). Where that is ill-conditioned (λ₀ repeated: a
+    point, a line) ``numpy.linalg.eigh`` decides.
+    """
+    scale = np.max(np.abs(cov.reshape(len(cov), 9)), axis=1)
+    scale = np.where(scale > 0, scale, 1.0)
+    a = cov / scale[:, None, None]
+    a00, a01, a02 = a[:, 0, 0], a[:, 0, 1], a[:, 0, 2]
+    a11, a12, a22 = a[:, 1, 1], a[:, 1, 2], a[:, 2, 2]
+    m = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - m, a11 - m, a22 - m
+    q = (b00 * b11 + b00 * b22 + b11 * b22 - a01 * a01 - a02 * a02 - a12 * a12) / 3.0
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+    det += a02 * (a01 * a12 - b11 * a02)
+    p = np.sqrt(np.maximum(-q, 0.0))  # −q ≥ 0 for a symmetric matrix
+    cos3 = np.clip(det / np.maximum(2.0 * p**3, 1e-300), -1.0, 1.0)
+    lam0 = m + 2.0 * p * np.cos((np.arccos(cos3) + 2.0 * np.pi) / 3.0)  # the smallest root
+    d0, d1, d2 = a00 - lam0, a11 - lam0, a22 - lam0
+    # Rows r0 = (d0, a01, a02), r1 = (a01, d1, a12), r2 = (a02, a12, d2); their cross products.
+    cands = np.empty((3, 3, len(a)))
+    cands[0] = (a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01)  # r0 × r1
+    cands[1] = (a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02)  # r0 × r2
+    cands[2] = (d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02)  # r1 × r2
+    norms = np.einsum("cki,cki->ci", cands, cands)
+    first = (norms[0] >= norms[1]) & (norms[0] >= norms[2])
+    second = ~first & (norms[1] >= norms[2])
+    vec = np.where(first, cands[0], np.where(second, cands[1], cands[2])).T
+    length = np.sqrt(np.where(first, norms[0], np.where(second, norms[1], norms[2])))
+    # Rows of a unit-size matrix minus λ₀: a cross product below 1e-6 means λ₀ is repeated.
+    bad = ~(length > 1e-6)
+    vec[~bad] /= length[~bad, None]
+    if np.any(bad):
+        vec[bad] = np.linalg.eigh(cov[bad])[1][:, :, 0]
+    return vec
+
+
 def _unorganised(cloud: Cloud, k: int) -> tuple[FloatArray, np.ndarray]:
     from scipy.spatial import KDTree  # 0.2 s to import: only clouds without a grid need it
 
     p = cloud.points
     kk = min(k, len(p))
-    # An unbalanced, non-compact tree builds and queries faster on sensor clouds (SciPy docs).
-    tree = KDTree(p, balanced_tree=False, compact_nodes=False)
-    _, idx = tree.query(p, k=kk)
-    nb = p[np.asarray(idx).reshape(len(p), kk)]
-    q = nb - nb.mean(axis=1, keepdims=True)
-    _, vec = np.linalg.eigh(np.matmul(q.transpose(0, 2, 1), q))  # batched 3×3 scatter
-    return vec[:, :, 0], np.full(len(p), kk >= 3)
+    # An unbalanced, non-compact tree with 16-point leaves builds and queries fastest on
+    # sensor clouds at k = 50, and querying in the tree's own (leaf) order keeps each query's
+    # nodes in cache: 1.3× on PCL's table_scene_mug_stereo_textured.pcd.
+    tree = KDTree(p, leafsize=16, balanced_tree=False, compact_nodes=False)
+    order = tree.indices
+    pT = np.ascontiguousarray(p.T)
+    out = np.empty((len(p), 3))
+    for start in range(0, len(p), _CHUNK):
+        which = order[start : start + _CHUNK]
+        _, idx = tree.query(p[which], k=kk)
+        nb = pT[:, np.asarray(idx).reshape(len(which), kk)]  # (3, chunk, k)
+        q = nb - nb.mean(axis=2, keepdims=True)
+        cov = np.empty((len(which), 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                cov[:, i, j] = cov[:, j, i] = np.einsum("nk,nk->n", q[i], q[j])
+        out[which] = smallest_eigenvectors(cov)
+    return out, np.full(len(p), kk >= 3)
 
 
 def estimate_normals(

@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+
+from teletwin.camera import Intrinsics
+from teletwin.errors import PerceptionError
+from teletwin.perception.cloud import Cloud, depth_to_cloud
+from teletwin.perception.integral_normals import (
+    depth_change_distance_px,
+    integral_image_normals,
+)
+from teletwin.perception.normals import estimate_normals
+
+K = Intrinsics(300.0, 300.0, 79.5, 59.5, 160, 120)
+
+
+def _rays() -> np.ndarray:
+    u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
+    d = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones(u.shape)], axis=-1)
+    return d
+
+
+def _plane_depth(normal: np.ndarray, d_m: float) -> np.ndarray:
+    """Depth of the plane n·p + d = 0 along each pixel's ray (z of the hit)."""
+    t = -d_m / (_rays() @ normal)
+    return np.where(t > 0, t, 0.0)
+
+
+def _pixels(cloud: Cloud) -> tuple[np.ndarray, np.ndarray]:
+    assert cloud.rows is not None and cloud.cols is not None
+    return cloud.rows, cloud.cols
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", a, b)), 0.0, 1.0)))
+
+
+def test_a_tilted_plane_gets_its_normal_facing_the_sensor() -> None:
+    n_true = np.array([0.3, -0.4, -1.0])
+    n_true /= np.linalg.norm(n_true)
+    cloud = depth_to_cloud(_plane_depth(n_true, 0.8), K)
+    n, ok = integral_image_normals(cloud)
+    # Defined everywhere but the 10 px border (PCL's BORDER_POLICY_IGNORE).
+    rows, cols = _pixels(cloud)
+    inner = (rows >= 10) & (rows < 110) & (cols >= 10) & (cols < 150)
+    assert np.array_equal(ok, inner)
+    # (differences of integral-image sums: 4e-5° here)
+    assert np.max(_angle_deg(n[ok], np.tile(n_true, (int(ok.sum()), 1)))) < 1e-3
+    assert np.all(n[ok] @ n_true > 0)  # n_true faces the origin (d > 0): so must n
+
+
+def test_a_sphere_agrees_with_its_radii_and_with_knn_normals() -> None:
+    center, r = np.array([0.0, 0.0, 1.0]), 0.3
+    d = _rays()
+    b = d @ center
+    disc = b * b - np.einsum("hwk,hwk->hw", d, d) * (center @ center - r * r)
+    t = (b - np.sqrt(np.maximum(disc, 0.0))) / np.einsum("hwk,hwk->hw", d, d)
+    cloud = depth_to_cloud(np.where(disc > 0, t, 0.0), K)
+    n, ok = integral_image_normals(cloud, smoothing_px=5.0)
+    radial = (cloud.points - center) / r
+    assert ok.sum() > 0.5 * len(cloud)
+    # A 5 px window on a curved surface: PCA of a cap, within a degree of the radius.
+    assert np.percentile(_angle_deg(n[ok], radial[ok]), 99) < 1.0
+    knn, _ = estimate_normals(Cloud.from_points(cloud.points), k=25)
+    assert np.median(_angle_deg(n[ok], knn[ok])) < 0.5
+
+
+def test_windows_do_not_straddle_a_depth_edge() -> None:
+    # Left half a wall at 1 m facing the sensor, right half one 0.5 m behind it.
+    depth = np.where(np.arange(K.width)[None, :] < 80, 1.0, 1.5) * np.ones((K.height, 1))
+    cloud = depth_to_cloud(depth, K)
+    n, ok = integral_image_normals(cloud)
+    # No window crosses the jump, so every normal is the wall's (0, 0, −1) exactly …
+    assert np.max(_angle_deg(n[ok], np.tile([0.0, 0.0, -1.0], (int(ok.sum()), 1)))) < 1e-3
+    # … and the two columns at the jump, with no room for a window, get none.
+    _, cols = _pixels(cloud)
+    assert not np.any(ok[(cols == 79) | (cols == 80)])
+    dist = depth_change_distance_px(depth, 0.02)
+    assert dist[60, 79] == 0 and dist[60, 80] == 0 and dist[60, 76] == pytest.approx(3.0)
+
+
+def test_holes_shrink_the_window_and_an_unorganised_cloud_is_refused() -> None:
+    depth = np.ones((K.height, K.width))
+    depth[60, 80] = 0.0  # one missing pixel
+    cloud = depth_to_cloud(depth, K)
+    _, ok = integral_image_normals(cloud)
+    rows, cols = _pixels(cloud)
+    near = (np.abs(rows - 60) <= 1) & (np.abs(cols - 80) <= 1)
+    assert not np.any(ok[near])  # within 2 px of the hole: no window larger than 2 px
+    with pytest.raises(PerceptionError, match="organised"):
+        integral_image_normals(Cloud.from_points(cloud.points))
+    with pytest.raises(PerceptionError, match="smoothing_px"):
+        integral_image_normals(cloud, smoothing_px=2.0)
