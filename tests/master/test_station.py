@@ -102,10 +102,10 @@ def test_a_state_the_phantom_chokes_on_is_dropped_and_counted(monkeypatch, error
     clock, link, station = _station()
     real = station.phantom.record_state
 
-    def choke(state, arrival_s):
+    def choke(state, arrival_s, **kw):
         if state.seq == 3:
             raise error
-        real(state, arrival_s)
+        real(state, arrival_s, **kw)
 
     monkeypatch.setattr(station.phantom, "record_state", choke)
     _run(clock, link, station, first_seq=0, duration_s=0.1)

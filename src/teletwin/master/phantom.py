@@ -17,8 +17,9 @@ beyond the paper:
   x1 is replaced by its lag-filtered version in both terms of eq. 7, so the phantom shows
   where the site will actually be rather than where it was told to go. T = 0 is eq. 7.
 
-All times are seconds; the master's clock for commands and arrivals, the site's for stamps
-(equal on the embedded default; across machines see :mod:`teletwin.link.guard`).
+All times are seconds on the master's clock: commands, arrivals, and site stamps once
+shifted by the clock-sync offset (:meth:`PhantomPredictor.record_state`; zero on the embedded
+default, where both share one clock — see :mod:`teletwin.link.clock_sync`).
 """
 
 from __future__ import annotations
@@ -142,11 +143,21 @@ class PhantomPredictor:
         self._raw_last = raw
         self._trim()
 
-    def record_state(self, state: SiteState, arrival_s: float) -> None:
-        """Take a measured site state that arrived at master time ``arrival_s``."""
+    def record_state(
+        self, state: SiteState, arrival_s: float, *, site_minus_master_s: float = 0.0
+    ) -> None:
+        """Take a measured site state that arrived at master time ``arrival_s``.
+
+        Args:
+            state: the state, stamped ``t_s`` on the site's clock.
+            arrival_s: master time of its arrival.
+            site_minus_master_s: the clock-sync offset site − master, seconds: the stamp
+                becomes ``t_s − site_minus_master_s`` on the master's clock before eq. 7
+                and the delay estimate use it (0 when both share one clock).
+        """
         p = state.T_world_ee.translation()
         self.record_measurement(
-            state.t_s,
+            state.t_s - site_minus_master_s,
             arrival_s,
             (float(p[0]), float(p[1]), float(p[2])),
             state.gripper_opening_m,

@@ -6,15 +6,29 @@ frames, events — then computes the virtual interaction force between the phant
 and the twin (Zhu eqs. 8–13 for the ball, penalty contact for the fixed solids), sends it to
 the hand controller, and logs one row. Commands go out through :meth:`command`.
 
+Clocks. The station runs the master's side of clock sync (:mod:`teletwin.link.clock_sync`):
+it answers the site's ``time.request`` at once and sends its own at ``clock_sync_rate_hz``.
+Once an echo has come back, site stamps are shifted into master time by the estimated offset
+(site − master) before the phantom (Zhu eq. 7), the staleness check and the logged τ use
+them; the τ shown is the estimate's one-way delay; and a command's lifetime covers that
+delay plus the offset's error bound, so that the site, comparing expiry with its own
+estimate of the master's clock, does not drop it in flight. Before the first echo (and on
+the embedded default, where both share one clock and no request is sent) the offset is 0
+and everything is as without clock sync.
+
 No message stops the loop: a state stamped after it arrived (the site's clock ahead of the
-master's, which the phantom's delay estimate cannot use) or one a handler chokes on is
-dropped and counted in :attr:`MasterStation.dropped` by reason.
+master's beyond the offset's error bound, which the phantom's delay estimate cannot use) or
+one a handler chokes on is dropped and counted in :attr:`MasterStation.dropped` by reason.
+
+Every command carries the station's ``session_id``, drawn when it is built, so that a site
+tells a restarted master from the one before it (see :mod:`teletwin.link.guard`).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import secrets
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
@@ -24,7 +38,19 @@ import numpy.typing as npt
 
 from teletwin.clock import Clock
 from teletwin.errors import MasterError
-from teletwin.link import CameraImage, Command, Endpoint, Event, Received, RgbdFrame, SiteState
+from teletwin.link import (
+    TIME_ECHO,
+    TIME_REQUEST,
+    CameraImage,
+    ClockSync,
+    Command,
+    Endpoint,
+    Event,
+    Received,
+    RgbdFrame,
+    SiteState,
+    TimeResponder,
+)
 from teletwin.master.contact import penalty_force_n, saturate
 from teletwin.master.force import ContactCase
 from teletwin.master.haptics import HandController
@@ -105,13 +131,23 @@ class MasterStation:
         clock: master clock.
         device: hand controller receiving the virtual force.
         phantom: the predictor (Zhu eq. 7).
-        command_lifetime_s: a command expires this long after it is issued; it must cover
-            the one-way delay or the site drops everything.
+        command_lifetime_s: a command expires at least this long after it is issued; once
+            clock sync has an estimate, at least ``one-way delay + 2 · error bound +
+            lifetime_margin_s`` (the command's way up is at most δ/2 plus the offset's
+            bound, and the site's estimate of the master's clock errs by as much again).
+        lifetime_margin_s: jitter allowance on top of that, seconds >= 0.
+        clock_sync_rate_hz: ``time.request`` messages per second, >= 0; 0 sends none (one
+            shared clock: nothing to estimate), the station still answers the site's.
+        session_id: this master's session, an integer in [0, 2**63); None draws a random
+            one from the operating system (a restart must never repeat it).
 
     Attributes:
         dropped: received messages dropped by reason: ``site_clock_ahead`` (a state stamped
             after its arrival), ``bad_state`` (the phantom refused it), and
             ``handler_error.<exception>`` (a handler failed on it).
+        sync: the clock-sync estimator (site − master offset, one-way delay).
+        time_responder: answers the site's ``time.request`` with this clock.
+        state_master_t_s: the newest state's stamp on the master's clock, or None.
     """
 
     def __init__(
@@ -123,15 +159,38 @@ class MasterStation:
         *,
         phantom: PhantomPredictor | None = None,
         command_lifetime_s: float = 5.0,
+        lifetime_margin_s: float = 0.5,
+        clock_sync_rate_hz: float = 2.0,
+        session_id: int | None = None,
         finger_probe_m: float = 0.008,
         log_every: int = 1,
     ) -> None:
+        for name, v in (
+            ("command_lifetime_s", command_lifetime_s),
+            ("lifetime_margin_s", lifetime_margin_s),
+            ("clock_sync_rate_hz", clock_sync_rate_hz),
+        ):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0.0:
+                raise MasterError(f"MasterStation: {name}={v!r} must be a number >= 0")
+        if session_id is None:
+            session_id = secrets.randbits(63)
+        if isinstance(session_id, bool) or not isinstance(session_id, int):
+            raise MasterError(f"MasterStation: session_id={session_id!r} must be an integer")
+        if not 0 <= session_id < 2**63:
+            raise MasterError(f"MasterStation: session_id={session_id!r} must be in [0, 2**63)")
         self.twin = twin
         self.endpoint = endpoint
         self.clock = clock
         self.device = device
         self.phantom = phantom or PhantomPredictor()
         self.command_lifetime_s = command_lifetime_s
+        self.lifetime_margin_s = float(lifetime_margin_s)
+        self.clock_sync_rate_hz = float(clock_sync_rate_hz)
+        self.session_id = session_id
+        self.sync = ClockSync(role="master")
+        self.time_responder = TimeResponder(clock)
+        self._next_sync_s = -math.inf
+        self.state_master_t_s: float | None = None
         self.finger_probe_m = finger_probe_m
         self.log = MasterLog()
         self._log_every = max(1, log_every)
@@ -155,6 +214,38 @@ class MasterStation:
             exclude=(self.twin.ball_name,) if self.twin.ball_name else ()
         )
 
+    # ----------------------------------------------------------------- clocks
+    @property
+    def site_minus_master_s(self) -> float:
+        """Estimated site clock − master clock, seconds; 0 before the first echo."""
+        offset = self.sync.offset_s
+        return 0.0 if offset is None else offset
+
+    @property
+    def tau_s(self) -> float | None:
+        """The one-way delay shown, seconds: the phantom's τ̂ before the first echo; after
+        it, the larger of clock sync's δ/2 and τ̂ (on stamps shifted into master time).
+
+        Both measure the same one-way delay — with the offset from the same samples, the
+        shifted state delay equals δ/2 whatever the asymmetry of the two ways — but not
+        equally fast: states show a rise of the delay one way after it (plus half of the
+        phantom's median window), round trips only after two ways and two requests. The
+        larger one follows a rise as soon as either sees it; a fall shows after 2τ.
+        """
+        tau = self.sync.one_way_delay_s
+        if tau is None:
+            return self.phantom.tau_s
+        return max(tau, self.phantom.tau_s or 0.0)
+
+    def lifetime_s(self) -> float:
+        """How long a command issued now stays valid, seconds (see ``command_lifetime_s``)."""
+        est = self.sync.estimate
+        tau = self.tau_s
+        if est is None or tau is None:
+            return self.command_lifetime_s
+        need_s = tau + 2.0 * est.error_bound_s + self.lifetime_margin_s
+        return max(self.command_lifetime_s, need_s)
+
     # ----------------------------------------------------------------- outbound
     def command(
         self,
@@ -172,11 +263,12 @@ class MasterStation:
         cmd = Command(
             seq=self._seq,
             t_s=now,
-            expires_s=now + self.command_lifetime_s,
+            expires_s=now + self.lifetime_s(),
             T_world_ee_target=T,
             gripper_target_m=float(gripper_m),
             gripper_force_n=float(gripper_force_n),
             mode=mode,
+            session_id=self.session_id,
         )
         self._seq += 1
         self._pitch_rad = pitch_rad
@@ -202,6 +294,10 @@ class MasterStation:
                 self._drop("bad_state", rec, exc)
             except Exception as exc:  # a loop never dies from one message (DESIGN §10)
                 self._drop(f"handler_error.{type(exc).__name__}", rec, exc)
+        if self.clock_sync_rate_hz > 0.0 and now >= self._next_sync_s:
+            self._next_sync_s = now + 1.0 / self.clock_sync_rate_hz
+            self.endpoint.send(self.sync.request(seq=self._event_seq, now_s=now))
+            self._event_seq += 1
         if self.last_command is None:
             return
         est = self.phantom.predict(now)
@@ -215,18 +311,32 @@ class MasterStation:
     def _take(self, rec: Received) -> None:
         msg = rec.message
         if isinstance(msg, SiteState):
-            if msg.t_s > rec.arrival_s:
-                # Across machines a clock-sync estimate must shift site stamps first.
+            # Site stamp → master time by the clock-sync offset; within the offset's error
+            # bound of the arrival it is taken as the arrival (a delay of 0).
+            offset_s = self.site_minus_master_s
+            bound_s = self.sync.error_bound_s or 0.0
+            t_master_s = msg.t_s - offset_s
+            if t_master_s > rec.arrival_s + bound_s:
                 self._drop("site_clock_ahead", rec, None)
                 return
-            self.phantom.record_state(msg, rec.arrival_s)
+            if t_master_s > rec.arrival_s:
+                offset_s, t_master_s = msg.t_s - rec.arrival_s, rec.arrival_s
+            self.phantom.record_state(msg, rec.arrival_s, site_minus_master_s=offset_s)
             self.state = msg
+            self.state_master_t_s = t_master_s
         elif isinstance(msg, CameraImage):
             self.images[msg.camera] = (rec.arrival_s, msg)
         elif isinstance(msg, RgbdFrame):
             self.rgbd = (rec.arrival_s, msg)
         elif isinstance(msg, Event):
-            self.events.append(msg)
+            if msg.name == TIME_REQUEST:
+                echo = self.time_responder.respond(msg, received_s=rec.arrival_s)
+                if echo is not None:
+                    self.endpoint.send(echo)
+            elif msg.name == TIME_ECHO:
+                self.sync.take_echo(msg, rec.arrival_s)  # a bad one is counted, never raises
+            else:
+                self.events.append(msg)
 
     def _drop(self, reason: str, rec: Received, exc: Exception | None) -> None:
         self.dropped[reason] += 1
@@ -284,6 +394,8 @@ class MasterStation:
         lg.virtual_finger_n.append(force.finger_n)
         st = self.state
         lg.measured_finger_n.append(st.finger_force_n if st is not None else np.full(2, np.nan))
-        lg.measured_t_s.append(st.t_s if st is not None else np.nan)
+        t_st = self.state_master_t_s
+        lg.measured_t_s.append(t_st if st is not None and t_st is not None else np.nan)
         lg.case.append(int(force.case) if force.case is not None else 0)
-        lg.tau_s.append(est.tau_s if est.tau_s is not None else np.nan)
+        tau = est.tau_s if self.sync.estimate is None else self.tau_s
+        lg.tau_s.append(tau if tau is not None else np.nan)

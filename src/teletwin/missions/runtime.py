@@ -6,6 +6,12 @@
 1 ms steps. It also keeps an *evaluation* record of the site's ground truth (the TCP, the
 finger forces, the wrist force, object poses) — that record judges success and is never
 given to the master.
+
+On the embedded default both sides read one clock. A test may give the site its own clock,
+``site_clock_offset_s`` ahead of the master's (two machines whose clocks were never set
+alike), and turn clock sync on (``clock_sync_rate_hz``) so that each side estimates the
+other's; the link's delay lines, the evaluation record and :attr:`Session.now_s` stay on
+the master's clock.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.clock import SimClock
+from teletwin.clock import Clock, SimClock
 from teletwin.link import InProcessLink, LinkConfig
 from teletwin.master import (
     MasterStation,
@@ -53,6 +59,11 @@ class SessionConfig:
             the phantom: 6.2 mm at 0, 1.7 mm at 60 ms, 0.95 mm at 90 ms, 2.3 mm at 110 ms).
         truth_period_s: how often the evaluation record samples the site.
         hand_max_force_n: the hand controller's force saturation.
+        watchdog_s: the site's hold watchdog, s (at least 0.1).
+        site_clock_offset_s: the site's clock reads this much more than the master's, s.
+        clock_sync_rate_hz: ``time.request`` messages per second from each side; 0 (the
+            default: one clock, nothing to estimate) sends none, and this setting replaces
+            the site server's own.
     """
 
     delay_s: float = 0.1
@@ -63,6 +74,8 @@ class SessionConfig:
     truth_period_s: float = 0.01
     hand_max_force_n: float = 10.0
     watchdog_s: float = 0.5
+    site_clock_offset_s: float = 0.0
+    clock_sync_rate_hz: float = 0.0
 
     @classmethod
     def for_mission(cls, name: str, *, delay_s: float | None = None) -> SessionConfig:
@@ -100,8 +113,24 @@ class TruthLog:
         return out
 
 
+class _OffsetClock:
+    """The site machine's clock: the master's plus a fixed offset."""
+
+    def __init__(self, clock: Clock, offset_s: float) -> None:
+        self._clock = clock
+        self.offset_s = float(offset_s)
+
+    def now_s(self) -> float:
+        return self._clock.now_s() + self.offset_s
+
+
 class Session:
-    """Site + link + master advancing together on a simulated clock."""
+    """Site + link + master advancing together on a simulated clock.
+
+    Attributes:
+        clock: the master's clock (and the link's); ``now_s`` reads it.
+        site_clock: the site's clock, ``clock`` itself unless ``site_clock_offset_s`` is set.
+    """
 
     def __init__(
         self,
@@ -116,6 +145,7 @@ class Session:
         self.clock = SimClock()
         rng = np.random.default_rng(seed)
         link_rng, site_seed = rng.spawn(1)[0], int(rng.integers(2**31))
+        session_id = int(rng.integers(2**63))  # after the draws above: they are unchanged
         link_cfg = LinkConfig(
             delay_s=cfg.delay_s,
             jitter_s=cfg.jitter_s,
@@ -124,9 +154,16 @@ class Session:
             bandwidth_bytes_per_s=cfg.bandwidth_bytes_per_s,
         )
         self.link = InProcessLink.symmetric(self.clock, link_rng, link_cfg)
-        self.site = SimSite(world, clock=self.clock, seed=site_seed)
-        server_cfg = server or SiteServerConfig(watchdog_s=max(cfg.watchdog_s, 0.1))
-        self.server = SiteServer(self.site, self.link.site, self.clock, server_cfg)
+        offset_s = cfg.site_clock_offset_s
+        self.site_clock: Clock = (
+            self.clock if offset_s == 0.0 else _OffsetClock(self.clock, offset_s)
+        )
+        self.site = SimSite(world, clock=self.site_clock, seed=site_seed)
+        server_cfg = replace(
+            server or SiteServerConfig(watchdog_s=max(cfg.watchdog_s, 0.1)),
+            clock_sync_rate_hz=cfg.clock_sync_rate_hz,
+        )
+        self.server = SiteServer(self.site, self.link.site, self.site_clock, server_cfg)
         self.twin = Twin(world.scene)
         self.device = SimulatedHandController(
             self.clock, max_force_n=cfg.hand_max_force_n, max_records=1
@@ -140,6 +177,8 @@ class Session:
                 site_lag_s=cfg.site_lag_s, history_s=max(30.0, 6 * cfg.delay_s)
             ),
             command_lifetime_s=cfg.delay_s + 2.0,
+            clock_sync_rate_hz=cfg.clock_sync_rate_hz,
+            session_id=session_id,
         )
         self.operator: ScriptedOperator | None = None
         self.truth = TruthLog()
@@ -237,7 +276,7 @@ class Session:
         if obs is None or obs.stamp_s < self.site.time_s - 1e-9:
             obs = self.site.observe()
         tr = self.truth
-        tr.t_s.append(obs.stamp_s)
+        tr.t_s.append(obs.stamp_s - self.config.site_clock_offset_s)  # on the master's clock
         tr.tcp_m.append(obs.T_world_tcp.translation().copy())
         tr.finger_n.append(obs.finger_force_n.copy())
         tr.wrist_force_n.append(float(np.linalg.norm(obs.wrist_force_world_n)))

@@ -9,6 +9,11 @@ and RGB-D frames at their rates. Requests from the master (an image, an RGB-D fr
 density for the simulated site) arrive as :class:`~teletwin.link.messages.Event` messages.
 No message stops the loop: one that a handler chokes on is dropped and counted in
 :attr:`SiteServer.rejected` under ``handler_error.<exception>``.
+
+Clocks (:mod:`teletwin.link.clock_sync`): the site answers the master's ``time.request`` in
+the tick it arrives (``t1 = t2`` = the tick's time on the site clock) and sends its own at
+``clock_sync_rate_hz``; the guard compares command times with the site's estimate of the
+master's clock, site time plus the estimated master − site offset (0 before the first echo).
 """
 
 from __future__ import annotations
@@ -22,7 +27,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from teletwin.clock import Clock
-from teletwin.link import CameraImage, Command, CommandGuard, Endpoint, Event, RgbdFrame, SiteState
+from teletwin.errors import MissionError
+from teletwin.link import (
+    TIME_ECHO,
+    TIME_REQUEST,
+    CameraImage,
+    ClockSync,
+    Command,
+    CommandGuard,
+    Endpoint,
+    Event,
+    RgbdFrame,
+    SiteState,
+    TimeResponder,
+)
 from teletwin.scene import tcp_pitch_rad
 from teletwin.sim import ArmCommand, GripperCommand, Observation, SimSite
 
@@ -41,6 +59,8 @@ class SiteServerConfig:
         stream_cameras: cameras streamed at ``image_rate_hz``.
         watchdog_s: hold the arm when no valid command came for this long.
         image_encoding: ``"png"`` (lossless; calibration clicks) or ``"jpeg"``.
+        clock_sync_rate_hz: ``time.request`` messages per second to the master, >= 0; 0
+            sends none (one shared clock); the site answers the master's either way.
     """
 
     state_rate_hz: float = 100.0
@@ -48,6 +68,7 @@ class SiteServerConfig:
     stream_cameras: tuple[str, ...] = ()
     watchdog_s: float = 0.5
     image_encoding: str = "png"
+    clock_sync_rate_hz: float = 2.0
 
 
 class SiteServer:
@@ -59,10 +80,13 @@ class SiteServer:
         clock: the site's clock.
         config: rates and safety settings.
         master_offset_s: estimated master clock − site clock, seconds, or a callable giving
-            the current estimate (a clock-sync filter); 0 when both share one clock.
+            the current estimate; None (the default) uses this server's clock sync, which
+            reads 0 until the first echo.
 
     Attributes:
-        guard: the link guard (drops by reason, watchdog trips).
+        guard: the link guard (drops by reason, watchdog trips, sessions).
+        sync: the site's clock-sync estimator (``role="site"``).
+        time_responder: answers the master's ``time.request`` with the site's clock.
         rejected: commands the site's own guard rejected, requests it refused, and messages
             a handler choked on (``handler_error.<exception>``), by reason.
     """
@@ -74,14 +98,25 @@ class SiteServer:
         clock: Clock,
         config: SiteServerConfig | None = None,
         *,
-        master_offset_s: float | Callable[[], float] = 0.0,
+        master_offset_s: float | Callable[[], float] | None = None,
     ) -> None:
         self.site = site
         self.endpoint = endpoint
         self.clock = clock
         self.config = config or SiteServerConfig()
+        rate = self.config.clock_sync_rate_hz
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate >= 0.0:
+            raise MissionError(
+                f"SiteServerConfig.clock_sync_rate_hz={rate!r} must be a number >= 0"
+            )
+        self.sync = ClockSync(role="site")
+        self.time_responder = TimeResponder(clock)
+        self._next_sync_s = -math.inf
         self.guard = CommandGuard(
-            watchdog_s=self.config.watchdog_s, master_offset_s=master_offset_s
+            watchdog_s=self.config.watchdog_s,
+            master_offset_s=self.sync.master_minus_site_s
+            if master_offset_s is None
+            else master_offset_s,
         )
         self.rejected: Counter[str] = Counter()
         self._seq: Counter[str] = Counter()
@@ -102,7 +137,7 @@ class SiteServer:
         if isinstance(msg, Command):
             self._command(msg, now_s)
         elif isinstance(msg, Event):
-            self._request(msg)
+            self._request(msg, now_s)
         else:
             self.rejected[f"unexpected_{type(msg).__name__}"] += 1
 
@@ -133,8 +168,16 @@ class SiteServer:
                 type(msg).__name__, n, type(exc).__name__, exc,
             )  # fmt: skip
 
-    def _request(self, ev: Event) -> None:
-        if ev.name == "request.image":
+    def _request(self, ev: Event, now_s: float) -> None:
+        if ev.name == TIME_REQUEST:
+            echo = self.time_responder.respond(ev, received_s=now_s)
+            if echo is None:
+                self.rejected["bad_time_request"] += 1
+            else:
+                self.endpoint.send(echo)
+        elif ev.name == TIME_ECHO:
+            self.sync.take_echo(ev, now_s)  # a bad sample is counted in sync.rejected
+        elif ev.name == "request.image":
             cam = str(ev.data.get("camera", ""))
             if cam in self.site.camera_names:
                 self._pending_images.append(cam)
@@ -160,6 +203,10 @@ class SiteServer:
                 self._handle(rec.message, now)
             except Exception as exc:  # a loop never dies from one message (DESIGN §10)
                 self._handler_error(rec.message, exc)
+        rate = self.config.clock_sync_rate_hz
+        if rate > 0.0 and now >= self._next_sync_s:
+            self._next_sync_s = now + 1.0 / rate
+            self.endpoint.send(self.sync.request(seq=self._next_seq("event"), now_s=now))
         if self.guard.should_hold(now) and not self._holding:
             self.site.apply(ArmCommand(stamp_s=now, hold=True))
             self._holding = True
