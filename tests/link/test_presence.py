@@ -31,7 +31,7 @@ import sys, time
 from pathlib import Path
 from teletwin.clock import WallClock
 from teletwin.link.presence import Presence
-from teletwin.link.zenoh_link import listen_site
+from teletwin.link.zenoh_session import listen_site
 
 port, site_id, stop, auth, commanders, observers = sys.argv[1:7]
 ep = listen_site([f"tcp/127.0.0.1:{port}"], site_id=site_id, clock=WallClock(),

@@ -23,14 +23,8 @@ from teletwin.geometry import SE3
 from teletwin.link import Command, Event, Received, RgbdFrame, SiteState
 from teletwin.link.keys import write_deployment
 from teletwin.link.zenoh_config import build_zenoh_config, open_zenoh_session
-from teletwin.link.zenoh_link import (
-    QOS,
-    SiteKeys,
-    ZenohEndpoint,
-    connect_master,
-    listen_site,
-    site_access_control,
-)
+from teletwin.link.zenoh_link import QOS, SiteKeys, ZenohEndpoint
+from teletwin.link.zenoh_session import connect_master
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 
@@ -208,7 +202,7 @@ import zenoh
 from teletwin.clock import WallClock
 from teletwin.geometry import SE3
 from teletwin.link import Command, SiteState
-from teletwin.link.zenoh_link import listen_site
+from teletwin.link.zenoh_session import listen_site
 
 zenoh.try_init_log_from_env()  # RUST_LOG, when the test asks for Zenoh's own log
 port, site_id, auth, commanders, observers, tls = sys.argv[1:7]
@@ -453,44 +447,6 @@ def test_acl_lets_only_the_commander_command_and_the_observer_only_watch(
     # The site received exactly the commander's 3 commands and its "hold": nothing else.
     assert out.splitlines()[-1] == "commands 4 dropped 0"
     assert watched and watched <= {0, 1, 2, 3}  # the observer saw the commander's echoes
-
-
-def test_site_access_control_denies_by_default_and_names_users() -> None:
-    keys = SiteKeys("s")
-    acl = site_access_control(keys, commanders=["ann"], observers=["bo"])
-    assert acl["enabled"] is True
-    assert acl["default_permission"] == "deny"
-    rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["commands-in"]["key_exprs"] == [keys.cmd]
-    assert rules["commands-in"]["flows"] == ["ingress"]
-    assert all(r["permission"] == "allow" for r in rules.values())
-    allowed_keys = [k for r in rules.values() for k in r["key_exprs"]]
-    assert not any(zenoh.KeyExpr(k).intersects(keys.evals) for k in allowed_keys)
-    policies = {p["id"]: set(p["rules"]) for p in acl["policies"]}
-    assert "commands-in" in policies["commanders"]
-    assert "commands-in" not in policies["observers"]
-    assert {s["id"]: s["usernames"] for s in acl["subjects"]} == {
-        "commanders": ["ann"],
-        "observers": ["bo"],
-    }
-    with pytest.raises(LinkError, match="at least one commander and distinct names"):
-        site_access_control(keys, commanders=["ann"], observers=["ann"])
-    with pytest.raises(LinkError, match="at least one commander"):
-        site_access_control(keys, commanders=[])
-
-
-def test_listen_site_checks_the_users_it_is_given(deployment: Path) -> None:
-    port = free_port()
-    listen = [f"tcp/127.0.0.1:{port}"]
-    auth = deployment / "site.auth"
-    with pytest.raises(LinkError, match=r"site\.auth: has no user\(s\) \['eve'\]"):
-        listen_site(listen, site_id="s", clock=WallClock(), allowed_users=auth, commanders=["eve"])
-    with pytest.raises(LinkError, match="give --auth too"):
-        listen_site(listen, site_id="s", clock=WallClock(), commanders=["master"])
-    with pytest.raises(LinkError, match=r"nothing\.auth: no such file"):
-        listen_site(
-            listen, site_id="s", clock=WallClock(), allowed_users=deployment / "nothing.auth"
-        )
 
 
 # --------------------------------------------------------------------------- TLS

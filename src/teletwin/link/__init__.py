@@ -38,13 +38,8 @@ from teletwin.link.zenoh_config import (
     build_zenoh_config,
     open_zenoh_session,
 )
-from teletwin.link.zenoh_link import (
-    SiteKeys,
-    ZenohEndpoint,
-    connect_master,
-    listen_site,
-    site_access_control,
-)
+from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint
+from teletwin.link.zenoh_session import connect_master, listen_site, site_access_control
 
 __all__ = [
     "DEPLOYMENT_FILES",
