@@ -229,3 +229,33 @@ def test_orientation_between_commands_is_interpolated_on_the_shorter_arc():
     assert ghost is None
     # Normalised linear interpolation at the midpoint is exact: half the angle.
     np.testing.assert_allclose(pose.rotation().log(), [0.0, 0.0, 0.2], atol=1e-12)
+
+
+def _state_at(t_s, p):
+    return SiteState(
+        seq=0, t_s=t_s, q_rad=np.zeros(4), qd_rad_per_s=np.zeros(4),
+        T_world_ee=SE3.from_translation(p), gripper_opening_m=0.05,
+        finger_force_n=np.zeros(2), wrist_wrench_n_nm=np.zeros(6),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("site_minus_master_s", [5.0, -5.0])
+def test_a_site_stamp_shifted_by_the_clock_offset_gives_the_same_phantom(site_minus_master_s):
+    # Issue 11 item 4: the same measurement stamped on a site clock 5 s off, with the offset
+    # given, yields the phantom and τ̂ of equal clocks.
+    def phantom_after(stamp_s, offset_s):
+        ph = PhantomPredictor()
+        for k in range(300):
+            ph.record_command(0.01 * k, operator(0.01 * k), 0.05)
+        ph.record_state(_state_at(stamp_s, operator(1.0)), 2.1, site_minus_master_s=offset_s)
+        return ph, ph.predict(3.0)
+
+    ref_ph, ref = phantom_after(2.0, 0.0)
+    ph, est = phantom_after(2.0 + site_minus_master_s, site_minus_master_s)
+    assert ref_ph.tau_s == pytest.approx(0.1) and ph.tau_s == pytest.approx(0.1)
+    np.testing.assert_allclose(est.position_m, ref.position_m, rtol=0, atol=1e-12)
+    assert est.ghost_t_s == pytest.approx(2.0)  # the ghost's stamp on the master's clock
+    # Without the offset the +5 s stamp is after its arrival: refused, not a wrong τ̂.
+    if site_minus_master_s > 0:
+        with pytest.raises(MasterError, match="before site_t_s"):
+            PhantomPredictor().record_state(_state_at(7.0, operator(1.0)), 2.1)

@@ -72,6 +72,12 @@ def _state(seq, t_s):
     )  # fmt: skip
 
 
+def _event(name):
+    from teletwin.link.messages import Event
+
+    return Event(seq=0, t_s=0.0, name=name)
+
+
 def _run(clock, link, station, *, first_seq, duration_s, ahead_s=0.0):
     """The site reports at 100 Hz, stamped ``ahead_s`` ahead; the master ticks at 1 kHz."""
     for k in range(round(duration_s * 1000)):
@@ -111,3 +117,76 @@ def test_a_state_the_phantom_chokes_on_is_dropped_and_counted(monkeypatch, error
     _run(clock, link, station, first_seq=0, duration_s=0.1)
     assert station.dropped == {reason: 1}
     assert station.state is not None and station.state.seq == 9
+
+
+# --------------------------------------------------------------- clock sync (issue 11, item 4)
+def test_the_station_answers_time_requests_and_keeps_them_out_of_its_events() -> None:
+    from teletwin.link.clock_sync import ClockSync
+
+    clock, link, station = _station()
+    site_sync = ClockSync(role="site")
+    link.site.send(site_sync.request(seq=0, now_s=clock.now_s() + 5.0))  # site clock +5 s
+    link.site.send(_event("button.beep"))
+    got = []
+    for _ in range(30):
+        clock.advance(0.001)
+        station.tick()
+        for rec in link.site.receive():
+            if getattr(rec.message, "name", "") == "time.echo":
+                got.append(site_sync.take_echo(rec.message, clock.now_s() + 5.0))
+    assert got == [None]  # one echo, matched and used
+    assert site_sync.offset_s == pytest.approx(5.0, abs=0.011)  # site − master, seen from the site
+    assert [e.name for e in station.events] == ["button.beep"]
+
+
+def test_once_synced_a_state_from_a_site_clock_5_s_ahead_is_taken_in_master_time() -> None:
+    clock, link, station = _station()
+    # The site's echoes: answer the station's requests with a clock 5 s ahead.
+    from teletwin.link.clock_sync import TimeResponder
+
+    class Ahead:
+        def now_s(self):
+            return clock.now_s() + 5.0
+
+    responder = TimeResponder(Ahead())
+    for k in range(1000):
+        if k % 10 == 0:
+            link.site.send(_state(k // 10, clock.now_s() + 5.0))
+        for rec in link.site.receive():
+            msg = rec.message
+            if getattr(msg, "name", "") == "time.request":
+                link.site.send(responder.respond(msg, received_s=clock.now_s() + 5.0))
+        clock.advance(0.001)
+        station.tick()
+    est = station.sync.estimate
+    assert est is not None and est.offset_s == pytest.approx(5.0, abs=0.002)
+    # Only the states that arrived before the first echo (0.02 s round trip) were refused.
+    assert station.dropped["site_clock_ahead"] <= 2
+    assert station.tau_s == pytest.approx(0.01, abs=0.002)  # not 5.01, not -4.99
+    assert station.state_master_t_s == pytest.approx(clock.now_s() - 0.01, abs=0.011)
+    # A command's lifetime covers τ + 2·bound + 0.5 s, and never less than configured (5 s).
+    assert station.lifetime_s() == 5.0
+    station.command_lifetime_s = 0.1
+    assert station.lifetime_s() == pytest.approx(station.tau_s + 2 * est.error_bound_s + 0.5)
+    cmd = station.command(station.twin.scene.robot.home_tcp_world(), np.pi / 2, gripper_m=0.05)
+    assert cmd.expires_s - cmd.t_s == pytest.approx(station.lifetime_s())
+    assert cmd.session_id == station.session_id
+
+
+def test_the_session_id_is_checked() -> None:
+    from teletwin.clock import SimClock
+    from teletwin.link.delay import InProcessLink, LinkConfig
+    from teletwin.master.haptics import SimulatedHandController
+    from teletwin.master.station import MasterStation
+    from teletwin.master.twin import Twin
+    from teletwin.scene import load_scene
+
+    clock = SimClock()
+    link = InProcessLink.symmetric(clock, np.random.default_rng(0), LinkConfig())
+    twin, device = Twin(load_scene("smoke-lever")), SimulatedHandController(clock, max_force_n=5.0)
+    for bad in (-1, 2**63, 1.5, True):
+        with pytest.raises(MasterError, match="session_id"):
+            MasterStation(twin, link.master, clock, device, session_id=bad)
+    a = MasterStation(twin, link.master, clock, device)
+    b = MasterStation(twin, link.master, clock, device)
+    assert a.session_id != b.session_id  # drawn at start: a restart gets a new one

@@ -249,3 +249,81 @@ def test_no_decoded_command_puts_a_non_finite_value_into_the_site(e2e, data) -> 
         assert math.isfinite(cmd.gripper.opening_m) and math.isfinite(cmd.gripper.force_n)
     obs = s.site.observe()
     assert np.all(np.isfinite(obs.T_world_tcp.wxyz_xyz)) and np.all(np.isfinite(obs.q_rad))
+
+
+# --------------------------------------------------------------- master restart (issue 11, item 3)
+def _stream(s, station, p, duration_s):
+    """``station`` commands ``p`` at 100 Hz while the session steps (1 ms each)."""
+    for k in range(round(duration_s * 1000)):
+        if k % 10 == 0:
+            station.command(p, np.pi / 2, gripper_m=0.05)
+        s.step()
+
+
+def _restarted_master(s, session_id):
+    from teletwin.master import MasterStation
+
+    # A new master process: a fresh station (seq from 0) on the same link and clock.
+    return MasterStation(
+        s.twin, s.link.master, s.clock, s.device, session_id=session_id,
+        command_lifetime_s=s.config.delay_s + 2.0, clock_sync_rate_hz=0.0,
+    )  # fmt: skip
+
+
+def test_a_restarted_master_is_adopted_after_the_watchdog_and_the_old_session_never_runs() -> None:
+    s = Session(load_world("smoke-lever"), seed=0, config=SessionConfig(delay_s=0.1))
+    home = s.world.scene.robot.home_tcp_world()
+    p_old, p_new = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
+    old = s.station
+    _stream(s, old, p_old, 2.0)
+    assert old.last_command is not None and old.last_command.seq == 199
+    old_last_sent_s = s.now_s - 0.01
+    # The master dies and restarts 0.1 s later with a new session, numbering from 0.
+    s.run_for(0.1)
+    new = s.station = _restarted_master(s, session_id=old.session_id ^ 0x5A5A)
+    adopted_at = None
+    for _ in range(150):  # 1.5 s of the new master at 100 Hz
+        _stream(s, new, p_new, 0.01)
+        if adopted_at is None and s.server.guard.session_id == new.session_id:
+            adopted_at = s.now_s
+    g = s.server.guard.stats()
+    # The old session's last command arrived at +0.1 s; the watchdog (0.5 s) lapsed and the
+    # site held at +0.6 s; the site then takes only commands issued after its hold (the sim
+    # site's own order check), which arrive one delay later: adopted at +0.7 s, plus at most
+    # one command period (10 ms), the 10 ms this loop looks, and two 1 ms polls.
+    assert adopted_at is not None
+    assert 0.7 < adopted_at - old_last_sent_s <= 0.7 + 0.01 + 0.01 + 0.002
+    assert g.sessions == 2 and g.dropped["out_of_order"] == 0  # no lockout
+    assert g.dropped["foreign_session"] > 0  # the newcomer waited for the lapse
+    # Commands of the old session still queued somewhere arrive now: never executed.
+    dropped_before = g.dropped_total
+    for _ in range(20):
+        old.command(p_old, np.pi / 2, gripper_m=0.05)  # seq 200…, fresh stamps, unexpired
+        s.step()
+    _stream(s, new, p_new, 1.0)
+    g = s.server.guard.stats()
+    assert g.dropped["old_session"] == 20 == g.dropped_total - dropped_before
+    assert s.server.guard.session_id == new.session_id
+    assert not s.server.guard.should_hold(s.now_s)  # the new master's commands flow on
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_new) < 0.005  # the arm went where the new master said
+
+
+def test_a_second_master_cannot_take_over_a_live_session() -> None:
+    s = Session(load_world("smoke-lever"), seed=0, config=SessionConfig(delay_s=0.1))
+    home = s.world.scene.robot.home_tcp_world()
+    p_live, p_intruder = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
+    live = s.station
+    intruder = _restarted_master(s, session_id=live.session_id + 1)
+    for k in range(2000):  # 2 s: both at 100 Hz, interleaved
+        if k % 10 == 0:
+            live.command(p_live, np.pi / 2, gripper_m=0.05)
+        if k % 10 == 5:
+            intruder.command(p_intruder, np.pi / 2, gripper_m=0.05)
+        s.step()
+    g = s.server.guard.stats()
+    # Every intruder command that arrived (sent before 1.9 s) was dropped.
+    assert g.dropped["foreign_session"] == 190 == g.dropped_total
+    assert g.accepted == 190 and s.server.guard.session_id == live.session_id
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_live) < 0.005
