@@ -51,6 +51,7 @@ import platform
 import random
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -222,6 +223,430 @@ def main_noise() -> dict[str, Any]:
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["noise_mismatch"], indent=1))
+    return result
+
+
+# --- issue 15: PCL's own captures, normals, the cylinder tutorial, large clouds ----------------
+
+# PCL's test captures, taken at run time from a git directory of PointCloudLibrary/pcl (never
+# committed here): TELETWIN_PCL_GIT_DIR, else the search tool's mirror if this machine has it.
+PCL_GIT_DIRS = [
+    os.environ.get("TELETWIN_PCL_GIT_DIR", ""),
+    "/work/.mirror/PointCloudLibrary+pcl/repo",
+]
+CAPTURES = {
+    # stereo, organised 640×480, the cylinder tutorial's own input (a mug on a table)
+    "stereo_mug": "test/table_scene_mug_stereo_textured.pcd",
+    # Kinect, organised 640×480: a milk carton and a Clorox bottle on a table
+    "kinect_clorox": "test/milk_cartoon_all_small_clorox.pcd",
+}
+PASS_Z_M = (0.0, 1.5)
+NORMALS_K = 50
+SMOOTHING_PX, DEPTH_CHANGE = 10.0, 0.02
+PLANE = {"threshold_m": 0.03, "weight": 0.1}
+CYLINDER = {"threshold_m": 0.05, "weight": 0.1, "radius_m": (0.0, 0.1)}
+PIPELINE_SEEDS = range(5)
+LARGE_N = 5_000_000
+
+
+def _extract_captures(tmp: Path) -> tuple[dict[str, Path], str]:
+    """PCL's captures as files in tmp, from the first git directory that has them."""
+    for git_dir in [d for d in PCL_GIT_DIRS if d and Path(d).is_dir()]:
+        out: dict[str, Path] = {}
+        for name, path in CAPTURES.items():
+            r = subprocess.run(
+                ["git", "--git-dir", git_dir, "show", f"HEAD:{path}"],
+                capture_output=True,
+                check=False,
+            )
+            if r.returncode != 0 or r.stdout.startswith(b"version https://git-lfs"):
+                continue
+            (tmp / Path(path).name).write_bytes(r.stdout)
+            out[name] = tmp / Path(path).name
+        if out:
+            rev = subprocess.run(
+                ["git", "--git-dir", git_dir, "rev-parse", "HEAD"],
+                capture_output=True,
+                text=True,
+                check=False,
+            ).stdout.strip()
+            return out, f"PointCloudLibrary/pcl {rev[:12]} (BSD-3-Clause), extracted at run time"
+    return {}, "skipped: no git directory of PointCloudLibrary/pcl (set TELETWIN_PCL_GIT_DIR)"
+
+
+def _organised(cf: Any) -> Cloud:
+    """The finite points of an organised file as an organised Cloud (pixel of each point)."""
+    fin = np.flatnonzero(np.all(np.isfinite(cf.points), axis=1))
+    return Cloud(
+        points=cf.points[fin],
+        sigma_z_m=np.full(len(fin), 1e-3),
+        rows=fin // cf.width,
+        cols=fin % cf.width,
+        image_shape=(cf.height, cf.width),
+    )
+
+
+def _pass_z(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    with np.errstate(invalid="ignore"):
+        return (
+            np.all(np.isfinite(points), axis=1)
+            & (points[:, 2] >= PASS_Z_M[0])
+            & (points[:, 2] <= PASS_Z_M[1])
+        )
+
+
+def _angles_deg(a: npt.NDArray, b: npt.NDArray) -> npt.NDArray:
+    an = a / np.linalg.norm(a, axis=1, keepdims=True)
+    bn = b / np.linalg.norm(b, axis=1, keepdims=True)
+    return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", an, bn)), 0.0, 1.0)))
+
+
+def _agreement(ours: npt.NDArray, ok: npt.NDArray, pcl: npt.NDArray) -> dict[str, Any]:
+    pok = np.all(np.isfinite(pcl), axis=1) & (np.linalg.norm(pcl, axis=1) > 0)
+    both = ok & pok
+    ang = _angles_deg(ours[both], pcl[both])
+    return {
+        "defined_ours": int(ok.sum()),
+        "defined_pcl": int(pok.sum()),
+        "defined_both": int(both.sum()),
+        "angle_deg_median": float(np.median(ang)),
+        "angle_deg_p95": float(np.percentile(ang, 95)),
+        "angle_deg_p99": float(np.percentile(ang, 99)),
+    }
+
+
+def _pcl_exe(build: Path | None, name: str) -> Path | None:
+    return None if build is None or not (build.parent / name).exists() else build.parent / name
+
+
+def normals_on_captures(tmp: Path, files: dict[str, Path], pcl_sphere: Path | None) -> dict:
+    """k-NN normals (k = 50) on the pass-through cloud, integral-image normals on the grid."""
+    from teletwin.perception.integral_normals import integral_image_normals
+    from teletwin.perception.normals import estimate_normals
+
+    exe = _pcl_exe(pcl_sphere, "pcl_normals")
+    out: dict[str, Any] = {}
+    for name, path in files.items():
+        cf = read_cloud(path)
+        pts = cf.points[_pass_z(cf.points)]
+        pass_file = write_cloud(tmp / f"{name}_pass.pcd", pts)  # what both tools read
+        cloud = Cloud.from_points(read_cloud(pass_file).points)
+        t_knn, (n_knn, ok_knn) = _median_time(lambda c=cloud: estimate_normals(c, k=NORMALS_K), 3)
+        org = _organised(cf)
+        t_ii, (n_ii, ok_ii) = _median_time(
+            lambda c=org: integral_image_normals(
+                c, smoothing_px=SMOOTHING_PX, max_depth_change_factor=DEPTH_CHANGE
+            ),
+            5,
+        )
+        entry: dict[str, Any] = {
+            "pass_points": len(cloud),
+            "organised_points": len(org),
+            "ours_knn_s": t_knn,
+            "ours_integral_s": t_ii,
+        }
+        if exe is not None:
+            fin = np.flatnonzero(np.all(np.isfinite(cf.points), axis=1))
+            for method, args, src in (
+                ("kdtree", [str(NORMALS_K)], pass_file),
+                ("integral-covariance", [str(SMOOTHING_PX), str(DEPTH_CHANGE)], path),
+                ("integral-gradient", [str(SMOOTHING_PX), str(DEPTH_CHANGE)], path),
+            ):
+                dump = tmp / f"{name}_{method}.f32"
+                r = subprocess.run(
+                    [str(exe), str(src), method, "3", str(dump), *args],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                d = json.loads(r.stdout)
+                nrm = np.fromfile(dump, dtype=np.float32).reshape(-1, 4)[:, :3].astype(float)
+                key = method.replace("-", "_")
+                entry[f"pcl_{key}_s"] = d["time_s"]
+                if method == "kdtree":
+                    entry["knn_vs_pcl_kdtree"] = _agreement(n_knn, ok_knn, nrm)
+                else:
+                    entry[f"integral_vs_pcl_{key}"] = _agreement(n_ii, ok_ii, nrm[fin])
+            entry["ratios"] = {
+                "pcl_kdtree_over_ours_knn": entry["pcl_kdtree_s"] / t_knn,
+                "pcl_integral_covariance_over_ours_integral": entry["pcl_integral_covariance_s"]
+                / t_ii,
+                "pcl_kdtree_over_ours_integral": entry["pcl_kdtree_s"] / t_ii,
+            }
+        out[name] = entry
+        print(f"  normals {name}: {json.dumps(entry)}", flush=True)
+    return out
+
+
+def _ours_tutorial(cf: Any, method: str, seed: int) -> dict[str, Any]:
+    """PCL's cylinder tutorial with our fits; each stage timed (file reading excluded)."""
+    from teletwin.perception.fit import fit_cylinder, fit_plane
+    from teletwin.perception.integral_normals import integral_image_normals
+    from teletwin.perception.normals import estimate_normals
+
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    if method == "knn":
+        keep = _pass_z(cf.points)
+        cloud = Cloud.from_points(cf.points[keep])
+        t1 = time.perf_counter()
+        nrm, ok = estimate_normals(cloud, k=NORMALS_K)
+    else:
+        org = _organised(cf)
+        keep = _pass_z(org.points)
+        t1 = time.perf_counter()
+        nrm, ok = integral_image_normals(
+            org, smoothing_px=SMOOTHING_PX, max_depth_change_factor=DEPTH_CHANGE
+        )
+        cloud = Cloud.from_points(org.points[keep & ok])
+        nrm, ok = nrm[keep & ok], ok[keep & ok]
+    t2 = time.perf_counter()
+    plane = fit_plane(
+        cloud,
+        threshold_m=PLANE["threshold_m"],
+        rng=rng,
+        normals=nrm,
+        normal_distance_weight=PLANE["weight"],
+    )
+    t3 = time.perf_counter()
+    rest = ~plane.inliers
+    rest_cloud = cloud.select(rest)
+    t4 = time.perf_counter()
+    cyl = fit_cylinder(
+        rest_cloud,
+        threshold_m=CYLINDER["threshold_m"],
+        rng=rng,
+        radius_min_m=CYLINDER["radius_m"][0],
+        radius_max_m=CYLINDER["radius_m"][1],
+        normals=nrm[rest],
+        normal_distance_weight=CYLINDER["weight"],
+    )
+    t5 = time.perf_counter()
+    return {
+        "pass_points": len(cloud),
+        "rest_points": len(rest_cloud),
+        "plane": [*plane.normal.tolist(), plane.d_m],
+        "plane_inliers": int(plane.inliers.sum()),
+        "cylinder": [*cyl.axis_point_m.tolist(), *cyl.axis_direction.tolist(), cyl.radius_m],
+        "cylinder_inliers": int(cyl.inliers.sum()),
+        "pass_s": t1 - t0,
+        "normals_s": t2 - t1,
+        "plane_s": t3 - t2,
+        "extract_s": t4 - t3,
+        "cylinder_s": t5 - t4,
+        "total_s": t5 - t0,
+    }
+
+
+def _plane_diff(a: list[float], b: list[float]) -> tuple[float, float]:
+    na, nb = np.array(a[:3]), np.array(b[:3])
+    sign = 1.0 if na @ nb >= 0 else -1.0
+    ang = float(
+        np.degrees(np.arccos(np.clip(abs(na @ nb) / np.linalg.norm(na) / np.linalg.norm(nb), 0, 1)))
+    )
+    return ang, abs(a[3] - sign * b[3]) * 1e3
+
+
+def _axis_diff(a: list[float], b: list[float]) -> tuple[float, float]:
+    """Angle between the axes (deg) and distance of b's axis point from a's axis (mm)."""
+    ua, ub = np.array(a[3:6]), np.array(b[3:6])
+    ua, ub = ua / np.linalg.norm(ua), ub / np.linalg.norm(ub)
+    ang = float(np.degrees(np.arccos(np.clip(abs(ua @ ub), 0, 1))))
+    v = np.array(b[:3]) - np.array(a[:3])
+    return ang, float(np.linalg.norm(v - (v @ ua) * ua)) * 1e3
+
+
+def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dict[str, Any]:
+    """The cylinder-segmentation tutorial, ours and PCL's, on each capture and normal method."""
+    exe = _pcl_exe(pcl_sphere, "pcl_cylinder")
+    out: dict[str, Any] = {}
+    for name, path in files.items():
+        cf = read_cloud(path)
+        for ours_m, pcl_m in (("knn", "kdtree"), ("integral", "integral")):
+            runs = []
+            for seed in PIPELINE_SEEDS:
+                try:
+                    best = min(
+                        (_ours_tutorial(cf, ours_m, seed) for _ in range(3)),
+                        key=lambda r: r["total_s"],
+                    )
+                except FitError as exc:
+                    best = {"error": str(exc)}
+                runs.append(best)
+            ok_runs = [r for r in runs if "error" not in r]
+            entry: dict[str, Any] = {
+                "ours": ok_runs[0] if ok_runs else runs[0],
+                "ours_failures": len(runs) - len(ok_runs),
+            }
+            if ok_runs:
+                entry["ours_total_s_median"] = float(np.median([r["total_s"] for r in ok_runs]))
+                entry["ours_radius_mm_over_seeds"] = [r["cylinder"][6] * 1e3 for r in ok_runs]
+            if exe is not None:
+                pcl_runs = []
+                for seed in PIPELINE_SEEDS:
+                    r = subprocess.run(
+                        [str(exe), str(path), pcl_m, "3", str(seed)],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    pcl_runs.append(json.loads(r.stdout))
+                entry["pcl"] = pcl_runs[0]
+                entry["pcl_total_s_median"] = float(np.median([r["total_s"] for r in pcl_runs]))
+                entry["pcl_radius_mm_over_seeds"] = [
+                    r["cylinder"][6] * 1e3 for r in pcl_runs if "cylinder" in r
+                ]
+                if ok_runs and "plane" in pcl_runs[0] and "cylinder" in pcl_runs[0]:
+                    o, p = entry["ours"], pcl_runs[0]
+                    pa, pd = _plane_diff(o["plane"], p["plane"])
+                    aa, ad = _axis_diff(p["cylinder"], o["cylinder"])
+                    med_o = float(np.median(entry["ours_radius_mm_over_seeds"]))
+                    med_p = float(np.median(entry["pcl_radius_mm_over_seeds"]))
+                    entry["vs_pcl"] = {
+                        "plane_angle_deg": pa,
+                        "plane_offset_mm": pd,
+                        "cylinder_radius_mm_diff": abs(o["cylinder"][6] - p["cylinder"][6]) * 1e3,
+                        "cylinder_radius_mm_diff_of_seed_medians": abs(med_o - med_p),
+                        "cylinder_axis_angle_deg": aa,
+                        "cylinder_axis_offset_mm": ad,
+                        "time_pcl_over_ours": entry["pcl_total_s_median"]
+                        / entry["ours_total_s_median"],
+                    }
+            out[f"{name}/{ours_m}"] = entry
+            print(
+                f"  tutorial {name}/{ours_m}: {json.dumps(entry.get('vs_pcl'))} "
+                f"ours {entry.get('ours_total_s_median')} pcl {entry.get('pcl_total_s_median')}",
+                flush=True,
+            )
+    return out
+
+
+_LARGE_SCRIPT = """
+import json, resource, sys, time
+import numpy as np
+from teletwin.perception.cloud_io import read_cloud
+from teletwin.perception import fit_sphere, fit_plane, fit_cylinder
+shape, path = sys.argv[1], sys.argv[2]
+t0 = time.perf_counter(); pts = read_cloud(path).points; t1 = time.perf_counter()
+rng = np.random.default_rng(0)
+if shape == "sphere":
+    r = fit_sphere(pts, threshold_m=0.005, rng=rng, radius_max_m=1.0)
+    got = r.radius_m
+elif shape == "plane":
+    r = fit_plane(pts, threshold_m=0.005, rng=rng)
+    got = r.d_m
+else:
+    r = fit_cylinder(pts, threshold_m=0.005, rng=rng, radius_max_m=1.0)
+    got = r.radius_m
+t2 = time.perf_counter()
+print(json.dumps({"read_s": t1 - t0, "fit_s": t2 - t1, "n_fitted": r.n_fitted,
+                  "inliers": int(r.inliers.sum()), "value": got,
+                  "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def _large_cloud(shape: str, rng: np.random.Generator) -> tuple[npt.NDArray, float]:
+    """5 M points: 80 % on the shape (1 mm noise), 20 % uniform in its box; its true value."""
+    n_on = int(LARGE_N * 0.8)
+    if shape == "sphere":
+        v = rng.standard_normal((n_on, 3))
+        v[:, 2] = -np.abs(v[:, 2])  # the half facing the sensor
+        on = np.array([0.0, 0.0, 2.0]) + 0.3 * v / np.linalg.norm(v, axis=1, keepdims=True)
+        truth = 0.3
+    elif shape == "plane":
+        xy = rng.uniform(-1.0, 1.0, (n_on, 2))
+        on = np.column_stack([xy, np.full(n_on, 2.0)])
+        truth = -2.0
+    else:
+        a = rng.uniform(-np.pi, 0.0, n_on)
+        on = np.column_stack([0.2 * np.cos(a), rng.uniform(-0.5, 0.5, n_on), 2.0 + 0.2 * np.sin(a)])
+        truth = 0.2
+    on = on + 0.001 * rng.standard_normal(on.shape)
+    lo, hi = on.min(axis=0), on.max(axis=0)
+    off = rng.uniform(lo, hi, (LARGE_N - n_on, 3))
+    return np.vstack([on, off]), truth
+
+
+def large_clouds(tmp: Path) -> dict[str, Any]:
+    """5 M-point sphere / plane / cylinder: the fit in its own process (time, peak RSS), and
+    the whole ``teletwin fit`` command (start-up, reading, fit, output) apart."""
+    out: dict[str, Any] = {}
+    rng = np.random.default_rng(5)
+    exe = shutil.which("teletwin") or str(Path(sys.executable).parent / "teletwin")
+    for shape in ("sphere", "plane", "cylinder"):
+        pts, truth = _large_cloud(shape, rng)
+        path = write_cloud(tmp / f"large_{shape}.pcd", pts)
+        del pts
+        r = subprocess.run(
+            [sys.executable, "-c", _LARGE_SCRIPT, shape, str(path)],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=600,
+        )
+        entry = json.loads(r.stdout.strip().splitlines()[-1]) | {"truth": truth}
+        cmd = [
+            "/usr/bin/time",
+            "-f",
+            "%e %M",
+            exe,
+            "fit",
+            shape,
+            str(path),
+            "--threshold",
+            "0.005",
+            "--radius-max",
+            "1.0",
+        ]
+        if shape == "plane":
+            cmd = cmd[:-2]
+        r = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=600)
+        wall, rss_kb = r.stderr.strip().splitlines()[-1].split()
+        entry |= {
+            "command_s": float(wall),
+            "command_max_rss_mb": int(rss_kb) / 1024,
+            "command_exit": r.returncode,
+            "command_stdout": r.stdout.strip().splitlines()[:4],
+        }
+        out[shape] = entry
+        path.unlink()
+        print(f"  large {shape}: {json.dumps(entry)}", flush=True)
+    return out
+
+
+def main_captures(parts: tuple[str, ...] = ("normals", "tutorial", "large")) -> dict[str, Any]:
+    """Run the issue-15 measurements alone and update their keys in the results file."""
+    result = json.loads(RESULT.read_text()) if RESULT.exists() else {}
+    tmp = Path(tempfile.mkdtemp(prefix="teletwin_bench_captures_"))
+    try:
+        exe, note = _build_pcl()
+        files, origin = _extract_captures(tmp)
+        print(f"  PCL: {note}; captures: {origin}", flush=True)
+        result.setdefault("inputs", {})["captures"] = {
+            "origin": origin,
+            "files": {k: CAPTURES[k] for k in files},
+            "pass_through_z_m": list(PASS_Z_M),
+            "normals_k": NORMALS_K,
+            "integral": {
+                "method": "COVARIANCE_MATRIX",
+                "smoothing_px": SMOOTHING_PX,
+                "max_depth_change_factor": DEPTH_CHANGE,
+            },
+            "plane": PLANE,
+            "cylinder": {**CYLINDER, "radius_m": list(CYLINDER["radius_m"])},
+            "seeds": [PIPELINE_SEEDS.start, PIPELINE_SEEDS.stop - 1],
+            "large_points": LARGE_N,
+        }
+        if "normals" in parts and files:
+            result["normals"] = normals_on_captures(tmp, files, exe)
+        if "tutorial" in parts and files:
+            result["cylinder_tutorial"] = tutorial_on_captures(files, exe)
+        if "large" in parts:
+            result["large_clouds"] = large_clouds(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(result, indent=2) + "\n")
     return result
 
 
@@ -509,10 +934,17 @@ def main() -> dict[str, Any]:
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps({"pipeline": result["pipeline"], "speed": speed}, indent=1))
-    return main_noise()
+    main_noise()
+    return main_captures()
 
 
 if __name__ == "__main__":
     import sys
 
-    main_noise() if sys.argv[1:] == ["noise"] else main()
+    args = tuple(sys.argv[1:])
+    if args == ("noise",):
+        main_noise()
+    elif args and set(args) <= {"normals", "tutorial", "large"}:
+        main_captures(args)
+    else:
+        main()
