@@ -396,7 +396,7 @@ def _ours_tutorial(cf: Any, method: str, seed: int) -> dict[str, Any]:
         keep = _pass_z(org.points)
         t1 = time.perf_counter()
         nrm, ok = integral_image_normals(
-            org, smoothing_px=SMOOTHING_PX, max_depth_change_factor=DEPTH_CHANGE
+            org, smoothing_px=SMOOTHING_PX, max_depth_change_factor=DEPTH_CHANGE, which=keep
         )
         cloud = Cloud.from_points(org.points[keep & ok])
         nrm, ok = nrm[keep & ok], ok[keep & ok]

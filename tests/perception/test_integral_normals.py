@@ -90,3 +90,15 @@ def test_holes_shrink_the_window_and_an_unorganised_cloud_is_refused() -> None:
         integral_image_normals(Cloud.from_points(cloud.points))
     with pytest.raises(PerceptionError, match="smoothing_px"):
         integral_image_normals(cloud, smoothing_px=2.0)
+
+
+def test_which_computes_only_those_normals_and_the_same_ones() -> None:
+    n_true = np.array([0.0, 0.6, -0.8])
+    rng = np.random.default_rng(1)
+    depth = _plane_depth(n_true, 1.0) * (1 + 0.002 * rng.standard_normal((K.height, K.width)))
+    cloud = depth_to_cloud(depth, K)
+    full, ok_full = integral_image_normals(cloud)
+    which = rng.random(len(cloud)) < 0.3
+    part, ok_part = integral_image_normals(cloud, which=which)
+    assert np.array_equal(ok_part, ok_full & which)
+    assert np.array_equal(part[ok_part], full[ok_part])

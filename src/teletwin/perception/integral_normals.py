@@ -77,11 +77,14 @@ def integral_image_normals(
     smoothing_px: float = 10.0,
     max_depth_change_factor: float = 0.02,
     origin_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+    which: npt.ArrayLike | None = None,
 ) -> tuple[FloatArray, BoolArray]:
     """Unit normals (N, 3) facing the sensor, and (N,) whether each could be estimated.
 
     Args:
         cloud: an organised cloud (its ``rows``, ``cols`` and ``image_shape``).
+        which: optional (N,) bool, the points that need a normal (PCL's indices); the windows
+            still sum every point of the cloud, so each normal is the one computed for all.
         smoothing_px: the largest window side, px (PCL's normal smoothing size).
         max_depth_change_factor: f of the depth-edge test ``|Δz| > 2 f (|z| + 1)``.
         origin_m: sensor origin; normals are flipped to face it.
@@ -106,12 +109,14 @@ def integral_image_normals(
     z = np.full((h, w), np.nan)
     z[rows, cols] = cloud.points[:, 2]
     # Ten channels: count, x, y, z, xx, xy, xz, yy, yz, zz; zero where there is no point.
-    chan = np.zeros((h + 1, w + 1, 10))
+    integral = np.zeros((h + 1, w + 1, 10))
     x, y, zc = p[:, 0], p[:, 1], p[:, 2]
-    chan[rows + 1, cols + 1] = np.column_stack(
-        [np.ones(n), x, y, zc, x * x, x * y, x * zc, y * y, y * zc, zc * zc]
-    )
-    integral = chan.cumsum(axis=0).cumsum(axis=1)
+    at_pixel = integral.reshape(-1, 10)
+    flat_px = (rows + 1) * (w + 1) + cols + 1
+    for k, v in enumerate((1.0, x, y, zc, x * x, x * y, x * zc, y * y, y * zc, zc * zc)):
+        at_pixel[flat_px, k] = v
+    np.cumsum(integral, axis=0, out=integral)
+    np.cumsum(integral, axis=1, out=integral)
     border = int(smoothing_px)
     smooth = np.minimum(depth_change_distance_px(z, max_depth_change_factor)[rows, cols],
                         smoothing_px)  # fmt: skip
@@ -123,25 +128,28 @@ def integral_image_normals(
         & (cols >= border)
         & (cols < w - border)
     )
+    if which is not None:
+        ok &= np.asarray(which, dtype=bool).reshape(n)
     r0, c0 = rows - side // 2, cols - side // 2
     r0, c0 = np.where(ok, r0, 0), np.where(ok, c0, 0)
     r1, c1 = np.where(ok, r0 + side, 0), np.where(ok, c0 + side, 0)
-    flat = integral.reshape(-1, 10)
     wi = w + 1
+    sel = np.flatnonzero(ok)
+    r0, c0, r1, c1 = r0[sel], c0[sel], r1[sel], c1[sel]
 
     def at(r: np.ndarray, c: np.ndarray) -> FloatArray:
-        return np.take(flat, r * wi + c, axis=0)
+        return np.take(at_pixel, r * wi + c, axis=0)
 
     s = at(r1, c1) - at(r0, c1) - at(r1, c0) + at(r0, c0)
     count = np.maximum(s[:, 0], 1.0)
     mean = s[:, 1:4] / count[:, None]
     so = s[:, 4:] / count[:, None]
-    cov = np.empty((n, 3, 3))
+    cov = np.empty((len(sel), 3, 3))
     for k, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
         cov[:, i, j] = cov[:, j, i] = so[:, k] - mean[:, i] * mean[:, j]
     out = np.zeros((n, 3))
-    if np.any(ok):
-        out[ok] = smallest_eigenvectors(cov[ok])
+    if len(sel):
+        out[sel] = smallest_eigenvectors(cov)
     to_origin = np.asarray(origin_m, dtype=np.float64) - cloud.points
     flip = np.einsum("ij,ij->i", out, to_origin) < 0
     out[flip] = -out[flip]
