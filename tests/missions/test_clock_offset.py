@@ -154,3 +154,35 @@ def test_tau_rising_from_0_1_to_3_s_is_followed_and_the_phantom_stays_consistent
     got, want = _phantom_rms_mm(s, 14.0, 16.5), _phantom_rms_mm(ref, 14.0, 16.5)
     assert want < 1.0
     assert got == pytest.approx(want, abs=0.005)
+
+
+def _rms_at_mm(s: Session, t_from_s: float, t_to_s: float, shift_s: float) -> float:
+    """RMS of the phantom against the site's real TCP at t + ``shift_s``, mm."""
+    lg, tr = s.station.log.arrays(), s.truth.arrays()
+    sel = (lg["t_s"] >= t_from_s) & (lg["t_s"] <= t_to_s)
+    t_at = lg["t_s"][sel] + shift_s
+    site_at = np.column_stack([np.interp(t_at, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)])
+    err = np.linalg.norm(lg["phantom_m"][sel] - site_at, axis=1)
+    return 1000.0 * float(np.sqrt(np.mean(err**2)))
+
+
+def test_with_unequal_ways_the_synced_phantom_pairs_each_state_with_its_command() -> None:
+    # Commands take 0.1 s up, states 0.5 s down. The NTP offset is off by (0.1 − 0.5)/2 =
+    # −0.2 s (no timestamp can see the split), and the stamps shifted by it give τ̂ = 0.3 s:
+    # s − τ̂ is then exactly the issue time of the command the state answered, which eq. 7
+    # needs. Unsynced (equal clocks, τ̂ = 0.5 s from stamps) it pairs 0.4 s too early.
+    def run(offset_s: float, sync_hz: float) -> Session:
+        s = _session(offset_s, delay_s=0.5, sync_hz=sync_hz)
+        s.link.uplink.config = replace(s.link.uplink.config, delay_s=0.1)
+        _drive(s, 4.0)
+        return s
+
+    unsynced = run(0.0, 0.0)
+    for offset_s in (0.0, 5.0, -5.0):
+        s = run(offset_s, 2.0)
+        assert s.station.sync.offset_s == pytest.approx(offset_s - 0.2, abs=1e-3)
+        assert s.station.phantom.tau_s == pytest.approx(0.3, abs=0.002)
+        # Where the command of master time t is carried out: the site at t + 0.1 s.
+        # Observed 1.85 mm for all three offsets, against 36.9 mm unsynced.
+        assert _rms_at_mm(s, 2.0, 3.4, 0.1) < 2.0
+    assert _rms_at_mm(unsynced, 2.0, 3.4, 0.1) > 30.0
