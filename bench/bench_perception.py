@@ -673,7 +673,7 @@ def _ours_on_points(pts: npt.NDArray[np.float64], seed: int):
 
 
 def _pyransac3d(pts: npt.NDArray[np.float64], on_ball: npt.NDArray[np.bool_], seed: int):
-    import pyransac3d
+    import pyransac3d  # pyright: ignore[reportMissingImports]
 
     cloud = Cloud.from_points(pts)
     keep = radius_outlier_mask(cloud, radius_m=ROR[0], min_neighbours=ROR[1])
@@ -783,8 +783,8 @@ def main() -> dict[str, Any]:
             pts = read_cloud(path).points
             seed = int(path.stem.split("_")[1])
             try:
-                fit, t_ror, t_fit = _ours_on_points(pts, seed)
-                ours_err.append(_errors(fit.center_m, fit.radius_m, f))
+                found, t_ror, t_fit = _ours_on_points(pts, seed)
+                ours_err.append(_errors(found.center_m, found.radius_m, f))
                 ours_t.append(t_ror + t_fit)
                 ours_fit_t.append(t_fit)
             except FitError:  # a failure counts as such
