@@ -463,8 +463,16 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
     for name, path in files.items():
         cf = read_cloud(path)
         for ours_m, pcl_m in (("knn", "kdtree"), ("integral", "integral")):
-            runs = []
-            for seed in PIPELINE_SEEDS:
+            runs, pcl_runs = [], []
+            for seed in PIPELINE_SEEDS:  # ours and PCL's in turn, so both see the same load
+                if exe is not None:
+                    r = subprocess.run(
+                        [str(exe), str(path), pcl_m, "3", str(seed)],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    pcl_runs.append(json.loads(r.stdout))
                 try:
                     best = min(
                         (_ours_tutorial(cf, ours_m, seed) for _ in range(3)),
@@ -481,16 +489,7 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
             if ok_runs:
                 entry["ours_total_s_median"] = float(np.median([r["total_s"] for r in ok_runs]))
                 entry["ours_radius_mm_over_seeds"] = [r["cylinder"][6] * 1e3 for r in ok_runs]
-            if exe is not None:
-                pcl_runs = []
-                for seed in PIPELINE_SEEDS:
-                    r = subprocess.run(
-                        [str(exe), str(path), pcl_m, "3", str(seed)],
-                        capture_output=True,
-                        text=True,
-                        check=True,
-                    )
-                    pcl_runs.append(json.loads(r.stdout))
+            if pcl_runs:
                 entry["pcl"] = pcl_runs[0]
                 entry["pcl_total_s_median"] = float(np.median([r["total_s"] for r in pcl_runs]))
                 entry["pcl_radius_mm_over_seeds"] = [
@@ -522,7 +521,7 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
 
 
 _LARGE_SCRIPT = """
-import json, resource, sys, time
+import json, sys, time
 import numpy as np
 from teletwin.perception.cloud_io import read_cloud
 from teletwin.perception import fit_sphere, fit_plane, fit_cylinder
@@ -539,9 +538,10 @@ else:
     r = fit_cylinder(pts, threshold_m=0.005, rng=rng, radius_max_m=1.0)
     got = r.radius_m
 t2 = time.perf_counter()
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the forking (bench) process.
+hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM")][0].split()[1]
 print(json.dumps({"read_s": t1 - t0, "fit_s": t2 - t1, "n_fitted": r.n_fitted,
-                  "inliers": int(r.inliers.sum()), "value": got,
-                  "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "inliers": int(r.inliers.sum()), "value": got, "max_rss_mb": int(hwm) / 1024}))
 """
 
 
@@ -636,6 +636,7 @@ def main_captures(parts: tuple[str, ...] = ("normals", "tutorial", "large")) -> 
             "cylinder": {**CYLINDER, "radius_m": list(CYLINDER["radius_m"])},
             "seeds": [PIPELINE_SEEDS.start, PIPELINE_SEEDS.stop - 1],
             "large_points": LARGE_N,
+            "load_average_at_start": list(os.getloadavg()),
         }
         if "normals" in parts and files:
             result["normals"] = normals_on_captures(tmp, files, exe)
