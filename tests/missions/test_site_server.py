@@ -252,7 +252,7 @@ def test_no_decoded_command_puts_a_non_finite_value_into_the_site(e2e, data) -> 
 
 
 # --------------------------------------------------------------- master restart (issue 11, item 3)
-def _stream(s, station, p, duration_s):
+def _command_for(s, station, p, duration_s):
     """``station`` commands ``p`` at 100 Hz while the session steps (1 ms each)."""
     for k in range(round(duration_s * 1000)):
         if k % 10 == 0:
@@ -275,7 +275,7 @@ def test_a_restarted_master_is_adopted_after_the_watchdog_and_the_old_session_ne
     home = s.world.scene.robot.home_tcp_world()
     p_old, p_new = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
     old = s.station
-    _stream(s, old, p_old, 2.0)
+    _command_for(s, old, p_old, 2.0)
     assert old.last_command is not None and old.last_command.seq == 199
     old_last_sent_s = s.now_s - 0.01
     # The master dies and restarts 0.1 s later with a new session, numbering from 0.
@@ -283,7 +283,7 @@ def test_a_restarted_master_is_adopted_after_the_watchdog_and_the_old_session_ne
     new = s.station = _restarted_master(s, session_id=old.session_id ^ 0x5A5A)
     adopted_at = None
     for _ in range(150):  # 1.5 s of the new master at 100 Hz
-        _stream(s, new, p_new, 0.01)
+        _command_for(s, new, p_new, 0.01)
         if adopted_at is None and s.server.guard.session_id == new.session_id:
             adopted_at = s.now_s
     g = s.server.guard.stats()
@@ -300,7 +300,7 @@ def test_a_restarted_master_is_adopted_after_the_watchdog_and_the_old_session_ne
     for _ in range(20):
         old.command(p_old, np.pi / 2, gripper_m=0.05)  # seq 200…, fresh stamps, unexpired
         s.step()
-    _stream(s, new, p_new, 1.0)
+    _command_for(s, new, p_new, 1.0)
     g = s.server.guard.stats()
     assert g.dropped["old_session"] == 20 == g.dropped_total - dropped_before
     assert s.server.guard.session_id == new.session_id
