@@ -63,6 +63,20 @@ def _valid_wires() -> dict[str, dict[str, Any]]:
             "gripper_force_n": 10.0,
             "mode": "move",
         },
+        # Command v2 (issue 11) carries the master's session; v1 is what the tree before it
+        # took. Each tree refuses the other's version, and is attacked through its own.
+        "command_v2": {
+            "kind": "command",
+            "version": 2,
+            "seq": 3,
+            "t_s": 1.0,
+            "expires_s": 2.0,
+            "T_world_ee_target": pose,
+            "gripper_target_m": 0.02,
+            "gripper_force_n": 10.0,
+            "mode": "move",
+            "session_id": 7,
+        },
         "site_state": {
             "kind": "site_state",
             "version": 1,
@@ -165,6 +179,7 @@ def _bad_arrays(dtype: str, shape: list[int]) -> list[Any]:
 
 _FIELD_ATTACKS: dict[str, Any] = {
     "seq": _BAD_INTEGERS,
+    "session_id": _BAD_INTEGERS,
     "executed_command_seq": [v for v in _BAD_INTEGERS if v is not None],
     "t_s": _BAD_NUMBERS,
     "expires_s": [*_BAD_NUMBERS, 0.5],  # 0.5: before t_s = 1.0
@@ -204,8 +219,8 @@ def _field_inputs(wires: dict[str, dict[str, Any]]) -> list[Input]:
                 w[name] = bad
                 out.append((f"field {label}.{name} #{i}", _pack(w), "error"))
         for i, (key, val) in enumerate(
-            [("kind", "teleport"), ("kind", None), ("kind", 3), ("version", 2), ("version", None),
-             ("version", "1"), ("extra", 1)]
+            [("kind", "teleport"), ("kind", None), ("kind", 3), ("version", wire["version"] + 1),
+             ("version", None), ("version", "1"), ("extra", 1)]
         ):  # fmt: skip
             w = dict(wire)
             w[key] = val
