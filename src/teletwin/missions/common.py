@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, Protocol
 
 from teletwin.errors import MissionError
 from teletwin.master import Plan, Waypoint
-from teletwin.missions.runtime import Session
+from teletwin.missions.runtime import Session, SessionConfig
+from teletwin.scene import World
 
-__all__ = ["MissionSettings", "park_plan"]
+__all__ = ["MissionBody", "MissionSettings", "park_plan", "run_in_session"]
 
 Mode = Literal["stream", "rehearse"]
 
@@ -59,3 +62,39 @@ def park_plan(
     p, pitch, g = session.current_target()
     wp = Waypoint("park", p_world, math.pi / 2, 0.05, duration_s)
     return Plan((float(p[0]), float(p[1]), float(p[2])), pitch, g, (wp,))
+
+
+class MissionBody(Protocol):
+    """A mission's steps on an open session; returns its metrics."""
+
+    def __call__(
+        self,
+        session: Session,
+        settings: MissionSettings,
+        *,
+        note: Callable[[str], Any],
+        t_wall: float,
+    ) -> dict[str, Any]: ...
+
+
+def run_in_session(
+    name: str,
+    body: MissionBody,
+    world: World,
+    settings: MissionSettings,
+    *,
+    step: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
+    """Open the mission ``name``'s session on ``world``, run ``body`` in it, always close it.
+
+    ``body`` gets the session, the settings, ``note`` (the progress callback, or one that
+    says nothing) and ``t_wall``, the wall-clock start (``time.perf_counter``) its metrics
+    report the run's duration from.
+    """
+    t_wall = time.perf_counter()
+    config = SessionConfig.for_mission(name, delay_s=settings.delay_s)
+    session = Session(world, seed=settings.seed, config=config)
+    try:
+        return body(session, settings, note=step or (lambda _text: None), t_wall=t_wall)
+    finally:
+        session.close()  # the site's renderer, whichever way the run ends

@@ -23,10 +23,10 @@ import numpy as np
 from teletwin.calibrate import Correspondence, calibrate
 from teletwin.errors import CalibrationError
 from teletwin.master import Plan, button_press_plan, click_features, lever_pull_plan, rehearse
-from teletwin.missions.common import MissionSettings, park_plan
+from teletwin.missions.common import MissionSettings, park_plan, run_in_session
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.missions.registry import get_mission
-from teletwin.missions.runtime import Session, SessionConfig
+from teletwin.missions.runtime import Session
 from teletwin.render import draw_wireframe, render_virtual
 from teletwin.report import overlay_figure, save_png
 from teletwin.scene import World
@@ -85,13 +85,7 @@ def run_smoke_lever(
     step: Callable[[str], Any] | None = None,
 ) -> dict[str, Any]:
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
-    t_wall = time.perf_counter()
-    config = SessionConfig.for_mission("smoke-lever", delay_s=settings.delay_s)
-    session = Session(world, seed=settings.seed, config=config)
-    try:
-        return _smoke_lever(session, settings, note=step or (lambda _text: None), t_wall=t_wall)
-    finally:
-        session.close()  # the site's renderer, whichever way the run ends
+    return run_in_session("smoke-lever", _smoke_lever, world, settings, step=step)
 
 
 def _smoke_lever(

@@ -24,9 +24,9 @@ import numpy.typing as npt
 
 from teletwin.camera import Intrinsics
 from teletwin.master import ball_grasp_plan, rehearse
-from teletwin.missions.common import MissionSettings
+from teletwin.missions.common import MissionSettings, run_in_session
 from teletwin.missions.registry import get_mission
-from teletwin.missions.runtime import Session, SessionConfig
+from teletwin.missions.runtime import Session
 from teletwin.perception import depth_to_cloud, perceive_ball
 from teletwin.report import plot_cloud_fit, plot_forces, plot_trajectories
 from teletwin.scene import World
@@ -108,13 +108,7 @@ def run_space_ball(
     step: Callable[[str], Any] | None = None,
 ) -> dict[str, Any]:
     """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
-    t_wall = time.perf_counter()
-    config = SessionConfig.for_mission("space-ball", delay_s=settings.delay_s)
-    session = Session(world, seed=settings.seed, config=config)
-    try:
-        return _space_ball(session, settings, note=step or (lambda _text: None), t_wall=t_wall)
-    finally:
-        session.close()  # the site's renderer, whichever way the run ends
+    return run_in_session("space-ball", _space_ball, world, settings, step=step)
 
 
 def _space_ball(
