@@ -130,12 +130,11 @@ def integral_image_normals(
     )
     if which is not None:
         ok &= np.asarray(which, dtype=bool).reshape(n)
-    r0, c0 = rows - side // 2, cols - side // 2
-    r0, c0 = np.where(ok, r0, 0), np.where(ok, c0, 0)
-    r1, c1 = np.where(ok, r0 + side, 0), np.where(ok, c0 + side, 0)
-    wi = w + 1
     sel = np.flatnonzero(ok)
-    r0, c0, r1, c1 = r0[sel], c0[sel], r1[sel], c1[sel]
+    half, side = side[sel] // 2, side[sel]
+    r0, c0 = rows[sel] - half, cols[sel] - half  # inside the image: side ≤ border
+    r1, c1 = r0 + side, c0 + side
+    wi = w + 1
 
     def at(r: np.ndarray, c: np.ndarray) -> FloatArray:
         return np.take(at_pixel, r * wi + c, axis=0)
