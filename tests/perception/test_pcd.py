@@ -112,7 +112,7 @@ def test_reads_liblzf_binary_compressed_pcd_with_normals() -> None:
     assert np.allclose(np.hypot(c.points[:, 0] + 0.5, c.points[:, 1] - 1.7), 0.5, atol=3e-4)
     grid = read_cloud(DATA / "plane_grid_binary_compressed.pcd")  # long runs: back-references
     assert grid.points.shape == (192, 3) and np.all(grid.points[:, 2] == 1.0)
-    assert np.array_equal(grid.points[13, :2], np.float32([0.01, 0.01]))
+    assert np.array_equal(grid.points[13, :2], np.array([0.01, 0.01], dtype=np.float32))
     assert grid.normals is not None and np.all(grid.normals == [0, 0, -1])
 
 
@@ -147,7 +147,7 @@ def test_binary_compressed_from_an_independent_encoder(tmp_path_factory, lzf_com
 
 
 def test_corrupt_binary_compressed_bodies(tmp_path, lzf_compress) -> None:
-    xyz = np.tile(np.float32([1, 2, 3]), (50, 1))
+    xyz = np.tile(np.array([1, 2, 3], dtype=np.float32), (50, 1))
     good = _compressed_pcd(lzf_compress, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})
     head_end = good.index(b"binary_compressed\n") + len(b"binary_compressed\n")
     body = good[head_end:]
