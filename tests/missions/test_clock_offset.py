@@ -153,8 +153,8 @@ def test_tau_rising_from_0_1_to_3_s_is_followed_and_the_phantom_stays_consistent
     # master 3 s later): 0.0534 mm (+5 s; 0.0535 mm at −5 s), as with τ = 3 s from the
     # start and equal clocks (0.0536 mm).
     got, want = _phantom_rms_mm(s, 14.0, 16.5), _phantom_rms_mm(ref, 14.0, 16.5)
-    assert want < 1.0
-    assert got == pytest.approx(want, abs=0.005)
+    assert want == pytest.approx(0.0536, abs=0.001)
+    assert got == pytest.approx(want, abs=0.001)
 
 
 def _rms_at_mm(s: Session, t_from_s: float, t_to_s: float, shift_s: float) -> float:
