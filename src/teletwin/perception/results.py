@@ -13,6 +13,7 @@ whatever the noise, so their residual says nothing of it; such a fit carries a w
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -42,7 +43,7 @@ def _json(v: float | FloatArray) -> Value | None:
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class PrimitiveFit:
+class PrimitiveFit(ABC):
     """What every primitive fit reports besides its parameters.
 
     Attributes:
@@ -83,9 +84,9 @@ class PrimitiveFit:
         """Every σ is finite (the points determine every parameter)."""
         return all(np.all(np.isfinite(s)) for _, s in self.parameters().values())
 
+    @abstractmethod
     def parameters(self) -> dict[str, tuple[float | FloatArray, float | FloatArray]]:
         """JSON key → (value, σ) of each parameter."""
-        raise NotImplementedError
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary (the CLI's ``fit … --json`` output)."""
