@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-import teletwin.missions.smoke_lever
-import teletwin.missions.space_ball
+import teletwin.missions.common
 from teletwin.clock import SimClock
 from teletwin.console.session import ConsoleConfig, ConsoleSession, preview_phantom
 from teletwin.errors import ConsoleError
@@ -148,11 +147,8 @@ def _mission_session_config(monkeypatch, name: str) -> SessionConfig:
         seen.append(config)
         raise _Built
 
-    module = {
-        "smoke-lever": teletwin.missions.smoke_lever,
-        "space-ball": teletwin.missions.space_ball,
-    }
-    monkeypatch.setattr(module[name], "Session", record)
+    # Both missions open their session through missions.common.run_in_session.
+    monkeypatch.setattr(teletwin.missions.common, "Session", record)
     with pytest.raises(_Built):
         get_mission(name).run(load_world(name), MissionSettings())
     assert seen[0] is not None
