@@ -184,6 +184,7 @@ def test_a_tls_session_with_the_deployments_certificates_connects(deployment: De
     assert connects(TlsFiles.in_dir(d, "site"), TlsFiles.in_dir(d, "master"), within_s=20.0)
 
 
+@pytest.mark.slow  # real TLS sessions, each waiting out a refusal
 def test_a_master_certificate_of_another_ca_is_refused(
     deployment: Deployment, other_ca: Deployment
 ) -> None:
@@ -197,6 +198,7 @@ def test_a_master_certificate_of_another_ca_is_refused(
     assert connects(TlsFiles.in_dir(d, "site"), TlsFiles.in_dir(d, "master"), within_s=20.0)
 
 
+@pytest.mark.slow  # real TLS sessions, each waiting out a refusal
 def test_a_site_certificate_of_another_ca_is_refused_by_the_master(
     deployment: Deployment, other_ca: Deployment
 ) -> None:

@@ -108,6 +108,7 @@ def test_each_side_sees_the_other_come_and_go() -> None:
         site.close()
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_a_killed_site_is_lost_and_a_restarted_one_found_again(sites, tmp_path: Path) -> None:
     port = free_port()
     keys = SiteKeys("p2")
@@ -133,6 +134,7 @@ def test_a_killed_site_is_lost_and_a_restarted_one_found_again(sites, tmp_path: 
         master.close()
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_with_access_control_masters_and_observers_see_the_site_and_are_seen(
     sites, tmp_path: Path
 ) -> None:

@@ -300,6 +300,7 @@ def sites():
             proc.communicate(timeout=10)
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_a_master_and_a_site_in_two_processes_exchange_commands_and_states(sites) -> None:
     port = free_port()
     site = sites(port, "two")
@@ -314,6 +315,7 @@ def test_a_master_and_a_site_in_two_processes_exchange_commands_and_states(sites
     assert "dropped 0" in out.splitlines()[-1]
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_a_master_of_another_site_id_sees_nothing_of_this_site(sites) -> None:
     port = free_port()
     site = sites(port, "here")
@@ -335,6 +337,7 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_a_wrong_password_is_refused_at_connect_and_the_right_one_exchanges(
     sites, deployment: Path, tmp_path: Path
 ) -> None:
@@ -368,6 +371,7 @@ def test_a_wrong_password_is_refused_at_connect_and_the_right_one_exchanges(
     assert out.splitlines()[-1] == "commands 4 dropped 0"
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_a_second_allowed_user_connects_and_an_unknown_one_does_not(
     sites, deployment: Path, tmp_path: Path
 ) -> None:
@@ -413,6 +417,7 @@ def send_for(ep: ZenohEndpoint, seqs: range, duration_s: float) -> list[Received
     return got
 
 
+@pytest.mark.slow  # a site in its own OS process
 def test_acl_lets_only_the_commander_command_and_the_observer_only_watch(
     sites, deployment: Path, tmp_path: Path
 ) -> None:
@@ -450,6 +455,7 @@ def test_acl_lets_only_the_commander_command_and_the_observer_only_watch(
 
 
 # --------------------------------------------------------------------------- TLS
+@pytest.mark.slow  # a site in its own OS process
 def test_over_tls_a_master_with_the_deployments_certificates_commands_and_another_cas_not(
     sites, deployment: Path, tmp_path: Path
 ) -> None:

@@ -167,6 +167,7 @@ def _rms_at_mm(s: Session, t_from_s: float, t_to_s: float, shift_s: float) -> fl
     return 1000.0 * float(np.sqrt(np.mean(err**2)))
 
 
+@pytest.mark.slow  # a whole session run
 def test_with_unequal_ways_the_synced_phantom_pairs_each_state_with_its_command() -> None:
     # Commands take 0.1 s up, states 0.5 s down. The NTP offset is off by (0.1 − 0.5)/2 =
     # −0.2 s (no timestamp can see the split), and the stamps shifted by it give τ̂ = 0.3 s:
