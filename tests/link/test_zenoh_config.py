@@ -35,6 +35,17 @@ def test_the_config_is_peer_mode_with_explicit_endpoints_scouting_off_and_a_shor
     assert json.loads(z.get_json("transport/link/tx/lease")) == 500
 
 
+def test_control_priorities_queue_sixteen_batches() -> None:
+    # Zenoh's default of 2 batches per priority lost 14-22 of 240 commands sent in bursts of
+    # 12 while two CPU hogs ran (a put in DROP mode waits 1 ms for its queue, then drops);
+    # with 16 it lost none. Frames keep the default: dropping them under load is right.
+    cfg = build_zenoh_config(listen=["tcp/127.0.0.1:7447"])
+    z = zenoh.Config.from_json5(json.dumps(cfg))
+    sizes = json.loads(z.get_json("transport/link/tx/queue/size"))
+    assert (sizes["real_time"], sizes["interactive_high"], sizes["interactive_low"]) == (16,) * 3
+    assert sizes["data_low"] == 2
+
+
 def test_auth_and_tls_land_where_zenoh_reads_them(tmp_path: Path) -> None:
     tls = TlsFiles.in_dir(tmp_path, "site")
     cfg = build_zenoh_config(

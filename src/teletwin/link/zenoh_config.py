@@ -41,6 +41,9 @@ __all__ = [
     "read_users",
 ]
 
+# Zenoh priorities of the control traffic (commands, states, events): see QOS in zenoh_link.
+_CONTROL_PRIORITIES = ("real_time", "interactive_high", "interactive_low")
+
 DEFAULT_LEASE_S = 1.0
 """Zenoh lease: a peer silent this long is declared gone (issue 11 asks ≤ 1 s)."""
 
@@ -203,7 +206,19 @@ def build_zenoh_config(
             "retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
         },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"link": {"tx": {"lease": lease_ms, "keep_alive": 4}}},
+        "transport": {
+            "link": {
+                "tx": {
+                    "lease": lease_ms,
+                    "keep_alive": 4,
+                    # Zenoh queues 2 batches per priority and drops a DROP-mode put that finds
+                    # its queue full for 1 ms. A burst of commands or states (express: one
+                    # batch each) on a CPU-starved machine then loses all but two; 16 batches
+                    # (Zenoh's maximum) of these small control messages cost little memory.
+                    "queue": {"size": dict.fromkeys(_CONTROL_PRIORITIES, 16)},
+                }
+            }
+        },
     }
     usrpwd: dict[str, str] = {}
     if credentials is not None:
