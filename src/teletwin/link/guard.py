@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 from teletwin.errors import LinkError
 from teletwin.link.messages import Command
@@ -59,16 +59,7 @@ DropReason = Literal[
 ]
 """Why a command was dropped, in the order the checks run."""
 
-DROP_REASONS: tuple[DropReason, ...] = (
-    "old_session",
-    "foreign_session",
-    "duplicate",
-    "out_of_order",
-    "future",
-    "seq_jump",
-    "stale",
-    "expired",
-)
+DROP_REASONS: tuple[DropReason, ...] = get_args(DropReason)
 
 
 @dataclass(frozen=True)
