@@ -15,7 +15,10 @@ Public surface, one concept per module:
   :mod:`~teletwin.perception.pcd` and :mod:`~teletwin.perception.ply`, what they share in
   :mod:`~teletwin.perception.cloud_file`, the LZF of ``binary_compressed`` in
   :mod:`~teletwin.perception.lzf`);
-- :mod:`~teletwin.perception.synthetic` — ray-cast test frames.
+- :mod:`~teletwin.perception.synthetic` — ray-cast test frames;
+- :mod:`~teletwin.perception.tsdf` — TSDF fusion of depth frames, its surface
+  (:mod:`~teletwin.perception.tsdf_mesh`) and signed distance
+  (:mod:`~teletwin.perception.tsdf_distance`).
 """
 
 from __future__ import annotations
@@ -40,6 +43,9 @@ if TYPE_CHECKING:
     )
     from teletwin.perception.reconstruct import BallEstimate, ball_estimate, parameter_updates
     from teletwin.perception.results import CylinderFit, PlaneFit, PrimitiveFit, SphereFit
+    from teletwin.perception.tsdf import IntegrationStats, TsdfField, TsdfVolume, kinect_weight
+    from teletwin.perception.tsdf_distance import SignedDistance, signed_distance
+    from teletwin.perception.tsdf_mesh import TsdfMesh, extract_mesh
 
 # public name → module that defines it; imported on first use (PEP 562) so that ``teletwin fit``
 # on a small file loads neither OpenCV (the image filters) nor SciPy (neighbour searches).
@@ -70,6 +76,14 @@ _WHERE = {
     "PlaneFit": "results",
     "PrimitiveFit": "results",
     "SphereFit": "results",
+    "IntegrationStats": "tsdf",
+    "TsdfField": "tsdf",
+    "TsdfVolume": "tsdf",
+    "kinect_weight": "tsdf",
+    "SignedDistance": "tsdf_distance",
+    "signed_distance": "tsdf_distance",
+    "TsdfMesh": "tsdf_mesh",
+    "extract_mesh": "tsdf_mesh",
 }
 
 __all__ = [
@@ -78,26 +92,34 @@ __all__ = [
     "Cloud",
     "CloudFile",
     "CylinderFit",
+    "IntegrationStats",
     "PerceptionResult",
     "PlaneFit",
     "PrimitiveFit",
+    "SignedDistance",
     "SphereFit",
+    "TsdfField",
+    "TsdfMesh",
+    "TsdfVolume",
     "ball_estimate",
     "ball_from_mask",
     "bilateral_depth",
     "bilateral_depth_roi",
     "depth_to_cloud",
     "estimate_normals",
+    "extract_mesh",
     "fit_cylinder",
     "fit_plane",
     "fit_sphere",
     "hue_mask",
     "integral_image_normals",
+    "kinect_weight",
     "parameter_updates",
     "perceive_ball",
     "radius_outlier_mask",
     "read_cloud",
     "rgb_to_hsl",
+    "signed_distance",
     "write_cloud",
 ]
 
