@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 from teletwin.errors import ClockError
 
-__all__ = ["Clock", "SimClock", "WallClock"]
+__all__ = ["Clock", "ShiftedClock", "SimClock", "WallClock"]
 
 
 @runtime_checkable
@@ -79,6 +79,24 @@ class WallClock:
     def now_s(self) -> float:
         """Seconds since construction, plus ``start_s``."""
         return time.monotonic() + self._offset_s
+
+
+class ShiftedClock:
+    """Another clock plus a fixed offset: a second machine whose clock was never set alike.
+
+    Args:
+        clock: the clock read.
+        offset_s: this clock reads ``offset_s`` more, seconds.
+    """
+
+    __slots__ = ("_clock", "offset_s")
+
+    def __init__(self, clock: Clock, offset_s: float) -> None:
+        self._clock = clock
+        self.offset_s = _finite(offset_s, "offset_s")
+
+    def now_s(self) -> float:
+        return self._clock.now_s() + self.offset_s
 
 
 def _finite(value: float, name: str) -> float:

@@ -84,7 +84,7 @@ def test_keys_live_under_the_site_id_and_the_endpoint_never_reads_ground_truth()
     for role in ("site", "master"):
         for key in k.incoming(role):  # type: ignore[arg-type]
             assert not zenoh.KeyExpr(key).intersects(k.evals), (role, key)
-    assert k.incoming("site") == (k.cmd,)
+    assert k.incoming("site") == (k.cmd, k.req)
 
 
 @pytest.mark.parametrize("bad", ["", "a/b", "a*", "x" * 65, "s p"])

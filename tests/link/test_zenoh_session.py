@@ -38,7 +38,7 @@ def test_site_access_control_denies_by_default_and_names_users() -> None:
     assert acl["enabled"] is True
     assert acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["commands-in"]["key_exprs"] == [keys.cmd]
+    assert rules["commands-in"]["key_exprs"] == [keys.cmd, keys.req]
     assert rules["commands-in"]["flows"] == ["ingress"]
     assert all(r["permission"] == "allow" for r in rules.values())
     allowed_keys = [k for r in rules.values() for k in r["key_exprs"]]

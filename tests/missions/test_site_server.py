@@ -1,6 +1,7 @@
 """The site side never trusts the link: guard drops, watchdog hold, requests, corrupt bytes."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -327,3 +328,90 @@ def test_a_second_master_cannot_take_over_a_live_session() -> None:
     assert g.accepted == 190 and s.server.guard.session_id == live.session_id
     tcp = s.site.observe().T_world_tcp.translation()
     assert np.linalg.norm(tcp - p_live) < 0.005
+
+
+def _explicit_session(delay_s: float = 0.05) -> Session:
+    from teletwin.missions import SiteServerConfig
+
+    return Session(
+        load_world("smoke-lever"),
+        seed=0,
+        config=SessionConfig(delay_s=delay_s),
+        server=SiteServerConfig(watchdog_s=0.5, explicit_control=True),
+    )
+
+
+def test_an_explicit_site_obeys_only_the_commander_it_granted_and_hands_over_on_release() -> None:
+    from teletwin.link import CONTROL_RELEASE, CONTROL_REQUEST, Event
+
+    s = _explicit_session()
+    home = s.world.scene.robot.home_tcp_world()
+    p_a, p_b = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
+    st = s.station
+    s.run_for(0.2)  # the site's first announcement: nobody commands
+    assert st.control is not None and st.control.commander is None
+    assert not st.commanding and st.command(p_a, np.pi / 2, gripper_m=0.05) is None
+    assert st.withheld["observer"] == 1
+    epoch = st.control.site_epoch
+    assert st.request_control("ann")
+    s.run_for(0.2)
+    assert st.control.commands(st.session_id) and st.commanding
+    _command_for(s, st, p_a, 1.5)
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_a) < 0.005
+    # A second master (session 77) asks while ann commands: refused, its commands dropped.
+    other = 77
+    s.link.master.send(
+        Event(seq=0, t_s=s.now_s, name=CONTROL_REQUEST,
+              data={"session_id": other, "name": "bo", "site_epoch": epoch})
+    )  # fmt: skip
+    for k in range(10):
+        s.link.master.send(replace(_command(s, 1000 + k, p_b), session_id=other))
+        _command_for(s, st, p_a, 0.01)
+    s.run_for(0.1)
+    assert s.server.arbiter is not None and s.server.arbiter.refused["busy"] == 1
+    assert s.server.rejected["not_commander"] == 10
+    assert st.control.commands(st.session_id)
+    # ann releases: the site holds at once, bo is granted and moves the arm.
+    st.release_control()
+    s.run_for(0.2)
+    assert s.server.state().holding and st.control.commander is None
+    s.link.master.send(
+        Event(seq=1, t_s=s.now_s, name=CONTROL_RELEASE, data={"session_id": st.session_id})
+    )  # a second release by the one who no longer commands: refused, harmless
+    s.link.master.send(
+        Event(seq=2, t_s=s.now_s, name=CONTROL_REQUEST,
+              data={"session_id": other, "name": "bo", "site_epoch": epoch})
+    )  # fmt: skip
+    s.run_for(0.2)
+    assert st.control.commander is not None and st.control.commander.name == "bo"
+    assert not st.commanding and st.command(p_a, np.pi / 2, gripper_m=0.05) is None
+    before = s.server.guard.stats().accepted
+    for k in range(150):
+        s.link.master.send(replace(_command(s, k, p_b), session_id=other))
+        s.run_for(0.01)
+    assert s.server.guard.stats().accepted - before >= 140
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_b) < 0.005
+
+
+def test_a_request_for_an_old_epoch_is_refused_and_a_departed_commander_frees_the_site() -> None:
+    s = _explicit_session()
+    st = s.station
+    s.run_for(0.2)
+    assert st.control is not None
+    st.control = replace(st.control, site_epoch=st.control.site_epoch + 1)
+    st.request_control("ann")  # names an epoch this site never had (a site before a restart)
+    s.run_for(0.2)
+    assert s.server.arbiter is not None and s.server.arbiter.refused["wrong_epoch"] == 1
+    assert st.control.commander is None
+    st.request_control("ann")
+    s.run_for(0.2)
+    assert st.commanding
+    home = s.world.scene.robot.home_tcp_world()
+    _command_for(s, st, home, 0.5)
+    assert not s.server.state().holding
+    s.server.master_gone("ann")  # its liveliness token went away
+    assert s.server.state().holding  # at once, not after the watchdog
+    s.run_for(0.2)
+    assert st.control.commander is None and not st.commanding

@@ -10,6 +10,16 @@ from teletwin.link.clock_sync import (
     TimeResponder,
 )
 from teletwin.link.codec import Decoder, decode, encode
+from teletwin.link.control import (
+    CONTROL_COMMANDER,
+    CONTROL_RELEASE,
+    CONTROL_REQUEST,
+    NO_SESSION,
+    Commander,
+    ControlArbiter,
+    ControlView,
+    parse_commander,
+)
 from teletwin.link.delay import (
     DelayLine,
     DelayLineStats,
@@ -37,12 +47,17 @@ from teletwin.link.zenoh_config import (
     UserPassword,
     build_zenoh_config,
     open_zenoh_session,
+    read_users,
 )
-from teletwin.link.zenoh_link import SiteKeys, ZenohEndpoint
+from teletwin.link.zenoh_link import EvalSubscriber, SiteKeys, ZenohEndpoint
 from teletwin.link.zenoh_session import connect_master, listen_site, site_access_control
 
 __all__ = [
+    "CONTROL_COMMANDER",
+    "CONTROL_RELEASE",
+    "CONTROL_REQUEST",
     "DEPLOYMENT_FILES",
+    "NO_SESSION",
     "TIME_ECHO",
     "TIME_REQUEST",
     "CameraImage",
@@ -51,6 +66,9 @@ __all__ = [
     "ClockSync",
     "Command",
     "CommandGuard",
+    "Commander",
+    "ControlArbiter",
+    "ControlView",
     "Decoder",
     "DelayLine",
     "DelayLineStats",
@@ -58,6 +76,7 @@ __all__ = [
     "DropReason",
     "EmulatedEndpoint",
     "Endpoint",
+    "EvalSubscriber",
     "Event",
     "GuardStats",
     "InProcessLink",
@@ -83,6 +102,8 @@ __all__ = [
     "encode",
     "listen_site",
     "open_zenoh_session",
+    "parse_commander",
+    "read_users",
     "site_access_control",
     "write_deployment",
 ]

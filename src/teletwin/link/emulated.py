@@ -32,7 +32,7 @@ from teletwin.link.zenoh_link import Channel
 __all__ = ["EmulatedEndpoint", "RawEndpoint"]
 
 _BULK: frozenset[Channel] = frozenset({"image", "rgbd"})
-_CHANNELS: tuple[Channel, ...] = ("cmd", "state", "event", "image", "rgbd", "eval")
+_CHANNELS: tuple[Channel, ...] = ("cmd", "req", "state", "event", "image", "rgbd", "eval")
 
 
 class RawEndpoint(Protocol):

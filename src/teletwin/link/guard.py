@@ -27,7 +27,9 @@ stamps it on every command; its seq restarts from 0 and its clock may differ, so
   site has moved on, whatever its seq or expiry.
 
 This cannot tell a restarted master from a second one once the first has lapsed: whoever
-commands after a lapse takes over. Authentication and handover belong to the transport.
+commands after a lapse takes over. A site served to several masters arbitrates first
+(:mod:`teletwin.link.control`: only the granted commander's commands reach this guard) and
+:meth:`CommandGuard.release` s the old session at a hand-over.
 
 Clock note: ``t_s`` and ``expires_s`` are on the master's clock. The guard compares them with
 its estimate of the master's clock, ``now_s + master_offset_s`` (site time plus the
@@ -235,6 +237,18 @@ class CommandGuard:
         self._accepted_at_s = now_s
         self._accepted += 1
         self._tripped = False
+
+    def release(self) -> None:
+        """Leave the current session now: hold, and drop its commands as ``old_session``.
+
+        For an explicit hand-over (:mod:`teletwin.link.control`): the next commander's first
+        command is adopted at once instead of after the watchdog's lapse. Not a watchdog trip.
+        """
+        if self._current is not None:
+            self._left_sessions.add(self._current.session_id)
+        self._current = None
+        self._accepted_at_s = -math.inf
+        self._tripped = True
 
     @property
     def current(self) -> Command | None:

@@ -8,16 +8,23 @@ session in peer mode with explicit endpoints and scouting off (:func:`build_zeno
 Keys live under the site's id (:class:`SiteKeys`)::
 
     teletwin/<site>/cmd              master → site commands       REAL_TIME,        express
+    teletwin/<site>/req              master → site requests       INTERACTIVE_HIGH, express
     teletwin/<site>/state            site → master states         INTERACTIVE_HIGH, express
     teletwin/<site>/event            site → master events         INTERACTIVE_LOW,  blocking
     teletwin/<site>/image/<camera>   site → master camera images  DATA_LOW,         droppable
     teletwin/<site>/rgbd             site → master RGB-D frames   DATA_LOW,         droppable
-    teletwin/<site>/eval/<name>      site → judge ground truth    (never read by the master)
+    teletwin/<site>/eval/<name>      site → judge ground truth    DATA (never read by the master)
 
 Commands and states travel on their own keys at a higher priority than frames, and express
 (sent at once, not batched): Zenoh keeps one transmission queue per priority, so a command
-is never queued behind a multi-megabyte frame. The evaluation keys are outside what a
-:class:`ZenohEndpoint` subscribes to: a master's control loop cannot read the ground truth.
+is never queued behind a multi-megabyte frame. Requests (``request.image``, ``set.smoke``,
+``control.request``, clock sync's ``time.request`` and ``time.echo``) are events on their own
+key, so that access control can tell them from commands.
+
+The evaluation keys are outside what a :class:`ZenohEndpoint` subscribes to: a master's
+control loop cannot read the ground truth. Only an :class:`EvalSubscriber`, a separate
+object that the judge holds, reads them (and the site's access control lets no master
+subscribe to them unless it is named a judge).
 """
 
 from __future__ import annotations
@@ -42,11 +49,12 @@ __all__ = [
     "QOS",
     "Channel",
     "ChannelQos",
+    "EvalSubscriber",
     "SiteKeys",
     "ZenohEndpoint",
 ]
 
-Channel = Literal["cmd", "state", "event", "image", "rgbd", "eval"]
+Channel = Literal["cmd", "req", "state", "event", "image", "rgbd", "eval"]
 
 _SITE_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _MAX_PENDING = 10_000
@@ -80,6 +88,11 @@ class SiteKeys:
     def cmd(self) -> str:
         """Master → site commands."""
         return f"{self.prefix}/cmd"
+
+    @property
+    def req(self) -> str:
+        """Master → site requests (events: images, smoke, control, clock sync)."""
+        return f"{self.prefix}/req"
 
     @property
     def state(self) -> str:
@@ -131,7 +144,7 @@ class SiteKeys:
     def incoming(self, role: Role) -> tuple[str, ...]:
         """What an endpoint of ``role`` subscribes to (never the evaluation keys)."""
         if role == "site":
-            return (self.cmd,)
+            return (self.cmd, self.req)
         return (self.state, self.event, self.images, self.rgbd)
 
 
@@ -152,6 +165,8 @@ class ChannelQos:
 
 QOS: dict[Channel, ChannelQos] = {
     "cmd": ChannelQos(zenoh.Priority.REAL_TIME, express=True, block=False),
+    # Requests are rare and each matters (a hand-over, a clock-sync sample): wait, don't drop.
+    "req": ChannelQos(zenoh.Priority.INTERACTIVE_HIGH, express=True, block=True),
     "state": ChannelQos(zenoh.Priority.INTERACTIVE_HIGH, express=True, block=False),
     # Events are rare, small and each one matters (a button beeped): wait rather than drop.
     "event": ChannelQos(zenoh.Priority.INTERACTIVE_LOW, express=False, block=True),
@@ -313,6 +328,8 @@ class ZenohEndpoint:
         if self.role == "master":
             if isinstance(msg, Command):
                 return k.cmd, "cmd"
+            if isinstance(msg, Event):
+                return k.req, "req"
         elif isinstance(msg, SiteState):
             return k.state, "state"
         elif isinstance(msg, Event):
@@ -322,6 +339,16 @@ class ZenohEndpoint:
         elif isinstance(msg, RgbdFrame):
             return k.rgbd, "rgbd"
         raise LinkError(f"zenoh {self.role}: a {self.role} does not send {type(msg).__name__}")
+
+    def publish_eval(self, name: str, event: Event) -> None:
+        """Site only: publish ground truth ``event`` on the evaluation key ``name``.
+
+        Raises:
+            LinkError: on a master's endpoint, a bad name, or if Zenoh refuses the put.
+        """
+        if self.role != "site":
+            raise LinkError("zenoh master: only the site publishes ground truth")
+        self.put(self.keys.eval(name), "eval", encode(event))
 
     def _publisher(self, key: str, channel: Channel) -> zenoh.Publisher:
         pub = self._publishers.get(key)
@@ -344,3 +371,44 @@ def _chunk(what: str, name: str) -> str:
     if not (isinstance(name, str) and name and not set(name) & set("/*$?#") and name.strip()):
         raise LinkError(f"{what} {name!r} cannot be a key chunk: non-empty, no / * $ ? #")
     return name
+
+
+class EvalSubscriber:
+    """The judge's view of the site's ground truth (the ``eval/**`` keys), apart from the link.
+
+    A mission runner gives this object to its evaluation record only; the master station and
+    the console never hold it, and a :class:`ZenohEndpoint` never subscribes to these keys.
+
+    Args:
+        session: the master's open Zenoh session.
+        keys: the site's keys.
+        max_pending: events held between two :meth:`receive` calls (oldest dropped beyond).
+    """
+
+    def __init__(
+        self, session: zenoh.Session, keys: SiteKeys, *, max_pending: int = _MAX_PENDING
+    ) -> None:
+        self.decoder = Decoder(name="zenoh eval")
+        self._lock = threading.Lock()
+        self._pending: deque[tuple[str, bytes]] = deque(maxlen=max_pending)
+        self._prefix = keys.prefix + "/eval/"
+        self._sub = session.declare_subscriber(keys.evals, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self._pending.append((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def receive(self) -> list[tuple[str, Event]]:
+        """``(name, event)`` arrived since the last call; anything but an event is dropped."""
+        with self._lock:
+            batch = list(self._pending)
+            self._pending.clear()
+        out: list[tuple[str, Event]] = []
+        for key, data in batch:
+            msg = self.decoder(data)
+            if isinstance(msg, Event):
+                out.append((key.removeprefix(self._prefix), msg))
+        return out
+
+    def close(self) -> None:
+        self._sub.undeclare()

@@ -27,28 +27,40 @@ __all__ = ["connect_master", "listen_site", "site_access_control"]
 
 
 def site_access_control(
-    keys: SiteKeys, *, commanders: Sequence[str], observers: Sequence[str] = ()
+    keys: SiteKeys,
+    *,
+    commanders: Sequence[str],
+    observers: Sequence[str] = (),
+    judges: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Zenoh access control for the site's session: who may put and subscribe on what.
 
-    Everything not allowed is denied. A commander may put on the command key and subscribe
+    Everything not allowed is denied. A commander may put on the command and request keys
+    (which master of them commands the arm at a time is the site's arbitration, see
+    :mod:`teletwin.link.control`) and subscribe
     to the observations; an observer may only subscribe to the observations; anyone else
     (another user in ``site.auth``) nothing. Nobody may put on the observation or evaluation
     keys, nor subscribe to the evaluation keys, through the site. Zenoh applies it on the
     site's side of each connection (``ingress`` for what a master sends, ``egress`` for what
     the site forwards), keyed by the usrpwd user name a master authenticated with. Both may
-    show their presence (a liveliness token) and see the site's.
+    show their presence (a liveliness token) and see the site's. A *judge* (a commander or
+    observer also named in ``judges``) may besides subscribe to the evaluation keys, the
+    simulated site's ground truth that a demo's referee reads; no other master can.
 
     Raises:
-        LinkError: if no commander is named, a name is repeated, or one is both.
+        LinkError: if no commander is named, a name is repeated, one is both, or a judge is
+            neither.
     """
-    commanders, observers = tuple(commanders), tuple(observers)
+    commanders, observers, judges = tuple(commanders), tuple(observers), tuple(judges)
     everyone = commanders + observers
     if not commanders or len(set(everyone)) != len(everyone):
         raise LinkError(
             f"access control needs at least one commander and distinct names; got commanders "
             f"{list(commanders)}, observers {list(observers)}"
         )
+    strangers = [j for j in judges if j not in everyone]
+    if strangers:
+        raise LinkError(f"judges {strangers} must be commanders or observers too")
     observations = [keys.state, keys.event, keys.images, keys.rgbd]
 
     def rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
@@ -62,8 +74,8 @@ def site_access_control(
 
     watch_tokens = ["declare_liveliness_subscriber", "liveliness_query"]
     rules = [
-        rule("commands-in", "ingress", ["put"], [keys.cmd]),
-        rule("command-subscriber-out", "egress", ["declare_subscriber"], [keys.cmd]),
+        rule("commands-in", "ingress", ["put"], [keys.cmd, keys.req]),
+        rule("command-subscriber-out", "egress", ["declare_subscriber"], [keys.cmd, keys.req]),
         rule("observation-subscribers-in", "ingress", ["declare_subscriber"], observations),
         rule("observations-out", "egress", ["put"], observations),
         # Presence (teletwin.link.presence): each side's token, and watching the other's.
@@ -78,6 +90,15 @@ def site_access_control(
     if observers:
         subjects.append({"id": "observers", "usernames": list(observers)})
         policies.append({"id": "observers", "rules": watch, "subjects": ["observers"]})
+    if judges:
+        rules += [
+            rule("eval-subscribers-in", "ingress", ["declare_subscriber"], [keys.evals]),
+            rule("eval-out", "egress", ["put"], [keys.evals]),
+        ]
+        subjects.append({"id": "judges", "usernames": list(dict.fromkeys(judges))})
+        policies.append(
+            {"id": "judges", "rules": ["eval-subscribers-in", "eval-out"], "subjects": ["judges"]}
+        )
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -97,6 +118,7 @@ def listen_site(
     insecure: bool = False,
     commanders: Sequence[str] | None = None,
     observers: Sequence[str] = (),
+    judges: Sequence[str] = (),
 ) -> ZenohEndpoint:
     """Open the site's side: listen on ``listen`` for masters.
 
@@ -111,6 +133,7 @@ def listen_site(
         commanders: users of ``allowed_users`` who may command (:func:`site_access_control`);
             None: no access control, every authenticated master may command.
         observers: users of ``allowed_users`` who may only watch.
+        judges: commanders or observers who may also read the ground truth (eval keys).
 
     Raises:
         LinkError: on a bad endpoint or site id, a commander or observer not in
@@ -126,10 +149,10 @@ def listen_site(
         if allowed_users is None:
             raise LinkError("commanders and observers are users of site.auth: give --auth too")
         known = read_users(allowed_users)
-        missing = [u for u in (*commanders, *observers) if u not in known]
+        missing = [u for u in (*commanders, *observers, *judges) if u not in known]
         if missing:
             raise LinkError(f"{allowed_users}: has no user(s) {missing}; it has {list(known)}")
-        acl = site_access_control(keys, commanders=commanders, observers=observers)
+        acl = site_access_control(keys, commanders=commanders, observers=observers, judges=judges)
     config = build_zenoh_config(
         listen=listen, allowed_users=allowed_users, tls=tls, insecure=insecure, access_control=acl
     )

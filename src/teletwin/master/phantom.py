@@ -98,8 +98,9 @@ class PhantomPredictor:
         if pairing not in ("delay", "echo"):
             raise MasterError(f"PhantomPredictor: pairing={pairing!r}; valid: delay, echo")
         self.history_s = float(history_s)
+        self.tau_window = int(tau_window)
         self.site_lag_s = float(site_lag_s)
-        self.pairing = pairing
+        self.pairing: Literal["delay", "echo"] = pairing
         # Command history: times and model values (x, y, z, gripper), lag-filtered if T > 0.
         self._t: list[float] = []
         self._x: list[_Vec4] = []
@@ -110,6 +111,15 @@ class PhantomPredictor:
         self._tau_s: float | None = None
         self._ghost: tuple[float, _Vec4, SO3, float | None] | None = None
         self._correction: _Vec4 = (0.0, 0.0, 0.0, 0.0)
+
+    def fresh(self) -> PhantomPredictor:
+        """A predictor with these settings and no history (a new session with the site)."""
+        return PhantomPredictor(
+            history_s=self.history_s,
+            tau_window=self.tau_window,
+            site_lag_s=self.site_lag_s,
+            pairing=self.pairing,
+        )
 
     # ----------------------------------------------------------------- inputs
     def record_command(

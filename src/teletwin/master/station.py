@@ -22,6 +22,14 @@ one a handler chokes on is dropped and counted in :attr:`MasterStation.dropped` 
 
 Every command carries the station's ``session_id``, drawn when it is built, so that a site
 tells a restarted master from the one before it (see :mod:`teletwin.link.guard`).
+
+Control (:mod:`teletwin.link.control`). A site served to several masters announces who
+commands; the station keeps the newest announcement in :attr:`MasterStation.control` and
+sends commands only while it is the commander (an observer's :meth:`command` sends nothing
+and is counted in :attr:`MasterStation.withheld`), and never while :meth:`suspend` ed (the
+site is lost). Without announcements (the embedded default) it always commands.
+:meth:`new_session` starts afresh with a site that came back: a new session id, seq from 0,
+an empty phantom history.
 """
 
 from __future__ import annotations
@@ -39,17 +47,22 @@ import numpy.typing as npt
 from teletwin.clock import Clock
 from teletwin.errors import MasterError
 from teletwin.link import (
+    CONTROL_COMMANDER,
+    CONTROL_RELEASE,
+    CONTROL_REQUEST,
     TIME_ECHO,
     TIME_REQUEST,
     CameraImage,
     ClockSync,
     Command,
-    Endpoint,
+    ControlView,
     Event,
+    Link,
     Received,
     RgbdFrame,
     SiteState,
     TimeResponder,
+    parse_commander,
 )
 from teletwin.master.contact import penalty_force_n, saturate
 from teletwin.master.force import ContactCase
@@ -146,6 +159,9 @@ class MasterStation:
             after its arrival), ``bad_state`` (the phantom refused it), and
             ``handler_error.<exception>`` (a handler failed on it).
         sync: the clock-sync estimator (site − master offset, one-way delay).
+        control: the site's newest announcement of who commands, None before any.
+        suspended: why commands are withheld (``"site lost"``), None when they are not.
+        withheld: commands not sent, by reason (``observer``, ``suspended``).
         time_responder: answers the site's ``time.request`` with this clock.
         state_master_t_s: the newest state's stamp on the master's clock, or None.
     """
@@ -153,7 +169,7 @@ class MasterStation:
     def __init__(
         self,
         twin: Twin,
-        endpoint: Endpoint,
+        endpoint: Link,
         clock: Clock,
         device: HandController,
         *,
@@ -207,6 +223,9 @@ class MasterStation:
         self.estimate: PhantomEstimate | None = None
         self.force: ForceSample | None = None
         self.dropped: Counter[str] = Counter()
+        self.control: ControlView | None = None
+        self.suspended: str | None = None
+        self.withheld: Counter[str] = Counter()
 
     def refresh_twin(self) -> None:
         """Call after the twin's scene changed (new penalty shapes)."""
@@ -246,6 +265,52 @@ class MasterStation:
         need_s = tau + 2.0 * est.error_bound_s + self.lifetime_margin_s
         return max(self.command_lifetime_s, need_s)
 
+    # ----------------------------------------------------------------- control
+    @property
+    def commanding(self) -> bool:
+        """True if :meth:`command` sends: not suspended, and the commander (or nobody
+        arbitrates)."""
+        if self.suspended is not None:
+            return False
+        return self.control is None or self.control.commands(self.session_id)
+
+    def suspend(self, reason: str) -> None:
+        """Withhold every command from now on, for ``reason`` (``"site lost"``)."""
+        self.suspended = reason
+
+    def resume(self) -> None:
+        """Command again (after :meth:`new_session` when the site came back)."""
+        self.suspended = None
+
+    def new_session(self, session_id: int | None = None) -> None:
+        """Start afresh with a site: a new session id, seq from 0, no phantom history, no
+        command and no state (the next state from the site resynchronises the ghost)."""
+        self.session_id = secrets.randbits(63) if session_id is None else session_id
+        self._seq = 0
+        self.phantom = self.phantom.fresh()
+        self.last_command = None
+        self.state = self.state_master_t_s = None
+        self.estimate = self.force = None
+        self.sync = ClockSync(role="master")
+        self.control = None
+
+    def request_control(self, name: str) -> bool:
+        """Ask the site to let this session command; False if no announcement came yet (the
+        request must name the site's epoch)."""
+        if self.control is None:
+            return False
+        self.request(
+            CONTROL_REQUEST,
+            session_id=self.session_id,
+            name=name,
+            site_epoch=self.control.site_epoch,
+        )
+        return True
+
+    def release_control(self) -> None:
+        """Stop commanding: the site holds the arm and another master may ask."""
+        self.request(CONTROL_RELEASE, session_id=self.session_id)
+
     # ----------------------------------------------------------------- outbound
     def command(
         self,
@@ -255,8 +320,15 @@ class MasterStation:
         gripper_m: float,
         gripper_force_n: float = 10.0,
         mode: Literal["move", "hold"] = "move",
-    ) -> Command:
-        """Send a Cartesian target (position + hand pitch) and a gripper target."""
+    ) -> Command | None:
+        """Send a Cartesian target (position + hand pitch) and a gripper target.
+
+        Returns:
+            The command sent, or None when it was withheld (see :attr:`commanding`).
+        """
+        if not self.commanding:
+            self.withheld["suspended" if self.suspended is not None else "observer"] += 1
+            return None
         now = self.clock.now_s()
         p = np.asarray(p_world, dtype=np.float64)
         T = tcp_pose(self.twin.scene.robot, p, pitch_rad)
@@ -277,7 +349,7 @@ class MasterStation:
         self.last_command = cmd
         return cmd
 
-    def request(self, name: str, **data: float | str) -> None:
+    def request(self, name: str, /, **data: float | int | str) -> None:
         """Ask the site for something (``request.image``, ``request.rgbd``, ``set.smoke``)."""
         self.endpoint.send(
             Event(seq=self._event_seq, t_s=self.clock.now_s(), name=name, data=dict(data))
@@ -294,7 +366,7 @@ class MasterStation:
                 self._drop("bad_state", rec, exc)
             except Exception as exc:  # a loop never dies from one message (DESIGN §10)
                 self._drop(f"handler_error.{type(exc).__name__}", rec, exc)
-        if self.clock_sync_rate_hz > 0.0 and now >= self._next_sync_s:
+        if self.clock_sync_rate_hz > 0.0 and now >= self._next_sync_s and self.commanding:
             self._next_sync_s = now + 1.0 / self.clock_sync_rate_hz
             self.endpoint.send(self.sync.request(seq=self._event_seq, now_s=now))
             self._event_seq += 1
@@ -330,9 +402,17 @@ class MasterStation:
             self.rgbd = (rec.arrival_s, msg)
         elif isinstance(msg, Event):
             if msg.name == TIME_REQUEST:
+                if not self.commanding:
+                    return  # the site estimates its commander's clock, not an observer's
                 echo = self.time_responder.respond(msg, received_s=rec.arrival_s)
                 if echo is not None:
                     self.endpoint.send(echo)
+            elif msg.name == CONTROL_COMMANDER:
+                view = parse_commander(msg)
+                if view is None:
+                    self._drop("bad_control", rec, None)
+                elif self.control is None or view.t_s >= self.control.t_s:
+                    self.control = view
             elif msg.name == TIME_ECHO:
                 self.sync.take_echo(msg, rec.arrival_s)  # a bad one is counted, never raises
             else:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.clock import Clock, SimClock
+from teletwin.clock import Clock, ShiftedClock, SimClock
 from teletwin.link import InProcessLink, LinkConfig
 from teletwin.master import (
     MasterStation,
@@ -36,10 +36,10 @@ from teletwin.master import (
 )
 from teletwin.missions.registry import get_mission
 from teletwin.missions.site_server import SiteServer, SiteServerConfig
-from teletwin.scene import World, hand_pitch_rad, tcp_pitch_rad
+from teletwin.scene import Scene, World, hand_pitch_rad, tcp_pitch_rad
 from teletwin.sim import TIMESTEP_S, SimSite
 
-__all__ = ["Session", "SessionConfig", "TruthLog"]
+__all__ = ["Session", "SessionConfig", "TaskTruth", "TruthLog"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -113,15 +113,17 @@ class TruthLog:
         return out
 
 
-class _OffsetClock:
-    """The site machine's clock: the master's plus a fixed offset."""
+@dataclass(frozen=True)
+class TaskTruth:
+    """The task's true state at the site, for the referee (never shown to the master).
 
-    def __init__(self, clock: Clock, offset_s: float) -> None:
-        self._clock = clock
-        self.offset_s = float(offset_s)
+    Attributes:
+        lever_angle_rad: lever name → angle, rad.
+        fan_on: fan name → running.
+    """
 
-    def now_s(self) -> float:
-        return self._clock.now_s() + self.offset_s
+    lever_angle_rad: dict[str, float]
+    fan_on: dict[str, bool]
 
 
 class Session:
@@ -156,7 +158,7 @@ class Session:
         self.link = InProcessLink.symmetric(self.clock, link_rng, link_cfg)
         offset_s = cfg.site_clock_offset_s
         self.site_clock: Clock = (
-            self.clock if offset_s == 0.0 else _OffsetClock(self.clock, offset_s)
+            self.clock if offset_s == 0.0 else ShiftedClock(self.clock, offset_s)
         )
         self.site = SimSite(world, clock=self.site_clock, seed=site_seed)
         server_cfg = replace(
@@ -201,6 +203,18 @@ class Session:
     def stream_cameras(self, cameras: tuple[str, ...]) -> None:
         """Have the site stream ``cameras`` at its image rate from now on."""
         self.server.config = replace(self.server.config, stream_cameras=tuple(cameras))
+
+    def true_scene(self) -> Scene:
+        """The scene as the site really is (the referee's; never the twin's)."""
+        return self.world.true_scene()
+
+    def task_truth(self) -> TaskTruth:
+        """The task's true state now (the referee's)."""
+        task = self.site.observe().task
+        return TaskTruth(
+            {k: float(v) for k, v in task.lever_angle_rad.items()},
+            {k: bool(v) for k, v in task.fan_on.items()},
+        )
 
     def close(self) -> None:
         """Release the site's renderer (on the thread that built the session)."""

@@ -14,6 +14,14 @@ Clocks (:mod:`teletwin.link.clock_sync`): the site answers the master's ``time.r
 the tick it arrives (``t1 = t2`` = the tick's time on the site clock) and sends its own at
 ``clock_sync_rate_hz``; the guard compares command times with the site's estimate of the
 master's clock, site time plus the estimated master − site offset (0 before the first echo).
+
+Control (:mod:`teletwin.link.control`). On the embedded default one master commands and the
+guard follows its session. A site served to several masters (``explicit_control``) lets
+only the commander its :class:`~teletwin.link.control.ControlArbiter` granted reach the
+guard, announces who commands (``control.commander``, with this process's epoch) when it
+changes and once a second, holds the arm at every change, and starts its clock estimate
+afresh for the new commander's clock (a station answers the site's ``time.request`` only
+while it commands).
 """
 
 from __future__ import annotations
@@ -29,14 +37,17 @@ import numpy as np
 from teletwin.clock import Clock
 from teletwin.errors import MissionError
 from teletwin.link import (
+    CONTROL_RELEASE,
+    CONTROL_REQUEST,
     TIME_ECHO,
     TIME_REQUEST,
     CameraImage,
     ClockSync,
     Command,
     CommandGuard,
-    Endpoint,
+    ControlArbiter,
     Event,
+    Link,
     RgbdFrame,
     SiteState,
     TimeResponder,
@@ -61,6 +72,10 @@ class SiteServerConfig:
         image_encoding: ``"png"`` (lossless; calibration clicks) or ``"jpeg"``.
         clock_sync_rate_hz: ``time.request`` messages per second to the master, >= 0; 0
             sends none (one shared clock); the site answers the master's either way.
+        explicit_control: one commander at a time, granted by ``control.request`` (a site
+            served to several masters); False follows the first master's session.
+        control_announce_hz: ``control.commander`` events per second with
+            ``explicit_control``, besides one at every change.
     """
 
     state_rate_hz: float = 100.0
@@ -69,6 +84,8 @@ class SiteServerConfig:
     watchdog_s: float = 0.5
     image_encoding: str = "png"
     clock_sync_rate_hz: float = 2.0
+    explicit_control: bool = False
+    control_announce_hz: float = 1.0
 
 
 class SiteServer:
@@ -82,6 +99,7 @@ class SiteServer:
         master_offset_s: estimated master clock − site clock, seconds, or a callable giving
             the current estimate; None (the default) uses this server's clock sync, which
             reads 0 until the first echo.
+        site_epoch: this site process's epoch (``explicit_control``); None draws one.
 
     Attributes:
         guard: the link guard (drops by reason, watchdog trips, sessions).
@@ -89,16 +107,18 @@ class SiteServer:
         time_responder: answers the master's ``time.request`` with the site's clock.
         rejected: commands the site's own guard rejected, requests it refused, and messages
             a handler choked on (``handler_error.<exception>``), by reason.
+        arbiter: who commands (``explicit_control``), else None.
     """
 
     def __init__(
         self,
         site: SimSite,
-        endpoint: Endpoint,
+        endpoint: Link,
         clock: Clock,
         config: SiteServerConfig | None = None,
         *,
         master_offset_s: float | Callable[[], float] | None = None,
+        site_epoch: int | None = None,
     ) -> None:
         self.site = site
         self.endpoint = endpoint
@@ -114,7 +134,8 @@ class SiteServer:
         self._next_sync_s = -math.inf
         self.guard = CommandGuard(
             watchdog_s=self.config.watchdog_s,
-            master_offset_s=self.sync.master_minus_site_s
+            # through self: a hand-over replaces the estimator (a new master's clock)
+            master_offset_s=(lambda: self.sync.master_minus_site_s())
             if master_offset_s is None
             else master_offset_s,
         )
@@ -127,6 +148,10 @@ class SiteServer:
         self._pending_images: list[str] = []
         self._pending_rgbd = False
         self.last_observation: Observation | None = None
+        self.arbiter = (
+            ControlArbiter(site_epoch=site_epoch) if self.config.explicit_control else None
+        )
+        self._next_announce_s = -math.inf
 
     def _next_seq(self, kind: str) -> int:
         self._seq[kind] += 1
@@ -145,6 +170,9 @@ class SiteServer:
         # Both guards decide, then both commit: the link guard's check changes nothing, the
         # site's apply commits only what it accepts, and only then does the link guard adopt
         # the command (its seq, t_s and the watchdog).
+        if self.arbiter is not None and not self.arbiter.allows(cmd):
+            self.rejected["not_commander"] += 1
+            return
         reason = self.guard.check(cmd, now_s)
         if reason is not None:
             self.guard.count_drop(reason)
@@ -169,7 +197,15 @@ class SiteServer:
             )  # fmt: skip
 
     def _request(self, ev: Event, now_s: float) -> None:
-        if ev.name == TIME_REQUEST:
+        if ev.name in (CONTROL_REQUEST, CONTROL_RELEASE):
+            if self.arbiter is None:
+                self.rejected["no_arbitration"] += 1
+                return
+            if self.arbiter.handle(ev):
+                self._commander_changed(now_s)
+            else:
+                self._next_announce_s = -math.inf  # tell the asker at once what stands
+        elif ev.name == TIME_REQUEST:
             echo = self.time_responder.respond(ev, received_s=now_s)
             if echo is None:
                 self.rejected["bad_time_request"] += 1
@@ -194,6 +230,23 @@ class SiteServer:
         else:
             self.rejected["unknown_request"] += 1
 
+    def master_gone(self, name: str) -> None:
+        """The master called ``name`` went away (its liveliness token was withdrawn)."""
+        if self.arbiter is not None and self.arbiter.gone(name):
+            self._commander_changed(self.clock.now_s())
+
+    def _commander_changed(self, now_s: float) -> None:
+        # A new (or no) commander: the old session's commands are refused from now on, and
+        # the arm holds until the new one commands.
+        self.guard.release()
+        self.site.apply(ArmCommand(stamp_s=now_s, hold=True))
+        self._holding = True
+        self._executed = None
+        self.sync = ClockSync(role="site")  # the new commander's clock, estimated afresh
+        self._next_announce_s = -math.inf
+        c = None if self.arbiter is None else self.arbiter.commander
+        _LOG.info("site: commander is now %s", "nobody" if c is None else repr(c.name))
+
     # ----------------------------------------------------------------- loop
     def tick(self) -> None:
         """Receive, guard, step the site to the clock, publish what is due."""
@@ -207,6 +260,9 @@ class SiteServer:
         if rate > 0.0 and now >= self._next_sync_s:
             self._next_sync_s = now + 1.0 / rate
             self.endpoint.send(self.sync.request(seq=self._next_seq("event"), now_s=now))
+        if self.arbiter is not None and now >= self._next_announce_s:
+            self._next_announce_s = now + 1.0 / self.config.control_announce_hz
+            self.endpoint.send(self.arbiter.announcement(seq=self._next_seq("event"), t_s=now))
         if self.guard.should_hold(now) and not self._holding:
             self.site.apply(ArmCommand(stamp_s=now, hold=True))
             self._holding = True

@@ -92,7 +92,6 @@ def _smoke_lever(
     session: Session, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
 ) -> dict[str, Any]:
     mission = get_mission("smoke-lever")
-    world = session.world
     delay = session.config.delay_s
     beta = (
         mission.defaults.smoke_beta_per_m
@@ -101,7 +100,7 @@ def _smoke_lever(
     )
     rng = np.random.default_rng(settings.seed + 1)
     out = settings.out_dir
-    truth = world.true_scene()
+    truth = session.true_scene()
     metrics: dict[str, Any] = {
         "delay_s": delay,
         "smoke_beta_per_m": beta,
@@ -227,9 +226,9 @@ def _smoke_lever(
     _perform(session, park_plan(session, p_world=_PARK, duration_s=2.0), settings)
     session.run_for(delay + 0.2)
 
-    obs = session.site.observe()
-    angle = float(obs.task.lever_angle_rad["lever"])
-    fan_on = bool(obs.task.fan_on["fan"])
+    task = session.task_truth()
+    angle = task.lever_angle_rad["lever"]
+    fan_on = task.fan_on["fan"]
     limit = session.force_limit_n
     peak = max(session.truth.wrist_force_n) if session.truth.wrist_force_n else 0.0
     shut_rad = mission.judge.lever_shut_rad

@@ -118,7 +118,7 @@ def _space_ball(
     world = session.world
     delay = session.config.delay_s
     out = settings.out_dir
-    truth = world.true_scene()
+    truth = session.true_scene()
     metrics: dict[str, Any] = {"delay_s": delay, "mode": settings.mode}
     # Hold the arm where it is while the frame travels (the watchdog would hold it anyway).
     p0, pitch0, g0 = session.current_target()
