@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("camera", "link"),
     ("scene",),
     ("render", "calibrate", "perception"),
-    ("sim", "master", "report"),
+    ("sim", "master", "report", "record"),
     ("missions",),
     ("console",),
     ("cli",),

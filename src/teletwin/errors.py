@@ -20,6 +20,7 @@ __all__ = [
     "MessageError",
     "MissionError",
     "PerceptionError",
+    "RecordError",
     "RenderError",
     "SceneError",
     "SimError",
@@ -96,6 +97,10 @@ class MasterError(TeletwinError):
 
 class MissionError(TeletwinError):
     """A mission could not be set up or run."""
+
+
+class RecordError(TeletwinError):
+    """A session recording could not be written or read (the path, the file, the message)."""
 
 
 class ConsoleError(TeletwinError):

@@ -1,0 +1,24 @@
+"""Session recordings: MCAP files with Foxglove schemas, written live and read for replay."""
+
+from teletwin.record.foxglove_messages import (
+    camera_calibration,
+    compressed_image,
+    frame_transforms,
+    point_cloud,
+    scene_update,
+)
+from teletwin.record.reader import Recording, read_recording
+from teletwin.record.recorder import PROFILE, Recorder, jsonable
+
+__all__ = [
+    "PROFILE",
+    "Recorder",
+    "Recording",
+    "camera_calibration",
+    "compressed_image",
+    "frame_transforms",
+    "jsonable",
+    "point_cloud",
+    "read_recording",
+    "scene_update",
+]

@@ -1,0 +1,473 @@
+"""The session recorder: typed channels streamed to one MCAP file (Foxglove SDK writer).
+
+A :class:`Recorder` owns a Foxglove :class:`~foxglove.Context` of its own (no global state)
+and the MCAP writer on it: chunked, zstd- or lz4-compressed chunks of at most
+``chunk_size_bytes``, so memory stays bounded however long the session. Every
+``flush_period_s`` of wall time (default 0.5 s) the open chunk is closed and written through
+to the operating system, so a process killed with SIGKILL loses at most the messages of the
+last period (≤ 1 s) — the kernel keeps what was written; the file only lacks its summary,
+which the ``mcap`` library's linear reader does without (see :mod:`teletwin.record.reader`).
+
+A disk that fills up, a folder that cannot be written or any other I/O error stops the
+recording: one message on the ``teletwin.record`` logger says which file and why, and every
+later call returns at once — the session it records goes on. :meth:`Recorder.disabled` is a
+recorder that records nothing (each call one attribute test).
+
+Topics and schemas. Where Foxglove has a well-known schema the channel uses it
+(``foxglove.FrameTransforms`` on ``/tf``, ``foxglove.SceneUpdate``, ``foxglove.CompressedImage``,
+``foxglove.CameraCalibration``, ``foxglove.PointCloud``, ``foxglove.Log`` on ``/events``);
+teletwin's own values are JSON with a JSON schema titled ``teletwin.<Name>``. A non-finite
+number is recorded as ``null`` (JSON has no NaN) and read back as NaN. The site's ground
+truth goes on ``/eval/...`` topics only.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, BinaryIO, Literal
+
+import foxglove
+import numpy as np
+import numpy.typing as npt
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    CompressedImageChannel,
+    FrameTransformsChannel,
+    LogChannel,
+    PointCloudChannel,
+    SceneUpdateChannel,
+)
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from foxglove.messages import Log, LogLevel
+
+from teletwin.camera import Camera
+from teletwin.clock import Clock, WallClock
+from teletwin.errors import RecordError
+from teletwin.geometry import SE3
+from teletwin.link import Command, SiteState
+from teletwin.record.foxglove_messages import (
+    camera_calibration,
+    compressed_image,
+    frame_transforms,
+    point_cloud,
+    scene_update,
+    timestamp,
+)
+from teletwin.scene import Geom
+
+__all__ = ["PROFILE", "Recorder", "jsonable"]
+
+_LOG = logging.getLogger("teletwin.record")
+
+PROFILE = "teletwin"
+Level = Literal["debug", "info", "warning", "error"]
+_LEVELS = {
+    "debug": LogLevel.Debug,
+    "info": LogLevel.Info,
+    "warning": LogLevel.Warning,
+    "error": LogLevel.Error,
+}
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy arrays and scalars as lists and floats, non-finite as None."""
+    if isinstance(value, np.ndarray):
+        out = value.tolist()
+        if value.dtype.kind == "f" and not np.isfinite(value).all():
+            return jsonable(out)
+        return out
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.integer | np.bool_):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    return value
+
+
+class _GuardedFile:
+    """The file the Rust writer writes through; remembers the first OSError.
+
+    A failed write is reported as done (its bytes dropped) and remembered: the recorder
+    sees :attr:`error` after the call and stops, with its own message — the writer does not
+    log a second one from inside the SDK.
+    """
+
+    def __init__(self, raw: BinaryIO) -> None:
+        self.raw = raw
+        self.error: OSError | None = None
+
+    def write(self, data: bytes | bytearray) -> int:
+        if self.error is None:
+            try:
+                return self.raw.write(data) or 0
+            except OSError as exc:
+                self.error = exc
+        return len(data)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        try:
+            return self.raw.seek(offset, whence)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def flush(self) -> None:
+        try:
+            self.raw.flush()
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+
+def _schema(name: str) -> dict[str, Any]:
+    return {"title": f"teletwin.{name}", "type": "object"}
+
+
+class Recorder:
+    """One session's recording.
+
+    Args:
+        file: a writable, seekable binary file the recording is written to (the recorder
+            closes it); None: a recorder that records nothing.
+        where: the file's name in messages (its path).
+        wall: the wall clock flushes are timed on (tests inject one).
+        flush_period_s: wall time between flushes, s, in (0, 1]: SIGKILL loses at most
+            this much.
+        compression: chunk compression.
+        chunk_size_bytes: a chunk is written out once it holds this much (uncompressed).
+        metadata: ``teletwin`` metadata record written at the start (strings).
+
+    Attributes:
+        stopped: why recording stopped early (an I/O error), else None.
+    """
+
+    def __init__(
+        self,
+        file: BinaryIO | None,
+        *,
+        where: str = "<stream>",
+        wall: Clock | None = None,
+        flush_period_s: float = 0.5,
+        compression: Literal["zstd", "lz4"] = "zstd",
+        chunk_size_bytes: int = 1 << 20,
+        metadata: Mapping[str, str] | None = None,
+    ) -> None:
+        if not (math.isfinite(flush_period_s) and 0.0 < flush_period_s <= 1.0):
+            raise RecordError(f"flush_period_s must be in (0, 1] s, got {flush_period_s!r}")
+        if compression not in ("zstd", "lz4"):
+            raise RecordError(f"compression must be zstd or lz4, got {compression!r}")
+        self.where = where
+        self.stopped: str | None = None
+        self._live = file is not None
+        self._wall = wall or WallClock()
+        self._period_s = float(flush_period_s)
+        self._next_flush_s = -math.inf
+        self._channels: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        if file is None:
+            return
+        self._file = _GuardedFile(file)
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(
+            compression=MCAPCompression.Zstd if compression == "zstd" else MCAPCompression.Lz4,
+            profile=PROFILE,
+            chunk_size=int(chunk_size_bytes),
+            compression_threads=0,  # no helper threads beside a 1 kHz loop
+        )
+        try:
+            self._writer = foxglove.open_mcap(
+                self._file, context=self._context, writer_options=options
+            )
+            if metadata:
+                self._writer.write_metadata(PROFILE, {str(k): str(v) for k, v in metadata.items()})
+        except (OSError, RuntimeError) as exc:
+            self._stop(exc)
+            return
+        self._next_flush_s = self._wall.now_s() + self._period_s
+
+    # ------------------------------------------------------------------ lifecycle
+    @classmethod
+    def open(cls, path: str | Path, **options: Any) -> Recorder:
+        """A recorder writing to ``path`` (its folder created); one that records nothing,
+        with :attr:`stopped` saying why, when the file cannot be created."""
+        path = Path(path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            raw = open(path, "wb")  # noqa: SIM115 - the recorder owns and closes it
+        except OSError as exc:
+            rec = cls(None, where=str(path), **options)
+            rec._stop(exc)
+            return rec
+        return cls(raw, where=str(path), **options)
+
+    @classmethod
+    def disabled(cls) -> Recorder:
+        """A recorder that records nothing and costs one attribute test per call."""
+        return cls(None, where="<disabled>")
+
+    @property
+    def active(self) -> bool:
+        """True while messages are being recorded."""
+        return self._live
+
+    def flush(self) -> None:
+        """Write the open chunk out now."""
+        if not self._live:
+            return
+        try:
+            self._writer.flush()
+        except (OSError, RuntimeError) as exc:
+            self._stop(self._file.error or exc)
+            return
+        self._next_flush_s = self._wall.now_s() + self._period_s
+
+    def close(self) -> None:
+        """Finish the file (summary, footer) and close it; later calls record nothing."""
+        if not self._live:
+            return
+        try:
+            self._writer.close()
+            self._file.raw.close()
+        except (OSError, RuntimeError) as exc:
+            self._stop(self._file.error or exc)
+            return
+        self._live = False
+        self._channels.clear()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _stop(self, exc: BaseException) -> None:
+        """Stop recording after an I/O error: one message, the file closed as far as it goes."""
+        was_live, self._live = self._live, False
+        self._channels.clear()
+        if self.stopped is None:
+            self.stopped = f"{type(exc).__name__}: {exc}"
+            _LOG.error(
+                "recording to %s stopped: %s; the session goes on without a recording",
+                self.where,
+                self.stopped,
+            )
+        if not was_live:
+            return
+        writer = getattr(self, "_writer", None)
+        for close in (writer.close if writer is not None else None, self._file.raw.close):
+            try:
+                if close is not None:
+                    close()
+            except (OSError, RuntimeError):
+                pass  # reported above; the file ends where the disk did
+
+    # ------------------------------------------------------------------ writing
+    def _channel(self, topic: str, make: Callable[[], Any]) -> Any:
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._channels[topic] = make()
+        return ch
+
+    def _log(self, channel: Any, topic: str, msg: Any, t_s: float) -> None:
+        ns = round(t_s * 1e9)
+        try:
+            channel.log(msg, log_time=ns)
+        except (OSError, RuntimeError) as exc:
+            self._stop(self._file.error or exc)
+            return
+        if self._file.error is not None:  # a chunk write inside log() failed
+            self._stop(self._file.error)
+            return
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self._wall.now_s() >= self._next_flush_s:
+            self.flush()
+
+    def json(self, topic: str, t_s: float, data: Mapping[str, Any], *, schema: str) -> None:
+        """``data`` (JSON-able, numpy allowed) on ``topic``, schema ``teletwin.<schema>``."""
+        if not self._live:
+            return
+        ch = self._channel(
+            topic, lambda: foxglove.Channel(topic, schema=_schema(schema), context=self._context)
+        )
+        self._log(ch, topic, json.dumps(jsonable(data), allow_nan=False).encode(), t_s)
+
+    def tf(self, t_s: float, T_world_frames: Mapping[str, SE3], *, topic: str = "/tf") -> None:
+        """Frame poses in the world: ``/tf`` for the twin, the phantom, the ghost and the
+        measured robot; ``/eval/tf`` for the site's ground truth."""
+        if not self._live or not T_world_frames:
+            return
+        ch = self._channel(topic, lambda: FrameTransformsChannel(topic, context=self._context))
+        self._log(ch, topic, frame_transforms(t_s, T_world_frames), t_s)
+
+    def site_state(self, t_s: float, state: SiteState, *, topic: str = "/site/state") -> None:
+        """The site's measured state as the master received it (site stamp in the message)."""
+        if not self._live:
+            return
+        self.json(
+            topic,
+            t_s,
+            {
+                "seq": state.seq,
+                "stamp_s": state.t_s,
+                "q_rad": state.q_rad,
+                "qd_rad_per_s": state.qd_rad_per_s,
+                "p_world_ee_m": state.T_world_ee.translation(),
+                "wxyz_world_ee": state.T_world_ee.rotation().wxyz,
+                "gripper_opening_m": state.gripper_opening_m,
+                "finger_force_n": state.finger_force_n,
+                "wrist_wrench_n_nm": state.wrist_wrench_n_nm,
+                "task_state": dict(state.task_state),
+                "executed_command_seq": state.executed_command_seq,
+                "holding": state.holding,
+            },
+            schema="SiteState",
+        )
+
+    def command(self, t_s: float, cmd: Command, *, topic: str = "/master/command") -> None:
+        """A command the master sent."""
+        if not self._live:
+            return
+        self.json(
+            topic,
+            t_s,
+            {
+                "seq": cmd.seq,
+                "t_s": cmd.t_s,
+                "expires_s": cmd.expires_s,
+                "p_world_target_m": cmd.T_world_ee_target.translation(),
+                "wxyz_world_target": cmd.T_world_ee_target.rotation().wxyz,
+                "gripper_target_m": cmd.gripper_target_m,
+                "gripper_force_n": cmd.gripper_force_n,
+                "mode": cmd.mode,
+            },
+            schema="Command",
+        )
+
+    def force(
+        self,
+        t_s: float,
+        *,
+        virtual_finger_n: npt.ArrayLike,
+        measured_finger_n: npt.ArrayLike,
+        total_n: npt.ArrayLike,
+        case: int,
+        topic: str = "/master/force",
+    ) -> None:
+        """Virtual (twin) and measured (site) force per finger, N; the hand's net force, N;
+        Zhu's contact case (1–4, 0 without a ball)."""
+        if not self._live:
+            return
+        self.json(
+            topic,
+            t_s,
+            {
+                "virtual_finger_n": np.asarray(virtual_finger_n, dtype=np.float64),
+                "measured_finger_n": np.asarray(measured_finger_n, dtype=np.float64),
+                "total_n": np.asarray(total_n, dtype=np.float64),
+                "case": int(case),
+            },
+            schema="Force",
+        )
+
+    def link_stats(
+        self, t_s: float, stats: Mapping[str, Any], *, topic: str = "/link/stats"
+    ) -> None:
+        """Link counters: delays, drops by reason, τ estimate."""
+        if self._live:
+            self.json(topic, t_s, stats, schema="LinkStats")
+
+    def calibration(
+        self, t_s: float, result: Mapping[str, Any], *, topic: str = "/calibration"
+    ) -> None:
+        """A calibration result in full (``CalibrationResult.to_json()`` and its clicks)."""
+        if self._live:
+            self.json(topic, t_s, result, schema="Calibration")
+
+    def evaluation(self, name: str, t_s: float, data: Mapping[str, Any]) -> None:
+        """Ground truth or its evaluation on ``/eval/<name>`` (never read by master logic)."""
+        if self._live:
+            self.json(f"/eval/{name}", t_s, data, schema=f"Eval.{name}")
+
+    def series(
+        self,
+        topic: str,
+        t_s: float,
+        columns: Mapping[str, Sequence[Any] | npt.ArrayLike],
+        *,
+        schema: str,
+    ) -> None:
+        """Rows of a time series since the last message, as columns of equal length."""
+        if self._live:
+            self.json(topic, t_s, {k: np.asarray(v) for k, v in columns.items()}, schema=schema)
+
+    def event(
+        self,
+        t_s: float,
+        text: str,
+        *,
+        level: Level = "info",
+        name: str = "teletwin",
+        topic: str = "/events",
+    ) -> None:
+        """A line of the session's log: mission steps, watchdog trips, site lost (foxglove.Log)."""
+        if not self._live:
+            return
+        ch = self._channel(topic, lambda: LogChannel(topic, context=self._context))
+        msg = Log(timestamp=timestamp(t_s), level=_LEVELS[level], message=text, name=name)
+        self._log(ch, topic, msg, t_s)
+
+    def camera_image(
+        self, t_s: float, camera: str, data: bytes, *, fmt: Literal["png", "jpeg"]
+    ) -> None:
+        """A compressed camera image on ``/site/camera/<camera>/image``."""
+        if not self._live:
+            return
+        topic = f"/site/camera/{camera}/image"
+        ch = self._channel(topic, lambda: CompressedImageChannel(topic, context=self._context))
+        self._log(ch, topic, compressed_image(t_s, data, fmt=fmt, frame_id=f"camera/{camera}"), t_s)
+
+    def camera_calibration(self, t_s: float, camera: Camera) -> None:
+        """The camera's model on ``/site/camera/<name>/calibration``."""
+        if not self._live:
+            return
+        topic = f"/site/camera/{camera.name}/calibration"
+        ch = self._channel(topic, lambda: CameraCalibrationChannel(topic, context=self._context))
+        self._log(ch, topic, camera_calibration(t_s, camera), t_s)
+
+    def point_cloud(
+        self,
+        t_s: float,
+        points_m: npt.ArrayLike,
+        *,
+        frame_id: str,
+        rgb: npt.ArrayLike | None = None,
+        topic: str = "/site/rgbd/cloud",
+    ) -> None:
+        """An (N, 3) cloud in ``frame_id`` with optional (N, 3) uint8 colours."""
+        if not self._live:
+            return
+        ch = self._channel(topic, lambda: PointCloudChannel(topic, context=self._context))
+        self._log(ch, topic, point_cloud(t_s, points_m, frame_id=frame_id, rgb=rgb), t_s)
+
+    def scene(
+        self,
+        t_s: float,
+        geoms: Sequence[Geom],
+        *,
+        topic: str = "/twin/scene",
+        prefix: str = "twin",
+        rgba: tuple[float, float, float, float] | None = None,
+    ) -> None:
+        """The twin (or any set of solids) as a SceneUpdate of primitives with colours."""
+        if not self._live:
+            return
+        ch = self._channel(topic, lambda: SceneUpdateChannel(topic, context=self._context))
+        self._log(ch, topic, scene_update(t_s, geoms, prefix=prefix, rgba=rgba), t_s)

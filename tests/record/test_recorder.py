@@ -1,0 +1,296 @@
+"""The recorder, checked with the independent ``mcap`` reader (not the Foxglove SDK's writer).
+
+Files are read with :func:`mcap.reader.make_reader` (its summary: schemas, channels, counts,
+chunk compression) and, for files cut short, with the library's linear
+:class:`~mcap.reader.NonSeekingReader`, which is what ``make_reader`` gives for a stream.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+
+from teletwin.clock import SimClock
+from teletwin.errors import RecordError
+from teletwin.geometry import SE3
+from teletwin.record import Recorder
+from teletwin.scene import load_world
+
+
+def _summary(path: Path):
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return summary
+
+
+def _topics(path: Path) -> dict[str, tuple[str, int]]:
+    """topic → (schema name, message count) from the file's summary."""
+    s = _summary(path)
+    assert s.statistics is not None
+    return {
+        c.topic: (s.schemas[c.schema_id].name, s.statistics.channel_message_counts.get(c.id, 0))
+        for c in s.channels.values()
+    }
+
+
+def _linear(path: Path) -> list[tuple[str, bytes]]:
+    """(topic, data) of every message the linear reader gets to before the file breaks."""
+    out = []
+    with open(path, "rb") as f:
+        try:
+            for _schema, channel, message in NonSeekingReader(f).iter_messages(
+                log_time_order=False
+            ):
+                out.append((channel.topic, message.data))
+        except McapError:
+            pass  # a file without its footer ends in a broken record
+    return out
+
+
+def test_every_channel_has_its_foxglove_schema_and_its_count(tmp_path):
+    world = load_world("space-ball")
+    path = tmp_path / "s.mcap"
+    cam = world.scene.camera(next(iter(world.scene.cameras)))
+    with Recorder.open(path) as rec:
+        for k in range(50):
+            t = 0.01 * k
+            rec.tf(
+                t, {"twin/ball": SE3.from_translation([0.1, 0.0, t]), "site/tcp": SE3.identity()}
+            )
+            rec.tf(t, {"ball": SE3.identity()}, topic="/eval/tf")
+            rec.force(
+                t, virtual_finger_n=[1.0, 2.0], measured_finger_n=[0.9, np.nan], total_n=[0, 0, 1],
+                case=4,
+            )  # fmt: skip
+        for k in range(5):
+            rec.link_stats(0.1 * k, {"uplink": {"sent": k}})
+        rec.event(0.2, "grasping")
+        rec.event(0.3, "site lost", level="warning")
+        rec.scene(0.0, world.scene.geoms())
+        rec.camera_calibration(0.0, cam)
+        rec.camera_image(0.0, cam.name, b"\x89PNG\r\n\x1a\n....", fmt="png")
+        rec.point_cloud(0.0, np.zeros((7, 3)), frame_id="world", rgb=np.zeros((7, 3), np.uint8))
+        rec.calibration(0.4, {"result": {"rms_px_after": 0.5}})
+        rec.evaluation("truth", 0.4, {"t_s": [0.4]})
+    topics = _topics(path)
+    assert topics == {
+        "/tf": ("foxglove.FrameTransforms", 50),
+        "/eval/tf": ("foxglove.FrameTransforms", 50),
+        "/master/force": ("teletwin.Force", 50),
+        "/link/stats": ("teletwin.LinkStats", 5),
+        "/events": ("foxglove.Log", 2),
+        "/twin/scene": ("foxglove.SceneUpdate", 1),
+        f"/site/camera/{cam.name}/calibration": ("foxglove.CameraCalibration", 1),
+        f"/site/camera/{cam.name}/image": ("foxglove.CompressedImage", 1),
+        "/site/rgbd/cloud": ("foxglove.PointCloud", 1),
+        "/calibration": ("teletwin.Calibration", 1),
+        "/eval/truth": ("teletwin.Eval.truth", 1),
+    }
+    s = _summary(path)
+    assert {c.message_encoding for c in s.channels.values() if c.topic.startswith("/master")} == {
+        "json"
+    }
+    assert {ci.compression for ci in s.chunk_indexes} == {"zstd"}
+    # NaN is not JSON: it is recorded as null.
+    force = [d for t, d in _linear(path) if t == "/master/force"]
+    assert force[0] == b'{"virtual_finger_n": [1.0, 2.0], "measured_finger_n": [0.9, null], ' \
+        b'"total_n": [0.0, 0.0, 1.0], "case": 4}'  # fmt: skip
+
+
+def test_lz4_chunks_when_asked(tmp_path):
+    path = tmp_path / "s.mcap"
+    with Recorder.open(path, compression="lz4") as rec:
+        for k in range(20):
+            rec.json("/x", 0.01 * k, {"k": k}, schema="X")
+    assert {ci.compression for ci in _summary(path).chunk_indexes} == {"lz4"}
+
+
+def test_a_flush_every_period_of_the_injected_wall_clock(tmp_path):
+    # Messages are in the file (readable without its footer) only once a flush period of
+    # wall time has passed since the last flush; the recording itself is not closed.
+    wall = SimClock()
+    path = tmp_path / "s.mcap"
+    rec = Recorder.open(path, wall=wall, flush_period_s=0.5)
+    for k in range(10):
+        rec.json("/x", 0.01 * k, {"k": k}, schema="X")
+    assert _linear(path) == []
+    wall.advance(0.49)
+    rec.json("/x", 0.1, {"k": 10}, schema="X")
+    assert _linear(path) == []
+    wall.advance(0.01)
+    rec.json("/x", 0.11, {"k": 11}, schema="X")  # 0.5 s after the start: flushed with it
+    assert len(_linear(path)) == 12
+    rec.json("/x", 0.12, {"k": 12}, schema="X")
+    assert len(_linear(path)) == 12
+    rec.close()
+    assert _topics(path) == {"/x": ("teletwin.X", 13)}
+
+
+def test_a_long_recording_is_streamed_to_disk_not_held(tmp_path):
+    # 2000 messages of ~2.4 kB (4.8 MB) with chunks of 256 kB: before close nearly all of it
+    # is on disk, so memory holds at most about a chunk.
+    rng = np.random.default_rng(0)
+    path = tmp_path / "s.mcap"
+    rec = Recorder.open(path, compression="lz4", chunk_size_bytes=256 * 1024)
+    for k in range(2000):
+        rec.series("/big", 0.001 * k, {"v": rng.random(100)}, schema="Big")
+    on_disk = path.stat().st_size
+    rec.close()
+    assert on_disk > 0.8 * path.stat().st_size
+    assert _topics(path) == {"/big": ("teletwin.Big", 2000)}
+
+
+def test_disabled_records_nothing_and_creates_no_file(tmp_path):
+    rec = Recorder.disabled()
+    assert not rec.active
+    rec.tf(0.0, {"a": SE3.identity()})
+    rec.json("/x", 0.0, {"k": 1}, schema="X")
+    rec.event(0.0, "x")
+    rec.close()
+    assert rec.counts == {}
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(RecordError, match="flush_period_s"):
+        Recorder(None, flush_period_s=2.0)
+    with pytest.raises(RecordError, match="compression"):
+        Recorder(None, compression="gzip")  # type: ignore[arg-type]
+
+
+def _errors(caplog) -> list[logging.LogRecord]:
+    return [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_an_unwritable_folder_stops_recording_with_one_message(tmp_path, caplog):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    path = blocker / "run" / "session.mcap"  # its folder cannot be made, even by root
+    with caplog.at_level(logging.WARNING):
+        rec = Recorder.open(path)
+        for k in range(100):
+            rec.json("/x", 0.01 * k, {"k": k}, schema="X")
+            rec.tf(0.01 * k, {"a": SE3.identity()})
+        rec.close()
+    assert not rec.active
+    assert rec.stopped is not None and "NotADirectoryError" in rec.stopped
+    (msg,) = _errors(caplog)
+    assert str(path) in msg.getMessage() and "goes on" in msg.getMessage()
+
+
+class _FullDisk(io.RawIOBase):
+    """A file that takes ``room`` bytes, then fails every write with ENOSPC."""
+
+    def __init__(self, room: int) -> None:
+        self.buf = io.BytesIO()
+        self.room = room
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:  # type: ignore[override]
+        if self.buf.tell() + len(b) > self.room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self.buf.write(b)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self.buf.seek(offset, whence)
+
+
+@pytest.mark.parametrize("room", [0, 3000])  # full at the header; full after some chunks
+def test_a_full_disk_stops_recording_with_one_message_and_the_caller_goes_on(room, caplog):
+    wall = SimClock()
+    disk = _FullDisk(room)
+    with caplog.at_level(logging.WARNING):
+        rec = Recorder(disk, where="full.mcap", wall=wall, flush_period_s=0.1)  # type: ignore[arg-type]
+        for k in range(400):
+            wall.advance(0.01)  # a flush every 10 messages
+            rec.json("/x", 0.01 * k, {"k": k, "pad": "x" * 50}, schema="X")
+        rec.event(5.0, "after")
+        rec.close()
+    assert not rec.active
+    assert rec.stopped is not None and "No space left on device" in rec.stopped
+    (msg,) = _errors(caplog)
+    assert "full.mcap" in msg.getMessage() and "No space left" in msg.getMessage()
+    assert rec.counts.get("/x", 0) < 400
+    if room:
+        assert rec.counts["/x"] >= 10  # it did record until the disk was full
+
+
+# ------------------------------------------------------------------ kill -9
+_CHILD = r"""
+import os, sys, time
+from teletwin.record import Recorder
+path, side = sys.argv[1], sys.argv[2]
+rec = Recorder.open(path, flush_period_s=0.5)
+fd = os.open(side, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+k = 0
+while True:
+    now = time.time()
+    rec.json("/x", 0.001 * k, {"k": k, "wall_s": now}, schema="X")
+    # after the call returned: what the child had handed to the recorder, and when
+    os.write(fd, f"{k} {now!r}\n".encode())
+    k += 1
+    time.sleep(0.002)
+"""
+
+
+def _side(path: Path) -> list[tuple[int, float]]:
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 2:
+            rows.append((int(parts[0]), float(parts[1])))
+    return rows
+
+
+@pytest.mark.parametrize("run_s", [1.3, 2.2, 3.7])
+def test_kill_9_loses_at_most_the_last_second(tmp_path, run_s):
+    path, side = tmp_path / "s.mcap", tmp_path / "side.txt"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, str(path), str(side)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:  # until it has recorded for run_s of wall time
+            rows = _side(side)
+            if rows and time.time() - rows[0][1] >= run_s:
+                break
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            time.sleep(0.05)
+        else:
+            pytest.fail("the recording child did not start within 60 s")
+        t_kill = time.time()
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    import json
+
+    got = [json.loads(d)["k"] for t, d in _linear(path) if t == "/x"]
+    assert got == list(range(len(got)))  # a prefix, in order
+    handed = _side(side)
+    due = [k for k, t in handed if t <= t_kill - 1.0]
+    assert due, "the child recorded nothing for a whole second"
+    assert set(due) <= set(got), f"lost {sorted(set(due) - set(got))[:5]}…"
