@@ -185,6 +185,8 @@ class Session:
         self.operator: ScriptedOperator | None = None
         self.truth = TruthLog()
         self._next_truth_s = -math.inf
+        # Called with the session at the end of every step (a recording, a live view).
+        self.taps: list[Callable[[Session], None]] = []
 
     @property
     def now_s(self) -> float:
@@ -270,6 +272,8 @@ class Session:
         if self.now_s >= self._next_truth_s:
             self._next_truth_s = self.now_s + self.config.truth_period_s
             self._record_truth()
+        for tap in self.taps:
+            tap(self)
 
     def run_for(self, duration_s: float) -> None:
         end = self.now_s + duration_s
