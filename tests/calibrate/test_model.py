@@ -82,3 +82,41 @@ def test_shape_parameters_are_estimable() -> None:
     names = [p.feature for p in m.points]
     assert moved[names.index("lever.handle_root")] == pytest.approx(0.0, abs=1e-9)
     assert moved[names.index("lever.handle_tip")] > 10.0  # 5 cm at ~1 m ≈ 25 px
+
+
+def test_model_jacobian_matches_central_differences_with_distortion() -> None:
+    # All six pose parameters and a shape parameter (lever.length: differenced), through
+    # a lens with every OpenCV distortion term, at a point away from the nominal values.
+    from dataclasses import replace
+
+    w = load_world("smoke-lever")
+    dist = np.array([-0.21, 0.08, 0.002, -0.001, -0.01])
+    cams = {
+        n: replace(c, intrinsics=replace(c.intrinsics, distortion=dist))
+        for n, c in w.scene.cameras.items()
+    }
+    scene = replace(w.scene, cameras=cams, _cache={})
+    corr = simulate_clicks(
+        scene, cameras=["left", "right"], features="lever.*", sigma_px=0.5,
+        rng=np.random.default_rng(0),
+    )  # fmt: skip
+    names = [*POSE[:3], "lever.roll", "lever.pitch", "lever.yaw", "lever.length"]
+    m = MeasurementModel(scene, corr.points, names)
+    x = m.x0 + np.array([0.01, -0.02, 0.005, 0.02, -0.03, 0.03, 0.01])
+    r, J = m.whitened_and_jacobian(x)
+    np.testing.assert_allclose(r, m.whitened(x), rtol=0, atol=1e-9)
+    J_cen = numerical_jacobian(m.whitened, x, r, step=np.full(len(names), 1e-6), central=True)
+    scale = np.abs(J_cen).max()
+    # Pose columns are analytic: central differences at 1e-6 agree to ~1e-9 relative.
+    assert np.abs(J[:, :6] - J_cen[:, :6]).max() / scale < 1e-7
+    # The shape column is a forward difference at 1e-7: truncation ~1e-7 relative.
+    assert np.abs(J[:, 6] - J_cen[:, 6]).max() / scale < 1e-5
+    assert np.abs(J[:, 6]).max() > 1.0  # the tip moves with the length: not a zero column
+
+
+def test_jacobian_of_an_unobserved_object_is_exactly_zero() -> None:
+    m = _model()
+    m2 = MeasurementModel(m.scene, m.points, [*POSE, "fan.position.x"])
+    J = m2.jacobian(m2.x0)
+    assert np.all(J[:, 4] == 0.0)
+    np.testing.assert_allclose(J[:, :4], m.jacobian(m.x0), rtol=0, atol=1e-12)

@@ -1,10 +1,12 @@
-"""Levenberg–Marquardt with a numerical Jacobian and optional robust reweighting.
+"""Levenberg–Marquardt with a numerical (or given) Jacobian and optional robust reweighting.
 
 Minimises ``E = r(x)ᵀ r(x)`` for whitened residuals ``r = W^½ (y − f(p, x))`` (Oyama eq. 3)
 by the Marquardt method, the Jacobian from finite differences of the drawing procedure
-(Oyama §3.2) so any parameterisation works. With ``loss="cauchy"`` each residual *pair*
-(one clicked point, u and v) is reweighted by the Cauchy influence of its normalised norm
-(IRLS), so a gross mis-click pulls the estimate little.
+(Oyama §3.2) so any parameterisation works — or from ``jacobian`` when the model has one
+(:meth:`MeasurementModel.jacobian`: analytic for poses, one vectorised call). With
+``loss="cauchy"`` each residual *pair* (one clicked point, u and v) is reweighted by the
+Cauchy influence of its normalised norm (IRLS), so a gross mis-click pulls the estimate
+little.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ __all__ = ["LMResult", "Loss", "levenberg_marquardt", "numerical_jacobian", "rob
 FloatArray = npt.NDArray[np.float64]
 Loss = Literal["linear", "cauchy"]
 ResidualFn = Callable[[FloatArray], FloatArray]
+JacobianFn = Callable[[FloatArray], FloatArray]
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,8 @@ def levenberg_marquardt(
     step: npt.ArrayLike,
     loss: Loss = "linear",
     robust_scale: float = 3.0,
+    jacobian: JacobianFn | None = None,
+    max_step: npt.ArrayLike | None = None,
     max_iterations: int = 100,
     xtol: float = 1e-8,
     ftol: float = 1e-10,
@@ -99,6 +104,10 @@ def levenberg_marquardt(
         step: (n,) finite-difference step per parameter (its unit: m or rad).
         loss: ``"linear"`` (least squares) or ``"cauchy"`` (robust, per clicked point).
         robust_scale: Cauchy scale in units of sigma.
+        jacobian: x → (m, n) ∂fun/∂x; None for forward differences with ``step``.
+        max_step: (n,) largest |Δx_j| of one iteration (a step is shrunk as a whole to fit):
+            a trust region, so a degenerate fit walks off to infinity slowly enough for its
+            estimate to stay finite and be judged (None: unbounded).
         xtol: stop when every |Δx_j| < xtol · max(step_j / 1e-7, |x_j|).
         ftol: stop when the relative decrease of E is below ftol.
     """
@@ -113,12 +122,17 @@ def levenberg_marquardt(
     lam = 1e-3
     nu = 2.0
     typical = np.maximum(h / 1e-7, np.abs(x))
+    bound = None if max_step is None else np.asarray(max_step, dtype=np.float64)
     reason = "iteration limit"
     converged = False
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 — `it` is reported
-        J = numerical_jacobian(fun, x, r, step=h)
-        evals += x.size
+        if jacobian is None:
+            J = numerical_jacobian(fun, x, r, step=h)
+            evals += x.size
+        else:
+            J = jacobian(x)
+            evals += 1
         sw = np.sqrt(w)
         Jw = J * sw[:, None]
         rw = r * sw
@@ -135,6 +149,8 @@ def levenberg_marquardt(
                 lam *= nu
                 nu *= 2.0
                 continue
+            if bound is not None:
+                dx = dx / max(1.0, float(np.max(np.abs(dx) / bound)))
             x_new = x + dx
             r_new = fun(x_new)
             evals += 1

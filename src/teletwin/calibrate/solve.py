@@ -54,6 +54,10 @@ _STEP = 1e-7  # finite-difference step, m or rad
 _STEP_Z = 1e-5  # the same in prior-sigma units (sigma ~ 0.01 m or rad)
 
 PRIOR_LIMIT_SIGMA = 5.0
+# One LM iteration moves a parameter by at most this many prior sigma: a fit that runs off
+# along a degenerate valley stops at a finite, judgeable estimate (no good fit needs more
+# than a few prior sigma in all).
+_MAX_STEP_PRIOR_SIGMA = 100.0
 # s² = E / (m − n) ~ χ²(m − n) / (m − n) when the stated pixel sigma is right; s > 3 has
 # probability < 1e-6 for m − n ≥ 4: the model does not fit the clicks, or sigma_px is wrong.
 MAX_RESIDUAL_SCALE = 3.0
@@ -255,7 +259,15 @@ def calibrate(
     outcomes = []
     evals = 0
     for x0 in inits:
-        res = levenberg_marquardt(model.whitened, x0, step=step, loss=loss, robust_scale=3.0)
+        res = levenberg_marquardt(
+            model.whitened,
+            x0,
+            step=step,
+            loss=loss,
+            robust_scale=3.0,
+            jacobian=model.jacobian,
+            max_step=_MAX_STEP_PRIOR_SIGMA * model.sigma_prior,
+        )
         runs.append(res)
         evals += res.evaluations
         outcomes.append(StartOutcome(tuple(x0.tolist()), res.cost, res.converged, res.iterations))
@@ -277,19 +289,22 @@ def calibrate(
     def fun(x: FloatArray) -> FloatArray:
         return model.whitened(x)[mask]
 
-    final = levenberg_marquardt(fun, best.x, step=step, loss="linear")
+    def jac(x: FloatArray) -> FloatArray:
+        return model.jacobian(x)[mask]
+
+    final = levenberg_marquardt(fun, best.x, step=step, loss="linear", jacobian=jac)
     evals += final.evaluations
     x, converged, solver = final.x, bool(final.converged and best.converged), final.reason
-    cov, s, evals_cov = _covariance(fun, x, model)
+    cov, s, evals_cov = _covariance(fun, x, model, jac)
     evals += evals_cov
     if cov.unobservable:
-        held = _hold_unobservable(fun, x, model.x0, model.sigma_prior, cov.basis)
+        held = _hold_unobservable(fun, x, model.x0, model.sigma_prior, cov.basis, jac)
         if held is not None:
             evals += held.evaluations
             x = model.x0 + model.sigma_prior * (cov.basis @ held.x)
             converged = converged and held.converged
             solver = held.reason
-            cov, s, evals_cov = _covariance(fun, x, model)
+            cov, s, evals_cov = _covariance(fun, x, model, jac)
             evals += evals_cov
 
     before = model.residuals_px(model.x0)
@@ -336,18 +351,28 @@ def calibrate(
     )
 
 
-def _covariance(fun: Any, x: FloatArray, model: MeasurementModel) -> tuple[Covariance, float, int]:
+def _covariance(
+    fun: Any, x: FloatArray, model: MeasurementModel, jac: Any = None
+) -> tuple[Covariance, float, int]:
     """Covariance at ``x``, the residual scale s, and the residual evaluations used."""
     n = x.size
     r_in = fun(x)
-    J = numerical_jacobian(fun, x, r_in, step=np.full(n, 1e-6), central=True)
+    if jac is not None:
+        J = jac(x)
+    else:
+        J = numerical_jacobian(fun, x, r_in, step=np.full(n, 1e-6), central=True)
     dof = r_in.size - n
     s = float(np.sqrt(np.sum(r_in**2) / dof)) if dof > 0 else 1.0
     return analyse(J, model.names, model.sigma_prior, residual_scale=s), s, 1 + 2 * n
 
 
 def _hold_unobservable(
-    fun: Any, x: FloatArray, x0: FloatArray, sigma_prior: FloatArray, basis: FloatArray
+    fun: Any,
+    x: FloatArray,
+    x0: FloatArray,
+    sigma_prior: FloatArray,
+    basis: FloatArray,
+    jac: Any = None,
 ) -> LMResult | None:
     """Least squares over ``x0 + sigma_prior · (basis @ z)`` from the projection of ``x``.
 
@@ -362,7 +387,16 @@ def _hold_unobservable(
     def fun_z(z: FloatArray) -> FloatArray:
         return fun(x0 + sigma_prior * (basis @ z))
 
-    return levenberg_marquardt(fun_z, z0, step=np.full(z0.size, _STEP_Z), loss="linear")
+    def jac_z(z: FloatArray) -> FloatArray:
+        return jac(x0 + sigma_prior * (basis @ z)) @ (sigma_prior[:, None] * basis)
+
+    return levenberg_marquardt(
+        fun_z,
+        z0,
+        step=np.full(z0.size, _STEP_Z),
+        loss="linear",
+        jacobian=None if jac is None else jac_z,
+    )
 
 
 def _in_units(value: float, unit: str) -> str:
