@@ -92,7 +92,11 @@ def assert_same(a, b):
     assert type(a) is type(b)
     for name, va in vars(a).items():
         vb = getattr(b, name)
-        if isinstance(va, SE3):
+        if isinstance(a, RgbdFrame) and name == "depth" and va.dtype == np.float32:
+            # 0.1 mm steps on the wire (all depths here are below 6.5535 m).
+            assert vb.dtype == va.dtype
+            assert_within_half_a_step(vb, va, steps_per_m=10_000)
+        elif isinstance(va, SE3):
             # Decoding re-normalises the quaternion: equal to rounding, not bit for bit.
             np.testing.assert_allclose(vb.wxyz_xyz, va.wxyz_xyz, rtol=0, atol=1e-12)
         elif isinstance(va, np.ndarray):
@@ -100,6 +104,13 @@ def assert_same(a, b):
             np.testing.assert_array_equal(vb, va)
         else:
             assert vb == va, name
+
+
+def assert_within_half_a_step(got, sent, *, steps_per_m):
+    """|got − sent| ≤ half a step, plus float32's own rounding of the two values (2 ulp)."""
+    tol = 0.5 / steps_per_m + 2 * np.spacing(np.maximum(np.abs(sent), np.abs(got)))
+    assert np.all(np.abs(got.astype(np.float64) - sent) <= tol)
+    np.testing.assert_array_equal(got == 0, sent == 0)
 
 
 @settings(max_examples=150, deadline=None)
@@ -196,6 +207,8 @@ def test_decoded_arrays_are_read_only():
     assert isinstance(frame, RgbdFrame)
     with pytest.raises(ValueError):
         frame.depth[0, 0] = 2.0
+    with pytest.raises(ValueError):
+        frame.rgb[0, 0, 0] = 2
 
 
 @pytest.mark.parametrize(
@@ -262,7 +275,7 @@ def test_decoder_counts_and_logs_drops(caplog):
 )
 def test_array_shapes_that_overflow_int64_are_bad_fields(shape):
     w = wire(FRAME)
-    w["depth"] = ["<f4", shape, b""]
+    w["depth"] = ["png", shape, "<f4", 10_000, wire(FRAME)["depth"][4]]
     with pytest.raises(MessageError) as info:
         decode(repack(w))
     assert (info.value.reason, info.value.field) == ("bad_field", "depth")
@@ -375,3 +388,137 @@ def test_a_wrong_value_in_any_field_only_raises_project_errors(msg, data):
     for name in data.draw(st.lists(st.sampled_from(sorted(w)), min_size=1, max_size=3)):
         w[name] = data.draw(wire_values | hostile_arrays, label=name)
     only_project_errors(repack(w))
+
+
+# --------------------------------------------------------------- compressed RGB-D (issue 11)
+def kinect_frame(*, rgb_encoding="png", seed=0):
+    """640×480: a table plane tilted away from the sensor, 0.6–3.2 m, Kinect v1 noise and
+    disparity quantisation (0 outside 0.5–4 m), flat-shaded colour."""
+    from teletwin.camera import add_kinect_noise
+
+    rng = np.random.default_rng(seed)
+    v = np.arange(480, dtype=np.float64)[:, None]
+    true_m = np.broadcast_to(0.6 + 2.6 * (1.0 - v / 479.0) ** 2, (480, 640))
+    depth = add_kinect_noise(true_m, rng).astype(np.float32)
+    depth[200:260, 300:380] = 0.0  # a drop-out
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[..., 0] = (40 + 150 * v / 479.0).astype(np.uint8)
+    rgb[..., 1] = 90
+    rgb[300:380, 200:260] = (200, 30, 30)
+    return RgbdFrame(
+        seq=1,
+        t_s=0.0,
+        sensor="rgbd",
+        rgb=rgb,
+        depth=depth,
+        K=np.array([[525.0, 0.0, 319.5], [0.0, 525.0, 239.5], [0.0, 0.0, 1.0]]),
+        T_world_sensor=SE3.identity(),
+        rgb_encoding=rgb_encoding,
+    )
+
+
+def test_a_kinect_frame_crosses_in_under_40_percent_of_its_raw_size_losslessly():
+    frame = kinect_frame()
+    raw_bytes = frame.rgb.nbytes + frame.depth.nbytes  # 921,600 + 1,228,800
+    data = encode(frame)
+    assert len(data) <= 0.40 * raw_bytes
+    back = decode(data)
+    assert isinstance(back, RgbdFrame) and back.version == 2
+    np.testing.assert_array_equal(back.rgb, frame.rgb)  # PNG: bit-exact colour
+    assert_within_half_a_step(back.depth, frame.depth, steps_per_m=10_000)
+    assert int(np.count_nonzero(frame.depth == 0)) >= 60 * 80  # the drop-out stayed invalid
+    assert back.depth_m().dtype == np.float32
+
+
+def test_jpeg_colour_is_an_option_smaller_and_close():
+    rng = np.random.default_rng(3)
+    base = kinect_frame()
+    noisy_rgb = np.clip(base.rgb + rng.normal(0, 3, base.rgb.shape), 0, 255).astype(np.uint8)
+    png = RgbdFrame(**{**vars(base), "rgb": noisy_rgb})
+    jpeg = RgbdFrame(**{**vars(base), "rgb": noisy_rgb, "rgb_encoding": "jpeg"})
+    back = decode(encode(jpeg))
+    assert isinstance(back, RgbdFrame) and back.rgb_encoding == "jpeg"
+    assert len(encode(jpeg)) < len(encode(png))
+    # Quality 90 on σ = 3 noise: the mean error stays within the noise itself.
+    assert float(np.mean(np.abs(back.rgb.astype(int) - noisy_rgb))) < 3.0
+    assert_within_half_a_step(back.depth, base.depth, steps_per_m=10_000)  # depth still exact
+
+
+def test_millimetre_depth_crosses_bit_exact_and_far_depth_in_millimetre_steps():
+    mm = np.array([[0, 1, 999], [4000, 65534, 65535]], np.uint16)
+    frame = RgbdFrame(**{**vars(FRAME), "rgb": np.zeros((2, 3, 3), np.uint8), "depth": mm})
+    back = decode(encode(frame))
+    assert back.depth.dtype == np.uint16
+    np.testing.assert_array_equal(back.depth, mm)
+    far = np.array([[0.0, 7.25031, 65.535]], np.float32)  # beyond 6.5535 m: 1 mm steps
+    frame = RgbdFrame(**{**vars(FRAME), "rgb": np.zeros((1, 3, 3), np.uint8), "depth": far})
+    assert wire(frame)["depth"][3] == 1_000
+    assert_within_half_a_step(decode(encode(frame)).depth, far, steps_per_m=1_000)
+
+
+def bomb_png(height, width):
+    """A real 16-bit grey PNG of height × width zeros: a few kB that decode to 2·h·w bytes."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.zeros((height, width), np.uint16))
+    assert ok
+    return buf.tobytes()
+
+
+def test_a_png_bomb_is_refused_from_its_declared_size_without_being_decoded(monkeypatch):
+    import teletwin.link.compression as compression
+
+    bomb = bomb_png(4000, 4000)  # 32 MB decoded, ~35 kB on the wire
+    assert len(bomb) < 100_000
+    imdecode = compression.cv2.imdecode
+
+    def imdecode_all_but_the_bomb(buf, flags):
+        assert buf.tobytes() != bomb, "the bomb must be refused before it is decoded"
+        return imdecode(buf, flags)
+
+    monkeypatch.setattr(compression.cv2, "imdecode", imdecode_all_but_the_bomb)
+    # Declared as what it is: more than max_bytes once decoded.
+    w = wire(FRAME)
+    w["rgb"] = ["png", [4000, 4000, 3], wire(FRAME)["rgb"][2]]
+    w["depth"] = ["png", [4000, 4000], "<f4", 10_000, bomb]
+    with pytest.raises(MessageError, match="declares 4000×4000 pixels") as info:
+        decode(repack(w), max_bytes=16 * 1024 * 1024)
+    assert (info.value.reason, info.value.field) == ("bad_field", "rgb")
+    # Declared small, but the file's own header says 4000×4000.
+    w = wire(FRAME)
+    w["depth"][4] = bomb
+    with pytest.raises(MessageError, match="file declares png 4000×4000") as info:
+        decode(repack(w))
+    assert (info.value.reason, info.value.field) == ("bad_field", "depth")
+    decoder = Decoder()
+    assert decoder(repack(w)) is None
+    assert decoder.dropped == {"bad_field": 1}
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda w: w["rgb"].__setitem__(0, "webp"), "rgb"),
+        (lambda w: w["rgb"].__setitem__(0, "jpeg"), "rgb"),  # PNG bytes called JPEG
+        (lambda w: w["rgb"].__setitem__(2, w["rgb"][2][:40]), "rgb"),  # cut inside the data
+        (lambda w: w["rgb"].__setitem__(2, b"GIF89a" + bytes(40)), "rgb"),
+        (lambda w: w["rgb"].__setitem__(1, [2, 2, 4]), "rgb"),
+        (lambda w: w["rgb"].__setitem__(2, w["depth"][4]), "rgb"),  # a grey 16-bit PNG
+        (lambda w: w["depth"].__setitem__(4, w["rgb"][2]), "depth"),  # an 8-bit colour PNG
+        (lambda w: w["depth"].__setitem__(3, 7), "depth"),  # not a depth unit
+        (lambda w: w["depth"].__setitem__(3, 10_000.0), "depth"),
+        (lambda w: w["depth"].__setitem__(2, "<u2"), "depth"),  # millimetres need 1000/m
+        (lambda w: w["depth"].__setitem__(2, "<f8"), "depth"),
+        (lambda w: w["depth"].__setitem__(1, [2, 3]), "depth"),  # not the rgb's size
+        (lambda w: w["depth"].__setitem__(0, "zstd"), "depth"),
+        (lambda w: w["depth"].pop(), "depth"),
+        (lambda w: w.update(rgb_encoding="png"), "rgb_encoding"),  # travels inside rgb
+    ],
+)
+def test_malformed_compressed_images_are_bad_fields_named(mutate, field):
+    w = wire(FRAME)
+    mutate(w)
+    with pytest.raises(MessageError) as info:
+        decode(repack(w))
+    assert info.value.field == field
+    assert Decoder()(repack(w)) is None

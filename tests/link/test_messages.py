@@ -127,6 +127,26 @@ def test_rgbd_rejects_mismatched_depth_and_negative_depth():
         RgbdFrame(depth=np.zeros((2, 3), np.float64), **base)
 
 
+def test_rgbd_depth_and_colour_encoding_must_fit_the_wire():
+    base = dict(
+        seq=0,
+        t_s=0.0,
+        sensor="kinect",
+        rgb=np.zeros((1, 2, 3), np.uint8),
+        K=np.array([[525.0, 0, 1.5], [0, 525.0, 1.0], [0, 0, 1]]),
+        T_world_sensor=POSE,
+    )
+    # 65,535 steps of 1 mm is the most a 16-bit depth PNG carries.
+    RgbdFrame(depth=np.array([[0.0, 65.535]], np.float32), **base)
+    with pytest.raises(MessageError, match=r"\[0, 65.535\] metres"):
+        RgbdFrame(depth=np.array([[0.0, 65.6]], np.float32), **base)
+    assert RgbdFrame(depth=np.ones((1, 2), np.float32), **base).rgb_encoding == "png"
+    assert RgbdFrame(depth=np.ones((1, 2), np.float32), rgb_encoding="jpeg", **base)
+    with pytest.raises(MessageError, match="rgb_encoding") as info:
+        RgbdFrame(depth=np.ones((1, 2), np.float32), rgb_encoding="webp", **base)  # type: ignore[arg-type]
+    assert info.value.field == "rgb_encoding"
+
+
 def test_event_data_is_read_only():
     event = Event(seq=1, t_s=4.0, name="button.beep", data={"duration_s": 0.2})
     with pytest.raises(TypeError):

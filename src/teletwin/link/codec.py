@@ -10,6 +10,17 @@ that for receive loops: it never raises, it counts drops by reason and logs them
 
 Array shapes are checked in exact integer arithmetic before numpy sees them: an element
 count that overflows int64 (``[2**32, 2**32]`` wraps to 0 in numpy) is a ``bad_field``.
+
+An RGB-D frame (version 2) carries compressed images instead of raw arrays
+(:mod:`teletwin.link.compression`)::
+
+    rgb:   [encoding, [H, W, 3], file_bytes]                  encoding "png" or "jpeg"
+    depth: ["png", [H, W], dtype_str, steps_per_m, file_bytes]  16-bit grey PNG
+
+The frame's ``rgb_encoding`` travels as the first item of ``rgb``. A declared image may not
+decode to more than ``max_bytes`` (the bound on a raw message), and the file's own header
+must declare the same size and pixel format: a small file that would decode to a huge image
+is refused before it is decoded.
 """
 
 from __future__ import annotations
@@ -25,12 +36,14 @@ import numpy as np
 
 from teletwin.errors import GeometryError, LinkError, MessageError
 from teletwin.geometry import SE3
+from teletwin.link.compression import decode_depth, decode_rgb, encode_depth, encode_rgb
 from teletwin.link.messages import CameraImage, Command, Event, Message, RgbdFrame, SiteState
 
 __all__ = ["DEFAULT_MAX_MESSAGE_BYTES", "Decoder", "decode", "encode"]
 
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
-"""Largest message :func:`decode` accepts (a raw 640×480 RGB-D frame is about 2.2 MB)."""
+"""Largest message :func:`decode` accepts, and the most a compressed image in it may decode
+to (a raw 640×480 RGB-D frame is about 2.2 MB)."""
 
 _LOG = logging.getLogger("teletwin.link")
 
@@ -53,6 +66,9 @@ _ARRAY_FIELDS = {
     "depth",
     "K",
 }
+_OFF_WIRE = {"rgbd_frame": frozenset({"rgb_encoding"})}
+"""Fields that travel inside another field's wire form (``rgb_encoding`` inside ``rgb``)."""
+_IMAGE_ENCODINGS = ("png", "jpeg")
 
 
 def encode(msg: Message) -> bytes:
@@ -68,8 +84,12 @@ def encode(msg: Message) -> bytes:
             reason="unknown_kind",
         )
     wire: dict[str, Any] = {"kind": msg.kind, "version": msg.version}
+    off_wire = _OFF_WIRE.get(msg.kind, frozenset())
     for f in fields(msg):
-        wire[f.name] = _to_wire(f.name, getattr(msg, f.name))
+        if f.name not in off_wire:
+            wire[f.name] = _to_wire(f.name, getattr(msg, f.name))
+    if isinstance(msg, RgbdFrame):
+        wire.update(_rgbd_images_to_wire(msg))
     packed = msgpack.packb(wire, use_bin_type=True)
     assert isinstance(packed, bytes)  # packb returns bytes unless given an autoreset Packer
     return packed
@@ -131,7 +151,8 @@ def _decode(data: bytes, max_bytes: int) -> Message:
             reason="bad_version",
             field="version",
         )
-    names = [f.name for f in fields(cls)]
+    off_wire = _OFF_WIRE.get(kind, frozenset())
+    names = [f.name for f in fields(cls) if f.name not in off_wire]
     missing = [n for n in names if n not in wire]
     if missing:
         raise MessageError(
@@ -146,7 +167,11 @@ def _decode(data: bytes, max_bytes: int) -> Message:
             reason="unknown_field",
             field=extra[0],
         )
-    kwargs = {n: _from_wire(kind, n, wire[n]) for n in names}
+    if cls is RgbdFrame:
+        images = _rgbd_images_from_wire(wire.pop("rgb"), wire.pop("depth"), max_bytes)
+        kwargs = {n: _from_wire(kind, n, wire[n]) for n in names if n in wire} | images
+    else:
+        kwargs = {n: _from_wire(kind, n, wire[n]) for n in names}
     try:
         return cls(**kwargs)
     except MessageError:
@@ -256,6 +281,76 @@ def _array_from_wire(kind: str, name: str, value: Any) -> np.ndarray:
     except ValueError as exc:  # numpy's own limits, should any remain
         raise bad(f"has shape {shape!r} that numpy cannot hold: {exc}") from exc
     return arr  # read-only view of the received bytes: no copy, cannot be mutated
+
+
+def _rgbd_images_to_wire(frame: RgbdFrame) -> dict[str, Any]:
+    steps_per_m, depth_png = encode_depth(frame.depth)
+    return {
+        "rgb": [
+            frame.rgb_encoding,
+            list(frame.rgb.shape),
+            encode_rgb(frame.rgb, frame.rgb_encoding),
+        ],
+        "depth": ["png", list(frame.depth.shape), frame.depth.dtype.str, steps_per_m, depth_png],
+    }
+
+
+def _rgbd_images_from_wire(rgb: Any, depth: Any, max_bytes: int) -> dict[str, Any]:
+    """``rgb``, ``rgb_encoding`` and ``depth`` of an RGB-D frame; every declaration is
+    checked before anything is decoded."""
+    bad_rgb, bad_depth = _field_error("rgbd_frame", "rgb"), _field_error("rgbd_frame", "depth")
+    if not (isinstance(rgb, list) and len(rgb) == 3):
+        raise bad_rgb("must be an image triple [encoding, [H, W, 3], file bytes]")
+    encoding, rgb_shape, rgb_file = rgb
+    if encoding not in _IMAGE_ENCODINGS:
+        raise bad_rgb(f"has encoding {encoding!r}; valid: {list(_IMAGE_ENCODINGS)}")
+    _check_image_shape(bad_rgb, rgb_shape, 3, 3, max_bytes)
+    if rgb_shape[2] != 3:
+        raise bad_rgb(f"has shape {rgb_shape!r}; must be [H, W, 3]")
+    if not isinstance(rgb_file, bytes):
+        raise bad_rgb("image data must be bytes")
+    if not (isinstance(depth, list) and len(depth) == 5):
+        raise bad_depth('must be ["png", [H, W], dtype, steps_per_m, file bytes]')
+    depth_format, depth_shape, dtype_str, steps_per_m, depth_file = depth
+    if depth_format != "png":
+        raise bad_depth(f"has format {depth_format!r}; valid: ['png']")
+    dtype = _DTYPES.get(dtype_str) if isinstance(dtype_str, str) else None
+    if dtype is None or dtype not in (np.dtype(np.float32), np.dtype(np.uint16)):
+        raise bad_depth(f"has dtype {dtype_str!r}; valid: ['<f4', '<u2']")
+    _check_image_shape(bad_depth, depth_shape, 2, 4, max_bytes)
+    if depth_shape != rgb_shape[:2]:
+        raise bad_depth(f"has shape {depth_shape!r}; the rgb is {rgb_shape[:2]!r}")
+    if isinstance(steps_per_m, bool) or not isinstance(steps_per_m, int):
+        raise bad_depth(f"has steps_per_m {steps_per_m!r}; must be an integer")
+    if not isinstance(depth_file, bytes):
+        raise bad_depth("image data must be bytes")
+    return {
+        "rgb": decode_rgb(rgb_file, encoding, tuple(rgb_shape)),
+        "rgb_encoding": encoding,
+        "depth": decode_depth(
+            depth_file, steps_per_m=steps_per_m, dtype=dtype, shape=tuple(depth_shape)
+        ),
+    }
+
+
+def _check_image_shape(
+    bad: Callable[[str], MessageError],
+    shape: Any,
+    ndim: int,
+    decoded_item_bytes: int,
+    max_bytes: int,
+) -> None:
+    if not (
+        isinstance(shape, list)
+        and len(shape) == ndim
+        and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
+    ):
+        raise bad(f"has shape {shape!r}; must be {ndim} integers > 0")
+    decoded = shape[0] * shape[1] * decoded_item_bytes
+    if decoded > max_bytes:
+        raise bad(
+            f"declares {shape[0]}×{shape[1]} pixels, {decoded} bytes decoded; at most {max_bytes}"
+        )
 
 
 def _field_error(kind: str, name: str) -> Callable[[str], MessageError]:

@@ -38,6 +38,7 @@ Scalar = bool | int | float | str
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 _JPEG_MAGIC = b"\xff\xd8\xff"
 _INT_LIMIT = 2**63  # msgpack carries signed 64-bit integers
+_MAX_DEPTH_M = 65.535  # 65,535 steps of 1 mm: the most a 16-bit depth PNG carries
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,17 +192,26 @@ class CameraImage:
 class RgbdFrame:
     """One RGB-D frame (site → master), registered: ``rgb`` and ``depth`` share pixels.
 
+    On the wire (version 2) the colour is a PNG or JPEG file and the depth a 16-bit PNG of
+    0.1 mm steps (float32 up to 6.5535 m; 1 mm steps beyond, up to 65.535 m) or of the
+    uint16 millimetres themselves: a decoded float32 depth is within 0.05 mm of the sent one
+    (σ_z of the Kinect is ≥ 1.2 mm), invalid (0) stays 0; see
+    :mod:`teletwin.link.compression`. Version 1 carried raw arrays.
+
     Attributes:
         seq, t_s: sequence number and site time of exposure, seconds.
         sensor: sensor name as in the scene file.
         rgb: (H, W, 3) uint8 RGB.
-        depth: (H, W) float32 metres or uint16 millimetres along the optical axis; 0 = invalid.
+        depth: (H, W) float32 metres (at most 65.535) or uint16 millimetres along the optical
+            axis; 0 = invalid.
         K: (3, 3) float64 pinhole intrinsics, pixels.
         T_world_sensor: pose of the sensor's optical frame (OpenCV axes) in the world.
+        rgb_encoding: how ``rgb`` crosses the link: ``"png"`` (lossless, the default) or
+            ``"jpeg"`` (quality 90, about half the bytes, lossy).
     """
 
     kind: ClassVar[str] = "rgbd_frame"
-    version: ClassVar[int] = 1
+    version: ClassVar[int] = 2
 
     seq: int
     t_s: float
@@ -210,6 +220,7 @@ class RgbdFrame:
     depth: npt.NDArray[np.float32] | npt.NDArray[np.uint16]
     K: npt.NDArray[np.float64]
     T_world_sensor: SE3
+    rgb_encoding: Literal["png", "jpeg"] = "png"
 
     def __post_init__(self) -> None:
         _header(self)
@@ -218,12 +229,18 @@ class RgbdFrame:
         if rgb.shape[2] != 3 or rgb.size == 0:
             raise _bad(self, "rgb", f"must be (H, W, 3) with H, W > 0, got {rgb.shape}")
         depth = _array(self, "depth", self.depth, (np.float32, np.uint16), shape=rgb.shape[:2])
-        if depth.dtype == np.float32 and not bool(np.all(depth >= 0.0)):
-            raise _bad(self, "depth", "float32 depth must be >= 0 metres (0 = invalid)")
+        if depth.dtype == np.float32 and not (
+            bool(np.all(depth >= 0.0)) and depth.max() <= np.float32(_MAX_DEPTH_M)
+        ):
+            raise _bad(
+                self, "depth", f"float32 depth must be in [0, {_MAX_DEPTH_M}] metres (0 = invalid)"
+            )
         K = _array(self, "K", self.K, (np.float64,), shape=(3, 3))
         if not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0):
             raise _bad(self, "K", "must have fx, fy > 0 and K[2, 2] == 1")
         _pose(self, "T_world_sensor", self.T_world_sensor)
+        if not isinstance(self.rgb_encoding, str) or self.rgb_encoding not in ("png", "jpeg"):
+            raise _bad(self, "rgb_encoding", f"{self.rgb_encoding!r} is not one of png, jpeg")
 
     def depth_m(self) -> npt.NDArray[np.float32]:
         """Depth as (H, W) float32 metres; 0 where invalid."""
