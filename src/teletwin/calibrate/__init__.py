@@ -9,6 +9,12 @@ from teletwin.calibrate.correspondences import (
     save_correspondences,
 )
 from teletwin.calibrate.lm import LMResult, levenberg_marquardt, numerical_jacobian
+from teletwin.calibrate.markers import (
+    SIGMA_FLOOR_PX,
+    MarkerDetections,
+    detect_markers,
+    marker_correspondences,
+)
 from teletwin.calibrate.model import MeasurementModel
 from teletwin.calibrate.observability import Covariance, Unobservable, analyse
 from teletwin.calibrate.solve import (
@@ -26,11 +32,13 @@ __all__ = [
     "MAX_RESIDUAL_SCALE",
     "MAX_STARTS",
     "PRIOR_LIMIT_SIGMA",
+    "SIGMA_FLOOR_PX",
     "CalibrationResult",
     "Correspondence",
     "Correspondences",
     "Covariance",
     "LMResult",
+    "MarkerDetections",
     "MeasurementModel",
     "ParameterEstimate",
     "PointResidual",
@@ -38,8 +46,10 @@ __all__ = [
     "Unobservable",
     "analyse",
     "calibrate",
+    "detect_markers",
     "levenberg_marquardt",
     "load_correspondences",
+    "marker_correspondences",
     "numerical_jacobian",
     "parse_correspondences",
     "save_correspondences",

@@ -1,10 +1,19 @@
 """The scene model: design data of the site with named, uncertain parameters."""
 
+from teletwin.scene.faces import FACES, face_rotation
 from teletwin.scene.fields import check_keys, shown
 from teletwin.scene.loader import builtin_scene_names, load_scene, parse_scene
+from teletwin.scene.markers import FAMILIES, MARKER_STANDOFF_M, Marker, corner_feature_name
 from teletwin.scene.model import Scene, SceneObject
+from teletwin.scene.mounts import (
+    CAMERA_LOCALS,
+    R_MOUNT_OPTICAL,
+    ROBOT_BASE_LOCALS,
+    camera_mount_values,
+    mount_values_to_T,
+)
 from teletwin.scene.params import LOCAL_PARAMETERS, Parameter, closest_names
-from teletwin.scene.primitives import Edge, Feature, Geom, Joint, expand_object
+from teletwin.scene.primitives import Edge, Feature, Geom, Joint, PlacedMarker, expand_object
 from teletwin.scene.robot import (
     JOINT_NAMES,
     RobotSpec,
@@ -19,28 +28,40 @@ from teletwin.scene.writer import save_scene, scene_to_mapping
 from teletwin.scene.yaml_file import read_text
 
 __all__ = [
+    "CAMERA_LOCALS",
+    "FACES",
+    "FAMILIES",
     "JOINT_NAMES",
     "LOCAL_PARAMETERS",
+    "MARKER_STANDOFF_M",
+    "ROBOT_BASE_LOCALS",
+    "R_MOUNT_OPTICAL",
     "Edge",
     "Feature",
     "Geom",
     "Joint",
+    "Marker",
     "Parameter",
+    "PlacedMarker",
     "RobotSpec",
     "Scene",
     "SceneObject",
     "World",
     "builtin_scene_names",
+    "camera_mount_values",
     "check_keys",
     "closest_names",
     "closing_axis_world",
+    "corner_feature_name",
     "edge_faces_camera",
     "expand_object",
+    "face_rotation",
     "forward_kinematics",
     "hand_pitch_rad",
     "inverse_kinematics",
     "load_scene",
     "load_world",
+    "mount_values_to_T",
     "parse_scene",
     "parse_world",
     "read_text",

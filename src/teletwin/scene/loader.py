@@ -27,6 +27,12 @@ Schema (lengths in metres, angles in radians unless the key ends in ``_deg``)::
         face: "-x"                                 # button only
         joint_range: [0.0, 1.22]                   # lever (rad) / button travel (m)
         fixed: true                                # false for free bodies (the ball)
+        markers:                                   # box, lever (base), fan (housing)
+          - {id: 3, family: DICT_4X4_50, size_m: 0.05, face: "+x", offset: [0.0, -0.04]}
+
+A camera or the robot may give ``sigma:`` for its mount parameters (``camera.left.yaw``,
+``robot.base.position.x``; see :mod:`teletwin.scene.mounts`), and the robot ``markers:``
+posed in its base frame (``position``, ``rpy_deg``). Marker ids are unique per family.
 """
 
 from __future__ import annotations
@@ -41,8 +47,17 @@ import numpy as np
 from teletwin.camera import Camera, Intrinsics, look_at
 from teletwin.errors import CameraError, GeometryError, SceneError
 from teletwin.geometry import SE3, SO3
+from teletwin.scene.faces import FACES
 from teletwin.scene.fields import boolean, check_keys, integer, mapping, number, shown, text, vector
+from teletwin.scene.markers import Marker, parse_markers
 from teletwin.scene.model import Scene, SceneObject
+from teletwin.scene.mounts import (
+    CAMERA_LOCALS,
+    CAMERA_PREFIX,
+    RESERVED_NAMES,
+    ROBOT_BASE_LOCALS,
+    ROBOT_BASE_PREFIX,
+)
 from teletwin.scene.params import DEFAULT_SIGMA, LOCAL_PARAMETERS, Kind, closest_names
 from teletwin.scene.robot import parse_robot
 from teletwin.scene.yaml_file import read_yaml
@@ -52,11 +67,12 @@ __all__ = ["builtin_scene_names", "load_scene", "parse_scene", "read_yaml", "res
 _OBJECT_KEYS = {
     "kind", "position", "rpy", "rpy_deg", "size", "radius", "length", "color", "mass_kg",
     "friction", "stiffness_n_per_m", "sigma", "parent", "face", "joint_range", "fixed",
+    "markers",
 }  # fmt: skip
-_CAMERA_KEYS = {"intrinsics", "distortion", "position", "look_at", "rpy"}
+_CAMERA_KEYS = {"intrinsics", "distortion", "position", "look_at", "rpy", "sigma"}
+_MARKER_KINDS = ("box", "lever", "fan")
 _INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
 _TOP_KEYS = {"name", "robot", "cameras", "objects", "description"}
-_FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 _KEY_COLOUR = (0.0, 0.0, 1.0)
 
 
@@ -174,14 +190,23 @@ def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
     if kind == "button":
         if not isinstance(parent, str):
             raise SceneError(f"{where}.parent: a button needs the name of its box")
-        if not isinstance(face, str) or face not in _FACES:
-            raise SceneError(f"{where}.face: expected one of {list(_FACES)}, got {shown(face)}")
+        if not isinstance(face, str) or face not in FACES:
+            raise SceneError(f"{where}.face: expected one of {list(FACES)}, got {shown(face)}")
     elif parent is not None or face is not None:
         raise SceneError(f"{where}: only buttons take parent/face")
     default_range = {"lever": [0.0, np.deg2rad(70.0)], "button": [0.0, 0.006]}.get(kind, [0, 0])
     jr = vector(raw.get("joint_range", default_range), 2, f"{where}.joint_range")
     if kind in ("lever", "button") and not jr[0] < jr[1]:
         raise SceneError(f"{where}.joint_range: expected [lower, upper] with lower < upper")
+    markers: tuple[Marker, ...] = ()
+    if "markers" in raw:
+        if kind not in _MARKER_KINDS:
+            raise SceneError(
+                f"{where}.markers: a {kind} has no flat face for markers; "
+                f"markers go on a {' / '.join(_MARKER_KINDS)}"
+            )
+        size_xyz = np.array([values["size.x"], values["size.y"], values["size.z"]])
+        markers = parse_markers(raw["markers"], f"{where}.markers", face_size_xyz=size_xyz)
     return SceneObject(
         name=name,
         kind=cast(Kind, kind),
@@ -197,7 +222,40 @@ def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
         face=face,
         joint_range=(float(jr[0]), float(jr[1])),
         fixed=boolean(raw.get("fixed", True), f"{where}.fixed"),
+        markers=markers,
     )
+
+
+def _mount_sigma(raw: Any, prefix: str, locals_: tuple[str, ...], where: str) -> dict[str, float]:
+    """``sigma:`` of a camera or the robot → ``{"<prefix>.<local>": sigma}``."""
+    if raw is None:
+        return {}
+    if not isinstance(raw, Mapping):
+        raise SceneError(f"{where}: must map mount parameters to sigma; valid: {list(locals_)}")
+    out: dict[str, float] = {}
+    for k, v in raw.items():
+        if not isinstance(k, str) or k not in locals_:
+            label = k[:40] if isinstance(k, str) else shown(k)
+            raise SceneError(f"{where}.{label}: not a mount parameter; valid: {list(locals_)}")
+        out[f"{prefix}.{k}"] = number(v, f"{where}.{k}", positive=True)
+    return out
+
+
+def _check_unique_markers(
+    objects: Mapping[str, SceneObject], robot_markers: tuple[Marker, ...], src: str
+) -> None:
+    """Refuse two markers with one id in one family: a detection must name one feature."""
+    seen: dict[tuple[str, int], str] = {}
+    owners = [(o.name, m) for o in objects.values() for m in o.markers]
+    owners += [("robot", m) for m in robot_markers]
+    for owner, m in owners:
+        key = (m.family, m.marker_id)
+        if key in seen:
+            raise SceneError(
+                f"{src}: {owner}.markers: {m.family} id {m.marker_id} is also on {seen[key]}; "
+                "each marker id may appear once per family"
+            )
+        seen[key] = owner
 
 
 def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
@@ -214,6 +272,11 @@ def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
     for name, raw in objects_raw.items():
         if not isinstance(name, str) or not name.isidentifier():
             raise SceneError(f"{source}: objects: name {shown(name)} must be an identifier")
+        if name in RESERVED_NAMES:
+            raise SceneError(
+                f"{source}: objects: {name!r} is reserved for the mount parameters "
+                f"({CAMERA_PREFIX}.<name>.yaw, {ROBOT_BASE_PREFIX}.yaw); rename the object"
+            )
         objects[name] = _parse_object(name, raw, f"{source}: objects.{name}")
     for obj in objects.values():
         if obj.parent is not None:
@@ -228,12 +291,29 @@ def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
     if not isinstance(cameras_raw, Mapping):
         raise SceneError(f"{source}: cameras: must be a mapping of name → camera")
     cameras: dict[str, Camera] = {}
+    mount_sigma: dict[str, float] = {}
     for n, raw in cameras_raw.items():
         if not isinstance(n, str) or not n.isidentifier():
             raise SceneError(f"{source}: cameras: name {shown(n)} must be an identifier")
         cameras[n] = _parse_camera(n, raw, f"{source}: cameras.{n}")
-    robot = parse_robot(data.get("robot"), f"{source}: robot")
+        mount_sigma |= _mount_sigma(
+            raw.get("sigma"), f"{CAMERA_PREFIX}.{n}", CAMERA_LOCALS, f"{source}: cameras.{n}.sigma"
+        )
+    robot_raw = data.get("robot")
+    robot = parse_robot(robot_raw, f"{source}: robot")
+    if isinstance(robot_raw, Mapping):
+        mount_sigma |= _mount_sigma(
+            robot_raw.get("sigma"), ROBOT_BASE_PREFIX, ROBOT_BASE_LOCALS, f"{source}: robot.sigma"
+        )
+    _check_unique_markers(objects, robot.markers, source)
     name = text(data.get("name", Path(source).stem), f"{source}: name")
     if "description" in data:
         text(data["description"], f"{source}: description")
-    return Scene(name=name, objects=objects, cameras=cameras, robot=robot, source=source)
+    return Scene(
+        name=name,
+        objects=objects,
+        cameras=cameras,
+        robot=robot,
+        source=source,
+        mount_sigma=mount_sigma,
+    )

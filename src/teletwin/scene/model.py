@@ -1,7 +1,9 @@
 """The scene model: objects with named parameters, cameras, the robot — one source of truth.
 
 A :class:`Scene` is immutable; :meth:`Scene.with_values` returns a new scene with some named
-parameters changed (how a world applies its errors and a calibration its estimate).
+parameters changed (how a world applies its errors and a calibration its estimate). Besides
+the objects' ``<object>.<local>``, the camera mounts (``camera.<name>.<local>``) and the
+robot base (``robot.base.<local>``) are named parameters (see :mod:`teletwin.scene.mounts`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,18 @@ from teletwin.camera import Camera
 from teletwin.errors import SceneError
 from teletwin.geometry import SE3
 from teletwin.pickling import FrozenPickle
+from teletwin.scene.markers import Marker
+from teletwin.scene.mounts import (
+    CAMERA_LOCALS,
+    CAMERA_PREFIX,
+    DEFAULT_MOUNT_SIGMA,
+    ROBOT_BASE_LOCALS,
+    ROBOT_BASE_PREFIX,
+    camera_mount_values,
+    camera_with_mount,
+    robot_base_values,
+    robot_with_base,
+)
 from teletwin.scene.params import (
     LOCAL_PARAMETERS,
     Kind,
@@ -31,7 +45,9 @@ from teletwin.scene.primitives import (
     Feature,
     Geom,
     Joint,
+    PlacedMarker,
     expand_object,
+    marker_features,
     pose_from_values,
 )
 from teletwin.scene.robot import RobotSpec
@@ -55,6 +71,7 @@ class SceneObject(FrozenPickle):
         joint_rad: articulation state for drawing (lever handle angle, rad).
         joint_range: articulation range (rad for hinges, m for slides).
         fixed: True for objects bolted to the site; False for free bodies (the ball).
+        markers: fiducials on the object's box part (box, lever base, fan housing).
     """
 
     name: str
@@ -70,6 +87,7 @@ class SceneObject(FrozenPickle):
     joint_rad: float = 0.0
     joint_range: tuple[float, float] = (0.0, 0.0)
     fixed: bool = True
+    markers: tuple[Marker, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
@@ -88,18 +106,24 @@ class SceneObject(FrozenPickle):
 
 @dataclass(frozen=True)
 class Scene(FrozenPickle):
-    """A site's design data: objects, cameras (by name) and the robot."""
+    """A site's design data: objects, cameras (by name) and the robot.
+
+    ``mount_sigma`` maps camera-mount and robot-base parameter names to their prior sigma
+    where the scene file gives one; the others take :data:`DEFAULT_MOUNT_SIGMA`.
+    """
 
     name: str
     objects: Mapping[str, SceneObject]
     cameras: Mapping[str, Camera]
     robot: RobotSpec
     source: str = "<memory>"
+    mount_sigma: Mapping[str, float] = field(default_factory=dict)
     _cache: dict[str, object] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "objects", MappingProxyType(dict(self.objects)))
         object.__setattr__(self, "cameras", MappingProxyType(dict(self.cameras)))
+        object.__setattr__(self, "mount_sigma", MappingProxyType(dict(self.mount_sigma)))
 
     # ----------------------------------------------------------------- parameters
     @cached_property
@@ -110,7 +134,43 @@ class Scene(FrozenPickle):
             for local in LOCAL_PARAMETERS[obj.kind]:
                 name = f"{obj.name}.{local}"
                 out[name] = Parameter(name, obj.values[local], obj.sigma[local])
+        for prefix, values in self._mounts().items():
+            for local, v in values.items():
+                name = f"{prefix}.{local}"
+                sigma = self.mount_sigma.get(name, DEFAULT_MOUNT_SIGMA[local])
+                out[name] = Parameter(name, v, sigma)
         return MappingProxyType(out)
+
+    def _mounts(self) -> dict[str, dict[str, float]]:
+        """Frame prefix → its mount pose values: each camera, then the robot base."""
+        out = {f"{CAMERA_PREFIX}.{n}": camera_mount_values(c) for n, c in self.cameras.items()}
+        out[ROBOT_BASE_PREFIX] = robot_base_values(self.robot)
+        return out
+
+    @staticmethod
+    def mount_of(name: str) -> tuple[str, str] | None:
+        """``"camera.left.yaw"`` → ``("camera.left", "yaw")``; ``"robot.base.yaw"`` →
+        ``("robot.base", "yaw")``; None for an object's parameter."""
+        head, _, rest = name.partition(".")
+        if head == CAMERA_PREFIX:
+            cam, _, local = rest.partition(".")
+            return (f"{CAMERA_PREFIX}.{cam}", local) if local in CAMERA_LOCALS else None
+        if head == "robot" and rest.startswith("base."):
+            local = rest.removeprefix("base.")
+            return (ROBOT_BASE_PREFIX, local) if local in ROBOT_BASE_LOCALS else None
+        return None
+
+    def frame_values(self, frame: str) -> Mapping[str, float]:
+        """The pose values (``position.x`` … ``yaw``) of an object, a camera mount
+        (``camera.<name>``) or the robot base (``robot.base``)."""
+        if frame in self.objects:
+            return self.objects[frame].values
+        mounts = self._mounts()
+        if frame not in mounts:
+            raise SceneError(
+                f"unknown frame {frame!r}; valid: {sorted(self.objects) + list(mounts)}"
+            )
+        return mounts[frame]
 
     def check_parameter(self, name: str, *, where: str = "") -> None:
         """Raise :class:`SceneError` naming the nearest valid names if ``name`` is unknown."""
@@ -121,16 +181,20 @@ class Scene(FrozenPickle):
 
     def value(self, name: str) -> float:
         self.check_parameter(name)
-        obj, local = split_name(name)
-        return self.objects[obj].values[local]
+        return self.parameters[name].nominal
 
     def with_values(self, values: Mapping[str, float], *, where: str = "") -> Scene:
         """A new scene with the named parameters set to ``values`` (absolute, m or rad)."""
         changed: dict[str, dict[str, float]] = {}
+        mounts: dict[str, dict[str, float]] = {}
         for name, v in values.items():
             self.check_parameter(name, where=where)
             if not np.isfinite(v):
                 raise SceneError(f"{where or 'with_values'}: {name} must be finite, got {v}")
+            mount = self.mount_of(name)
+            if mount is not None:
+                mounts.setdefault(mount[0], {})[mount[1]] = float(v)
+                continue
             obj, local = split_name(name)
             changed.setdefault(obj, dict(self.objects[obj].values))[local] = float(v)
         objects = dict(self.objects)
@@ -139,7 +203,14 @@ class Scene(FrozenPickle):
                 objects[obj] = replace(objects[obj], values=vals)
             except SceneError as exc:
                 raise SceneError(f"{where or 'with_values'}: {exc}") from None
-        return replace(self, objects=objects, _cache={})
+        cameras, robot = dict(self.cameras), self.robot
+        for prefix, vals in mounts.items():
+            if prefix == ROBOT_BASE_PREFIX:
+                robot = robot_with_base(robot, vals)
+            else:
+                cam = prefix.removeprefix(f"{CAMERA_PREFIX}.")
+                cameras[cam] = camera_with_mount(cameras[cam], vals)
+        return replace(self, objects=objects, cameras=cameras, robot=robot, _cache={})
 
     def with_offsets(self, offsets: Mapping[str, float], *, where: str = "") -> Scene:
         """A new scene with ``offsets`` added to the named parameters' current values."""
@@ -180,9 +251,19 @@ class Scene(FrozenPickle):
             face=obj.face,
             joint_rad=obj.joint_rad,
             joint_range=obj.joint_range,
+            markers=obj.markers,
         )
         self._cache[key] = out
         return out
+
+    def robot_markers(self) -> tuple[list[Feature], list[PlacedMarker]]:
+        """Corner features (``robot.marker_<id>.corner_<k>``) and planes of the robot
+        base's markers, in the world frame."""
+        return marker_features("robot", self.robot.markers, self.robot.T_world_base)
+
+    def markers(self) -> list[PlacedMarker]:
+        """Every fiducial of the scene, placed in the world."""
+        return [m for e in self._all() for m in e.markers] + self.robot_markers()[1]
 
     def _all(self) -> Iterable[Expanded]:
         return (self.expand(n) for n in self.objects)
@@ -197,12 +278,15 @@ class Scene(FrozenPickle):
         return [g for e in self._all() for g in e.joints]
 
     def features(self) -> dict[str, Feature]:
-        return {f.name: f for e in self._all() for f in e.features}
+        out = {f.name: f for e in self._all() for f in e.features}
+        out.update((f.name, f) for f in self.robot_markers()[0])
+        return out
 
     def feature(self, name: str) -> Feature:
         obj = name.partition(".")[0]
-        if obj in self.objects:
-            for f in self.expand(obj).features:
+        if obj in self.objects or obj == "robot":
+            found = self.expand(obj).features if obj in self.objects else self.robot_markers()[0]
+            for f in found:
                 if f.name == name:
                     return f
         near = closest_names(name, list(self.features()))

@@ -16,7 +16,7 @@ the face normal; a fan is a housing box with its rotor axis along local x.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -24,15 +24,19 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.geometry import SE3, SO3
+from teletwin.scene.faces import face_rotation
+from teletwin.scene.markers import Marker, corner_feature_name, marker_corners_local
 
 __all__ = [
     "Edge",
     "Feature",
     "Geom",
     "Joint",
+    "PlacedMarker",
     "box_corner_name",
     "expand_object",
     "face_rotation",
+    "marker_features",
     "pose_from_values",
 ]
 
@@ -89,11 +93,21 @@ class Joint:
 
 
 @dataclass(frozen=True)
+class PlacedMarker:
+    """A fiducial marker of ``object`` and the pose of its printed plane in the world."""
+
+    object: str
+    marker: Marker
+    T_world_marker: SE3
+
+
+@dataclass(frozen=True)
 class Expanded:
     geoms: list[Geom]
     features: list[Feature]
     edges: list[Edge]
     joints: list[Joint]
+    markers: list[PlacedMarker] = field(default_factory=list)
 
 
 def box_corner_name(signs: tuple[int, int, int]) -> str:
@@ -158,6 +172,27 @@ def _cylinder_parts(
     return features, edges
 
 
+def marker_features(
+    obj: str, markers: Sequence[Marker], T_world_frame: SE3, size_xyz: FloatArray | None = None
+) -> tuple[list[Feature], list[PlacedMarker]]:
+    """The corner features and placed planes of ``obj``'s markers (world frame).
+
+    Args:
+        T_world_frame: the pose of the box part (objects) or of the robot base.
+        size_xyz: (3,) the box part's full extents (objects; None on the robot).
+    """
+    features: list[Feature] = []
+    placed: list[PlacedMarker] = []
+    for m in markers:
+        T = T_world_frame @ m.pose(size_xyz)
+        normal = T.rotation().as_matrix()[:, 2][None]
+        corners = T_world_frame.apply(marker_corners_local(m, size_xyz))
+        for k, p in enumerate(corners):
+            features.append(Feature(corner_feature_name(obj, m.marker_id, k), obj, p, normal))
+        placed.append(PlacedMarker(obj, m, T))
+    return features, placed
+
+
 def pose_from_values(values: Mapping[str, float]) -> SE3:
     rot = SO3.from_rpy_radians(
         values.get("roll", 0.0), values.get("pitch", 0.0), values.get("yaw", 0.0)
@@ -170,27 +205,6 @@ def _size(values: Mapping[str, float]) -> FloatArray:
     return np.array([values["size.x"], values["size.y"], values["size.z"]])
 
 
-_FACE_AXES: dict[str, tuple[int, float]] = {
-    "+x": (0, 1.0),
-    "-x": (0, -1.0),
-    "+y": (1, 1.0),
-    "-y": (1, -1.0),
-    "+z": (2, 1.0),
-    "-z": (2, -1.0),
-}
-
-
-def face_rotation(face: str) -> SO3:
-    """Rotation whose z axis is the outward normal of ``face`` of a box."""
-    axis, sign = _FACE_AXES[face]
-    z = np.zeros(3)
-    z[axis] = sign
-    helper = np.array([0.0, 0.0, 1.0]) if axis != 2 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return SO3.from_matrix(np.stack([x, np.cross(z, x), z], axis=1))
-
-
 def expand_object(
     name: str,
     kind: str,
@@ -201,6 +215,7 @@ def expand_object(
     face: str | None = None,
     joint_rad: float = 0.0,
     joint_range: tuple[float, float] = (0.0, 0.0),
+    markers: Sequence[Marker] = (),
 ) -> Expanded:
     """Expand one object into geoms, features, edges and joints (world frame).
 
@@ -209,6 +224,8 @@ def expand_object(
         T_world_parent: the parent box pose (buttons only).
         face: the parent's face the button sits on (``"+x"`` … ``"-z"``).
         joint_rad: the lever's handle angle (radians) for drawing.
+        markers: fiducials on the box part (box, lever base, fan housing); their corners
+            are features ``<name>.marker_<id>.corner_<k>``.
     """
     geoms: list[Geom] = []
     features: list[Feature] = []
@@ -296,4 +313,9 @@ def expand_object(
         joints.append(Joint(name, "rotor", "hinge", T_rotor, (-np.inf, np.inf)))
     else:  # pragma: no cover - kinds are validated by the loader
         raise AssertionError(kind)
-    return Expanded(geoms, features, edges, joints)
+    placed: list[PlacedMarker] = []
+    if markers:
+        assert kind in ("box", "lever", "fan"), kind  # the loader refuses markers elsewhere
+        f, placed = marker_features(name, markers, T, _size(values))
+        features += f
+    return Expanded(geoms, features, edges, joints, placed)

@@ -29,6 +29,7 @@ import numpy.typing as npt
 from teletwin.errors import SceneError
 from teletwin.geometry import SE3, SO3
 from teletwin.scene.fields import check_keys, number, vector
+from teletwin.scene.markers import Marker, parse_markers
 
 __all__ = [
     "JOINT_NAMES",
@@ -67,6 +68,8 @@ class RobotSpec:
             a grasped object's contact stiffness, it sets the grip force of a commanded
             opening (the twin's virtual force uses it).
         finger_tip_m: how far the fingertips reach beyond the TCP along the approach axis.
+        markers: fiducials fixed to the base (the pedestal, which does not turn with q0),
+            posed in the base frame.
     """
 
     T_world_base: SE3
@@ -88,6 +91,7 @@ class RobotSpec:
     finger_speed_m_s: float = 0.10
     finger_stiffness_n_per_m: float = 2000.0
     finger_tip_m: float = 0.025
+    markers: tuple[Marker, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("shoulder_height_m", "upper_arm_m", "forearm_m", "hand_m"):
@@ -227,9 +231,11 @@ def parse_robot(raw: Mapping[str, Any] | None, where: str) -> RobotSpec:
         return RobotSpec(T_world_base=SE3.identity())
     if not isinstance(raw, Mapping):
         raise SceneError(f"{where}: robot must be a mapping, got {type(raw).__name__}")
-    check_keys(raw, {"base_position", "base_yaw", *_FIELDS}, where)
+    # ``sigma`` (of the robot.base.* parameters) is the scene's; see teletwin.scene.loader.
+    check_keys(raw, {"base_position", "base_yaw", "markers", "sigma", *_FIELDS}, where)
     p = vector(raw.get("base_position", [0.0, 0.0, 0.0]), 3, f"{where}.base_position")
     yaw = number(raw.get("base_yaw", 0.0), f"{where}.base_yaw")
     values = {k: number(raw[k], f"{where}.{k}", positive=True) for k in _FIELDS if k in raw}
     T = SE3.from_rotation_and_translation(SO3.from_z_radians(yaw), p)
-    return replace(RobotSpec(T_world_base=T), **values)
+    markers = parse_markers(raw.get("markers"), f"{where}.markers", on_robot=True)
+    return replace(RobotSpec(T_world_base=T, markers=markers), **values)

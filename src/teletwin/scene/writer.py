@@ -6,8 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
+from teletwin.scene.markers import Marker
 from teletwin.scene.model import Scene
 
 __all__ = ["save_scene", "scene_to_mapping"]
@@ -15,6 +17,25 @@ __all__ = ["save_scene", "scene_to_mapping"]
 
 def _r(v: float) -> float:
     return float(round(v, 9))
+
+
+def _marker(m: Marker) -> dict[str, Any]:
+    d: dict[str, Any] = {"id": m.marker_id, "family": m.family, "size_m": _r(m.size_m)}
+    if m.T_frame_marker is not None:
+        d["position"] = [_r(x) for x in m.T_frame_marker.translation()]
+        rpy = m.T_frame_marker.rotation().as_rpy_radians()
+        d["rpy_deg"] = [_r(float(np.degrees(a))) for a in rpy]
+    else:
+        d["face"], d["offset"] = m.face, [_r(x) for x in m.offset_m]
+    return d
+
+
+def _sigma_of(scene: Scene, prefix: str) -> dict[str, float]:
+    return {
+        k.removeprefix(f"{prefix}."): _r(v)
+        for k, v in scene.mount_sigma.items()
+        if k.startswith(f"{prefix}.")
+    }
 
 
 def scene_to_mapping(scene: Scene) -> dict[str, Any]:
@@ -41,6 +62,8 @@ def scene_to_mapping(scene: Scene) -> dict[str, Any]:
             d["joint_range"] = [_r(o.joint_range[0]), _r(o.joint_range[1])]
         if not o.fixed:
             d["fixed"] = False
+        if o.markers:
+            d["markers"] = [_marker(m) for m in o.markers]
         objects[o.name] = d
     cameras: dict[str, Any] = {}
     for c in scene.cameras.values():
@@ -59,11 +82,17 @@ def scene_to_mapping(scene: Scene) -> dict[str, Any]:
             "position": [_r(x) for x in c.position_world],
             "rpy": [_r(float(roll)), _r(float(pitch)), _r(float(yaw))],
         }
+        if sigma := _sigma_of(scene, f"camera.{c.name}"):
+            cameras[c.name]["sigma"] = sigma
     r = scene.robot
     robot = {
         "base_position": [_r(x) for x in r.T_world_base.translation()],
         "base_yaw": _r(float(r.T_world_base.rotation().as_rpy_radians()[2])),
     }
+    if r.markers:
+        robot["markers"] = [_marker(m) for m in r.markers]
+    if sigma := _sigma_of(scene, "robot.base"):
+        robot["sigma"] = sigma
     return {"name": scene.name, "robot": robot, "cameras": cameras, "objects": objects}
 
 

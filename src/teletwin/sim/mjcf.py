@@ -22,7 +22,7 @@ squeezed ball has exactly its K against each pad (Zhu eq. 8's K, what the twin a
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from teletwin.camera import Camera
 from teletwin.errors import SimError
 from teletwin.geometry import SE3, SO3
 from teletwin.scene import Geom, Scene
+from teletwin.sim.marker_mjcf import add_markers
 from teletwin.sim.robot_mjcf import PAD_GEOMS, robot_mjcf
 
 __all__ = [
@@ -62,6 +63,7 @@ class CompiledWorld:
         free_bodies: object name → body name of objects with a free joint.
         joints: ``"<object>.<part>"`` → MJCF joint name (lever handle, button cap, fan rotor).
         kinds: object name → kind.
+        assets: in-memory files the MJCF names (marker textures), for ``from_xml_string``.
     """
 
     xml: str
@@ -70,6 +72,7 @@ class CompiledWorld:
     joints: dict[str, str]
     kinds: dict[str, str]
     pair_stiffness_n_per_m: tuple[float, ...] = ()
+    assets: dict[str, bytes] = field(default_factory=dict)
 
 
 def joint_name(obj: str, part: str) -> str:
@@ -260,6 +263,13 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
                 _geom(body, g, j.T_world_joint, mass="0.02", **fixed_attrs)
             excludes.append((name, obj.parent))
             joints[f"{name}.cap"] = jname
+    bodies = {
+        n: (world.find(f"body[@name='{n}']"), scene.T_world_object(n))
+        for n, o in scene.objects.items()
+        if o.markers
+    }
+    bodies["robot"] = (robot.body, scene.robot.T_world_base)
+    assets = add_markers(root, bodies, scene.markers())  # type: ignore[arg-type]
     for cam in cams.values():
         T = cam.T_world_camera @ SE3.from_rotation(_FLIP_X)
         _sub(world, "camera", name=cam.name, fovy=_f(fovy_deg(cam)), **_pose_attrs(T))
@@ -284,6 +294,7 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
         joints=joints,
         kinds=kinds,
         pair_stiffness_n_per_m=tuple(k for _, _, k, _ in pairs),
+        assets=assets,
     )
 
 

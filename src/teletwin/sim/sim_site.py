@@ -88,7 +88,9 @@ class SimSite:
         self.scene = world.true_scene() if isinstance(world, World) else world
         self.compiled: CompiledWorld = compile_world_parts(self.scene)
         try:
-            self.model = mujoco.MjModel.from_xml_string(self.compiled.xml)
+            self.model = mujoco.MjModel.from_xml_string(
+                self.compiled.xml, assets=self.compiled.assets
+            )
         except ValueError as exc:
             raise SimError(
                 f"MuJoCo rejected the compiled world {self.scene.name!r}: {exc}"
