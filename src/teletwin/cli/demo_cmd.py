@@ -132,6 +132,7 @@ def _demo(args: argparse.Namespace) -> int:
         smoke_beta_per_m=args.smoke,
         mode=args.mode,
         calibrate=not args.no_calibration,
+        record=not args.no_record,
     )
     out = new_run_dir(args.out, now=dt.datetime.now())
     say = _Say(len(names) * args.trials, stream=sys.stderr, quiet=args.json)
@@ -213,6 +214,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=None,
         metavar="DIR",
         help="run folder, created if missing (default: runs/<timestamp>)",
+    )
+    d.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not record the sessions (default: each mission's first run to "
+        "RUN/<mission>/session.mcap; teletwin replay rebuilds the report from it)",
     )
     d.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     d.set_defaults(func=_demo)

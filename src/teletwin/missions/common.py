@@ -11,6 +11,7 @@ from typing import Any, Literal, Protocol
 
 from teletwin.errors import MissionError
 from teletwin.master import Plan, Waypoint
+from teletwin.missions.recording import noting, record_session
 from teletwin.missions.runtime import Session, SessionConfig
 from teletwin.scene import World
 
@@ -31,6 +32,7 @@ class MissionSettings:
         mode: ``stream`` or ``rehearse`` (Zhu §6).
         calibrate: run the calibration step (smoke-lever).
         out_dir: where figures go (None: no figures).
+        record: record the session to ``out_dir/session.mcap`` (needs ``out_dir``).
     """
 
     seed: int = 0
@@ -39,6 +41,7 @@ class MissionSettings:
     mode: Mode = "stream"
     calibrate: bool = True
     out_dir: Path | None = None
+    record: bool = False
 
     def __post_init__(self) -> None:
         if self.delay_s is not None and not (
@@ -94,7 +97,11 @@ def run_in_session(
     t_wall = time.perf_counter()
     config = SessionConfig.for_mission(name, delay_s=settings.delay_s)
     session = Session(world, seed=settings.seed, config=config)
+    tape = record_session(name, session, settings)  # None unless settings.record
+    note = noting(tape, session, step or (lambda _text: None))
     try:
-        return body(session, settings, note=step or (lambda _text: None), t_wall=t_wall)
+        return body(session, settings, note=note, t_wall=t_wall)
     finally:
+        if tape is not None:
+            tape.close()
         session.close()  # the site's renderer, whichever way the run ends

@@ -1,0 +1,112 @@
+"""Taping a session: channels, schemas and counts read back with the independent ``mcap``
+reader, and the judged series recorded losslessly."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from teletwin.missions import MissionSettings, Session, SessionConfig
+from teletwin.missions.recording import finish_run, load_run, publish, record_session
+from teletwin.scene import load_world
+
+
+def _topics(path: Path) -> dict[str, tuple[str, int]]:
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    assert s is not None and s.statistics is not None
+    return {
+        c.topic: (s.schemas[c.schema_id].name, s.statistics.channel_message_counts.get(c.id, 0))
+        for c in s.channels.values()
+    }
+
+
+@pytest.fixture(scope="module")
+def taped(tmp_path_factory) -> tuple[Path, Session, dict]:
+    """2 s of a space-ball session: hold, ask for an RGB-D frame and a camera image."""
+    out = tmp_path_factory.mktemp("run")
+    session = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.1))
+    settings = MissionSettings(seed=0, out_dir=out, record=True)
+    tape = record_session("space-ball", session, settings)
+    assert tape is not None
+    p, pitch, g = session.current_target()
+    session.station.command(p, pitch, gripper_m=g)
+    session.station.request("request.rgbd")
+    session.station.request("request.image", camera="left")
+    session.run_for(2.0)
+    publish(session, "/calibration", {"result": {"rms_px_after": 0.4}})
+    end = {"sim_s": session.now_s, "note": float("nan")}
+    run = finish_run(session, {"delay_s": 0.1, "x": float("nan")}, end)
+    tape.close()
+    session.close()
+    return out / "session.mcap", session, {"run": run}
+
+
+def test_record_session_is_off_unless_asked(tmp_path):
+    session = Session(load_world("space-ball"), seed=0)
+    try:
+        assert record_session("space-ball", session, MissionSettings(out_dir=tmp_path)) is None
+        assert record_session("space-ball", session, MissionSettings(record=True)) is None
+        assert session.taps == []
+    finally:
+        session.close()
+
+
+def test_the_channels_with_their_schemas_and_rates(taped):
+    path, session, _ = taped
+    topics = _topics(path)
+    schemas = {t: s for t, (s, _n) in topics.items()}
+    counts = {t: n for t, (_s, n) in topics.items()}
+    cam = "left"
+    sensor = session.station.rgbd[1].sensor  # type: ignore[index]
+    assert schemas["/tf"] == "foxglove.FrameTransforms"
+    assert schemas["/eval/tf"] == "foxglove.FrameTransforms"
+    assert schemas["/twin/scene"] == "foxglove.SceneUpdate"
+    assert schemas["/events"] == "foxglove.Log"
+    assert schemas[f"/site/camera/{cam}/image"] == "foxglove.CompressedImage"
+    assert schemas[f"/site/camera/{sensor}/image"] == "foxglove.CompressedImage"
+    assert schemas[f"/site/camera/{sensor}/calibration"] == "foxglove.CameraCalibration"
+    assert schemas["/site/rgbd/cloud"] == "foxglove.PointCloud"
+    for t in ("/master/force", "/master/command", "/site/state", "/link/stats", "/master/log"):
+        assert schemas[t].startswith("teletwin."), t
+    assert schemas["/eval/truth"] == "teletwin.Eval.truth"
+    # 2 s at the default rates: tf/force 100 Hz (the tf plus the twin's frames once and each
+    # camera's mount once), link 10 Hz, ground-truth poses 20 Hz; one RGB-D frame and one
+    # image arrived. ±1 for the grid's ends.
+    assert 200 + 1 + 2 <= counts["/tf"] <= 201 + 1 + 2
+    assert 199 <= counts["/master/force"] <= 201
+    assert 20 <= counts["/link/stats"] <= 22
+    assert 39 <= counts["/eval/tf"] <= 41
+    assert counts["/site/rgbd/cloud"] == 1
+    assert counts[f"/site/camera/{cam}/image"] == 1
+    assert counts[f"/site/camera/{sensor}/image"] == 1
+    assert counts["/twin/scene"] == 1  # the twin did not change after the start
+    assert counts["/master/command"] == 1  # one command was sent
+    assert 150 <= counts["/site/state"] <= 201  # states as they arrive, at most 100 Hz
+    assert counts["/calibration"] == 1
+    assert counts["/mission/results"] == counts["/mission/end"] == 1
+    # nothing of the ground truth outside /eval
+    assert [t for t in topics if "truth" in t and not t.startswith("/eval/")] == []
+
+
+def test_the_judged_series_come_back_exactly(taped):
+    path, _session, extra = taped
+    loaded = load_run(path)
+    assert loaded.mission == "space-ball"
+    assert loaded.settings["seed"] == 0 and loaded.settings["record"] is True
+    assert loaded.recording.complete
+    assert loaded.results is not None and loaded.results["delay_s"] == 0.1
+    assert np.isnan(loaded.results["x"])  # NaN kept, as metrics.json keeps it
+    run, live = loaded.run, extra["run"]
+    assert run is not None
+    assert set(run.truth) == set(live.truth) and set(run.master) == set(live.master)
+    for k, v in live.truth.items():
+        np.testing.assert_array_equal(run.truth[k], v, err_msg=k)
+    for k, v in live.master.items():
+        np.testing.assert_array_equal(run.master[k], v, err_msg=k)
+    assert len(live.master["t_s"]) == 2000  # one row a tick: nothing lost or doubled
+    assert run.events == live.events
+    assert run.end["sim_s"] == pytest.approx(2.0) and np.isnan(run.end["note"])
