@@ -1,5 +1,6 @@
 """The link between master and site: messages, codec, delay line, command guard, Zenoh."""
 
+from teletwin.link.chunks import Chunker, Reassembler, TransferProgress
 from teletwin.link.clock_sync import (
     TIME_ECHO,
     TIME_REQUEST,
@@ -61,6 +62,7 @@ __all__ = [
     "TIME_ECHO",
     "TIME_REQUEST",
     "CameraImage",
+    "Chunker",
     "ClockEstimate",
     "ClockSample",
     "ClockSync",
@@ -86,6 +88,7 @@ __all__ = [
     "Presence",
     "PresenceState",
     "RawEndpoint",
+    "Reassembler",
     "Received",
     "RgbdFrame",
     "SampleReject",
@@ -94,6 +97,7 @@ __all__ = [
     "SiteState",
     "TimeResponder",
     "TlsFiles",
+    "TransferProgress",
     "UserPassword",
     "ZenohEndpoint",
     "build_zenoh_config",

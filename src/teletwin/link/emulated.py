@@ -11,6 +11,11 @@ states, events) and one for bulk (camera images, RGB-D frames). That stands for 
 priorities: a command never queues behind a frame for the emulated bandwidth either (the
 bulk line's bandwidth is not reduced by the control traffic, which is small).
 
+Bulk messages cross the bulk lines chunk by chunk (:mod:`teletwin.link.chunks`), as they
+cross Zenoh: on a 1 Mbit/s line a 900 kB frame arrives in 15 chunks over 7.2 s, and
+:meth:`EmulatedEndpoint.progress` shows it coming. A lost chunk loses its frame (dropped
+after the reassembler's timeout), as a lost packet would without retransmission.
+
 A message held in the outgoing line leaves when this side next calls :meth:`send`,
 :meth:`receive` or :meth:`pump`: a loop calling :meth:`receive` every cycle releases it
 within a cycle of its due time.
@@ -24,6 +29,7 @@ import numpy as np
 
 from teletwin.clock import Clock
 from teletwin.errors import LinkError
+from teletwin.link.chunks import Chunker, Reassembler, TransferProgress
 from teletwin.link.codec import Decoder, encode
 from teletwin.link.delay import DelayLine, DelayLineStats, LinkConfig, Received
 from teletwin.link.messages import Message
@@ -44,12 +50,16 @@ class RawEndpoint(Protocol):
         """The key and channel ``msg`` goes on."""
         ...
 
-    def put(self, key: str, channel: Channel, data: bytes) -> None:
-        """Publish encoded bytes now."""
+    def put_chunk(self, key: str, channel: Channel, data: bytes) -> None:
+        """Publish bytes (a whole control message or one chunk of a bulk one) as they are."""
         ...
 
     def receive_raw(self) -> list[tuple[float, str, bytes]]:
-        """``(arrival_s, key, bytes)`` arrived since the last call."""
+        """``(arrival_s, key, bytes)`` arrived since the last call; chunks on bulk keys."""
+        ...
+
+    def is_bulk(self, key: str) -> bool:
+        """Whether ``key`` carries chunks (images, RGB-D frames)."""
         ...
 
 
@@ -65,6 +75,7 @@ class EmulatedEndpoint:
 
     Attributes:
         decoder: the inner endpoint's decoder (drops are counted there).
+        reassembler: puts incoming chunks back together after the incoming bulk line.
     """
 
     def __init__(
@@ -85,6 +96,8 @@ class EmulatedEndpoint:
             "in_control": DelayLine(clock, streams[2], incoming),
             "in_bulk": DelayLine(clock, streams[3], incoming),
         }
+        self._chunker = Chunker(first_transfer_id=int(rng.integers(2**63)))
+        self.reassembler = Reassembler(clock)
 
     def send(self, msg: Message | bytes) -> None:
         """Encode (unless bytes) and hold in the outgoing line; publish what is due.
@@ -94,8 +107,11 @@ class EmulatedEndpoint:
         """
         key, channel = self.inner.route(msg)
         data = msg if isinstance(msg, bytes) else encode(msg)
-        line = "out_bulk" if channel in _BULK else "out_control"
-        self._lines[line].send(_frame(channel, key, data))
+        if channel in _BULK:
+            for chunk in self._chunker.split(data):
+                self._lines["out_bulk"].send(_frame(channel, key, chunk))
+        else:
+            self._lines["out_control"].send(_frame(channel, key, data))
         self.pump()
 
     def pump(self) -> None:
@@ -103,7 +119,7 @@ class EmulatedEndpoint:
         for line in ("out_control", "out_bulk"):
             for _, framed in self._lines[line].receive():
                 channel, key, data = _unframe(framed)
-                self.inner.put(key, channel, data)
+                self.inner.put_chunk(key, channel, data)
 
     def receive(self) -> list[Received]:
         """Messages whose emulated arrival time has passed, in arrival order, decoded.
@@ -112,9 +128,16 @@ class EmulatedEndpoint:
         """
         self.pump()
         for _, key, data in self.inner.receive_raw():
-            bulk = "/image/" in key or key.endswith("/rgbd")
-            self._lines["in_bulk" if bulk else "in_control"].send(data)
-        due = self._lines["in_control"].receive() + self._lines["in_bulk"].receive()
+            if self.inner.is_bulk(key):
+                self._lines["in_bulk"].send(key.encode() + b"\0" + data)
+            else:
+                self._lines["in_control"].send(data)
+        due = self._lines["in_control"].receive()
+        for arrival_s, framed in self._lines["in_bulk"].receive():
+            key, chunk = framed.split(b"\0", 1)
+            whole = self.reassembler.add(key.decode(), chunk, arrival_s)
+            if whole is not None:
+                due.append((arrival_s, whole))
         due.sort(key=lambda item: item[0])
         out: list[Received] = []
         for arrival_s, data in due:
@@ -122,6 +145,11 @@ class EmulatedEndpoint:
             if msg is not None:
                 out.append(Received(arrival_s, msg))
         return out
+
+    def progress(self) -> tuple[TransferProgress, ...]:
+        """Images and frames partly through the incoming bulk line, oldest first, as of the
+        last :meth:`receive` (what a console shows as "RGB-D frame 43 % of 900 kB")."""
+        return self.reassembler.progress()
 
     def stats(self) -> dict[str, DelayLineStats]:
         """Counters of the four lines: ``out_control``, ``out_bulk``, ``in_control``,

@@ -40,6 +40,7 @@ import zenoh
 
 from teletwin.clock import Clock
 from teletwin.errors import LinkError
+from teletwin.link.chunks import Chunker, Reassembler, TransferProgress
 from teletwin.link.codec import Decoder, encode
 from teletwin.link.delay import Received
 from teletwin.link.messages import CameraImage, Command, Event, Message, RgbdFrame, SiteState
@@ -192,6 +193,8 @@ class ZenohEndpoint:
     Attributes:
         decoder: counts accepted and dropped (malformed) incoming messages by reason.
         overflowed: arrivals dropped because :meth:`receive` was not called often enough.
+        reassembler: puts the chunks of images and RGB-D frames back together (its
+            ``dropped`` counts incomplete or bad transfers by reason); see :meth:`progress`.
     """
 
     def __init__(
@@ -217,6 +220,11 @@ class ZenohEndpoint:
         self._pending: deque[tuple[float, str, bytes]] = deque()
         self._max_pending = max_pending
         self._publishers: dict[str, zenoh.Publisher] = {}
+        # Transfer ids start at the session's random Zenoh id: a restarted site does not
+        # reuse the ids of its previous life while a master may hold a transfer of it.
+        self._chunker = Chunker(first_transfer_id=int(str(session.zid()), 16))
+        self.reassembler = Reassembler(clock)
+        self._reassembly_lock = threading.Lock()
         self._subscribers = [
             session.declare_subscriber(key, self._on_sample) for key in keys.incoming(role)
         ]
@@ -246,6 +254,24 @@ class ZenohEndpoint:
     def put(self, key: str, channel: Channel, data: bytes) -> None:
         """Publish encoded ``data`` on ``key`` with ``channel``'s QoS (see :meth:`route`).
 
+        On the bulk channels (``image``, ``rgbd``) the message is cut into chunks of at most
+        64 KiB (:mod:`teletwin.link.chunks`), each its own put, which the receiver puts back
+        together.
+
+        Raises:
+            LinkError: if Zenoh refuses the put.
+        """
+        if channel in ("image", "rgbd"):
+            for chunk in self._chunker.split(data):
+                self.put_chunk(key, channel, chunk)
+        else:
+            self.put_chunk(key, channel, data)
+
+    def put_chunk(self, key: str, channel: Channel, data: bytes) -> None:
+        """Publish ``data`` as it is: a whole message, or one chunk of a bulk one.
+
+        The emulated link calls this with the chunks it carried through its bulk line.
+
         Raises:
             LinkError: if Zenoh refuses the put.
         """
@@ -254,10 +280,25 @@ class ZenohEndpoint:
         except zenoh.ZError as exc:
             raise LinkError(f"zenoh {self.role}: put on {key!r} failed: {exc}") from exc
 
+    def is_bulk(self, key: str) -> bool:
+        """Whether messages on ``key`` arrive in chunks (camera images, RGB-D frames)."""
+        return key == self.keys.rgbd or key.startswith(f"{self.keys.prefix}/image/")
+
+    def progress(self) -> tuple[TransferProgress, ...]:
+        """Images and frames partly received, oldest first, as of the last :meth:`receive`."""
+        with self._reassembly_lock:
+            return self.reassembler.progress()
+
     def receive(self) -> list[Received]:
         """Decoded messages arrived since the last call; malformed ones dropped and counted."""
         out: list[Received] = []
-        for arrival_s, _key, data in self.receive_raw():
+        for arrival_s, key, data in self.receive_raw():
+            if self.is_bulk(key):
+                with self._reassembly_lock:
+                    whole = self.reassembler.add(key, data, arrival_s)
+                if whole is None:
+                    continue
+                data = whole
             msg = self.decoder(data)
             if msg is not None:
                 out.append(Received(arrival_s, msg))
@@ -267,7 +308,8 @@ class ZenohEndpoint:
         """``(arrival_s, key, bytes)`` arrived since the last call, not decoded.
 
         For a wrapper that decodes later (the emulated link); decode with :attr:`decoder`
-        so that drops are still counted here.
+        so that drops are still counted here. On bulk keys (:meth:`is_bulk`) the bytes are
+        chunks, to reassemble with a :class:`~teletwin.link.chunks.Reassembler`.
         """
         with self._lock:
             batch = list(self._pending)
