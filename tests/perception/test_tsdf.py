@@ -90,9 +90,59 @@ def test_wall_voxels_take_the_closed_form_value_and_kinect_weight() -> None:
     # Weight of a 0.8 m reading: (σ_z(0.4)/σ_z(0.8))².
     w = float((sigma_z_total_m(0.4) / sigma_z_total_m(0.8)) ** 2)
     np.testing.assert_allclose(f.weight[10, 10][seen], w, rtol=1e-5)
-    assert stats.n_valid_pixels == K.width * K.height
+    # Only the pixels the box can project to are read: a 0.1 m box at 0.75 m spans ±39 px.
+    assert 70 * 70 < stats.n_valid_pixels < 90 * 90
     assert stats.n_updated == int(seen.sum()) * f.shape[0] * f.shape[1]
     assert f.n_frames == 1
+
+
+def _reference_fuse(vol: TsdfVolume, frames: list[tuple[np.ndarray, SE3]]) -> TsdfField:
+    """The update rule written plainly, voxel centre by voxel centre (float64)."""
+    ni, nj, nk = vol.shape
+    ijk = np.stack(np.meshgrid(np.arange(ni), np.arange(nj), np.arange(nk), indexing="ij"), -1)
+    lower = vol.field().origin_world_m
+    p_world = (lower + vol.voxel_m * ijk).reshape(-1, 3)
+    F = np.ones(len(p_world))
+    W = np.zeros(len(p_world))
+    mu = vol.truncation_m
+    for depth, T in frames:
+        p = T.inverse().apply(p_world)
+        z = p[:, 2]
+        front = z > 1e-3
+        u = np.full(len(p), -1)
+        v = np.full(len(p), -1)
+        u[front] = np.floor(K.fx * p[front, 0] / z[front] + K.cx + 0.5).astype(int)
+        v[front] = np.floor(K.fy * p[front, 1] / z[front] + K.cy + 0.5).astype(int)
+        inside = front & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        D = np.zeros(len(p))
+        D[inside] = depth[v[inside], u[inside]]
+        ok = inside & (D >= 0.3) & (D <= 4.0) & (D - z >= -mu) & (z > mu)
+        f = np.minimum((D[ok] - z[ok]) / mu, 1.0)
+        w = kinect_weight(D[ok])
+        F[ok] = (F[ok] * W[ok] + f * w) / (W[ok] + w)
+        W[ok] = np.minimum(W[ok] + w, 100.0)
+    return TsdfField(F.reshape(vol.shape), W.reshape(vol.shape), lower, vol.voxel_m, mu, 0)
+
+
+def test_vectorised_fusion_equals_the_plain_rule() -> None:
+    # Five views of the noisy sphere, plus one from a camera inside the box (voxels behind it,
+    # the whole-image path), against the rule written voxel by voxel.
+    rng = np.random.default_rng(5)
+    frames = [(add_kinect_noise(_sphere_depth(T), rng), T) for T in _views()]
+    inside = look_at(CENTRE + np.array([0.0, 0.07, 0.02]), CENTRE)
+    frames.append((np.full((K.height, K.width), 0.9), inside))
+    vol = TsdfVolume(CENTRE - 0.08, CENTRE + 0.08, voxel_m=0.004)
+    for depth, T in frames:
+        vol.integrate(depth, K, T)
+    got, want = vol.field(), _reference_fuse(vol, frames)
+    # float32 against float64 and a 0.1 mm weight table: values to 1e-3 of μ, weights to 0.1 %.
+    # A voxel whose centre projects within float32 rounding of a pixel edge may pick the
+    # neighbouring pixel: allow 0.1 % of voxels to differ.
+    close = (np.abs(got.tsdf - want.tsdf) < 1e-3) & (
+        np.abs(got.weight - want.weight) <= 1e-3 * np.maximum(want.weight, 1e-6)
+    )
+    assert close.mean() > 0.999
+    assert int(np.count_nonzero(want.weight)) > 20_000
 
 
 def test_two_readings_average_with_kinect_weights() -> None:
