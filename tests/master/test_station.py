@@ -88,13 +88,21 @@ def _run(clock, link, station, *, first_seq, duration_s, ahead_s=0.0):
 
 
 def test_a_state_from_a_site_clock_ahead_is_dropped_and_counted() -> None:
+    for rate_hz, reason in ((2.0, "before_clock_sync"), (0.0, "site_clock_ahead")):
+        _clock_ahead_case(rate_hz, reason)
+
+
+def _clock_ahead_case(rate_hz: float, reason: str) -> None:
     # Issue 10: PhantomPredictor.record_measurement raised (arrival before the site stamp)
     # out of MasterStation.tick, and the master loop died.
     clock, link, station = _station()
+    station.clock_sync_rate_hz = rate_hz
     _run(clock, link, station, first_seq=0, duration_s=0.1)
     _run(clock, link, station, first_seq=10, duration_s=0.1, ahead_s=1.0)  # 10 such states
     _run(clock, link, station, first_seq=20, duration_s=0.1)
-    assert station.dropped == {"site_clock_ahead": 10}
+    # With clock sync on and nobody answering, the clocks were never compared: the drops
+    # are counted apart (and not warned about). With one shared clock, the clock is ahead.
+    assert station.dropped == {reason: 10}
     assert station.state is not None and station.state.seq == 29  # the loop lived
     assert station.phantom.tau_s == pytest.approx(0.01)  # the odd states did not enter τ̂
     assert len(station.log.t_s) == 300

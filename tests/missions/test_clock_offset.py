@@ -150,10 +150,11 @@ def test_tau_rising_from_0_1_to_3_s_is_followed_and_the_phantom_stays_consistent
     assert s.station.lifetime_s() >= 3.5
     assert not s.server.guard.should_hold(s.site_clock.now_s())
     # The phantom against the truth once the site tracks again (from ~10 s, seen at the
-    # master 3 s later): 0.0534 mm (+5 s; 0.0535 mm at −5 s), as with τ = 3 s from the
-    # start and equal clocks (0.0536 mm).
+    # master 3 s later): 0.0241 mm at +5 s, as with τ = 3 s from the start and equal clocks
+    # (0.0241 mm; 0.054 mm before the site stamped clock-sync samples with their arrival
+    # instead of the tick that handled them).
     got, want = _phantom_rms_mm(s, 14.0, 16.5), _phantom_rms_mm(ref, 14.0, 16.5)
-    assert want == pytest.approx(0.0536, abs=0.001)
+    assert want == pytest.approx(0.0241, abs=0.001)
     assert got == pytest.approx(want, abs=0.001)
 
 

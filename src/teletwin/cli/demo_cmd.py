@@ -9,9 +9,12 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, TextIO
 
 from teletwin.cli.argtypes import bounded, output_dir, seed
+from teletwin.cli.link_args import add_emulation, add_identity, emulation, site_endpoint
+from teletwin.errors import MissionError
 from teletwin.missions import MISSIONS, get_mission, mission_names
 
 __all__ = ["register"]
@@ -122,7 +125,7 @@ class _Say:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from teletwin.missions import MissionSettings, run_missions
+    from teletwin.missions import MissionSettings, RemoteSite, run_missions
     from teletwin.report import new_run_dir
 
     names = list(mission_names()) if args.mission == "all" else [get_mission(args.mission).name]
@@ -134,6 +137,25 @@ def _demo(args: argparse.Namespace) -> int:
         calibrate=not args.no_calibration,
         record=not args.no_record,
     )
+    if args.site is not None:
+        if len(names) != 1:
+            raise MissionError(
+                "with --site, give one --mission: the site serves one world "
+                f"(choose from {', '.join(mission_names())})"
+            )
+        delay_s = args.delay if args.delay is not None else get_mission(names[0]).defaults.delay_s
+        emulate = emulation(args, delay_s=delay_s)
+        settings = replace(
+            settings,
+            delay_s=emulate.delay_s if emulate is not None else 0.0,
+            site=RemoteSite(
+                endpoint=args.site,
+                site_id=args.site_id,
+                auth_file=args.auth,
+                tls_dir=args.tls,
+                emulate=emulate,
+            ),
+        )
     out = new_run_dir(args.out, now=dt.datetime.now())
     say = _Say(len(names) * args.trials, stream=sys.stderr, quiet=args.json)
     try:
@@ -222,4 +244,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "RUN/<mission>/session.mcap; teletwin replay rebuilds the report from it)",
     )
     d.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    r = d.add_argument_group(
+        "a site on another machine (`teletwin site serve`): the mission runs in real time"
+    )
+    r.add_argument(
+        "--site",
+        type=site_endpoint,
+        default=None,
+        metavar="ENDPOINT",
+        help="the site's endpoint, e.g. tcp/127.0.0.1:7447 (default: the embedded site)",
+    )
+    add_identity(r, side="master")
+    add_emulation(d, delay_default="the mission's τ or --delay; 0 adds none")
     d.set_defaults(func=_demo)

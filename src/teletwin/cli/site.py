@@ -1,4 +1,4 @@
-"""``teletwin site render|capture|info WORLD``: look at the simulated site.
+"""``teletwin site render|capture|info|serve WORLD``: look at the simulated site, or serve it.
 
 WORLD is a world file, or a built-in scene name for its default world. ``capture`` writes the
 depth sensor's RGB-D frame as the ``.npz`` that ``teletwin perceive`` reads and, with
@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teletwin.cli import serve_cmd
 from teletwin.cli.argtypes import (
     SEED_HELP,
     SMOKE_BETA_MAX_PER_M,
@@ -183,7 +184,7 @@ def _print_info(site) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add ``site render``, ``site capture`` and ``site info`` to the ``teletwin`` parser."""
+    """Add ``site render``, ``capture``, ``info`` and ``serve`` to the ``teletwin`` parser."""
     p = sub.add_parser("site", help="render, capture and inspect the simulated remote site")
     s = p.add_subparsers(dest="site_cmd", required=True, metavar="SITE_COMMAND")
     r = s.add_parser("render", help="render one camera of the site to an image file")
@@ -244,6 +245,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     i = s.add_parser("info", help="print the site's bodies, joints, cameras and sensors")
     i.add_argument("world", help=_WORLD_HELP)
     i.set_defaults(func=_info)
+
+    serve_cmd.register(s)
 
 
 def run(argv: Sequence[str]) -> int:

@@ -44,7 +44,9 @@ CONTROL_REQUEST = "control.request"
 CONTROL_RELEASE = "control.release"
 """Master → site: ``{session_id}`` — this session stops commanding."""
 CONTROL_COMMANDER = "control.commander"
-"""Site → masters: ``{session_id, name, site_epoch}`` — who commands (``NO_SESSION``: none)."""
+"""Site → masters: ``{session_id, name, site_epoch, clock_synced}`` — who commands
+(``NO_SESSION``: none), and whether the site has estimated the commander's clock yet (before
+it has, it cannot tell a fresh command from an expired one and drops them)."""
 NO_SESSION = -1
 
 
@@ -64,11 +66,13 @@ class ControlView:
         commander: who commands, or None.
         site_epoch: the announcing site's epoch.
         t_s: the event's site time, seconds.
+        clock_synced: the site has an estimate of the commander's clock.
     """
 
     commander: Commander | None
     site_epoch: int
     t_s: float
+    clock_synced: bool = False
 
     def commands(self, session_id: int) -> bool:
         """True if ``session_id`` is the commander."""
@@ -83,7 +87,7 @@ def parse_commander(ev: Event) -> ControlView | None:
     if not (_is_int(sid) and _is_int(epoch) and isinstance(name, str)):
         return None
     commander = None if sid == NO_SESSION else Commander(int(sid), name)
-    return ControlView(commander, int(epoch), ev.t_s)
+    return ControlView(commander, int(epoch), ev.t_s, ev.data.get("clock_synced") is True)
 
 
 class ControlArbiter:
@@ -145,7 +149,7 @@ class ControlArbiter:
             return self._set(None)
         return False
 
-    def announcement(self, *, seq: int, t_s: float) -> Event:
+    def announcement(self, *, seq: int, t_s: float, clock_synced: bool = False) -> Event:
         """The ``control.commander`` event to broadcast now."""
         c = self.commander
         return Event(
@@ -156,6 +160,7 @@ class ControlArbiter:
                 "session_id": NO_SESSION if c is None else c.session_id,
                 "name": "" if c is None else c.name,
                 "site_epoch": self.site_epoch,
+                "clock_synced": clock_synced,
             },
         )
 

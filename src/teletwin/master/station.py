@@ -156,7 +156,8 @@ class MasterStation:
 
     Attributes:
         dropped: received messages dropped by reason: ``site_clock_ahead`` (a state stamped
-            after its arrival), ``bad_state`` (the phantom refused it), and
+            after its arrival), ``before_clock_sync`` (the same before the first clock-sync
+            echo: the clocks are not compared yet), ``bad_state`` (the phantom refused it), and
             ``handler_error.<exception>`` (a handler failed on it).
         sync: the clock-sync estimator (site − master offset, one-way delay).
         control: the site's newest announcement of who commands, None before any.
@@ -389,7 +390,11 @@ class MasterStation:
             bound_s = self.sync.error_bound_s or 0.0
             t_master_s = msg.t_s - offset_s
             if t_master_s > rec.arrival_s + bound_s:
-                self._drop("site_clock_ahead", rec, None)
+                if self.clock_sync_rate_hz > 0.0 and self.sync.estimate is None:
+                    # The two clocks are not compared yet: expected, not worth a warning.
+                    self.dropped["before_clock_sync"] += 1
+                else:
+                    self._drop("site_clock_ahead", rec, None)
                 return
             if t_master_s > rec.arrival_s:
                 offset_s, t_master_s = msg.t_s - rec.arrival_s, rec.arrival_s

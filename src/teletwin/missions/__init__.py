@@ -24,9 +24,11 @@ from teletwin.missions.registry import (
 )
 
 if TYPE_CHECKING:
-    from teletwin.missions.common import MissionSettings, park_plan
+    from teletwin.missions.common import AnySession, MissionSettings, park_plan
+    from teletwin.missions.remote import RemoteSession, RemoteSite
     from teletwin.missions.runner import run_missions, summarise_trials
-    from teletwin.missions.runtime import Session, SessionConfig, TruthLog
+    from teletwin.missions.runtime import Session, SessionConfig, TaskTruth, TruthLog
+    from teletwin.missions.served_site import ServeConfig, ServedSite
     from teletwin.missions.site_server import SiteServer, SiteServerConfig
     from teletwin.missions.smoke_lever import run_smoke_lever
     from teletwin.missions.space_ball import run_space_ball
@@ -35,16 +37,22 @@ __all__ = [
     "LEVER_POSE",
     "MISSIONS",
     "THICK_SMOKE_BETA_PER_M",
+    "AnySession",
     "Mission",
     "MissionDefaults",
     "MissionName",
     "MissionSettings",
     "PoseError",
+    "RemoteSession",
+    "RemoteSite",
+    "ServeConfig",
+    "ServedSite",
     "Session",
     "SessionConfig",
     "SiteServer",
     "SiteServerConfig",
     "SuccessRule",
+    "TaskTruth",
     "TruthLog",
     "get_mission",
     "line_of_sight",
@@ -58,12 +66,18 @@ __all__ = [
 ]
 
 _LAZY: dict[str, str] = {
+    "AnySession": "common",
     "MissionSettings": "common",
+    "RemoteSession": "remote",
+    "RemoteSite": "remote",
+    "ServeConfig": "served_site",
+    "ServedSite": "served_site",
     "park_plan": "common",
     "run_missions": "runner",
     "summarise_trials": "runner",
     "Session": "runtime",
     "SessionConfig": "runtime",
+    "TaskTruth": "runtime",
     "TruthLog": "runtime",
     "SiteServer": "site_server",
     "SiteServerConfig": "site_server",

@@ -12,12 +12,15 @@ from typing import Any, Literal, Protocol
 from teletwin.errors import MissionError
 from teletwin.master import Plan, Waypoint
 from teletwin.missions.recording import noting, record_session
+from teletwin.missions.remote import RemoteSession, RemoteSite
 from teletwin.missions.runtime import Session, SessionConfig
 from teletwin.scene import World
 
-__all__ = ["MissionBody", "MissionSettings", "park_plan", "run_in_session"]
+__all__ = ["AnySession", "MissionBody", "MissionSettings", "park_plan", "run_in_session"]
 
 Mode = Literal["stream", "rehearse"]
+AnySession = Session | RemoteSession
+"""What a mission runs in: the embedded site, or a site on another machine."""
 
 
 @dataclass(frozen=True)
@@ -33,6 +36,8 @@ class MissionSettings:
         calibrate: run the calibration step (smoke-lever).
         out_dir: where figures go (None: no figures).
         record: record the session to ``out_dir/session.mcap`` (needs ``out_dir``).
+        site: run against this remote site (``teletwin site serve``) in real time instead of
+            the embedded one (None).
     """
 
     seed: int = 0
@@ -41,6 +46,7 @@ class MissionSettings:
     mode: Mode = "stream"
     calibrate: bool = True
     out_dir: Path | None = None
+    site: RemoteSite | None = None
     record: bool = False
 
     def __post_init__(self) -> None:
@@ -59,7 +65,7 @@ class MissionSettings:
 
 
 def park_plan(
-    session: Session, *, p_world: tuple[float, float, float], duration_s: float = 2.5
+    session: AnySession, *, p_world: tuple[float, float, float], duration_s: float = 2.5
 ) -> Plan:
     """Move the arm out of the cameras' way, hand down, gripper half open."""
     p, pitch, g = session.current_target()
@@ -72,7 +78,7 @@ class MissionBody(Protocol):
 
     def __call__(
         self,
-        session: Session,
+        session: AnySession,
         settings: MissionSettings,
         *,
         note: Callable[[str], Any],
@@ -90,13 +96,27 @@ def run_in_session(
 ) -> dict[str, Any]:
     """Open the mission ``name``'s session on ``world``, run ``body`` in it, always close it.
 
+    The session is the embedded site's, or with ``settings.site`` a remote one (in real
+    time: the wall clock, the site's own process).
+
     ``body`` gets the session, the settings, ``note`` (the progress callback, or one that
     says nothing) and ``t_wall``, the wall-clock start (``time.perf_counter``) its metrics
     report the run's duration from.
     """
     t_wall = time.perf_counter()
     config = SessionConfig.for_mission(name, delay_s=settings.delay_s)
-    session = Session(world, seed=settings.seed, config=config)
+    session: AnySession
+    if settings.site is None:
+        session = Session(world, seed=settings.seed, config=config)
+    else:
+        session = RemoteSession(
+            world, settings.site, seed=settings.seed, config=config, note=step
+        )
+        try:
+            session.start()
+        except BaseException:
+            session.close()
+            raise
     tape = record_session(name, session, settings)  # None unless settings.record
     note = noting(tape, session, step or (lambda _text: None))
     try:

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.clock import Clock, ShiftedClock, SimClock
-from teletwin.link import InProcessLink, LinkConfig
+from teletwin.link import InProcessLink, Link, LinkConfig, Message, Received
 from teletwin.master import (
     MasterStation,
     PhantomPredictor,
@@ -126,6 +126,23 @@ class TaskTruth:
     fan_on: dict[str, bool]
 
 
+class _SiteArrivals:
+    """The site's end of the in-process link, arrivals stamped on the site's clock (the
+    link's delay lines run on the master's)."""
+
+    def __init__(self, endpoint: Link, offset_s: float) -> None:
+        self._endpoint = endpoint
+        self._offset_s = offset_s
+
+    def send(self, msg: Message | bytes) -> None:
+        self._endpoint.send(msg)
+
+    def receive(self) -> list[Received]:
+        return [
+            Received(r.arrival_s + self._offset_s, r.message) for r in self._endpoint.receive()
+        ]
+
+
 class Session:
     """Site + link + master advancing together on a simulated clock.
 
@@ -165,7 +182,10 @@ class Session:
             server or SiteServerConfig(watchdog_s=max(cfg.watchdog_s, 0.1)),
             clock_sync_rate_hz=cfg.clock_sync_rate_hz,
         )
-        self.server = SiteServer(self.site, self.link.site, self.site_clock, server_cfg)
+        site_end: Link = (
+            self.link.site if offset_s == 0.0 else _SiteArrivals(self.link.site, offset_s)
+        )
+        self.server = SiteServer(self.site, site_end, self.site_clock, server_cfg)
         self.twin = Twin(world.scene)
         self.device = SimulatedHandController(
             self.clock, max_force_n=cfg.hand_max_force_n, max_records=1

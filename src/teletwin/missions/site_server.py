@@ -158,11 +158,11 @@ class SiteServer:
         return self._seq[kind] - 1
 
     # ----------------------------------------------------------------- inbound
-    def _handle(self, msg: object, now_s: float) -> None:
+    def _handle(self, msg: object, now_s: float, arrival_s: float) -> None:
         if isinstance(msg, Command):
             self._command(msg, now_s)
         elif isinstance(msg, Event):
-            self._request(msg, now_s)
+            self._request(msg, now_s, arrival_s)
         else:
             self.rejected[f"unexpected_{type(msg).__name__}"] += 1
 
@@ -196,7 +196,7 @@ class SiteServer:
                 type(msg).__name__, n, type(exc).__name__, exc,
             )  # fmt: skip
 
-    def _request(self, ev: Event, now_s: float) -> None:
+    def _request(self, ev: Event, now_s: float, arrival_s: float) -> None:
         if ev.name in (CONTROL_REQUEST, CONTROL_RELEASE):
             if self.arbiter is None:
                 self.rejected["no_arbitration"] += 1
@@ -206,13 +206,18 @@ class SiteServer:
             else:
                 self._next_announce_s = -math.inf  # tell the asker at once what stands
         elif ev.name == TIME_REQUEST:
-            echo = self.time_responder.respond(ev, received_s=now_s)
+            # t1 is the arrival (stamped by the transport), not this tick: a tick that was
+            # late (a frame rendered) must not look like a slow way up.
+            echo = self.time_responder.respond(ev, received_s=min(arrival_s, now_s))
             if echo is None:
                 self.rejected["bad_time_request"] += 1
             else:
                 self.endpoint.send(echo)
         elif ev.name == TIME_ECHO:
-            self.sync.take_echo(ev, now_s)  # a bad sample is counted in sync.rejected
+            first = self.sync.estimate is None
+            self.sync.take_echo(ev, min(arrival_s, now_s))  # a bad one: sync.rejected
+            if first and self.sync.estimate is not None:
+                self._next_announce_s = -math.inf  # tell the commander the clocks are compared
         elif ev.name == "request.image":
             cam = str(ev.data.get("camera", ""))
             if cam in self.site.camera_names:
@@ -253,7 +258,7 @@ class SiteServer:
         now = self.clock.now_s()
         for rec in self.endpoint.receive():
             try:
-                self._handle(rec.message, now)
+                self._handle(rec.message, now, rec.arrival_s)
             except Exception as exc:  # a loop never dies from one message (DESIGN §10)
                 self._handler_error(rec.message, exc)
         rate = self.config.clock_sync_rate_hz
@@ -262,7 +267,13 @@ class SiteServer:
             self.endpoint.send(self.sync.request(seq=self._next_seq("event"), now_s=now))
         if self.arbiter is not None and now >= self._next_announce_s:
             self._next_announce_s = now + 1.0 / self.config.control_announce_hz
-            self.endpoint.send(self.arbiter.announcement(seq=self._next_seq("event"), t_s=now))
+            self.endpoint.send(
+                self.arbiter.announcement(
+                    seq=self._next_seq("event"),
+                    t_s=now,
+                    clock_synced=self.sync.estimate is not None,
+                )
+            )
         if self.guard.should_hold(now) and not self._holding:
             self.site.apply(ArmCommand(stamp_s=now, hold=True))
             self._holding = True

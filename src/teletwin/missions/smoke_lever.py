@@ -23,10 +23,9 @@ import numpy as np
 from teletwin.calibrate import Correspondence, calibrate
 from teletwin.errors import CalibrationError
 from teletwin.master import Plan, button_press_plan, click_features, lever_pull_plan, rehearse
-from teletwin.missions.common import MissionSettings, park_plan, run_in_session
+from teletwin.missions.common import AnySession, MissionSettings, park_plan, run_in_session
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.missions.registry import get_mission
-from teletwin.missions.runtime import Session
 from teletwin.render import draw_wireframe, render_virtual
 from teletwin.report import overlay_figure, save_png
 from teletwin.scene import World
@@ -40,7 +39,7 @@ Step = Callable[[str], Any]
 
 
 def _images(
-    session: Session, cameras: tuple[str, ...], *, timeout_s: float
+    session: AnySession, cameras: tuple[str, ...], *, timeout_s: float
 ) -> dict[str, np.ndarray]:
     t_req = session.now_s
     for cam in cameras:
@@ -56,7 +55,7 @@ def _images(
     return {c: session.station.images[c][1].to_array() for c in cameras}
 
 
-def _perform(session: Session, plan: Plan, settings: MissionSettings) -> dict[str, Any]:
+def _perform(session: AnySession, plan: Plan, settings: MissionSettings) -> dict[str, Any]:
     info: dict[str, Any] = {"duration_s": plan.duration_s}
     if settings.mode == "rehearse":
         r = rehearse(session.station, plan)
@@ -89,7 +88,7 @@ def run_smoke_lever(
 
 
 def _smoke_lever(
-    session: Session, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
+    session: AnySession, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
 ) -> dict[str, Any]:
     mission = get_mission("smoke-lever")
     delay = session.config.delay_s

@@ -24,9 +24,8 @@ import numpy.typing as npt
 
 from teletwin.camera import Intrinsics
 from teletwin.master import ball_grasp_plan, rehearse
-from teletwin.missions.common import MissionSettings, run_in_session
+from teletwin.missions.common import AnySession, MissionSettings, run_in_session
 from teletwin.missions.registry import get_mission
-from teletwin.missions.runtime import Session
 from teletwin.perception import depth_to_cloud, perceive_ball
 from teletwin.report import plot_cloud_fit, plot_forces, plot_trajectories
 from teletwin.scene import World
@@ -112,7 +111,7 @@ def run_space_ball(
 
 
 def _space_ball(
-    session: Session, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
+    session: AnySession, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
 ) -> dict[str, Any]:
     mission = get_mission("space-ball")
     world = session.world
