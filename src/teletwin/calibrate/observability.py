@@ -61,12 +61,28 @@ def _describe(names: Sequence[str], v: FloatArray) -> tuple[dict[str, float], st
     lead = big[0]
     sign = np.sign(v[lead])
     parts = [f"{'+' if s > 0 else '−'}{abs(s):.2f}·{names[i]}" for i in big for s in [v[i] * sign]]
+    frames = list(dict.fromkeys(_frame(names[i]) for i in big))
+    mixed = ""
+    if len(frames) > 1:
+        # A camera mount against an object (or the robot base): the images see only where
+        # things are relative to the camera, so moving both together changes nothing.
+        mixed = f" (moving {' and '.join(frames[:-1])} looks the same as moving {frames[-1]})"
     text = (
         f"{' '.join(parts)} (in prior-sigma units) moves no clicked point: "
-        f"{', '.join(names[i] for i in big)} cannot be told apart from these points; "
+        f"{', '.join(names[i] for i in big)} cannot be told apart from these points{mixed}; "
         "add points on other faces or another camera, or fix one of them"
     )
     return weights, text
+
+
+def _frame(name: str) -> str:
+    """What a parameter moves, in words: ``camera left``, ``the robot base``, ``lever``."""
+    head, _, rest = name.partition(".")
+    if head == "camera":
+        return f"camera {rest.partition('.')[0]}"
+    if head == "robot" and rest.startswith("base."):
+        return "the robot base"
+    return head
 
 
 def analyse(

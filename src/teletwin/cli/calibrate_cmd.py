@@ -1,26 +1,40 @@
-"""``teletwin clicks`` (simulated operator clicks) and ``teletwin calibrate``."""
+"""``teletwin clicks`` (simulated operator clicks) and ``teletwin calibrate``.
+
+``teletwin calibrate SCENE [CLICKS.json] --images left=L.png,right=R.png --auto
+edges|markers|both --estimate NAMES``: calibration from camera images alone (issue 13);
+clicked points, when given, join the same problem with their own sigma.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from collections.abc import Collection, Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from teletwin.calibrate import (
     MAX_STARTS,
     PRIOR_LIMIT_SIGMA,
     CalibrationResult,
+    Correspondence,
+    Correspondences,
     calibrate,
+    calibrate_edges,
     load_correspondences,
+    marker_correspondences,
+    next_best_point,
     save_correspondences,
     simulate_clicks,
 )
+from teletwin.camera import Camera
 from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, output_file, seed
 from teletwin.errors import CalibrationError
-from teletwin.scene import load_scene, load_world, save_scene
+from teletwin.render import EdgeSamples, visible_edge_samples
+from teletwin.scene import Geom, Scene, load_scene, load_world, save_scene
 
 __all__ = ["EXIT_NOT_TRUSTED", "format_report", "register"]
 
@@ -30,6 +44,7 @@ __all__ = ["EXIT_NOT_TRUSTED", "format_report", "register"]
 # --force.
 EXIT_NOT_TRUSTED = 3
 SIGMA_PX_RANGE = (0.001, 100.0)
+AUTO_CHOICES = ("edges", "markers", "both")
 
 
 def format_report(result: CalibrationResult) -> str:
@@ -50,6 +65,8 @@ def format_report(result: CalibrationResult) -> str:
         f"({len(result.points) - len(result.outliers)} points; residual scale "
         f"{result.residual_scale:.2f}); converged: {'yes' if result.converged else 'NO'}"
     )
+    if result.solver.startswith("edges:"):
+        lines.append(result.solver)
     for i in result.outliers:
         r = result.points[i]
         lines.append(
@@ -79,9 +96,96 @@ def _clicks(args: argparse.Namespace) -> int:
     return 0
 
 
+def parse_images(text: str, scene: Scene) -> dict[str, np.ndarray]:
+    """``left=L.png,right=R.png`` → camera → (H, W, 3) RGB uint8, checked against the scene.
+
+    Raises:
+        CalibrationError: a malformed item, an unknown or repeated camera, an unreadable
+            file, or an image whose size is not the camera's.
+    """
+    out: dict[str, np.ndarray] = {}
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        cam, sep, path = item.partition("=")
+        cam, path = cam.strip(), path.strip()
+        if not sep or not cam or not path:
+            raise CalibrationError(
+                f"--images: {item!r} is not CAMERA=FILE (e.g. left=L.png,right=R.png)"
+            )
+        if cam not in scene.cameras:
+            raise CalibrationError(
+                f"--images: unknown camera {cam!r}; cameras of {scene.name!r}: "
+                f"{sorted(scene.cameras)}"
+            )
+        if cam in out:
+            raise CalibrationError(f"--images: camera {cam!r} given twice")
+        bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise CalibrationError(f"--images: {path}: not a readable image file")
+        intr = scene.cameras[cam].intrinsics
+        if bgr.shape[:2] != (intr.height, intr.width):
+            raise CalibrationError(
+                f"--images: {path} is {bgr.shape[1]}x{bgr.shape[0]}, camera {cam!r} is "
+                f"{intr.width}x{intr.height} (its intrinsics in the scene)"
+            )
+        out[cam] = np.ascontiguousarray(bgr[..., ::-1])
+    if not out:
+        raise CalibrationError("--images: no images given (e.g. left=L.png,right=R.png)")
+    return out
+
+
+def edge_sampler(
+    scene: Scene, camera: Camera, objects: Collection[str], spacing_px: float,
+    occluders: Sequence[Geom],
+) -> EdgeSamples:  # fmt: skip
+    """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
+    return visible_edge_samples(
+        scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
+    )
+
+
+def solve_auto(
+    scene: Scene,
+    images: dict[str, np.ndarray],
+    estimate: Sequence[str],
+    *,
+    auto: str,
+    clicks: Sequence[Correspondence] = (),
+    starts: int = 8,
+    seed: int = 0,
+) -> tuple[CalibrationResult, tuple[Correspondence, ...]]:
+    """Calibrate from images (edges, markers or both) and clicks; the points used too."""
+    points = list(clicks)
+    if auto in ("markers", "both"):
+        for cam, img in images.items():
+            points += marker_correspondences(img, cam, scene).points
+        if auto == "markers" and len(points) == len(clicks):
+            raise CalibrationError(
+                f"--auto markers: no marker of {scene.name!r} found in the images of "
+                f"{sorted(images)}"
+            )
+    if auto in ("edges", "both"):
+        result = calibrate_edges(scene, images, estimate, sampler=edge_sampler, points=points)
+    else:
+        result = calibrate(scene, points, estimate, starts=starts, rng=np.random.default_rng(seed))
+    return result, tuple(points)
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
-    corr = load_correspondences(args.correspondences)
+    if args.correspondences is None and args.auto is None:
+        raise CalibrationError(
+            "give a correspondences file (clicked points), or --images with --auto "
+            "edges|markers|both"
+        )
+    if (args.auto is None) != (args.images is None):
+        raise CalibrationError("--auto and --images go together (--images left=L.png --auto edges)")
+    corr = (
+        load_correspondences(args.correspondences)
+        if args.correspondences is not None
+        else Correspondences(())
+    )
     estimate = (
         [e.strip() for e in args.estimate.split(",")] if args.estimate else list(corr.estimate)
     )
@@ -92,10 +196,23 @@ def _calibrate(args: argparse.Namespace) -> int:
         )
     # No progress lines: the solve takes a fraction of a second, and stderr is kept for the
     # one line that says why the input or the result is refused.
-    result = calibrate(
-        scene, corr.points, estimate, starts=args.starts, rng=np.random.default_rng(args.seed)
-    )
+    if args.auto is None:
+        result = calibrate(
+            scene, corr.points, estimate, starts=args.starts, rng=np.random.default_rng(args.seed)
+        )
+    else:
+        images = parse_images(args.images, scene)
+        result, used = solve_auto(
+            scene, images, estimate, auto=args.auto, clicks=corr.points, starts=args.starts,
+            seed=args.seed,
+        )  # fmt: skip
+        corr = Correspondences(used, tuple(estimate))
     print(json.dumps(result.to_json(), indent=2) if args.json else format_report(result))
+    if not args.json:
+        # Issue 13: where one more point would most reduce the largest sigma.
+        best = next_best_point(scene, corr.points, result) if corr.points else None
+        if best is not None:
+            print(best.text())
     out: Path | None = args.out
     if out is not None and (result.trusted or args.force):
         save_scene(result.apply(scene), out / "scene.yaml")
@@ -147,9 +264,26 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     c.set_defaults(func=_clicks)
 
-    k = sub.add_parser("calibrate", help="estimate scene parameters from clicked points")
+    k = sub.add_parser(
+        "calibrate", help="estimate scene parameters from clicked points and/or camera images"
+    )
     k.add_argument("scene", help="built-in scene name or scene YAML (the model to correct)")
-    k.add_argument("correspondences", help="correspondences JSON")
+    k.add_argument(
+        "correspondences",
+        nargs="?",
+        help="correspondences JSON (clicked points); optional with --auto",
+    )
+    k.add_argument(
+        "--images",
+        help="camera images, CAMERA=FILE comma-separated (left=L.png,right=R.png); the "
+        "scene's intrinsics of those cameras must match them",
+    )
+    k.add_argument(
+        "--auto",
+        choices=AUTO_CHOICES,
+        help="match the images automatically: the model's visible edges, the scene's "
+        "fiducial markers, or both (with --images)",
+    )
     k.add_argument(
         "--estimate",
         default="",

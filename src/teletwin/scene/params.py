@@ -72,7 +72,8 @@ class Parameter:
 
     @property
     def unit(self) -> str:
-        return "rad" if is_angle(split_name(self.name)[1]) else "m"
+        # The last component: ``lever.yaw``, ``camera.left.yaw`` and ``robot.base.yaw`` are angles.
+        return "rad" if is_angle(self.name.rpartition(".")[2]) else "m"
 
 
 def split_name(name: str) -> tuple[str, str]:
