@@ -414,7 +414,11 @@ def _teletwin_env() -> dict[str, str]:
 
 
 def _metrics(out: Path, mission: str) -> dict[str, Any]:
-    return json.loads((out / mission / "metrics.json").read_text())
+    """The mission's metrics from ``teletwin demo``'s run folder (``metrics.json``, by name)."""
+    path = out / "metrics.json"
+    if not path.is_file():
+        raise RuntimeError(f"{mission}: {path} was not written")
+    return json.loads(path.read_text())[mission]
 
 
 def _remote_run(mission: str, delay_s: float, seed: int, out: Path) -> dict[str, Any]:
@@ -424,18 +428,18 @@ def _remote_run(mission: str, delay_s: float, seed: int, out: Path) -> dict[str,
     with children() as kids, open(out / "site.log", "w") as log:
         site = Child(
             ["-m", "teletwin.cli.main", "site", "serve", mission, "--listen", ep,
-             "--site-id", site_id],
+             "--site-id", site_id, "--seed", str(seed)],
             log=log,
         )  # fmt: skip
         kids.append(site)
         site.expect("site ready on", 180.0)
         demo = subprocess.run(
-            [*TELETWIN, "demo", "--mission", mission, "--site", ep, "--seed", str(seed),
-             "--delay", str(delay_s), "--out", str(out)],
+            [*TELETWIN, "demo", "--mission", mission, "--site", ep, "--site-id", site_id,
+             "--seed", str(seed), "--delay", str(delay_s), "--no-record", "--out", str(out)],
             env=_teletwin_env(), cwd=ROOT, capture_output=True, text=True,
             timeout=MISSION_TIMEOUT_S, check=False,
         )  # fmt: skip
-    if not (out / mission / "metrics.json").is_file():
+    if not (out / "metrics.json").is_file():
         raise RuntimeError(f"{mission} seed {seed} over two processes wrote no metrics: "
                            f"{demo.stderr[-400:]}")  # fmt: skip
     return _metrics(out, mission)
@@ -444,7 +448,7 @@ def _remote_run(mission: str, delay_s: float, seed: int, out: Path) -> dict[str,
 def _local_run(mission: str, delay_s: float, seed: int, out: Path) -> dict[str, Any]:
     subprocess.run(
         [*TELETWIN, "demo", "--mission", mission, "--seed", str(seed), "--delay", str(delay_s),
-         "--out", str(out)],
+         "--no-record", "--out", str(out)],
         env=_teletwin_env(), cwd=ROOT, capture_output=True, timeout=MISSION_TIMEOUT_S,
         check=False,
     )  # fmt: skip
@@ -478,19 +482,36 @@ def bench_missions(seeds: Sequence[int] = MISSION_SEEDS) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="teletwin-bench-missions-") as tmp:
         for mission, delay_s in MISSIONS.items():
             runs: dict[str, list[dict[str, Any]]] = {"two_processes": [], "in_process": []}
+            per_seed: list[dict[str, Any]] = []
             for seed in seeds:
                 for where, run in (("two_processes", _remote_run), ("in_process", _local_run)):
                     d = Path(tmp) / f"{mission}-{seed}-{where}"
                     d.mkdir()
-                    m = run(mission, delay_s, seed, d)
+                    t0 = time.monotonic()
+                    try:
+                        m = run(mission, delay_s, seed, d)
+                    except (RuntimeError, TimeoutError, subprocess.TimeoutExpired) as exc:
+                        m = {"success": False, "error": str(exc)[-400:]}
                     m["seed"] = seed
                     runs[where].append(m)
+                    force = m.get("force")
+                    per_seed.append({
+                        "where": where, "seed": seed, "success": bool(m.get("success")),
+                        "wall_s": round(time.monotonic() - t0, 1),
+                        "force_error_max_pct_fs": force.get("error_max_pct_fs")
+                        if isinstance(force, dict) else None,
+                        "phantom_free_motion_rms_mm": m.get("phantom_free_motion_rms_mm"),
+                        "error": m.get("error"),
+                    })  # fmt: skip
                     print(f"  {mission} seed {seed} {where}: "
                           f"{'ok' if m.get('success') else 'FAILED'}", flush=True)  # fmt: skip
             summary = {where: summarise_trials(mission, r) for where, r in runs.items()}
-            row: dict[str, Any] = {"delay_s": delay_s, **summary}
+            row: dict[str, Any] = {"delay_s": delay_s, **summary, "per_seed": per_seed}
             if mission == "space-ball":
                 for key in ("force.error_max_pct_fs", "phantom_free_motion_rms_mm"):
+                    if key not in summary["two_processes"] or key not in summary["in_process"]:
+                        row[f"{key}.goal_met"] = False
+                        continue
                     a = summary["two_processes"][key]["median"]
                     b = summary["in_process"][key]["median"]
                     row[f"{key}.ratio_two_over_in_process"] = round(a / b, 3) if b else None
@@ -507,23 +528,40 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "loadavg_start": [round(x, 2) for x in os.getloadavg()],
     }
     parts = set(argv or ("latency", "detection", "frames", "missions"))
+    if argv and RESULTS.is_file():  # some parts only: keep the others' last numbers
+        result = json.loads(RESULTS.read_text()) | result
+
+    def part(name: str, fn: Any, *args: Any) -> None:
+        # One part failing (a child that did not start, a command not there yet) leaves the
+        # others' numbers and says what went wrong; the file is rewritten after each part.
+        try:
+            result[name] = fn(*args)
+        except Exception as exc:  # reported in the results, not hidden
+            result[name] = {"status": f"failed: {type(exc).__name__}: {exc}"}
+            print(f"  {name}: FAILED: {exc}", flush=True)
+        _write(result)
+
     with tempfile.TemporaryDirectory(prefix="teletwin-bench-link-") as tmp:
         templates = Path(tmp)
         result["message_bytes"] = write_templates(templates)
         if "latency" in parts:
             print("  latency: raw Zenoh, ZenohEndpoint, emulated 0 s and 0.1 s", flush=True)
-            result["latency"] = bench_latency(templates)
+            part("latency", bench_latency, templates)
         if "detection" in parts:
-            result["site_loss"] = bench_site_loss(templates)
-            result["master_loss"] = bench_master_loss()
+            part("site_loss", bench_site_loss, templates)
+            part("master_loss", bench_master_loss)
     if "frames" in parts:
-        result["frames"] = bench_frames()
+        part("frames", bench_frames)
     if "missions" in parts:
-        result["missions"] = bench_missions()
+        part("missions", bench_missions)
     result["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+    _write(result)
+    return result
+
+
+def _write(result: dict[str, Any]) -> None:
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps(result, indent=1))
-    return result
 
 
 if __name__ == "__main__":
