@@ -38,6 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "find the ball in an RGB-D frame file (.npz with rgb, depth, K)",
     ),
     "console": ("teletwin.cli.console_cmd", "operate the simulated site from the browser"),
+    "replay": ("teletwin.cli.replay_cmd", "rebuild metrics.json and report.html from a recording"),
     "keys": ("teletwin.cli.keys_cmd", "write the CA, certificates and passwords of a deployment"),
 }
 

@@ -26,6 +26,7 @@ from teletwin.missions.registry import (
 if TYPE_CHECKING:
     from teletwin.missions.common import AnySession, MissionSettings, park_plan
     from teletwin.missions.remote import RemoteSession, RemoteSite
+    from teletwin.missions.replay import ReplayOutcome, replay_run
     from teletwin.missions.runner import run_missions, summarise_trials
     from teletwin.missions.runtime import Session, SessionConfig, TaskTruth, TruthLog
     from teletwin.missions.served_site import ServeConfig, ServedSite
@@ -43,6 +44,7 @@ __all__ = [
     "MissionName",
     "MissionSettings",
     "PoseError",
+    "ReplayOutcome",
     "RemoteSession",
     "RemoteSite",
     "ServeConfig",
@@ -59,6 +61,7 @@ __all__ = [
     "mission_names",
     "park_plan",
     "pose_error",
+    "replay_run",
     "run_missions",
     "run_smoke_lever",
     "run_space_ball",
@@ -73,6 +76,8 @@ _LAZY: dict[str, str] = {
     "ServeConfig": "served_site",
     "ServedSite": "served_site",
     "park_plan": "common",
+    "ReplayOutcome": "replay",
+    "replay_run": "replay",
     "run_missions": "runner",
     "summarise_trials": "runner",
     "Session": "runtime",

@@ -38,7 +38,6 @@ import numpy.typing as npt
 
 from teletwin.camera import Camera, Intrinsics
 from teletwin.errors import RecordError
-from teletwin.geometry import SE3
 from teletwin.link import CameraImage
 from teletwin.missions.metrics import RunRecord
 from teletwin.perception import depth_to_cloud
@@ -88,10 +87,6 @@ def _json_default(v: Any) -> Any:
     if isinstance(v, Path):
         return str(v)
     raise TypeError(f"not JSON serialisable: {type(v).__name__}")
-
-
-def _translation(p: npt.ArrayLike) -> SE3:
-    return SE3.from_translation(np.asarray(p, dtype=np.float64))
 
 
 class SessionRecording:
@@ -229,18 +224,17 @@ class SessionRecording:
 
     def _tf(self, session: AnySession, now: float) -> None:
         st = session.station
-        frames: dict[str, SE3] = {}
+        at: dict[str, FloatArray] = {}
         est = st.estimate
         if est is not None:
-            frames["phantom/tcp"] = _translation(est.position_m)
+            at["phantom/tcp"] = est.position_m
             if est.ghost_position_m is not None:
-                frames["ghost/tcp"] = _translation(est.ghost_position_m)
-        if st.state is not None:
-            frames["site/ee"] = st.state.T_world_ee
+                at["ghost/tcp"] = est.ghost_position_m
         ball = session.twin.ball
         if ball is not None:
-            frames[f"twin/{session.twin.ball_name}"] = _translation(ball.centre_m)
-        self.recorder.tf(now, frames)
+            at[f"twin/{session.twin.ball_name}"] = ball.centre_m
+        frames = {"site/ee": st.state.T_world_ee} if st.state is not None else {}
+        self.recorder.tf(now, frames, p_world_frames=at)
 
     def _force(self, session: AnySession, now: float) -> None:
         st = session.station
@@ -293,10 +287,10 @@ class SessionRecording:
         self._truth_i = n
         self.recorder.evaluation("truth", now, cols)
         if self._due("eval_tf", now):
-            frames = {"truth/tcp": _translation(tr.tcp_m[-1])}
+            at = {"truth/tcp": tr.tcp_m[-1]}
             for name, rows in tr.objects.items():
-                frames[f"truth/{name}"] = _translation(rows[-1])
-            self.recorder.tf(now, frames, topic="/eval/tf")
+                at[f"truth/{name}"] = rows[-1]
+            self.recorder.tf(now, {}, p_world_frames=at, topic="/eval/tf")
 
     def _link(self, session: AnySession, now: float) -> None:
         counters = session.link_counters()

@@ -62,12 +62,9 @@ def timestamp(t_s: float) -> Timestamp:
 
 def _parts(T: SE3) -> tuple[Vector3, Quaternion]:
     # Foxglove's messages have no getters: build the parts once, use them where needed.
-    p = T.translation()
-    x, y, z, w = T.rotation().as_quaternion_xyzw()
-    return (
-        Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-        Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
-    )
+    # From the parameter array itself: T.rotation() would build (and renormalise) an SO3.
+    w, x, y, z, tx, ty, tz = T.wxyz_xyz.tolist()
+    return Vector3(x=tx, y=ty, z=tz), Quaternion(x=x, y=y, z=z, w=w)
 
 
 def _pose(T: SE3) -> Pose:
@@ -75,12 +72,32 @@ def _pose(T: SE3) -> Pose:
     return Pose(position=position, orientation=orientation)
 
 
+_NO_ROTATION = (0.0, 0.0, 0.0, 1.0)
+
+
 def frame_transforms(
-    t_s: float, T_parent_child: Mapping[str, SE3], *, parent: str = "world"
+    t_s: float,
+    T_parent_child: Mapping[str, SE3],
+    *,
+    p_parent_child: Mapping[str, npt.ArrayLike] | None = None,
+    parent: str = "world",
 ) -> FrameTransforms:
-    """One FrameTransform per child frame name → its pose in ``parent``."""
+    """One FrameTransform per child frame name → its pose in ``parent``; the frames of
+    ``p_parent_child`` by their position alone (metres, no rotation)."""
     stamp = timestamp(t_s)
     out = []
+    for child, p in (p_parent_child or {}).items():
+        x, y, z = (float(v) for v in np.asarray(p, dtype=np.float64).reshape(3))
+        qx, qy, qz, qw = _NO_ROTATION
+        out.append(
+            FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=parent,
+                child_frame_id=child,
+                translation=Vector3(x=x, y=y, z=z),
+                rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+            )
+        )
     for child, T in T_parent_child.items():
         translation, rotation = _parts(T)
         out.append(

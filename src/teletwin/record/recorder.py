@@ -92,6 +92,15 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def _plain(value: Any) -> Any:
+    """``json.dumps``'s ``default``: numpy arrays and scalars as lists and numbers."""
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return dict(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
 class _GuardedFile:
     """The file the Rust writer writes through; remembers the first OSError.
 
@@ -297,15 +306,28 @@ class Recorder:
         ch = self._channel(
             topic, lambda: foxglove.Channel(topic, schema=_schema(schema), context=self._context)
         )
-        self._log(ch, topic, json.dumps(jsonable(data), allow_nan=False).encode(), t_s)
+        try:  # the C encoder, numpy arrays by _plain; NaN (rare) takes the slow path
+            text = json.dumps(data, default=_plain, allow_nan=False)
+        except ValueError:
+            text = json.dumps(jsonable(data), allow_nan=False)
+        self._log(ch, topic, text.encode(), t_s)
 
-    def tf(self, t_s: float, T_world_frames: Mapping[str, SE3], *, topic: str = "/tf") -> None:
+    def tf(
+        self,
+        t_s: float,
+        T_world_frames: Mapping[str, SE3],
+        *,
+        p_world_frames: Mapping[str, npt.ArrayLike] | None = None,
+        topic: str = "/tf",
+    ) -> None:
         """Frame poses in the world: ``/tf`` for the twin, the phantom, the ghost and the
-        measured robot; ``/eval/tf`` for the site's ground truth."""
-        if not self._live or not T_world_frames:
+        measured robot; ``/eval/tf`` for the site's ground truth. ``p_world_frames``: frames
+        known by their position alone (unrotated), metres."""
+        if not self._live or not (T_world_frames or p_world_frames):
             return
         ch = self._channel(topic, lambda: FrameTransformsChannel(topic, context=self._context))
-        self._log(ch, topic, frame_transforms(t_s, T_world_frames), t_s)
+        msg = frame_transforms(t_s, T_world_frames, p_parent_child=p_world_frames)
+        self._log(ch, topic, msg, t_s)
 
     def site_state(self, t_s: float, state: SiteState, *, topic: str = "/site/state") -> None:
         """The site's measured state as the master received it (site stamp in the message)."""
@@ -319,8 +341,7 @@ class Recorder:
                 "stamp_s": state.t_s,
                 "q_rad": state.q_rad,
                 "qd_rad_per_s": state.qd_rad_per_s,
-                "p_world_ee_m": state.T_world_ee.translation(),
-                "wxyz_world_ee": state.T_world_ee.rotation().wxyz,
+                "wxyz_xyz_world_ee": state.T_world_ee.wxyz_xyz,
                 "gripper_opening_m": state.gripper_opening_m,
                 "finger_force_n": state.finger_force_n,
                 "wrist_wrench_n_nm": state.wrist_wrench_n_nm,
@@ -342,8 +363,7 @@ class Recorder:
                 "seq": cmd.seq,
                 "t_s": cmd.t_s,
                 "expires_s": cmd.expires_s,
-                "p_world_target_m": cmd.T_world_ee_target.translation(),
-                "wxyz_world_target": cmd.T_world_ee_target.rotation().wxyz,
+                "wxyz_xyz_world_target": cmd.T_world_ee_target.wxyz_xyz,
                 "gripper_target_m": cmd.gripper_target_m,
                 "gripper_force_n": cmd.gripper_force_n,
                 "mode": cmd.mode,
