@@ -121,7 +121,15 @@ def _reference_fuse(vol: TsdfVolume, frames: list[tuple[np.ndarray, SE3]]) -> Ts
         w = kinect_weight(D[ok])
         F[ok] = (F[ok] * W[ok] + f * w) / (W[ok] + w)
         W[ok] = np.minimum(W[ok] + w, 100.0)
-    return TsdfField(F.reshape(vol.shape), W.reshape(vol.shape), lower, vol.voxel_m, mu, 0)
+    shape = vol.shape
+    return TsdfField(
+        F.reshape(shape).astype(np.float32),
+        W.reshape(shape).astype(np.float32),
+        lower,
+        vol.voxel_m,
+        mu,
+        0,
+    )
 
 
 def test_vectorised_fusion_equals_the_plain_rule() -> None:
