@@ -285,7 +285,11 @@ class MeasurementModel:
         scene: Scene,
         points: Sequence[Correspondence],
         estimate: Sequence[str],
+        *,
+        alone: bool = True,
     ) -> None:
+        """``alone=False``: the points join other residuals (edges), so fewer residuals
+        than parameters are not refused."""
         if not estimate:
             raise CalibrationError("nothing to estimate: give parameter names (--estimate a,b)")
         if len(set(estimate)) != len(estimate):
@@ -295,7 +299,7 @@ class MeasurementModel:
                 scene.check_parameter(name, where="estimate")
             except SceneError as exc:
                 raise CalibrationError(str(exc)) from None
-        if 2 * len(points) < len(estimate):
+        if alone and 2 * len(points) < len(estimate):
             need = (len(estimate) + 1) // 2 - len(points)
             raise CalibrationError(
                 f"{len(points)} points give {2 * len(points)} residuals for {len(estimate)} "

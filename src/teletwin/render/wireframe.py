@@ -7,7 +7,7 @@ real image.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -15,9 +15,9 @@ import numpy.typing as npt
 
 from teletwin.camera import Camera
 from teletwin.errors import RenderError
-from teletwin.scene import Scene, edge_faces_camera
+from teletwin.scene import Geom, Scene, edge_faces_camera
 
-__all__ = ["PALETTE", "draw_wireframe", "visible_segments"]
+__all__ = ["PALETTE", "draw_wireframe", "silhouettes", "visible_segments"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -33,10 +33,12 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
 )
 
 
-def _silhouettes(scene: Scene, c_world: FloatArray) -> list[tuple[str, FloatArray, FloatArray]]:
+def silhouettes(
+    geoms: Iterable[Geom], c_world: FloatArray
+) -> list[tuple[str, FloatArray, FloatArray]]:
     """The two generator lines of each cylinder where its side turns away from the camera."""
     out = []
-    for g in scene.geoms():
+    for g in geoms:
         if g.shape != "cylinder":
             continue
         R = g.T_world_geom.rotation().as_matrix()
@@ -67,7 +69,7 @@ def visible_segments(
         for e in scene.edges()
         if not hidden or edge_faces_camera(c, e)
     ]
-    return segs + _silhouettes(scene, c)
+    return segs + silhouettes(scene.geoms(), c)
 
 
 def draw_wireframe(

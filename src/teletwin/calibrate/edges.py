@@ -1,0 +1,514 @@
+"""Calibration without clicks from the model's edges (Oyama §5, "automatic matching through
+image awareness based on known data"; the moving-edges idea of ViSP's model-based tracker).
+
+At the current estimate the model's visible edges are projected and sampled (the sampler
+is passed in: :func:`teletwin.render.visible_edge_samples`, occlusion included). From each
+sample the image is searched along the edge's normal for the gradient of the edge's
+polarity — the sign most of its neighbours along the edge see, so a bright-on-dark edge is
+not pulled onto a dark-on-bright one next to it. The found points give point-to-line
+residuals ``r = nᵀ (π(x) − u_found) / σ`` (Oyama eq. 3 with a line instead of a point),
+weighted by Tukey's biweight with the scale re-estimated (MAD) each pass, and the weighted
+LM moves the named pose parameters of all cameras' samples at once; then the edges are
+projected again, searched again, until the estimate stops moving. Coarse to fine: an image
+pyramid, the search range shrinking with the level, so the design data's few-centimetre
+error is inside the basin of the coarsest level.
+
+σ of the estimate is ``s² (JᵀWJ)⁻¹`` from the final residuals, with each edge sample's
+weight divided by the variance inflation of the residuals' correlation along its edge
+(samples along one edge share the blur and the rendering of that edge).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Collection, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from teletwin.calibrate.correspondences import Correspondence
+from teletwin.calibrate.lm import levenberg_marquardt
+from teletwin.calibrate.model import MeasurementModel, PosedPoints, rpy_matrix_and_derivatives
+from teletwin.calibrate.observability import analyse
+from teletwin.calibrate.solve import (
+    CalibrationResult,
+    ParameterEstimate,
+    PointResidual,
+    StartOutcome,
+    _judge,
+)
+from teletwin.camera import Camera
+from teletwin.errors import CalibrationError, SceneError
+from teletwin.scene import Geom, Scene
+
+__all__ = [
+    "EDGE_SIGMA_PX",
+    "MIN_SUPPORT",
+    "EdgeOptions",
+    "EdgeSampleSet",
+    "EdgeSampler",
+    "calibrate_edges",
+    "correlation_inflation",
+    "image_pyramid",
+    "search_along_normals",
+    "tukey_weights",
+]
+
+FloatArray = npt.NDArray[np.float64]
+Image = npt.NDArray[np.uint8]
+
+_POSE = ("position.x", "position.y", "position.z", "roll", "pitch", "yaw")
+# Stated sigma of one edge sample at full resolution (doubling per pyramid level); the
+# residual scale s is measured against it, and s > MAX_RESIDUAL_SCALE is not trusted.
+EDGE_SIGMA_PX = 0.5
+# A fit whose drawn edges find an image edge at fewer than this fraction of their samples
+# is not trusted. Measured on smoke-lever: 0.91 (left camera) and 0.67 (stereo: the robot
+# arm, not in the model, hides much of the lever from the right camera) at the right pose;
+# 0.18-0.46 when a 4.5 cm error across the line of sight locked the lever onto other edges.
+MIN_SUPPORT = 0.55
+_TUKEY_C = 4.685  # 95 % efficiency at the normal
+_MAD_TO_SIGMA = 1.4826
+
+
+class EdgeSampleSet(Protocol):
+    """What a sampler returns (see :class:`teletwin.render.EdgeSamples`)."""
+
+    @property
+    def objects(self) -> tuple[str, ...]: ...
+    @property
+    def edge(self) -> npt.NDArray[np.intp]: ...
+    @property
+    def p_world(self) -> FloatArray: ...
+    @property
+    def pixel(self) -> FloatArray: ...
+    @property
+    def normal(self) -> FloatArray: ...
+    def __len__(self) -> int: ...
+
+
+# (scene at the current estimate, camera, objects, spacing px, the other objects' solids)
+# → samples of the objects' visible edges.
+EdgeSampler = Callable[[Scene, Camera, Collection[str], float, Sequence[Geom]], EdgeSampleSet]
+
+
+@dataclass(frozen=True)
+class EdgeOptions:
+    """Coarse to fine schedule and the search.
+
+    Attributes:
+        search_px: search half-range per level, in that level's pixels, coarsest first;
+            its length is the number of pyramid levels.
+        spacing_px: sample spacing along edges in the level's pixels.
+        chunk: samples per stretch of an edge that share one polarity.
+        min_gradient: smallest gradient accepted as an edge, grey levels per level pixel.
+        passes: most match-and-solve passes per level.
+        move_tol: a level is done when no parameter moves more than this (m or rad) at
+            full resolution, twice that per level above.
+        blur_sigma_px: Gaussian blur of the full-resolution image before the search.
+    """
+
+    search_px: tuple[int, ...] = (5, 3)
+    spacing_px: float = 4.0
+    chunk: int = 6
+    min_gradient: float = 4.0
+    passes: int = 8
+    move_tol: float = 2e-5
+    blur_sigma_px: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.search_px or min(self.search_px) < 1:
+            raise CalibrationError(f"search_px must be ≥ 1 px per level, got {self.search_px}")
+        if not self.spacing_px > 0 or self.chunk < 1 or self.passes < 1:
+            raise CalibrationError(
+                f"spacing_px > 0, chunk ≥ 1 and passes ≥ 1 required, got {self.spacing_px}, "
+                f"{self.chunk}, {self.passes}"
+            )
+
+
+# ----------------------------------------------------------------------------- image side
+def image_pyramid(
+    image: Image, levels: int, *, blur_sigma_px: float = 0.5
+) -> list[npt.NDArray[np.float32]]:
+    """Grey float images, full resolution (blurred) first, each next one half the size."""
+    if image.ndim == 3:
+        grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
+    else:
+        grey = image
+    g = grey.astype(np.float32)
+    if blur_sigma_px > 0:
+        g = cv2.GaussianBlur(g, (0, 0), blur_sigma_px)
+    out = [g]
+    for _ in range(levels - 1):
+        out.append(cv2.pyrDown(out[-1]))
+    return [np.asarray(x, dtype=np.float32) for x in out]  # type: ignore[misc]
+
+
+def search_along_normals(
+    grey: npt.NDArray[np.float32],
+    pixel: FloatArray,
+    normal: FloatArray,
+    group: npt.NDArray[np.intp],
+    *,
+    search_px: int,
+    min_gradient: float,
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Signed offset (N,) along each normal to the edge found, and whether one was found.
+
+    The grey profile is read along the normal at whole-pixel offsets ``−search_px …
+    +search_px`` (bilinear, averaged over three lines 1 px apart along the edge); its
+    central difference is the gradient along the normal. Each ``group`` (a stretch of
+    one edge) takes the polarity of the sum of its samples' strongest gradients; a sample
+    then takes the strongest gradient of that polarity, refined by a parabola. No edge
+    when it is weaker than ``min_gradient`` or at the end of the range (the edge is
+    further away). Pixels in this image's coordinates.
+    """
+    n = pixel.shape[0]
+    if n == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    k = np.arange(-search_px - 1, search_px + 2, dtype=np.float64)
+    tangent = np.stack([-normal[:, 1], normal[:, 0]], axis=1)
+    tau = np.array([-1.0, 0.0, 1.0])
+    coords = (
+        pixel[:, None, None, :]
+        + k[None, :, None, None] * normal[:, None, None, :]
+        + tau[None, None, :, None] * tangent[:, None, None, :]
+    ).reshape(n, -1, 2)
+    vals = cv2.remap(
+        grey,
+        coords[..., 0].astype(np.float32),
+        coords[..., 1].astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    profile = np.asarray(vals, dtype=np.float64).reshape(n, k.size, 3).mean(axis=2)
+    g = 0.5 * (profile[:, 2:] - profile[:, :-2])  # offsets −search_px … +search_px
+    strongest = g[np.arange(n), np.argmax(np.abs(g), axis=1)]
+    _, inverse = np.unique(group, return_inverse=True)
+    vote = np.bincount(inverse, weights=strongest)
+    polarity = np.where(vote[inverse] >= 0, 1.0, -1.0)
+    score = g * polarity[:, None]
+    best = np.argmax(score, axis=1)
+    top = score[np.arange(n), best]
+    interior = (best > 0) & (best < g.shape[1] - 1)
+    ok = interior & (top >= min_gradient)
+    b = np.clip(best, 1, g.shape[1] - 2)
+    s_m, s_0, s_p = (score[np.arange(n), b + d] for d in (-1, 0, 1))
+    denom = s_m - 2 * s_0 + s_p
+    delta = np.where(denom < 0, 0.5 * (s_m - s_p) / np.where(denom < 0, denom, -1.0), 0.0)
+    return (best - search_px) + np.clip(delta, -0.5, 0.5), ok
+
+
+def tukey_weights(r: FloatArray, *, floor: float) -> tuple[FloatArray, float]:
+    """Tukey biweight weights of residuals r and the robust scale (MAD, ≥ floor) used."""
+    if r.size == 0:
+        return np.ones(0), floor
+    scale = max(floor, _MAD_TO_SIGMA * float(np.median(np.abs(r))))
+    u = r / (_TUKEY_C * scale)
+    w = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+    return w, scale
+
+
+# ----------------------------------------------------------------------------- model side
+@dataclass(frozen=True)
+class _Matched:
+    """Samples of all cameras matched to the image at one pass."""
+
+    frames: list[str]
+    cameras: list[str]
+    local: FloatArray  # (M, 3) in the frame object's frame
+    found: FloatArray  # (M, 2) full-resolution px
+    normal: FloatArray  # (M, 2)
+    cluster: npt.NDArray[np.intp]  # one id per (camera, edge)
+    sigma_px: float
+    searched: int  # samples searched (found or not)
+
+
+def _frame_of(scene: Scene, obj: str) -> str:
+    o = scene.objects[obj]
+    return o.parent if o.kind == "button" and o.parent else obj
+
+
+def _pose_frames(scene: Scene, estimate: Sequence[str], with_points: bool) -> set[str]:
+    frames: set[str] = set()
+    for name in estimate:
+        obj, _, local = name.partition(".")
+        if obj in scene.objects and local in _POSE and scene.objects[obj].kind != "button":
+            frames.add(obj)
+        elif not with_points:
+            raise CalibrationError(
+                f"edges: {name!r} is not a pose parameter of an object; model edges estimate "
+                f"object poses (<object>.{', '.join(_POSE)}) — estimate {name!r} from "
+                "clicked points or markers given with it"
+            )
+    return frames
+
+
+def _match(
+    scene_x: Scene,
+    pyramids: Mapping[str, list[npt.NDArray[np.float32]]],
+    level: int,
+    objects: Collection[str],
+    frames_of: Mapping[str, str],
+    sampler: EdgeSampler,
+    options: EdgeOptions,
+    occluders: Sequence[Geom],
+) -> _Matched:
+    scale = 2.0**level
+    frames, cams, local, found, normal, cluster = [], [], [], [], [], []
+    next_cluster = searched = 0
+    for cam_name, pyr in pyramids.items():
+        cam = scene_x.camera(cam_name)
+        samples = sampler(scene_x, cam, objects, options.spacing_px * scale, occluders)
+        if len(samples) == 0:
+            continue
+        searched += len(samples)
+        group = samples.edge * 10_000 + np.arange(len(samples)) // options.chunk
+        pix_l = (samples.pixel + 0.5) / scale - 0.5
+        offset, ok = search_along_normals(
+            pyr[level], pix_l, samples.normal, group,
+            search_px=options.search_px[len(options.search_px) - 1 - level],
+            min_gradient=options.min_gradient,
+        )  # fmt: skip
+        idx = np.flatnonzero(ok)
+        for i in idx:
+            f = frames_of[samples.objects[i]]
+            frames.append(f)
+        cams.extend([cam_name] * idx.size)
+        # The sample in its frame object's frame at the current estimate (Oyama eq. 6 inverted).
+        for i in idx:
+            fv = scene_x.objects[frames_of[samples.objects[i]]].values
+            R, _ = rpy_matrix_and_derivatives(
+                fv.get("roll", 0.0), fv.get("pitch", 0.0), fv.get("yaw", 0.0)
+            )
+            t = np.array([fv["position.x"], fv["position.y"], fv["position.z"]])
+            local.append((samples.p_world[i] - t) @ R)
+        found.append(samples.pixel[idx] + (offset[idx] * scale)[:, None] * samples.normal[idx])
+        normal.append(samples.normal[idx])
+        _, inv = np.unique(samples.edge[idx], return_inverse=True)
+        cluster.append(next_cluster + inv)
+        next_cluster += int(inv.max()) + 1 if inv.size else 0
+    if not frames:
+        return _Matched([], [], np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 2)),
+                        np.zeros(0, dtype=np.intp), EDGE_SIGMA_PX * scale, searched)  # fmt: skip
+    return _Matched(
+        frames, cams, np.array(local), np.vstack(found), np.vstack(normal),
+        np.concatenate(cluster), EDGE_SIGMA_PX * scale, searched,
+    )  # fmt: skip
+
+
+class _EdgeTerm:
+    """Whitened point-to-line residuals of matched samples and their analytic Jacobian."""
+
+    def __init__(self, scene: Scene, names: Sequence[str], m: _Matched) -> None:
+        self.m = m
+        self.posed = PosedPoints(scene, names, m.frames, m.local, m.cameras)
+
+    def residuals(self, x: FloatArray) -> FloatArray:
+        uv, _ = self.posed.evaluate(x, jacobian=False)
+        return np.einsum("ij,ij->i", uv - self.m.found, self.m.normal) / self.m.sigma_px
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        _, J = self.posed.evaluate(x, jacobian=True)
+        assert J is not None
+        return np.einsum("mi,min->mn", self.m.normal, J) / self.m.sigma_px
+
+
+def correlation_inflation(r: FloatArray, w: FloatArray, cluster: npt.NDArray[np.intp]) -> float:
+    """Variance inflation ``(1 + ρ) / (1 − ρ)`` from the lag-1 correlation ρ of residuals.
+
+    Consecutive samples along one edge (``cluster``) share its blur and rendering; an
+    AR(1) sequence with correlation ρ carries ``(1 − ρ) / (1 + ρ)`` of the information of
+    as many independent samples. ρ is measured on the weighted final residuals, ≥ 0.
+    """
+    same = (cluster[1:] == cluster[:-1]) & (w[1:] > 0) & (w[:-1] > 0)
+    if int(same.sum()) < 3:
+        return 1.0
+    a, b = r[1:][same], r[:-1][same]
+    rho = float(np.sum(a * b) / max(np.sqrt(np.sum(a * a) * np.sum(b * b)), 1e-300))
+    rho = min(max(rho, 0.0), 0.95)
+    return (1.0 + rho) / (1.0 - rho)
+
+
+def calibrate_edges(
+    scene: Scene,
+    images: Mapping[str, Image],
+    estimate: Sequence[str],
+    *,
+    sampler: EdgeSampler,
+    points: Sequence[Correspondence] = (),
+    options: EdgeOptions | None = None,
+    x_init: npt.ArrayLike | None = None,
+) -> CalibrationResult:
+    """Estimate object pose parameters from camera images by matching the model's edges.
+
+    Args:
+        scene: the design data (nominal parameters; cameras with intrinsics and mounts).
+        images: camera name → (H, W, 3) RGB or (H, W) grey uint8 image of that camera.
+        estimate: parameter names; edges move object poses (``lever.position.x`` …);
+            other parameters need ``points`` that determine them.
+        sampler: visible edge samples of the scene at an estimate
+            (:func:`teletwin.render.visible_edge_samples`).
+        points: clicked or marker correspondences that join the same problem with their
+            own sigma.
+        x_init: start instead of the nominal values.
+
+    Raises:
+        CalibrationError: unknown camera or parameter, an image of the wrong size, a
+            parameter edges cannot move without points, or no edge found in any image.
+    """
+    opts = options or EdgeOptions()
+    if not images:
+        raise CalibrationError("edges: no images given (--images left=L.png,right=R.png)")
+    if not estimate:
+        raise CalibrationError("nothing to estimate: give parameter names (--estimate a,b)")
+    for name in estimate:
+        try:
+            scene.check_parameter(name, where="estimate")
+        except SceneError as exc:
+            raise CalibrationError(str(exc)) from None
+    for cam, img in images.items():
+        if cam not in scene.cameras:
+            raise CalibrationError(
+                f"images: unknown camera {cam!r}; valid: {sorted(scene.cameras)}"
+            )
+        intr = scene.cameras[cam].intrinsics
+        if img.shape[:2] != (intr.height, intr.width) or img.dtype != np.uint8:
+            raise CalibrationError(
+                f"images[{cam!r}]: {img.shape} {img.dtype}, expected {intr.height}x"
+                f"{intr.width} uint8 (the camera's intrinsics in the scene)"
+            )
+    names = tuple(estimate)
+    frames = _pose_frames(scene, names, bool(points))
+    objects = {o for o in scene.objects if _frame_of(scene, o) in frames}
+    frames_of = {o: _frame_of(scene, o) for o in objects}
+    # What does not move hides edges all the same: its solids are expanded once.
+    occluders = [g for g in scene.geoms() if g.object not in objects]
+    clicks = MeasurementModel(scene, points, names, alone=False) if points else None
+    levels = len(opts.search_px)
+    pyramids = {
+        c: image_pyramid(img, levels, blur_sigma_px=opts.blur_sigma_px) for c, img in images.items()
+    }
+    x0 = np.array([scene.value(n) for n in names])
+    sigma_prior = np.array([scene.parameters[n].sigma for n in names])
+    x = x0.copy() if x_init is None else np.array(x_init, dtype=np.float64)
+    evals, passes = 0, 0
+    converged_level = False
+    inner_ok = True
+    term: _EdgeTerm | None = None
+    w = np.zeros(0)
+    robust_scale = 0.0
+    for level in range(levels - 1, -1, -1):
+        converged_level = False
+        for _ in range(opts.passes):
+            passes += 1
+            scene_x = scene.with_values(dict(zip(names, x.tolist(), strict=True)))
+            matched = _match(scene_x, pyramids, level, objects, frames_of, sampler, opts, occluders)
+            if matched.found.shape[0] == 0 and clicks is None:
+                raise CalibrationError(
+                    f"edges: no edge of {sorted(objects)} found in the images at pyramid "
+                    f"level {level}; is the model near its place in the images?"
+                )
+            term = _EdgeTerm(scene, names, matched)
+            r_now = term.residuals(x)
+            w, robust_scale = tukey_weights(r_now, floor=0.1)
+            sw = np.sqrt(w)
+
+            # The design data's prior joins the search (a MAP estimate): at a coarse level a
+            # few wrong matches cannot throw the pose metres or radians off. It does not
+            # enter the reported covariance, which is the images' alone.
+            def fun(z: FloatArray, sw: FloatArray = sw, term: _EdgeTerm = term) -> FloatArray:
+                parts = [term.residuals(z) * sw, (z - x0) / sigma_prior]
+                if clicks is not None:
+                    parts.append(clicks.whitened(z))
+                return np.concatenate(parts)
+
+            def jac(z: FloatArray, sw: FloatArray = sw, term: _EdgeTerm = term) -> FloatArray:
+                parts = [term.jacobian(z) * sw[:, None], np.diag(1.0 / sigma_prior)]
+                if clicks is not None:
+                    parts.append(clicks.jacobian(z))
+                return np.vstack(parts)
+
+            res = levenberg_marquardt(
+                fun, x, step=np.full(len(names), 1e-7), jacobian=jac, max_iterations=20,
+                max_step=sigma_prior,
+            )  # fmt: skip
+            evals += res.evaluations
+            inner_ok = res.converged
+            moved = float(np.max(np.abs(res.x - x)))
+            x = res.x
+            if moved < opts.move_tol * 2.0**level:
+                converged_level = True
+                break
+    assert term is not None
+    # Final statistics at the finest level's last match, weights from the final residuals.
+    r_fin = term.residuals(x)
+    w, robust_scale = tukey_weights(r_fin, floor=0.1)
+    J = term.jacobian(x)
+    r_all, J_all, w_all, cl = r_fin, J, w, term.m.cluster
+    if clicks is not None:
+        rc, Jc = clicks.whitened_and_jacobian(x)
+        r_all = np.concatenate([r_all, rc])
+        J_all = np.vstack([J_all, Jc])
+        w_all = np.concatenate([w_all, np.ones(rc.size)])
+        cl = np.concatenate([cl, cl.max(initial=-1) + 1 + np.arange(rc.size) // 2])
+    dof = float(w_all.sum()) - len(names)
+    s = float(np.sqrt(np.sum(w_all * r_all**2) / dof)) if dof > 0 else np.inf
+    # s² (JᵀWJ)⁻¹ with s from the final residuals, inflated for their correlation along
+    # each edge (the edge samples only: clicked points are independent).
+    k = correlation_inflation(r_fin, w, term.m.cluster)
+    J_in = np.vstack([term.jacobian(x) * np.sqrt(w / k)[:, None], J_all[len(r_fin) :]])
+    cov = analyse(J_in, names, sigma_prior, residual_scale=s)
+    inlier = w > 0
+    px_after = np.abs(r_fin) * term.m.sigma_px
+    px_before = np.abs(term.residuals(x0)) * term.m.sigma_px
+    params = tuple(
+        _judge(
+            ParameterEstimate(
+                name=n, unit=scene.parameters[n].unit, nominal=float(x0[j]),
+                estimate=float(x[j]), sigma=float(cov.sigma[j]),
+                prior_sigma=float(sigma_prior[j]),
+            )
+        )
+        for j, n in enumerate(names)
+    )  # fmt: skip
+    point_rows: tuple[PointResidual, ...] = ()
+    if clicks is not None:
+        before, after = clicks.residuals_px(x0), clicks.residuals_px(x)
+        point_rows = tuple(
+            PointResidual(
+                i, p.camera, p.feature, p.pixel,
+                (float(before[i, 0]), float(before[i, 1])),
+                (float(after[i, 0]), float(after[i, 1])),
+                float(np.linalg.norm(after[i]) / p.sigma_px), False,
+            )
+            for i, p in enumerate(points)
+        )  # fmt: skip
+    n_in = int(inlier.sum())
+    support = n_in / max(term.m.searched, 1)
+    solver = (
+        f"edges: {levels} pyramid levels, {passes} match-and-solve passes, {len(r_fin)} edge "
+        f"samples in {len(images)} camera(s) ({n_in} inliers, Tukey scale "
+        f"{robust_scale * term.m.sigma_px:.2f} px); {100 * support:.0f} % of the model's "
+        f"{term.m.searched} visible edge samples found their edge"
+    )
+    if support < MIN_SUPPORT:
+        # Locked onto other edges: most of the model finds nothing where it is drawn.
+        converged_level = False
+        solver += f" (fewer than {100 * MIN_SUPPORT:.0f} %: the model is not where it is drawn)"
+    cost = float(np.sum(w_all * r_all**2))
+    return CalibrationResult(
+        parameters=params,
+        rms_px_before=float(np.sqrt(np.mean(px_before[inlier] ** 2))) if n_in else np.inf,
+        rms_px_after=float(np.sqrt(np.mean(px_after[inlier] ** 2))) if n_in else np.inf,
+        points=point_rows,
+        outliers=(),
+        unobservable=cov.unobservable,
+        converged=bool(converged_level and inner_ok),
+        residual_scale=s,
+        covariance=cov.matrix,
+        starts=(StartOutcome(tuple(x0.tolist()), cost, bool(converged_level), passes),),
+        evaluations=evals,
+        solver=solver,
+    )

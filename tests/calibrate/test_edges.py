@@ -1,0 +1,261 @@
+"""Markerless calibration from model edges: rendered images of the real site, known answers."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from collections.abc import Collection, Sequence
+
+import cv2
+import numpy as np
+import pytest
+
+from teletwin.calibrate import EdgeOptions, calibrate_edges, simulate_clicks
+from teletwin.calibrate.edges import (
+    _EdgeTerm,
+    _Matched,
+    correlation_inflation,
+    search_along_normals,
+    tukey_weights,
+)
+from teletwin.calibrate.lm import numerical_jacobian
+from teletwin.camera import Camera
+from teletwin.clock import SimClock
+from teletwin.errors import CalibrationError
+from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
+from teletwin.render import EdgeSamples, visible_edge_samples
+from teletwin.scene import Geom, Scene, World, load_world
+from teletwin.sim import SimSite
+
+STEREO = ("left", "right")
+
+
+def sampler(
+    scene: Scene, camera: Camera, objects: Collection[str], spacing: float, occ: Sequence[Geom]
+) -> EdgeSamples:
+    return visible_edge_samples(scene, camera, objects=objects, spacing_px=spacing, occluders=occ)
+
+
+def degrade(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The bench's camera: 20 % darker plus 10 grey levels (lighting), blur σ 0.7 px, noise
+    σ 2 grey levels."""
+    f = image.astype(np.float64) * 0.8 + 10.0
+    f = cv2.GaussianBlur(f, (0, 0), 0.7)
+    f += rng.normal(0.0, 2.0, f.shape)
+    return np.clip(np.round(f), 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return load_world("smoke-lever")
+
+
+@pytest.fixture(scope="module")
+def images(world: World) -> dict[str, np.ndarray]:
+    """The real site (the default world: lever 4.5 cm along, 1 cm across, 3° off) as seen."""
+    clock = SimClock()
+    site = SimSite(world, clock=clock, seed=0)
+    try:
+        clock.advance(0.5)
+        site.step()
+        rng = np.random.default_rng(0)
+        return {c: degrade(site.render(c).rgb, rng) for c in STEREO}
+    finally:
+        site.close()
+
+
+def _errors(nominal: Scene, truth: Scene, estimate: dict[str, float], cams: Sequence[str]):
+    los = line_of_sight(nominal, cams, truth.T_world_object("lever").translation())
+    return pose_error(nominal.with_values(estimate), truth, "lever", los)
+
+
+def test_stereo_edges_recover_the_design_error(world: World, images) -> None:
+    res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=sampler)
+    e = _errors(world.scene, world.true_scene(), res.estimate, STEREO)
+    # Measured 0.80 mm along, 0.02 mm across, 0.03° (the design error: 46 mm, 3°); the
+    # bounds leave 2x for the noise draw.
+    assert e.along_m < 2.0e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
+    assert res.converged and res.trusted, res.problems
+    assert res.rms_px_before > 3.0 and res.rms_px_after < 0.5
+    # σ covers the error it reports on (within 3 sigma), and is not absurdly loose (< 5 mm).
+    for p in res.parameters:
+        err = abs(p.estimate - world.true_value(p.name))
+        assert err < 3 * p.sigma, (p.name, err, p.sigma)
+        assert p.sigma < (5e-3 if p.unit == "m" else np.deg2rad(1.0))
+
+
+def test_one_camera_is_enough_for_the_lever(world: World, images) -> None:
+    res = calibrate_edges(world.scene, {"left": images["left"]}, LEVER_POSE, sampler=sampler)
+    e = _errors(world.scene, world.true_scene(), res.estimate, ["left"])
+    # Measured 0.76 mm along, 0.03 mm across, 0.03°.
+    assert e.along_m < 2.5e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
+    assert res.trusted, res.problems
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_papers_error_in_other_directions_is_inside_the_basin(world, images, sign) -> None:
+    # The same size as the paper's error (4.5 cm along, 1 cm across, 3°), other signs.
+    truth = world.true_scene()
+    los = line_of_sight(world.scene, STEREO, truth.T_world_object("lever").translation())
+    across = np.cross(los, [0.0, 0.0, 1.0])
+    across /= np.linalg.norm(across)
+    d = sign * 0.045 * los - sign * 0.010 * across
+    nominal = truth.with_offsets(
+        {"lever.position.x": d[0], "lever.position.y": d[1], "lever.position.z": d[2],
+         "lever.yaw": np.deg2rad(-3.0 * sign)}
+    )  # fmt: skip
+    res = calibrate_edges(nominal, images, LEVER_POSE, sampler=sampler)
+    e = _errors(nominal, truth, res.estimate, STEREO)
+    assert e.along_m < 2.0e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
+    assert res.trusted
+
+
+def test_a_lock_onto_other_edges_is_not_trusted(world: World, images) -> None:
+    # 4.5 cm across the line of sight (22 px) is outside the basin: the fit ends on other
+    # edges, and fewer than MIN_SUPPORT of the model's samples find an edge there.
+    truth = world.true_scene()
+    nominal = truth.with_offsets({"lever.position.z": 0.045, "lever.yaw": np.deg2rad(3.0)})
+    res = calibrate_edges(nominal, images, LEVER_POSE, sampler=sampler)
+    e = _errors(nominal, truth, res.estimate, STEREO)
+    assert e.across_m > 0.02  # measured 42 mm
+    assert not res.trusted
+    assert any("the model is not where it is drawn" in p for p in res.problems)
+
+
+def test_clicks_join_the_edges(world: World, images) -> None:
+    # A clicked point with its own sigma enters the same problem: clicks alone on two
+    # features leave the pose undetermined; with the edges it is as good as edges alone.
+    clicks = simulate_clicks(
+        world.true_scene(), cameras=["left"], features="lever.handle_tip", sigma_px=0.5,
+        rng=np.random.default_rng(3),
+    )  # fmt: skip
+    res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=sampler, points=clicks.points)
+    e = _errors(world.scene, world.true_scene(), res.estimate, STEREO)
+    assert e.along_m < 2.0e-3 and e.across_m < 0.3e-3
+    assert len(res.points) == 1 and res.points[0].normalised < 4.0
+
+
+def test_a_shape_parameter_needs_points(world: World, images) -> None:
+    with pytest.raises(CalibrationError, match=r"'lever\.length' is not a pose parameter"):
+        calibrate_edges(world.scene, images, [*LEVER_POSE, "lever.length"], sampler=sampler)
+
+
+@pytest.mark.parametrize(
+    ("images_of", "says"),
+    [
+        ({"middle": np.zeros((480, 640, 3), np.uint8)}, "unknown camera 'middle'"),
+        ({"left": np.zeros((240, 320, 3), np.uint8)}, "expected 480x640 uint8"),
+        ({}, "no images given"),
+    ],
+)
+def test_bad_images_are_refused(world: World, images_of, says) -> None:
+    with pytest.raises(CalibrationError, match=says):
+        calibrate_edges(world.scene, images_of, LEVER_POSE, sampler=sampler)
+
+
+def test_no_edge_in_a_blank_image_is_an_error(world: World) -> None:
+    blank = {"left": np.full((480, 640, 3), 90, np.uint8)}
+    with pytest.raises(CalibrationError, match="no edge of \\['lever'\\] found"):
+        calibrate_edges(world.scene, blank, LEVER_POSE, sampler=sampler)
+
+
+# ----------------------------------------------------------------------------- pieces
+def _step_image(edges_x: Sequence[tuple[float, float]], rows: slice = slice(None)) -> np.ndarray:
+    """Grey 100x100 image, 50 grey; each (x, jump) adds ``jump`` right of x (anti-aliased)."""
+    x = np.arange(100, dtype=np.float64)
+    img = np.full((100, 100), 50.0)
+    for x0, jump in edges_x:
+        img[rows] += jump * np.clip(x - x0 + 0.5, 0.0, 1.0)[None, :]
+    return cv2.GaussianBlur(img, (0, 0), 0.8).astype(np.float32)
+
+
+def test_search_finds_a_step_to_a_tenth_of_a_pixel() -> None:
+    grey = _step_image([(52.3, 80.0)])
+    pixel = np.array([[50.0, y] for y in range(30, 70, 4)])
+    normal = np.tile([1.0, 0.0], (len(pixel), 1))
+    offset, ok = search_along_normals(
+        grey, pixel, normal, np.zeros(len(pixel), dtype=np.intp), search_px=4, min_gradient=4.0
+    )
+    assert ok.all()
+    np.testing.assert_allclose(offset, 2.3, atol=0.1)
+
+
+def test_search_keeps_the_polarity_of_the_edge() -> None:
+    # Dark → bright at x = 52.3 in every row; in rows 60+ a stronger bright → dark edge at
+    # x = 48.6 lies nearer to the drawn edge. The group's vote (most rows see the rising
+    # edge) keeps those rows on the rising edge instead of the stronger falling one.
+    grey = _step_image([(52.3, 60.0)])
+    grey[60:] = _step_image([(52.3, 60.0), (48.6, -120.0)])[60:]
+    pixel = np.array([[50.0, y] for y in range(20, 70, 4)])
+    normal = np.tile([1.0, 0.0], (len(pixel), 1))
+    offset, ok = search_along_normals(
+        grey, pixel, normal, np.zeros(len(pixel), dtype=np.intp), search_px=4, min_gradient=4.0
+    )
+    assert ok.all()
+    np.testing.assert_allclose(offset, 2.3, atol=0.15)
+
+
+def test_search_reports_no_edge_beyond_its_range_or_too_weak() -> None:
+    far = _step_image([(58.0, 80.0)])  # 8 px away, range 4
+    weak = _step_image([(52.0, 3.0)])
+    pixel = np.array([[50.0, 50.0]])
+    normal = np.array([[1.0, 0.0]])
+    for grey in (far, weak):
+        _, ok = search_along_normals(
+            grey, pixel, normal, np.zeros(1, dtype=np.intp), search_px=4, min_gradient=4.0
+        )
+        assert not ok[0]
+
+
+def test_tukey_weights_vanish_beyond_the_cutoff() -> None:
+    r = np.array([0.0, 1.0, -1.0, 2.0, -2.0, 100.0])
+    w, scale = tukey_weights(r, floor=0.1)
+    assert scale == pytest.approx(1.4826 * 1.5)  # MAD of |r| = median(0,1,1,2,2,100) = 1.5
+    assert w[0] == 1.0 and w[-1] == 0.0
+    assert w[1] == pytest.approx((1 - (1 / (4.685 * scale)) ** 2) ** 2)
+
+
+def test_correlation_inflation_of_independent_and_of_correlated_residuals() -> None:
+    rng = np.random.default_rng(0)
+    cluster = np.repeat(np.arange(50), 40)
+    iid = rng.normal(size=2000)
+    assert correlation_inflation(iid, np.ones(2000), cluster) == pytest.approx(1.0, abs=0.1)
+    ar = np.empty(2000)  # AR(1), rho = 0.6 → inflation 4
+    ar[0] = rng.normal()
+    for i in range(1, 2000):
+        ar[i] = 0.6 * ar[i - 1] + 0.8 * rng.normal()
+    assert correlation_inflation(ar, np.ones(2000), cluster) == pytest.approx(4.0, rel=0.2)
+
+
+def test_edge_jacobian_matches_central_differences(world: World) -> None:
+    # Point-to-line residuals of samples on the lever and the fan box in both cameras, all
+    # six pose parameters of the lever and the box's position: analytic against numeric.
+    scene = world.scene
+    names = [*LEVER_POSE[:3], "lever.roll", "lever.pitch", "lever.yaw", "box.position.x"]
+    rng = np.random.default_rng(1)
+    n = 40
+    frames = ["lever"] * 30 + ["box"] * 10
+    cams = ["left", "right"] * 20
+    normal = rng.normal(size=(n, 2))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    m = _Matched(
+        frames, cams, rng.uniform(-0.1, 0.1, (n, 3)), rng.uniform(100, 400, (n, 2)), normal,
+        np.arange(n) // 5, 0.5, n,
+    )  # fmt: skip
+    term = _EdgeTerm(scene, names, m)
+    x = np.array([scene.value(nm) for nm in names]) + rng.normal(0.0, 0.02, len(names))
+    J = term.jacobian(x)
+    J_num = numerical_jacobian(
+        term.residuals, x, term.residuals(x), step=np.full(len(names), 1e-6), central=True
+    )
+    assert np.abs(J - J_num).max() < 1e-6 * np.abs(J_num).max()
+    assert np.all(J[30:, :6] == 0.0) and np.all(J[:30, 6] == 0.0)  # each moves its own
+
+
+def test_edge_options_are_checked() -> None:
+    with pytest.raises(CalibrationError, match="search_px must be"):
+        EdgeOptions(search_px=())
+    with pytest.raises(CalibrationError, match="spacing_px > 0"):
+        EdgeOptions(spacing_px=0.0)
