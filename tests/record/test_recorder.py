@@ -294,3 +294,30 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path, run_s):
     due = [k for k, t in handed if t <= t_kill - 1.0]
     assert due, "the child recorded nothing for a whole second"
     assert set(due) <= set(got), f"lost {sorted(set(due) - set(got))[:5]}…"
+
+
+# ------------------------------------------------------------------ live view
+def test_the_live_view_serves_the_channels_on_localhost(tmp_path):
+    import json
+
+    from websockets.sync.client import connect
+
+    rec = Recorder.open(tmp_path / "s.mcap")
+    try:
+        port = rec.serve(0)
+        rec.json("/master/force", 0.0, {"case": 4}, schema="Force")
+        rec.tf(0.0, {"a": SE3.identity()})
+        with connect(
+            f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10
+        ) as ws:
+            info = json.loads(ws.recv(timeout=10))
+            adverts = json.loads(ws.recv(timeout=10))
+        assert info["op"] == "serverInfo" and info["name"] == "teletwin"
+        assert adverts["op"] == "advertise"
+        got = {c["topic"]: c["schemaName"] for c in adverts["channels"]}
+        assert got == {"/master/force": "teletwin.Force", "/tf": "foxglove.FrameTransforms"}
+    finally:
+        rec.close()
+    with pytest.raises(RecordError, match="not recording"):
+        rec.serve(0)
+    assert _topics(tmp_path / "s.mcap")["/tf"] == ("foxglove.FrameTransforms", 1)

@@ -7,6 +7,7 @@ from teletwin.record.foxglove_messages import (
     point_cloud,
     scene_update,
 )
+from teletwin.record.layout import teletwin_layout
 from teletwin.record.reader import Recording, read_recording
 from teletwin.record.recorder import PROFILE, Recorder, jsonable
 
@@ -21,4 +22,5 @@ __all__ = [
     "point_cloud",
     "read_recording",
     "scene_update",
+    "teletwin_layout",
 ]

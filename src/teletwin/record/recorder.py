@@ -180,6 +180,7 @@ class Recorder:
         self._period_s = float(flush_period_s)
         self._next_flush_s = -math.inf
         self._channels: dict[str, Any] = {}
+        self._server: Any = None
         self.counts: dict[str, int] = {}
         if file is None:
             return
@@ -227,6 +228,30 @@ class Recorder:
         """True while messages are being recorded."""
         return self._live
 
+    def serve(self, port: int = 8765) -> int:
+        """Stream every message live to the Foxglove app too: the SDK's WebSocket server on
+        127.0.0.1 (never another interface). Returns the port (``port`` 0: a free one).
+
+        Raises:
+            RecordError: the recorder records nothing, or the port cannot be bound.
+        """
+        if not self._live:
+            raise RecordError(f"no live view of {self.where}: it is not recording")
+        if not (isinstance(port, int) and 0 <= port <= 65535):
+            raise RecordError(f"the Foxglove port must be 0 to 65535, got {port!r}")
+        try:
+            self._server = foxglove.start_server(
+                name="teletwin", host="127.0.0.1", port=port, context=self._context
+            )
+        except RuntimeError as exc:
+            raise RecordError(f"cannot serve the live view on 127.0.0.1:{port}: {exc}") from exc
+        return self._server.port
+
+    def _stop_server(self) -> None:
+        server, self._server = self._server, None
+        if server is not None:
+            server.stop()
+
     def flush(self) -> None:
         """Write the open chunk out now."""
         if not self._live:
@@ -240,6 +265,7 @@ class Recorder:
 
     def close(self) -> None:
         """Finish the file (summary, footer) and close it; later calls record nothing."""
+        self._stop_server()
         if not self._live:
             return
         try:
@@ -268,6 +294,7 @@ class Recorder:
                 self.where,
                 self.stopped,
             )
+        self._stop_server()
         if not was_live:
             return
         writer = getattr(self, "_writer", None)
