@@ -176,6 +176,34 @@ def test_robot_base_error_from_its_markers() -> None:
     assert abs(e[3]) < np.deg2rad(0.1)
 
 
+def test_a_marker_whose_quiet_zone_is_occluded_is_left_out() -> None:
+    import mujoco
+
+    from teletwin.scene import inverse_kinematics
+
+    mj: Any = mujoco
+    world = load_world("smoke-lever-markers")
+    site = SimSite(world, clock=SimClock())
+    try:
+        # The hand parked low in front of the fan box: in the left image the arm's edge runs
+        # along the left side of tag 2, over its white border but not its black square.
+        q = inverse_kinematics(site.spec, np.array([0.15, -0.05, 0.25]), np.pi / 2)
+        site.data.qpos[site.arm.qpos] = q
+        mj.mj_forward(site.model, site.data)
+        image = site.render("left").rgb
+    finally:
+        site.close()
+    det = marker_correspondences(image, "left", world.scene)
+    # OpenCV decodes tag 2 and puts a corner 1.5 px off (the occluder's edge); the side's
+    # contrast gives it away, and it is counted, not used.
+    assert det.unrefined == 1
+    assert ("apriltag_36h11", 2) not in det.found and ("DICT_4X4_50", 0) in det.found
+    truth = world.true_scene()
+    for p in det.points:
+        uv = truth.camera("left").project(truth.feature(p.feature).p_world[None]).pixels[0]
+        assert np.linalg.norm(np.array(p.pixel) - uv) < 0.3, p.feature
+
+
 def test_unknown_and_foreign_markers_are_ignored_and_counted(lever_world, lever_images) -> None:
     # A scene that knows only the box's tags: the lever's DICT_4X4_50 marker is a family it
     # does not use (not even looked for); a scene with the lever's marker under another id

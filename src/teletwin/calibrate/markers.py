@@ -12,7 +12,11 @@ white quiet zone — and a line is fitted through those edge points (in undistor
 coordinates, where a side is straight); adjacent lines intersect in the corner. A corner
 lies where two long edges meet, so it is found from some 30–80 edge samples rather than
 from the 5×5 window around the corner point that ``cornerSubPix`` uses (that window is
-biased at a convex corner: 0.3–0.7 px on rendered 20–40 px markers, measured).
+biased at a convex corner: 0.3–0.7 px on rendered 20–40 px markers, measured). Edge points
+more than 3 robust σ off their side's line are dropped and the line refitted; a marker one
+of whose sides has much less contrast than the others (its white quiet zone hidden by
+something in front) is left out and counted — OpenCV still decodes such a marker, with a
+corner on the occluder's edge.
 
 σ of a corner: the line fits' residual spread propagated to their intersection
 (``Cov = A⁻¹ diag(σ₁², σ₂²) A⁻ᵀ`` with the lines' unit normals as the rows of A), combined
@@ -43,6 +47,7 @@ SIGMA_FLOOR_PX = 0.08
 _MIN_CONTRAST = 12.0  # grey levels between the black border and the quiet zone
 _PROFILE_STEP_PX = 0.1
 _MIN_EDGE_SAMPLES = 5
+_OCCLUDED_CONTRAST = 0.7  # a side with less of the best side's contrast is occluded
 
 
 @dataclass(frozen=True)
@@ -97,15 +102,16 @@ def _sample(grey: npt.NDArray[np.floating], pts: FloatArray) -> FloatArray:
 
 def _edge_points(
     grey: npt.NDArray[np.floating], a: FloatArray, b: FloatArray, half_width_px: float
-) -> FloatArray:
-    """(K, 2) sub-pixel points of the black square's side from a to b (clockwise)."""
+) -> tuple[FloatArray, float]:
+    """(K, 2) sub-pixel points of the black square's side from a to b (clockwise), and the
+    side's median contrast between the black border and what lies outside it."""
     d = b - a
     length = float(np.linalg.norm(d))
     t = d / length
     n = np.array([t[1], -t[0]])  # outwards for OpenCV's clockwise corner order
     margin = max(1.5, 0.15 * length)
     if length - 2 * margin < 2.0:
-        return np.zeros((0, 2))
+        return np.zeros((0, 2)), 0.0
     s = np.arange(margin, length - margin, 1.0)
     o = np.arange(-half_width_px, half_width_px + 1e-9, _PROFILE_STEP_PX)
     grid = a + s[:, None, None] * t + o[None, :, None] * n
@@ -124,7 +130,7 @@ def _edge_points(
         j = int(cross[0])
         f = (mid[i] - prof[i, j]) / (prof[i, j + 1] - prof[i, j])
         out.append(a + s[i] * t + (o[j] + f * _PROFILE_STEP_PX) * n)
-    return np.array(out).reshape(-1, 2)
+    return np.array(out).reshape(-1, 2), float(np.median(outer - inner))
 
 
 def _undistort(intr: Intrinsics, px: FloatArray) -> FloatArray:
@@ -167,11 +173,23 @@ def refine_corners(
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
     half_width = max(1.0, 0.75 * side / cells)
     lines = []
+    contrast = []
     for k in range(4):
-        pts = _edge_points(grey, corners[k], corners[(k + 1) % 4], half_width)
+        pts, c = _edge_points(grey, corners[k], corners[(k + 1) % 4], half_width)
         if len(pts) < _MIN_EDGE_SAMPLES:
             return None
-        lines.append(_fit_line(_undistort(intr, pts)))
+        contrast.append(c)
+        line = _fit_line(_undistort(intr, pts))
+        res = np.abs((_undistort(intr, pts) - line[2]) @ line[0])
+        keep = res <= max(3.0 * 1.4826 * float(np.median(res)), 0.05)
+        if keep.sum() < max(_MIN_EDGE_SAMPLES, len(pts) // 2):
+            return None
+        lines.append(_fit_line(_undistort(intr, pts[keep])))
+    # The quiet zone is one white strip lit alike all round: a side whose outside is much
+    # darker than the others' has something in front of it (an arm, a pipe), and its edge
+    # is not where the marker's is.
+    if min(contrast) < _OCCLUDED_CONTRAST * max(contrast):
+        return None
     out = np.empty((4, 2))
     sigma = np.empty(4)
     for k in range(4):
