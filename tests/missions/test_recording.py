@@ -110,3 +110,34 @@ def test_the_judged_series_come_back_exactly(taped):
     assert len(live.master["t_s"]) == 2000  # one row a tick: nothing lost or doubled
     assert run.events == live.events
     assert run.end["sim_s"] == pytest.approx(2.0) and np.isnan(run.end["note"])
+
+
+def test_the_live_view_of_a_taped_session(tmp_path):
+    import json
+
+    from websockets.sync.client import connect
+
+    session = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.1))
+    settings = MissionSettings(out_dir=tmp_path, record=True, foxglove_port=0)
+    tape = record_session("space-ball", session, settings)
+    try:
+        assert tape is not None and tape.recorder.live_port
+        p, pitch, g = session.current_target()
+        session.station.command(p, pitch, gripper_m=g)
+        session.run_for(0.05)
+        url = f"ws://127.0.0.1:{tape.recorder.live_port}"
+        with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+            assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
+            topics = {c["topic"] for c in json.loads(ws.recv(timeout=10))["channels"]}
+        assert {"/tf", "/master/force", "/twin/scene", "/link/stats"} <= topics
+    finally:
+        if tape is not None:
+            tape.close()
+        session.close()
+
+
+def test_the_live_view_needs_recording():
+    from teletwin.errors import MissionError
+
+    with pytest.raises(MissionError, match="needs recording on"):
+        MissionSettings(foxglove_port=8765)

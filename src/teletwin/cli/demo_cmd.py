@@ -30,6 +30,7 @@ _smoke = bounded(
     unit=" per metre",
 )
 _trials = bounded(int, expected="a whole number", name="--trials", low=1, high=1000)
+_fox_port = bounded(int, expected="a port number", name="--foxglove", low=1, high=65535)
 
 
 def _num(v: Any, fmt: str) -> str:
@@ -136,6 +137,7 @@ def _demo(args: argparse.Namespace) -> int:
         mode=args.mode,
         calibrate=not args.no_calibration,
         record=not args.no_record,
+        foxglove_port=args.foxglove,
     )
     if args.site is not None:
         if len(names) != 1:
@@ -242,6 +244,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="store_true",
         help="do not record the sessions (default: each mission's first run to "
         "RUN/<mission>/session.mcap; teletwin replay rebuilds the report from it)",
+    )
+    d.add_argument(
+        "--foxglove",
+        type=_fox_port,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the session live to the Foxglove app on 127.0.0.1:PORT (default 8765); "
+        "open it there with Open connection → Foxglove WebSocket",
     )
     d.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     r = d.add_argument_group(

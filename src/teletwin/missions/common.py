@@ -36,6 +36,7 @@ class MissionSettings:
         calibrate: run the calibration step (smoke-lever).
         out_dir: where figures go (None: no figures).
         record: record the session to ``out_dir/session.mcap`` (needs ``out_dir``).
+        foxglove_port: also serve the recording live to the Foxglove app on 127.0.0.1:PORT.
         site: run against this remote site (``teletwin site serve``) in real time instead of
             the embedded one (None).
     """
@@ -48,6 +49,7 @@ class MissionSettings:
     out_dir: Path | None = None
     site: RemoteSite | None = None
     record: bool = False
+    foxglove_port: int | None = None
 
     def __post_init__(self) -> None:
         if self.delay_s is not None and not (
@@ -62,6 +64,11 @@ class MissionSettings:
             )
         if self.mode not in ("stream", "rehearse"):
             raise MissionError(f"mode must be stream or rehearse, got {self.mode!r}")
+        if self.foxglove_port is not None and not self.record:
+            raise MissionError(
+                "the Foxglove live view streams the recording: it needs recording on "
+                "(without --no-record)"
+            )
 
 
 def park_plan(

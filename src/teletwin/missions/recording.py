@@ -384,6 +384,10 @@ def record_session(
     tape = SessionRecording(
         recorder, mission=name, settings=_settings_json(name, session, settings)
     )
+    port = getattr(settings, "foxglove_port", None)
+    if port is not None and recorder.active:
+        port = recorder.serve(port)
+        _LOG.warning("%s: Foxglove live view on ws://127.0.0.1:%d", name, port)
     taps.append(tape)
     return tape
 

@@ -156,6 +156,7 @@ class Recorder:
 
     Attributes:
         stopped: why recording stopped early (an I/O error), else None.
+        live_port: the live view's port on 127.0.0.1 (:meth:`serve`), else None.
     """
 
     def __init__(
@@ -181,6 +182,7 @@ class Recorder:
         self._next_flush_s = -math.inf
         self._channels: dict[str, Any] = {}
         self._server: Any = None
+        self.live_port: int | None = None
         self.counts: dict[str, int] = {}
         if file is None:
             return
@@ -245,7 +247,8 @@ class Recorder:
             )
         except RuntimeError as exc:
             raise RecordError(f"cannot serve the live view on 127.0.0.1:{port}: {exc}") from exc
-        return self._server.port
+        self.live_port = int(self._server.port)
+        return self.live_port
 
     def _stop_server(self) -> None:
         server, self._server = self._server, None
