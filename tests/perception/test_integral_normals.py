@@ -102,3 +102,36 @@ def test_which_computes_only_those_normals_and_the_same_ones() -> None:
     part, ok_part = integral_image_normals(cloud, which=which)
     assert np.array_equal(ok_part, ok_full & which)
     assert np.array_equal(part[ok_part], full[ok_part])
+
+
+def test_each_normal_is_the_pca_of_its_own_window() -> None:
+    # A noisy sphere before a plane, with holes: every window side from 3 to 10 px occurs.
+    rng = np.random.default_rng(2)
+    depth = _plane_depth(np.array([0.0, 0.0, -1.0]), 1.2)
+    rays = _rays()
+    centre, radius = np.array([0.02, -0.01, 0.9]), 0.12
+    b = rays @ centre
+    disc = b**2 - np.einsum("ijk,ijk->ij", rays, rays) * (centre @ centre - radius**2)
+    hit = disc > 0
+    t = (b - np.sqrt(np.where(hit, disc, 0.0))) / np.einsum("ijk,ijk->ij", rays, rays)
+    depth = np.where(hit, t, depth) * (1 + 0.001 * rng.standard_normal(depth.shape))
+    depth[rng.random(depth.shape) < 0.02] = 0.0
+    cloud = depth_to_cloud(depth, K)
+    normals, ok = integral_image_normals(cloud, smoothing_px=10.0, max_depth_change_factor=0.02)
+    rows, cols = _pixels(cloud)
+    z = np.full((K.height, K.width), np.nan)
+    z[rows, cols] = cloud.points[:, 2]
+    dist = depth_change_distance_px(z, 0.02)
+    index = np.full((K.height, K.width), -1)
+    index[rows, cols] = np.arange(len(cloud))
+    checked = 0
+    for t_ in np.flatnonzero(ok)[::7]:
+        side = int(np.floor(min(dist[rows[t_], cols[t_]], 10.0)))
+        r0, c0 = rows[t_] - side // 2, cols[t_] - side // 2
+        members = index[r0 : r0 + side, c0 : c0 + side].ravel()
+        q = cloud.points[members[members >= 0]]
+        q = q - q.mean(axis=0)
+        want = np.linalg.eigh(q.T @ q)[1][:, 0]
+        assert abs(want @ normals[t_]) > 1 - 1e-6, (t_, side)
+        checked += 1
+    assert checked > 1000

@@ -14,10 +14,14 @@ of this follows PCL 1.13 (``features/impl/integral_image_normal.hpp``) except tw
 out-of-row reads at the ends of a row in the distance transform (here the row ends).
 
 Sums are taken in float64 about the cloud's mean, so the covariance ``Σppᵀ/n − p̄p̄ᵀ`` does
-not cancel away at sensor ranges.
+not cancel away at sensor ranges; the distance transform is float32 with PCL's order of
+additions (its floor is the window side). The loops are compiled (numba, on first use):
+0.06 s for a 640×480 capture, against 0.2 s for the same steps in NumPy.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 import numpy.typing as npt
@@ -30,45 +34,110 @@ __all__ = ["depth_change_distance_px", "integral_image_normals"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-_DIAGONAL = 1.4  # PCL's chamfer step along a diagonal
 
 
-def _edges(z: FloatArray, factor: float) -> BoolArray:
-    """(H, W) True where PCL's depth-change map is 0 (a depth edge or a missing pixel)."""
-    h, w = z.shape
-    edge = np.zeros((h, w), dtype=bool)
-    a = z[: h - 1, : w - 1]
-    limit = factor * (np.abs(a) + 1.0) * 2.0
-    with np.errstate(invalid="ignore"):
-        for b, (dr, dc) in ((z[: h - 1, 1:w], (0, 1)), (z[1:h, : w - 1], (1, 0))):
-            jump = ~(np.abs(a - b) <= limit)  # NaN (a missing pixel) is a jump too
-            edge[: h - 1, : w - 1] |= jump
-            edge[dr : h - 1 + dr, dc : w - 1 + dc] |= jump
-    return edge
+@functools.cache
+def _kernels():
+    import numba
 
+    from teletwin.perception.voxel_grid import smallest_eigenvector_kernel
 
-def _sweep(row: FloatArray, prev: FloatArray) -> FloatArray:
-    """One row of the chamfer pass from the left: the neighbours above, then along the row."""
-    cand = row.copy()
-    up_left = np.full_like(row, np.inf)
-    up_left[1:] = prev[:-1] + _DIAGONAL
-    up_right = np.full_like(row, np.inf)
-    up_right[:-1] = prev[1:] + _DIAGONAL
-    cand[1:] = np.minimum.reduce([row[1:], up_left[1:], prev[1:] + 1.0, up_right[1:]])
-    # cur[c] = min(cand[c], cur[c − 1] + 1) from the left is c + min_{j ≤ c}(cand[j] − j).
-    ramp = np.arange(len(row), dtype=np.float64)
-    return ramp + np.minimum.accumulate(cand - ramp)
+    njit = numba.njit(cache=True, nogil=True)
+    eigvec = smallest_eigenvector_kernel()
+
+    @njit
+    def distance(z, factor):
+        # PCL's depth-change map (0 at a jump |Δz| > 2 f (|z| + 1) to the right or below, and
+        # at a missing pixel), then its two chamfer passes (steps 1 and 1.4 px) — in float32,
+        # as PCL: the window side is the floor of this distance, and the order and precision
+        # of the additions decide it where the distance is a whole number of pixels.
+        h, w = z.shape
+        one, diag = np.float32(1.0), np.float32(1.4)
+        d = np.full((h, w), np.float32(w + h))
+        for r in range(h - 1):
+            for c in range(w - 1):
+                a = z[r, c]
+                limit = factor * (abs(a) + one) * np.float32(2.0)
+                if not abs(a - z[r, c + 1]) <= limit:  # NaN is a jump too
+                    d[r, c] = 0.0
+                    d[r, c + 1] = 0.0
+                if not abs(a - z[r + 1, c]) <= limit:
+                    d[r, c] = 0.0
+                    d[r + 1, c] = 0.0
+        for r in range(1, h):  # from the top left; column 0 keeps its value (PCL's row end)
+            for c in range(1, w):
+                v = min(d[r - 1, c - 1] + diag, d[r - 1, c] + one, d[r, c - 1] + one)
+                if c + 1 < w:
+                    v = min(v, d[r - 1, c + 1] + diag)
+                if v < d[r, c]:
+                    d[r, c] = v
+        for r in range(h - 2, -1, -1):  # from the bottom right; column w − 1 likewise
+            for c in range(w - 2, -1, -1):
+                v = min(d[r + 1, c + 1] + diag, d[r + 1, c] + one, d[r, c + 1] + one)
+                if c >= 1:
+                    v = min(v, d[r + 1, c - 1] + diag)
+                if v < d[r, c]:
+                    d[r, c] = v
+        return d
+
+    @njit
+    def integral(h, w, rows, cols, p):
+        # (h + 1, w + 1, 10) sums of 1, x, y, z, xx, xy, xz, yy, yz, zz: cumulative down the
+        # rows, then along them (numpy.cumsum's order of additions, axis 0 then 1).
+        out = np.zeros((h + 1, w + 1, 10))
+        for t in range(rows.shape[0]):
+            r, c = rows[t] + 1, cols[t] + 1
+            x, y, zz = p[t, 0], p[t, 1], p[t, 2]
+            v = out[r, c]
+            v[0], v[1], v[2], v[3] = 1.0, x, y, zz
+            v[4], v[5], v[6], v[7], v[8], v[9] = x * x, x * y, x * zz, y * y, y * zz, zz * zz
+        for r in range(1, h + 1):
+            for c in range(w + 1):
+                for k in range(10):
+                    out[r, c, k] += out[r - 1, c, k]
+        for r in range(h + 1):
+            for c in range(1, w + 1):
+                for k in range(10):
+                    out[r, c, k] += out[r, c - 1, k]
+        return out
+
+    @njit
+    def normals(ii, rows, cols, side, sel, out, status):
+        # Window sums in 4 look-ups, covariance Σppᵀ/n − p̄p̄ᵀ, its smallest eigenvector;
+        # status 0 where that is repeated (out then holds the covariance's 6 entries).
+        vec = np.empty(3)
+        s = np.empty(10)
+        for w in range(sel.shape[0]):
+            t = sel[w]
+            half = side[t] // 2
+            r0, c0 = rows[t] - half, cols[t] - half
+            r1, c1 = r0 + side[t], c0 + side[t]
+            for k in range(10):
+                s[k] = ii[r1, c1, k] - ii[r0, c1, k] - ii[r1, c0, k] + ii[r0, c0, k]
+            n = max(s[0], 1.0)
+            mx, my, mz = s[1] / n, s[2] / n, s[3] / n
+            c00 = s[4] / n - mx * mx
+            c01 = s[5] / n - mx * my
+            c02 = s[6] / n - mx * mz
+            c11 = s[7] / n - my * my
+            c12 = s[8] / n - my * mz
+            c22 = s[9] / n - mz * mz
+            if eigvec(c00, c01, c02, c11, c12, c22, vec):
+                out[w, 0], out[w, 1], out[w, 2] = vec[0], vec[1], vec[2]
+                status[w] = 1
+            else:
+                out[w, 0], out[w, 1], out[w, 2] = c00, c01, c02
+                out[w, 3], out[w, 4], out[w, 5] = c11, c12, c22
+                status[w] = 0
+        return 0
+
+    return distance, integral, normals
 
 
 def depth_change_distance_px(z: FloatArray, max_depth_change_factor: float) -> FloatArray:
     """(H, W) chamfer distance, px, from each pixel to the nearest depth edge or hole (PCL's)."""
-    h, w = z.shape
-    dist = np.where(_edges(z, max_depth_change_factor), 0.0, float(w + h))
-    for r in range(1, h):
-        dist[r] = _sweep(dist[r], dist[r - 1])
-    for r in range(h - 2, -1, -1):  # the same from the right, rows bottom-up
-        dist[r] = _sweep(dist[r, ::-1], dist[r + 1, ::-1])[::-1]
-    return dist
+    z32 = np.ascontiguousarray(z, dtype=np.float32)
+    return _kernels()[0](z32, np.float32(max_depth_change_factor)).astype(np.float64)
 
 
 def integral_image_normals(
@@ -108,15 +177,8 @@ def integral_image_normals(
     p = cloud.points - cloud.points.mean(axis=0)
     z = np.full((h, w), np.nan)
     z[rows, cols] = cloud.points[:, 2]
-    # Ten channels: count, x, y, z, xx, xy, xz, yy, yz, zz; zero where there is no point.
-    integral = np.zeros((h + 1, w + 1, 10))
-    x, y, zc = p[:, 0], p[:, 1], p[:, 2]
-    at_pixel = integral.reshape(-1, 10)
-    flat_px = (rows + 1) * (w + 1) + cols + 1
-    for k, v in enumerate((1.0, x, y, zc, x * x, x * y, x * zc, y * y, y * zc, zc * zc)):
-        at_pixel[flat_px, k] = v
-    np.cumsum(integral, axis=0, out=integral)
-    np.cumsum(integral, axis=1, out=integral)
+    _, integral, window_normals = _kernels()
+    ii = integral(h, w, rows, cols, np.ascontiguousarray(p))
     border = int(smoothing_px)
     smooth = np.minimum(depth_change_distance_px(z, max_depth_change_factor)[rows, cols],
                         smoothing_px)  # fmt: skip
@@ -130,25 +192,17 @@ def integral_image_normals(
     )
     if which is not None:
         ok &= np.asarray(which, dtype=bool).reshape(n)
-    sel = np.flatnonzero(ok)
-    half, side = side[sel] // 2, side[sel]
-    r0, c0 = rows[sel] - half, cols[sel] - half  # inside the image: side ≤ border
-    r1, c1 = r0 + side, c0 + side
-    wi = w + 1
-
-    def at(r: np.ndarray, c: np.ndarray) -> FloatArray:
-        return np.take(at_pixel, r * wi + c, axis=0)
-
-    s = at(r1, c1) - at(r0, c1) - at(r1, c0) + at(r0, c0)
-    count = np.maximum(s[:, 0], 1.0)
-    mean = s[:, 1:4] / count[:, None]
-    so = s[:, 4:] / count[:, None]
-    cov = np.empty((len(sel), 3, 3))
-    for k, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
-        cov[:, i, j] = cov[:, j, i] = so[:, k] - mean[:, i] * mean[:, j]
+    sel = np.flatnonzero(ok)  # windows inside the image: side ≤ border
+    res = np.empty((len(sel), 6))
+    status = np.empty(len(sel), dtype=np.int8)
+    window_normals(ii, rows, cols, side, sel, res, status)
+    flat = np.flatnonzero(status == 0)
+    if len(flat):  # λ₀ repeated: eigh decides, as in smallest_eigenvectors
+        c = res[flat]
+        cov = np.stack([c[:, [0, 1, 2]], c[:, [1, 3, 4]], c[:, [2, 4, 5]]], axis=1)
+        res[flat, :3] = smallest_eigenvectors(cov)
     out = np.zeros((n, 3))
-    if len(sel):
-        out[sel] = smallest_eigenvectors(cov)
+    out[sel] = res[:, :3]
     to_origin = np.asarray(origin_m, dtype=np.float64) - cloud.points
     flip = np.einsum("ij,ij->i", out, to_origin) < 0
     out[flip] = -out[flip]

@@ -43,9 +43,6 @@ def _organised(cloud: Cloud, step: int, max_gap_m: float) -> tuple[FloatArray, n
     return out, ok
 
 
-_CHUNK = 8192  # points per PCA chunk: their (3, chunk, k) neighbourhoods stay in cache
-
-
 def smallest_eigenvectors(cov: FloatArray) -> FloatArray:
     """(N, 3) unit eigenvectors of the smallest eigenvalue of (N, 3, 3) symmetric matrices.
 
@@ -88,28 +85,16 @@ def smallest_eigenvectors(cov: FloatArray) -> FloatArray:
 
 
 def _unorganised(cloud: Cloud, k: int) -> tuple[FloatArray, np.ndarray]:
-    from scipy.spatial import KDTree  # 0.2 s to import: only clouds without a grid need it
+    from teletwin.perception.voxel_grid import knn_pca_normals  # compiled on first use
 
     p = cloud.points
     kk = min(k, len(p))
-    # An unbalanced, non-compact tree with 16-point leaves builds and queries fastest on
-    # sensor clouds at k = 50, and querying in the tree's own (leaf) order keeps each query's
-    # nodes in cache: 1.3× on PCL's table_scene_mug_stereo_textured.pcd.
-    tree = KDTree(p, leafsize=16, balanced_tree=False, compact_nodes=False)
-    order = tree.indices
-    pT = np.ascontiguousarray(p.T)
-    out = np.empty((len(p), 3))
-    for start in range(0, len(p), _CHUNK):
-        which = order[start : start + _CHUNK]
-        _, idx = tree.query(p[which], k=kk)
-        nb = pT[:, np.asarray(idx).reshape(len(which), kk)]  # (3, chunk, k)
-        q = nb - nb.mean(axis=2, keepdims=True)
-        cov = np.empty((len(which), 3, 3))
-        for i in range(3):
-            for j in range(i, 3):
-                cov[:, i, j] = cov[:, j, i] = np.einsum("nk,nk->n", q[i], q[j])
-        out[which] = smallest_eigenvectors(cov)
-    return out, np.full(len(p), kk >= 3)
+    if kk < 3:
+        return np.zeros_like(p), np.zeros(len(p), dtype=bool)
+    # The exact k nearest from a voxel-grid search (the same neighbours as a KD-tree's, and
+    # as PCL's NormalEstimation): 0.2 s against SciPy's KD-tree 1.2 s on the 139,897 points
+    # of PCL's table_scene_mug_stereo_textured.pcd at k = 50.
+    return knn_pca_normals(p, kk)
 
 
 def estimate_normals(

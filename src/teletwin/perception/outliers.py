@@ -16,7 +16,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import KDTree
 
 from teletwin.errors import PerceptionError
 from teletwin.perception.cloud import Cloud
@@ -53,6 +52,16 @@ def organised_window_px(cloud: Cloud, radius_m: float) -> tuple[int, int]:
 
 
 def _count_kdtree(points: npt.NDArray[np.float64], radius_m: float, k: int) -> BoolArray:
+    from teletwin.perception.voxel_grid import radius_counts_at_least  # compiled on first use
+
+    # A voxel grid of side r holds every neighbour of a point in the 27 cells around it: a
+    # compiled count over those that stops at k (3.4 of 8.5 ms was SciPy's tree on the bench's
+    # 70 %-outlier ball files). Clouds too spread out for a dense grid take the KD-tree.
+    keep = radius_counts_at_least(points, radius_m, k)
+    return _count_tree(points, radius_m, k) if keep is None else keep
+
+
+def _count_tree(points: npt.NDArray[np.float64], radius_m: float, k: int) -> BoolArray:
     # Pre-pass: any two points in one cube of side r/√3 are within r of each other, so every
     # point of a cube holding ≥ k + 1 points has ≥ k neighbours. Only the rest are searched:
     # "k others within r" is "the (k+1)-th nearest (the point itself is the first) is within
@@ -67,6 +76,8 @@ def _count_kdtree(points: npt.NDArray[np.float64], radius_m: float, k: int) -> B
     if len(rest):
         # Unbalanced, non-compact, 16-point leaves: a third of the build time of SciPy's
         # default tree on sensor clouds (1.5 of 8 ms on the bench's 7,000-point files).
+        from scipy.spatial import KDTree
+
         tree = KDTree(points, leafsize=16, balanced_tree=False, compact_nodes=False)
         dist, _ = tree.query(points[rest], k=k + 1, distance_upper_bound=radius_m * (1 + 1e-12))
         keep[rest] = np.asarray(dist).reshape(len(rest), -1)[:, -1] <= radius_m  # k ≥ 1 here
