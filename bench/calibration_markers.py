@@ -84,6 +84,7 @@ def _one(seed: int) -> dict[str, Any]:
     nominal, truth = world.scene, world.true_scene()
     los = line_of_sight(nominal, CAMERAS, truth.T_world_object("lever").translation())
     err = pose_error(result.apply(nominal), truth, "lever", los)
+    e = np.array([result.estimate[n] - world.true_value(n) for n in LEVER_POSE[:3]])
     return {
         "seed": seed,
         "points": len(points),
@@ -94,6 +95,7 @@ def _one(seed: int) -> dict[str, Any]:
         "residual_scale": result.residual_scale,
         "trusted": result.trusted,
         "sigma_along_mm": 1e3 * _sigma_along(result, los),
+        "z_along": float(e @ los) / _sigma_along(result, los),
         "time_s": elapsed,
     }
 
@@ -109,7 +111,8 @@ def measure_markers(seeds: int = 20) -> dict[str, Any]:
     Returns:
         ``{"runs": [...], "summary": {...}}`` with the median and p95 error across and along
         the line of sight (mm), the median yaw error (deg), the share of trusted results,
-        the median residual scale (≈ 1 when the corners' σ is honest) and the median time
+        the median residual scale (≈ 1 when the corners' σ is honest), the RMS of the along
+        error in units of its reported σ (1 when honest) and the median time
         of detection + calibration of one stereo pair (s).
     """
     runs = [_one(s) for s in range(seeds)]
@@ -128,6 +131,8 @@ def measure_markers(seeds: int = 20) -> dict[str, Any]:
         "trusted_share": float(np.mean(col("trusted"))),
         "residual_scale_median": float(np.median(col("residual_scale"))),
         "sigma_along_mm_median": float(np.median(col("sigma_along_mm"))),
+        # RMS of (error along / reported σ along): 1 when the σ is honest, < 1 conservative.
+        "z_along_rms": float(np.sqrt(np.mean(col("z_along") ** 2))),
         "points_median": float(np.median(col("points"))),
         "time_s_median": float(np.median(col("time_s"))),
     }

@@ -176,6 +176,58 @@ def test_robot_base_error_from_its_markers() -> None:
     assert abs(e[3]) < np.deg2rad(0.1)
 
 
+def test_robot_base_error_from_its_links_at_known_joint_angles() -> None:
+    import mujoco
+
+    mj: Any = mujoco
+    q = np.array([0.2, -0.35, 1.2, 0.3])  # the site's measured joint angles
+    plates = [
+        {"id": 20, "family": "DICT_4X4_50", "size_m": 0.05, "link": "upper_arm",
+         "position": [0.041, 0.0, 0.22], "rpy_deg": [90, 0, 90]},
+        {"id": 21, "family": "DICT_4X4_50", "size_m": 0.05, "link": "pedestal",
+         "position": [0.096, 0.0, 0.12], "rpy_deg": [90, 0, 90]},
+        {"id": 22, "family": "DICT_4X4_50", "size_m": 0.05, "link": "turret",
+         "position": [0.071, 0.0, 0.27], "rpy_deg": [90, 0, 90]},
+    ]  # fmt: skip
+    data = _robot_scene()
+    data["robot"]["markers"] = plates
+    data["cameras"] = {
+        name: {"intrinsics": INTR, "position": [1.3, y, 0.9], "look_at": [0.2, 0.05, 0.55]}
+        for name, y in (("front", 0.06), ("side", -0.06))
+    }
+    scene = parse_scene(data).with_robot_q(q)
+    errors = {
+        "robot.base.position.x": -0.01,
+        "robot.base.position.z": 0.006,
+        "robot.base.yaw": -0.02,
+    }
+    world = World(scene=scene, errors=errors)
+    site = SimSite(world, clock=SimClock())
+    try:
+        site.data.qpos[site.arm.qpos] = q
+        mj.mj_forward(site.model, site.data)
+        images = {c: site.render(c).rgb for c in ("front", "side")}
+    finally:
+        site.close()
+    points = _points(images, scene)
+    assert {p.feature.rpartition(".")[0] for p in points} == {
+        "robot.marker_20", "robot.marker_21", "robot.marker_22",
+    }  # fmt: skip
+    est = [
+        "robot.base.position.x",
+        "robot.base.position.y",
+        "robot.base.position.z",
+        "robot.base.yaw",
+    ]
+    r = calibrate(scene, points, est, rng=np.random.default_rng(0))
+    assert r.trusted, r.problems
+    e = np.array([r.estimate[n] - world.true_value(n) for n in est])
+    # The arm's own links (upper arm, turret) drawn at the measured q, and its pedestal, pin
+    # its base: 1.2 cm and 1.1° off, recovered to 1.5 mm and 0.15°.
+    assert np.linalg.norm(e[:3]) < 1.5e-3, e
+    assert abs(e[3]) < np.deg2rad(0.15), e
+
+
 def test_a_marker_whose_quiet_zone_is_occluded_is_left_out() -> None:
     import mujoco
 

@@ -114,3 +114,26 @@ def test_builtin_marker_world_and_round_trip(tmp_path) -> None:
     assert back.markers() and len(back.markers()) == 3
     for n, f in s.features().items():
         assert np.allclose(back.feature(n).p_world, f.p_world, atol=1e-8), n
+
+
+def test_link_markers_follow_the_joint_angles() -> None:
+    from teletwin.scene import forward_kinematics
+
+    plate = {"id": 8, "family": "DICT_4X4_50", "size_m": 0.04, "link": "forearm",
+             "position": [0.04, 0.0, 0.2], "rpy_deg": [90, 0, 90]}  # fmt: skip
+    s = _scene([], robot={"markers": [plate]})
+    q = np.array([0.3, 0.2, 0.7, -0.1])
+    at_q = s.with_robot_q(q)
+    forearm = forward_kinematics(s.robot, q).as_matrix()[2]
+    c = np.mean([at_q.feature(f"robot.marker_8.corner_{k}").p_world for k in range(4)], axis=0)
+    assert np.allclose(c, forearm[:3, :3] @ [0.04, 0.0, 0.2] + forearm[:3, 3])
+    # Without a q the arm is in its home posture, where a site starts.
+    home = forward_kinematics(s.robot, s.robot.home_q()).as_matrix()[2]
+    c0 = np.mean([s.feature(f"robot.marker_8.corner_{k}").p_world for k in range(4)], axis=0)
+    assert np.allclose(c0, home[:3, :3] @ [0.04, 0.0, 0.2] + home[:3, 3])
+    (placed,) = at_q.markers()
+    assert placed.body == "forearm" and placed.T_body_marker is not None
+    with pytest.raises(SceneError, match=r"robot.markers\[0\].link: expected one of \['pedestal'"):
+        _scene([], robot={"markers": [{**plate, "link": "elbow"}]})
+    with pytest.raises(SceneError, match="must be finite"):
+        s.with_robot_q([0.0, np.nan, 0.0, 0.0])

@@ -10,6 +10,9 @@ on the object's named parameters like any other feature and calibrate like click
 Face frame (:func:`teletwin.scene.primitives.face_rotation`): z is the outward normal; seen
 from outside, x points right and y up, and the marker image's rows run down −y. The printed
 marker stands :data:`MARKER_STANDOFF_M` proud of the face (a thin plate), where its corners are.
+On the robot, a marker rides on the pedestal or on a link; a link's markers are where
+the scene's joint angles (:attr:`teletwin.scene.Scene.robot_q_rad`, the site's measured
+ones) put them — the robot's own visible links at known joint angles as a target.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from teletwin.scene.fields import check_keys, integer, mapping, number, shown, t
 __all__ = [
     "FAMILIES",
     "MARKER_STANDOFF_M",
+    "ROBOT_LINKS",
     "Marker",
     "corner_feature_name",
     "marker_corners_local",
@@ -55,7 +59,10 @@ FAMILIES: dict[str, tuple[str, int, int]] = {
 }
 
 _OBJECT_KEYS = ("id", "family", "size_m", "face", "offset")
-_ROBOT_KEYS = ("id", "family", "size_m", "position", "rpy_deg")
+_ROBOT_KEYS = ("id", "family", "size_m", "link", "position", "rpy_deg")
+ROBOT_LINKS = ("pedestal", "turret", "upper_arm", "forearm", "hand")
+"""Robot parts a marker can ride on: the fixed pedestal (the base frame), and the links of
+:func:`teletwin.scene.forward_kinematics` — its frames 0–3 (the turret turns with q0)."""
 # Corner k in the marker plane (x right, y up), in units of size_m: OpenCV's order.
 _CORNERS = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
 
@@ -70,8 +77,9 @@ class Marker:
         size_m: side of the black square, m.
         face: the box face it lies on (objects), None on the robot base.
         offset_m: (2,) centre on the face, in the face frame (x right, y up), m.
-        T_frame_marker: the marker plane's pose in the robot base frame (robot markers);
+        T_frame_marker: the marker plane's pose in its robot link's frame (robot markers);
             for object markers it follows from ``face`` and the box size, see :meth:`pose`.
+        link: the robot part it rides on (:data:`ROBOT_LINKS`), robot markers only.
     """
 
     marker_id: int
@@ -80,6 +88,7 @@ class Marker:
     face: str | None = None
     offset_m: tuple[float, float] = (0.0, 0.0)
     T_frame_marker: SE3 | None = None
+    link: str = "pedestal"
 
     @property
     def dictionary(self) -> str:
@@ -150,8 +159,8 @@ def parse_markers(
     """Validate a ``markers:`` list.
 
     Args:
-        on_robot: robot markers take ``position`` + ``rpy_deg`` (base frame) instead of
-            ``face`` + ``offset``.
+        on_robot: robot markers take ``link`` and ``position`` + ``rpy_deg`` in that link's
+            frame instead of ``face`` + ``offset``.
         face_size_xyz: (3,) the box part's extents, to refuse a marker that overhangs its face.
 
     Raises:
@@ -171,7 +180,12 @@ def parse_markers(
             p = vector(m.get("position", [0.0, 0.0, 0.0]), 3, f"{at}.position")
             rpy = np.deg2rad(vector(m.get("rpy_deg", [0.0, 0.0, 0.0]), 3, f"{at}.rpy_deg"))
             T = SE3.from_rotation_and_translation(SO3.from_rpy_radians(*rpy), p)
-            out.append(Marker(marker_id, family, size, T_frame_marker=T))
+            link = m.get("link", "pedestal")
+            if not isinstance(link, str) or link not in ROBOT_LINKS:
+                raise SceneError(
+                    f"{at}.link: expected one of {list(ROBOT_LINKS)}, got {shown(link)}"
+                )
+            out.append(Marker(marker_id, family, size, T_frame_marker=T, link=link))
             continue
         face = m.get("face")
         if not isinstance(face, str) or face not in FACES:

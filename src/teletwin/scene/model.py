@@ -14,6 +14,7 @@ from functools import cached_property
 from types import MappingProxyType
 
 import numpy as np
+import numpy.typing as npt
 
 from teletwin.camera import Camera
 from teletwin.errors import SceneError
@@ -50,7 +51,7 @@ from teletwin.scene.primitives import (
     marker_features,
     pose_from_values,
 )
-from teletwin.scene.robot import RobotSpec
+from teletwin.scene.robot import RobotSpec, forward_kinematics
 
 __all__ = ["Scene", "SceneObject"]
 
@@ -110,6 +111,8 @@ class Scene(FrozenPickle):
 
     ``mount_sigma`` maps camera-mount and robot-base parameter names to their prior sigma
     where the scene file gives one; the others take :data:`DEFAULT_MOUNT_SIGMA`.
+    ``robot_q_rad`` are the arm's joint angles for drawing (None: its home posture, where a
+    site starts), which place the markers on its links.
     """
 
     name: str
@@ -118,6 +121,7 @@ class Scene(FrozenPickle):
     robot: RobotSpec
     source: str = "<memory>"
     mount_sigma: Mapping[str, float] = field(default_factory=dict)
+    robot_q_rad: tuple[float, float, float, float] | None = None
     _cache: dict[str, object] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -256,10 +260,26 @@ class Scene(FrozenPickle):
         self._cache[key] = out
         return out
 
+    def with_robot_q(self, q_rad: npt.ArrayLike) -> Scene:
+        """A new scene with the arm drawn at joint angles ``q_rad`` (4,), e.g. the site's
+        measured ones."""
+        q = np.asarray(q_rad, dtype=np.float64).reshape(4)
+        if not np.all(np.isfinite(q)):
+            raise SceneError(f"robot joint angles must be finite, got {q.tolist()}")
+        return replace(self, robot_q_rad=tuple(q.tolist()), _cache={})
+
     def robot_markers(self) -> tuple[list[Feature], list[PlacedMarker]]:
-        """Corner features (``robot.marker_<id>.corner_<k>``) and planes of the robot
-        base's markers, in the world frame."""
-        return marker_features("robot", self.robot.markers, self.robot.T_world_base)
+        """Corner features (``robot.marker_<id>.corner_<k>``) and planes of the robot's
+        markers, in the world frame, at :attr:`robot_q_rad`."""
+        if not self.robot.markers:
+            return [], []
+        frames = {"pedestal": self.robot.T_world_base}
+        if any(m.link != "pedestal" for m in self.robot.markers):
+            q = self.robot.home_q() if self.robot_q_rad is None else np.array(self.robot_q_rad)
+            links = forward_kinematics(self.robot, q).as_matrix()  # (5, 4, 4)
+            for i, name in enumerate(("turret", "upper_arm", "forearm", "hand")):
+                frames[name] = SE3.from_matrix(links[i])
+        return marker_features("robot", self.robot.markers, frames)
 
     def markers(self) -> list[PlacedMarker]:
         """Every fiducial of the scene, placed in the world."""

@@ -94,11 +94,17 @@ class Joint:
 
 @dataclass(frozen=True)
 class PlacedMarker:
-    """A fiducial marker of ``object`` and the pose of its printed plane in the world."""
+    """A fiducial marker of ``object`` and the pose of its printed plane in the world.
+
+    ``body`` names the solid it is fixed to (the object; ``pedestal`` or a link for the
+    robot) and ``T_body_marker`` is its pose there, what the simulator attaches.
+    """
 
     object: str
     marker: Marker
     T_world_marker: SE3
+    body: str = ""
+    T_body_marker: SE3 | None = None
 
 
 @dataclass(frozen=True)
@@ -173,23 +179,30 @@ def _cylinder_parts(
 
 
 def marker_features(
-    obj: str, markers: Sequence[Marker], T_world_frame: SE3, size_xyz: FloatArray | None = None
+    obj: str,
+    markers: Sequence[Marker],
+    T_world_frame: SE3 | Mapping[str, SE3],
+    size_xyz: FloatArray | None = None,
 ) -> tuple[list[Feature], list[PlacedMarker]]:
     """The corner features and placed planes of ``obj``'s markers (world frame).
 
     Args:
-        T_world_frame: the pose of the box part (objects) or of the robot base.
+        T_world_frame: the pose of the box part (objects), or robot link name → its pose
+            (robot markers, see :data:`teletwin.scene.markers.ROBOT_LINKS`).
         size_xyz: (3,) the box part's full extents (objects; None on the robot).
     """
     features: list[Feature] = []
     placed: list[PlacedMarker] = []
     for m in markers:
-        T = T_world_frame @ m.pose(size_xyz)
+        frame = T_world_frame if isinstance(T_world_frame, SE3) else T_world_frame[m.link]
+        T_frame_marker = m.pose(size_xyz)
+        T = frame @ T_frame_marker
         normal = T.rotation().as_matrix()[:, 2][None]
-        corners = T_world_frame.apply(marker_corners_local(m, size_xyz))
+        corners = frame.apply(marker_corners_local(m, size_xyz))
         for k, p in enumerate(corners):
             features.append(Feature(corner_feature_name(obj, m.marker_id, k), obj, p, normal))
-        placed.append(PlacedMarker(obj, m, T))
+        body = obj if isinstance(T_world_frame, SE3) else m.link
+        placed.append(PlacedMarker(obj, m, T, body, T_frame_marker))
     return features, placed
 
 

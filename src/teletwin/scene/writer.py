@@ -22,6 +22,7 @@ def _r(v: float) -> float:
 def _marker(m: Marker) -> dict[str, Any]:
     d: dict[str, Any] = {"id": m.marker_id, "family": m.family, "size_m": _r(m.size_m)}
     if m.T_frame_marker is not None:
+        d["link"] = m.link
         d["position"] = [_r(x) for x in m.T_frame_marker.translation()]
         rpy = m.T_frame_marker.rotation().as_rpy_radians()
         d["rpy_deg"] = [_r(float(np.degrees(a))) for a in rpy]

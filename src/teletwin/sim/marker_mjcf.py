@@ -18,7 +18,6 @@ import cv2
 import numpy as np
 
 from teletwin.errors import SimError
-from teletwin.geometry import SE3
 from teletwin.scene import MARKER_STANDOFF_M, Marker, PlacedMarker
 
 __all__ = ["MARKER_RGB", "add_markers", "marker_png", "marker_texture"]
@@ -26,6 +25,14 @@ __all__ = ["MARKER_RGB", "add_markers", "marker_png", "marker_texture"]
 MARKER_RGB = 0.9
 """Material grey of the plates: white renders at about 160 of 255 on a face lit by the
 headlight alone (the side faces markers go on)."""
+# Robot part (teletwin.scene.markers.ROBOT_LINKS) → body of teletwin.sim.robot_mjcf.
+_ROBOT_BODY = {
+    "pedestal": "base",
+    "turret": "turret",
+    "upper_arm": "upper_arm",
+    "forearm": "forearm",
+    "hand": "hand",
+}
 _PX_PER_CELL = 16
 _MARGIN_CELLS = 1
 
@@ -79,19 +86,19 @@ def _plate_mesh(name: str, half: float) -> ET.Element:
 
 
 def add_markers(
-    root: ET.Element,
-    bodies: dict[str, tuple[ET.Element, SE3]],
-    markers: list[PlacedMarker],
+    root: ET.Element, markers: list[PlacedMarker], *, robot_prefix: str
 ) -> dict[str, bytes]:
     """Add a textured plate for each marker to its body; return the PNG assets by file name.
 
     Args:
-        root: the ``<mujoco>`` element (an ``<asset>`` section is added).
-        bodies: object name (``robot`` for the base) → (its body element, its world pose).
+        root: the ``<mujoco>`` element (an ``<asset>`` section is added); its bodies are
+            named after the objects, the robot's ``<robot_prefix><link>``.
         markers: the scene's placed markers.
+        robot_prefix: the robot bodies' name prefix (``robot/``).
     """
     if not markers:
         return {}
+    bodies = {b.get("name"): b for b in root.iter("body")}
     asset = ET.SubElement(root, "asset")
     assets: dict[str, bytes] = {}
     meshes: set[str] = set()
@@ -111,9 +118,11 @@ def add_markers(
         if mesh not in meshes:
             asset.append(_plate_mesh(mesh, half))
             meshes.add(mesh)
-        body, T_world_body = bodies[pm.object]
-        T = T_world_body.inverse() @ pm.T_world_marker
-        v = T.wxyz_xyz
+        name = pm.body if pm.object != "robot" else f"{robot_prefix}{_ROBOT_BODY[pm.body]}"
+        body = bodies.get(name)
+        if body is None or pm.T_body_marker is None:
+            raise SimError(f"marker {m.marker_id} of {pm.object}: no body {name!r} to carry it")
+        v = pm.T_body_marker.wxyz_xyz
         ET.SubElement(
             body, "geom", name=tag, type="mesh", mesh=mesh, material=tag, contype="0",
             conaffinity="0", mass="0", pos=_f(*v[4:]), quat=_f(*v[:4]),

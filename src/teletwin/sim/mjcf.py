@@ -31,7 +31,7 @@ from teletwin.errors import SimError
 from teletwin.geometry import SE3, SO3
 from teletwin.scene import Geom, Scene
 from teletwin.sim.marker_mjcf import add_markers
-from teletwin.sim.robot_mjcf import PAD_GEOMS, robot_mjcf
+from teletwin.sim.robot_mjcf import PAD_GEOMS, ROBOT_PREFIX, robot_mjcf
 
 __all__ = [
     "BUTTON_PRELOAD_N",
@@ -263,13 +263,7 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
                 _geom(body, g, j.T_world_joint, mass="0.02", **fixed_attrs)
             excludes.append((name, obj.parent))
             joints[f"{name}.cap"] = jname
-    bodies = {
-        n: (world.find(f"body[@name='{n}']"), scene.T_world_object(n))
-        for n, o in scene.objects.items()
-        if o.markers
-    }
-    bodies["robot"] = (robot.body, scene.robot.T_world_base)
-    assets = add_markers(root, bodies, scene.markers())  # type: ignore[arg-type]
+    assets = add_markers(root, scene.markers(), robot_prefix=ROBOT_PREFIX)
     for cam in cams.values():
         T = cam.T_world_camera @ SE3.from_rotation(_FLIP_X)
         _sub(world, "camera", name=cam.name, fovy=_f(fovy_deg(cam)), **_pose_attrs(T))
