@@ -14,12 +14,13 @@ made into :class:`~teletwin.link.RgbdFrame` as the site server does (float32 met
   the frames (single thread, after one warm-up frame), and the worst depth error against
   the sent float32 (goal: within the 0.05 mm of half a 0.1 mm step).
 * two processes over Zenoh on 127.0.0.1 (a free port) — a child process is the site; it
-  sends ``N_E2E`` frames with :class:`~teletwin.link.ZenohEndpoint` (encode, cut into 60 KiB
-  chunks, put), 0.3 s apart, stamping ``time.monotonic()`` (Linux's CLOCK_MONOTONIC, one
-  clock for every process of the machine) just before ``send``; the parent (master) polls
-  ``receive()`` every millisecond and stamps after it returned the decoded frame. Beside it,
-  the peer: the same frames' raw arrays (``rgb`` + ``depth`` bytes, 2.15 MB) as one raw
-  Zenoh put with the frames' QoS (DATA_LOW, drop), stamped at the subscriber callback.
+  sends ``N_E2E`` frames with :class:`~teletwin.link.ZenohEndpoint` (encode; its bulk
+  sender thread cuts 60 KiB chunks and puts them), 0.3 s apart, stamping
+  ``time.monotonic()`` (Linux's CLOCK_MONOTONIC, one clock for every process of the
+  machine) just before ``send``; the parent (master) polls ``receive()`` every millisecond
+  and stamps after it returned the decoded frame. Beside it, the peer: the same frames' raw
+  arrays (``rgb`` + ``depth`` bytes, 2.15 MB) as one raw Zenoh put with the frames' QoS
+  (DATA_LOW, block), stamped at the subscriber callback.
 * emulated 1 Mbit/s — the site wraps its endpoint in an
   :class:`~teletwin.link.EmulatedEndpoint` with 125,000 bytes/s outgoing and sends one frame
   (pumping every 2 ms); the master samples ``progress()`` every 0.25 s. Expected time =
@@ -320,7 +321,7 @@ def site_process(endpoint: str, frames_path: Path, stamps_path: Path) -> None:
         raw_pub = session.declare_publisher(
             RAW_KEY,
             priority=zenoh.Priority.DATA_LOW,
-            congestion_control=zenoh.CongestionControl.DROP,
+            congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE,
         )
         site.wait_for_peer(PEER_TIMEOUT_S, what="the master")
@@ -357,6 +358,7 @@ def site_process(endpoint: str, frames_path: Path, stamps_path: Path) -> None:
         while emu.stats()["out_bulk"].in_flight and time.monotonic() < deadline:
             emu.pump()
             time.sleep(0.002)
+        site.wait_sent(30.0)
         time.sleep(1.0)  # the last chunk reaches the master
         raw_pub.undeclare()
         site.close()

@@ -85,6 +85,7 @@ def test_progress_shows_bytes_received_of_the_total_and_when_the_first_chunk_cam
     assert (p.bytes_received, p.chunks_received, p.chunk_count) == (360_000, 6, 15)
     assert p.fraction == pytest.approx(0.4)
     assert (p.first_chunk_s, p.last_chunk_s) == (1.0, 3.5)
+    assert p.describe("RGB-D frame") == "RGB-D frame 40 % of 900 kB"
     assert r.held_bytes == 360_000
 
 

@@ -107,8 +107,11 @@ def assert_same(a, b):
 
 
 def assert_within_half_a_step(got, sent, *, steps_per_m):
-    """|got − sent| ≤ half a step, plus float32's own rounding of the two values (2 ulp)."""
-    tol = 0.5 / steps_per_m + 2 * np.spacing(np.maximum(np.abs(sent), np.abs(got)))
+    """|got − sent| ≤ half a step, plus float32's own rounding of the two values (2 ulp);
+    a valid depth under half a step becomes one step (it stays valid): ≤ 1 step there."""
+    step_m = 1.0 / steps_per_m
+    tol = np.where((sent > 0) & (sent < step_m / 2), step_m, step_m / 2)
+    tol = tol + 2 * np.spacing(np.maximum(np.abs(sent), np.abs(got)))
     assert np.all(np.abs(got.astype(np.float64) - sent) <= tol)
     np.testing.assert_array_equal(got == 0, sent == 0)
 

@@ -30,7 +30,11 @@ def test_float_depth_round_trips_within_half_a_step_and_zero_stays_zero(seed, to
     back = decode_depth(png, steps_per_m=steps_per_m, dtype=np.dtype(np.float32), shape=(7, 9))
     assert back.dtype == np.float32 and not back.flags.writeable
     tol = 0.5e-4 + 2 * np.spacing(np.float32(top_m))  # half a step + float32 rounding
-    assert float(np.max(np.abs(back.astype(np.float64) - depth))) <= tol
+    err = np.abs(back.astype(np.float64) - depth)
+    # A valid depth under half a step becomes one step, not 0 (invalid): ≤ 1 step there.
+    tiny = (depth > 0) & (depth < 0.5e-4)
+    assert float(np.max(err[~tiny], initial=0.0)) <= tol
+    assert np.all(back[tiny] == np.float32(1e-4))
     np.testing.assert_array_equal(back == 0, depth == 0)
 
 

@@ -116,7 +116,8 @@ def test_commands_and_states_outrank_frames_and_go_express() -> None:
     assert rank["cmd"] < rank["state"] < rank["event"] < rank["rgbd"]
     assert rank["image"] == rank["rgbd"]
     assert QOS["cmd"].express and QOS["state"].express
-    assert not QOS["rgbd"].block and not QOS["image"].block
+    # Frames and images block the BulkSender's thread, never the caller (test_bulk_sender).
+    assert QOS["rgbd"].block and QOS["image"].block
 
 
 # --------------------------------------------------------------------------- one process

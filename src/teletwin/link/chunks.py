@@ -190,6 +190,10 @@ class TransferProgress:
         """Share received, in [0, 1]."""
         return self.bytes_received / self.total_bytes if self.total_bytes else 1.0
 
+    def describe(self, what: str) -> str:
+        """A line for a console: ``describe("RGB-D frame")`` → ``"RGB-D frame 43 % of 900 kB"``."""
+        return f"{what} {100.0 * self.fraction:.0f} % of {self.total_bytes / 1000.0:.0f} kB"
+
 
 @dataclass
 class _Transfer:

@@ -11,8 +11,8 @@ Keys live under the site's id (:class:`SiteKeys`)::
     teletwin/<site>/req              master → site requests       INTERACTIVE_HIGH, express
     teletwin/<site>/state            site → master states         INTERACTIVE_HIGH, express
     teletwin/<site>/event            site → master events         INTERACTIVE_LOW,  blocking
-    teletwin/<site>/image/<camera>   site → master camera images  DATA_LOW,         droppable
-    teletwin/<site>/rgbd             site → master RGB-D frames   DATA_LOW,         droppable
+    teletwin/<site>/image/<camera>   site → master camera images  DATA_LOW,         chunked
+    teletwin/<site>/rgbd             site → master RGB-D frames   DATA_LOW,         chunked
     teletwin/<site>/eval/<name>      site → judge ground truth    DATA (never read by the master)
 
 Commands and states travel on their own keys at a higher priority than frames, and express
@@ -40,6 +40,7 @@ import zenoh
 
 from teletwin.clock import Clock
 from teletwin.errors import LinkError
+from teletwin.link.bulk_sender import BulkSender
 from teletwin.link.chunks import Chunker, Reassembler, TransferProgress
 from teletwin.link.codec import Decoder, encode
 from teletwin.link.delay import Received
@@ -171,9 +172,11 @@ QOS: dict[Channel, ChannelQos] = {
     "state": ChannelQos(zenoh.Priority.INTERACTIVE_HIGH, express=True, block=False),
     # Events are rare, small and each one matters (a button beeped): wait rather than drop.
     "event": ChannelQos(zenoh.Priority.INTERACTIVE_LOW, express=False, block=True),
-    # A frame superseded by the next one is worth less than a stalled site loop.
-    "image": ChannelQos(zenoh.Priority.DATA_LOW, express=False, block=False),
-    "rgbd": ChannelQos(zenoh.Priority.DATA_LOW, express=False, block=False),
+    # Images and frames go in chunks from a BulkSender thread, which blocks instead of the
+    # site's loop (a dropped chunk would lose the frame); a newer frame supersedes one that
+    # has not started.
+    "image": ChannelQos(zenoh.Priority.DATA_LOW, express=False, block=True),
+    "rgbd": ChannelQos(zenoh.Priority.DATA_LOW, express=False, block=True),
     "eval": ChannelQos(zenoh.Priority.DATA, express=False, block=True),
 }
 
@@ -222,7 +225,11 @@ class ZenohEndpoint:
         self._publishers: dict[str, zenoh.Publisher] = {}
         # Transfer ids start at the session's random Zenoh id: a restarted site does not
         # reuse the ids of its previous life while a master may hold a transfer of it.
-        self._chunker = Chunker(first_transfer_id=int(str(session.zid()), 16))
+        self._bulk: BulkSender[Channel] = BulkSender(
+            self.put_chunk,
+            Chunker(first_transfer_id=int(str(session.zid()), 16)),
+            name=f"zenoh {role} bulk",
+        )
         self.reassembler = Reassembler(clock)
         self._reassembly_lock = threading.Lock()
         self._subscribers = [
@@ -254,18 +261,25 @@ class ZenohEndpoint:
     def put(self, key: str, channel: Channel, data: bytes) -> None:
         """Publish encoded ``data`` on ``key`` with ``channel``'s QoS (see :meth:`route`).
 
-        On the bulk channels (``image``, ``rgbd``) the message is cut into chunks of at most
-        64 KiB (:mod:`teletwin.link.chunks`), each its own put, which the receiver puts back
-        together.
+        On the bulk channels (``image``, ``rgbd``) this returns at once: a
+        :class:`~teletwin.link.bulk_sender.BulkSender` thread cuts the message into chunks of
+        at most 60 KiB (:mod:`teletwin.link.chunks`) and puts them one by one, waiting for
+        Zenoh's queue rather than losing a chunk; a newer message on the same key replaces
+        one that has not started. The receiver puts the chunks back together.
 
         Raises:
-            LinkError: if Zenoh refuses the put.
+            LinkError: if Zenoh refuses the put (on the bulk channels: if the endpoint is
+                closed; a failed chunk put is counted in the sender's ``failed``).
         """
         if channel in ("image", "rgbd"):
-            for chunk in self._chunker.split(data):
-                self.put_chunk(key, channel, chunk)
+            self._bulk.submit(key, channel, data)
         else:
             self.put_chunk(key, channel, data)
+
+    def wait_sent(self, timeout_s: float) -> bool:
+        """Block until every image and frame handed to :meth:`put` has been put, at most
+        ``timeout_s``; True if so."""
+        return self._bulk.wait_idle(timeout_s)
 
     def put_chunk(self, key: str, channel: Channel, data: bytes) -> None:
         """Publish ``data`` as it is: a whole message, or one chunk of a bulk one.
@@ -343,6 +357,7 @@ class ZenohEndpoint:
 
     def close(self) -> None:
         """Undeclare this endpoint's publishers and subscribers; close the session if owned."""
+        self._bulk.close(timeout_s=1.0)
         for sub in self._subscribers:
             sub.undeclare()
         for pub in self._publishers.values():
