@@ -51,7 +51,9 @@ ROOT = HERE.parent
 RESULTS = HERE / "results" / "link.json"
 
 WARMUP_S = 2.0
-MEASURE_S = 55.0  # 100 Hz commands: ≥ 5,000 after the warm-up even with some starved ticks
+MEASURE_S = 55.0
+LATENCY_ROUNDS = 4
+ROUND_MEASURE_S = 15.0  # × 4 rounds: 6,000 commands at 100 Hz, ≥ 5,000 with starved ticks
 TAIL_S = 1.5
 MIN_SAMPLES = 5000
 EMULATED_DELAY_S = 0.1
@@ -167,12 +169,22 @@ def _quantiles_us(x_s: np.ndarray) -> dict[str, float]:
     }
 
 
+FLOWS = ("state_site_to_master_1kHz", "command_master_to_site_100Hz")
+CONFIGS: dict[str, tuple[str, float]] = {
+    "raw_zenoh": ("raw", 0.0),
+    "zenoh_endpoint": ("ours", 0.0),
+    "emulated_0s": ("emulated", 0.0),
+    "emulated_0.1s": ("emulated", EMULATED_DELAY_S),
+}
+
+
 def _pair(sender: dict[str, Any], receiver: dict[str, Any], delay_s: float) -> dict[str, Any]:
-    """One direction's latencies from the sender's and receiver's stamps, by seq."""
+    """One direction of one run, paired by seq: latency beyond ``delay_s`` (ready and, for
+    our endpoints, the arrival stamp before decoding), the sender's call time, counts."""
     t_send = dict(zip(sender["sent_seq"].tolist(), sender["sent_s"].tolist(), strict=True))
     measured = {s for s, t in t_send.items() if t >= float(sender["measure_from_s"])}
-    # The last TAIL_S of sending may be cut by the receiver's end: count only what was sent
-    # while the receiver was surely still listening.
+    # The end of sending may be cut by the receiver's end: count only what was sent while
+    # the receiver was surely still listening.
     last_ok = float(sender["sent_s"][-1]) - 0.5 if len(sender["sent_s"]) else 0.0
     measured = {s for s in measured if t_send[s] <= last_ok}
     got: dict[int, tuple[float, float]] = {}
@@ -184,19 +196,31 @@ def _pair(sender: dict[str, Any], receiver: dict[str, Any], delay_s: float) -> d
     ):
         got.setdefault(s, (ready, arrival))
     seqs = sorted(s for s in measured if s in got)
-    lat = np.array([got[s][0] - t_send[s] for s in seqs]) - delay_s
-    row: dict[str, Any] = {
-        "samples": len(seqs),
+    return {
+        "ready_s": np.array([got[s][0] - t_send[s] for s in seqs]) - delay_s,
+        "arrival_s": np.array([got[s][1] - t_send[s] for s in seqs]) - delay_s,
+        "send_call_s": sender["send_call_s"][np.isin(sender["sent_seq"], seqs)],
         "sent": len(measured),
-        "lost": len(measured) - len(seqs),
+        "received": len(seqs),
     }
-    row |= _quantiles_us(lat) if len(lat) else {}
-    arrival = np.array([got[s][1] - t_send[s] for s in seqs]) - delay_s
-    if len(seqs) and not np.array_equal(arrival, lat):  # raw: one stamp, nothing to decode
+
+
+def _row(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One config's flow over all its rounds."""
+    ready = np.concatenate([p["ready_s"] for p in parts])
+    arrival = np.concatenate([p["arrival_s"] for p in parts])
+    calls = np.concatenate([p["send_call_s"] for p in parts])
+    sent = sum(p["sent"] for p in parts)
+    row: dict[str, Any] = {
+        "samples": len(ready),
+        "sent": sent,
+        "lost": sent - len(ready),
+        "enough_samples": len(ready) >= MIN_SAMPLES,
+    }
+    row |= _quantiles_us(ready)
+    if not np.array_equal(arrival, ready):  # raw: one stamp, nothing to decode
         row["to_arrival"] = _quantiles_us(arrival)  # the endpoint's stamp, before decoding
-    calls = sender["send_call_s"][np.isin(sender["sent_seq"], seqs)]
-    if len(calls):
-        row["send_call_p50_us"] = round(float(np.percentile(calls, 50) * 1e6), 1)
+    row["send_call_p50_us"] = round(float(np.percentile(calls, 50) * 1e6), 1)
     return row
 
 
@@ -212,7 +236,7 @@ def run_flow(
         "--delay-s", str(delay_s), "--warmup-s", str(WARMUP_S),
         "--measure-s", str(measure_s), "--tail-s", str(TAIL_S),
     ]  # fmt: skip
-    load0 = os.getloadavg()
+    load0 = os.getloadavg()[0]
     with children() as kids, open(templates / f"{impl}-{delay_s:g}.log", "w") as log:
         site = Child(
             ["-m", "bench.link.flow", *common, "--role", "site", "--out", str(out["site"])],
@@ -233,25 +257,34 @@ def run_flow(
     s = dict(np.load(out["site"]))
     m = dict(np.load(out["master"]))
     return {
-        "state_site_to_master_1kHz": _pair(s, m, delay_s),
-        "command_master_to_site_100Hz": _pair(m, s, delay_s),
-        "late_ticks": {"site": int(s["late_ticks"]), "master": int(m["late_ticks"])},
+        FLOWS[0]: _pair(s, m, delay_s),
+        FLOWS[1]: _pair(m, s, delay_s),
+        "late_ticks": int(s["late_ticks"]) + int(m["late_ticks"]),
         "stats": {"site": str(s["stats"]), "master": str(m["stats"])},
-        "loadavg_1min": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
+        "loadavg_1min": [load0, os.getloadavg()[0]],
     }
 
 
-def bench_latency(templates: Path, *, measure_s: float = MEASURE_S) -> dict[str, Any]:
-    rows = {
-        "raw_zenoh": run_flow("raw", templates, measure_s=measure_s),
-        "zenoh_endpoint": run_flow("ours", templates, measure_s=measure_s),
-        "emulated_0s": run_flow("emulated", templates, measure_s=measure_s),
-        "emulated_0.1s": run_flow(
-            "emulated", templates, delay_s=EMULATED_DELAY_S, measure_s=measure_s
-        ),
-    }
+def bench_latency(
+    templates: Path, *, rounds: int = LATENCY_ROUNDS, measure_s: float = ROUND_MEASURE_S
+) -> dict[str, Any]:
+    """The four configs in interleaved rounds (raw, ours, emulated 0, emulated 0.1, raw, …),
+    so that the machine's changing load falls on each alike."""
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in CONFIGS}
+    for r in range(rounds):
+        for name, (impl, delay_s) in CONFIGS.items():
+            runs[name].append(run_flow(impl, templates, delay_s=delay_s, measure_s=measure_s))
+            print(f"  latency round {r + 1}/{rounds} {name} done", flush=True)
+    rows: dict[str, Any] = {}
+    for name, rs in runs.items():
+        loads = [x for run in rs for x in run["loadavg_1min"]]
+        rows[name] = {flow: _row([run[flow] for run in rs]) for flow in FLOWS} | {
+            "late_ticks_over_5ms": sum(run["late_ticks"] for run in rs),
+            "loadavg_1min_min_max": [round(min(loads), 2), round(max(loads), 2)],
+            "last_round_stats": rs[-1]["stats"],
+        }
     ratios: dict[str, Any] = {}
-    for flow in ("state_site_to_master_1kHz", "command_master_to_site_100Hz"):
+    for flow in FLOWS:
         raw = rows["raw_zenoh"][flow]
         for name in ("zenoh_endpoint", "emulated_0s", "emulated_0.1s"):
             ours = rows[name][flow]
@@ -263,7 +296,14 @@ def bench_latency(templates: Path, *, measure_s: float = MEASURE_S) -> dict[str,
                     and ours["p99_us"] <= GOAL_P99_MS * 1e3
                 ),
             }
-    return {"rows": rows, "ratios_vs_raw": ratios}
+    return {
+        "rounds": rounds,
+        "round_measure_s": measure_s,
+        "warmup_s_per_round": WARMUP_S,
+        "one_way_clock": "CLOCK_MONOTONIC (time.monotonic), shared by both processes",
+        "rows": rows,
+        "ratios_vs_raw": ratios,
+    }
 
 
 # ----------------------------------------------------------------------------- detection
