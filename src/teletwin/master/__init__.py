@@ -1,5 +1,12 @@
 """The master side: phantom robot, virtual interaction force, hand-controller interface."""
 
+from teletwin.master.change import (
+    ChangeFinding,
+    ChangeOptions,
+    ChangeReport,
+    compare_depth,
+    detect_changes,
+)
 from teletwin.master.contact import (
     Box,
     Cylinder,
@@ -35,6 +42,9 @@ from teletwin.master.twin import Twin
 __all__ = [
     "BallContact",
     "Box",
+    "ChangeFinding",
+    "ChangeOptions",
+    "ChangeReport",
     "ContactCase",
     "Cylinder",
     "ForceRecord",
@@ -56,6 +66,8 @@ __all__ = [
     "ball_grasp_plan",
     "button_press_plan",
     "click_features",
+    "compare_depth",
+    "detect_changes",
     "grasp_threshold_m",
     "grip_opening_m",
     "lever_pull_plan",
