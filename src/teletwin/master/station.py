@@ -389,13 +389,16 @@ class MasterStation:
             offset_s = self.site_minus_master_s
             bound_s = self.sync.error_bound_s or 0.0
             t_master_s = msg.t_s - offset_s
-            if t_master_s > rec.arrival_s + bound_s:
+            observing = self.control is not None and not self.commanding
+            if t_master_s > rec.arrival_s + bound_s and not observing:
                 if self.clock_sync_rate_hz > 0.0 and self.sync.estimate is None:
                     # The two clocks are not compared yet: expected, not worth a warning.
                     self.dropped["before_clock_sync"] += 1
                 else:
                     self._drop("site_clock_ahead", rec, None)
                 return
+            # An observer may not ask the site for the time (it only watches): it takes a
+            # state that looks early as arriving at once, so its ghost shows, its τ reads 0.
             if t_master_s > rec.arrival_s:
                 offset_s, t_master_s = msg.t_s - rec.arrival_s, rec.arrival_s
             self.phantom.record_state(msg, rec.arrival_s, site_minus_master_s=offset_s)

@@ -183,20 +183,29 @@ class RemoteSession:
         self.site_lost_at_s: float | None = None
         self.losses = 0
         self._rejoin = False
+        self._regain = False  # commanding when the site was lost: ask again when it is back
         self._asked_at_s = -math.inf
         self._next_tick_s = self.clock.now_s()
         self.t0_s = self.clock.now_s()
 
     # ----------------------------------------------------------------- start
-    def start(self) -> None:
+    def start(self, *, take_control: bool = True) -> None:
         """Wait for the site's presence, its state and who commands; take control.
 
+        Args:
+            take_control: ask to command (refused while another master commands); False
+                joins as an observer, who sees everything and commands nothing.
+
         Raises:
-            LinkError: naming what did not come within ``connect_timeout_s``.
+            LinkError: naming what did not come within ``connect_timeout_s``, or who
+                commands when another master does.
         """
         timeout_s = self.site_spec.connect_timeout_s
         self.presence.wait(alive=True, timeout_s=timeout_s)
         self._wait(lambda: self.station.control is not None, timeout_s, "said who commands")
+        if not take_control:
+            self._wait(lambda: self.station.state is not None, timeout_s, "sent its state")
+            return
         if not self.station.commanding:
             self._wait(self._ask_control, timeout_s, "granted control to this master")
         self._wait(self._clocks_compared, timeout_s, "compared its clock with this master's")
@@ -369,6 +378,7 @@ class RemoteSession:
     def _watch_presence(self) -> None:
         alive = self.presence.state().alive
         if not alive and not self.site_lost:
+            self._regain = self.station.commanding
             self.station.suspend("site lost")
             self.site_lost_at_s = self.now_s
             self.losses += 1
@@ -384,13 +394,18 @@ class RemoteSession:
         st = self.station
         if st.control is None or st.state is None:
             return  # the new site has not announced itself yet
-        if not st.control.commands(st.session_id):
+        c = st.control
+        if not c.commands(st.session_id) and self._regain and c.commander is None:
             if self.clock.now_s() >= self._asked_at_s + 0.5:
                 self._asked_at_s = self.clock.now_s()
                 st.request_control(self.name)
             return
         self._rejoin = False
         st.resume()
+        if not st.commanding:  # it observed before the loss, or another master was quicker
+            who = "nobody" if c.commander is None else repr(c.commander.name)
+            self._note(f"the site is back; observing ({who} commands)")
+            return
         p, pitch, g = self.current_target()  # the new site's arm, from its state
         st.command(p, pitch, gripper_m=g, mode="hold")
         self._note("control regained; the twin follows the site's state")
