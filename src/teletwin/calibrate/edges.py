@@ -107,15 +107,18 @@ class EdgeOptions:
         move_tol: a level is done when no parameter moves more than this (m or rad) at
             full resolution, twice that per level above.
         blur_sigma_px: Gaussian blur of the full-resolution image before the search.
+        coarse_rotation_prior: the rotations' prior sigma at coarse levels, as a fraction
+            of the design data's.
     """
 
     search_px: tuple[int, ...] = (5, 3)
     spacing_px: float = 4.0
     chunk: int = 6
     min_gradient: float = 4.0
-    passes: int = 8
-    move_tol: float = 2e-5
+    passes: int = 15
+    move_tol: float = 5e-5
     blur_sigma_px: float = 0.5
+    coarse_rotation_prior: float = 0.25
 
     def __post_init__(self) -> None:
         if not self.search_px or min(self.search_px) < 1:
@@ -393,6 +396,13 @@ def calibrate_edges(
     x0 = np.array([scene.value(n) for n in names])
     sigma_prior = np.array([scene.parameters[n].sigma for n in names])
     x = x0.copy() if x_init is None else np.array(x_init, dtype=np.float64)
+    # At coarse levels a rotation about the vertical (the lever's yaw) trades against a
+    # sideways shift and, weakly observed, ran off by 15° or more on a few wrong matches:
+    # there the rotations' prior is tightened (coarse_rotation_prior × prior sigma).
+    coarse_prior = np.array(
+        [1.0 if n.rpartition(".")[0].endswith("position") else opts.coarse_rotation_prior
+         for n in names]
+    )  # fmt: skip
     evals, passes = 0, 0
     converged_level = False
     inner_ok = True
@@ -414,18 +424,29 @@ def calibrate_edges(
             r_now = term.residuals(x)
             w, robust_scale = tukey_weights(r_now, floor=0.1)
             sw = np.sqrt(w)
+            prior = sigma_prior * (coarse_prior if level > 0 else 1.0)
 
             # The design data's prior joins the search (a MAP estimate): at a coarse level a
             # few wrong matches cannot throw the pose metres or radians off. It does not
             # enter the reported covariance, which is the images' alone.
-            def fun(z: FloatArray, sw: FloatArray = sw, term: _EdgeTerm = term) -> FloatArray:
-                parts = [term.residuals(z) * sw, (z - x0) / sigma_prior]
+            def fun(
+                z: FloatArray,
+                sw: FloatArray = sw,
+                term: _EdgeTerm = term,
+                prior: FloatArray = prior,
+            ) -> FloatArray:
+                parts = [term.residuals(z) * sw, (z - x0) / prior]
                 if clicks is not None:
                     parts.append(clicks.whitened(z))
                 return np.concatenate(parts)
 
-            def jac(z: FloatArray, sw: FloatArray = sw, term: _EdgeTerm = term) -> FloatArray:
-                parts = [term.jacobian(z) * sw[:, None], np.diag(1.0 / sigma_prior)]
+            def jac(
+                z: FloatArray,
+                sw: FloatArray = sw,
+                term: _EdgeTerm = term,
+                prior: FloatArray = prior,
+            ) -> FloatArray:
+                parts = [term.jacobian(z) * sw[:, None], np.diag(1.0 / prior)]
                 if clicks is not None:
                     parts.append(clicks.jacobian(z))
                 return np.vstack(parts)
