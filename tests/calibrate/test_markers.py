@@ -257,10 +257,9 @@ def test_a_marker_whose_quiet_zone_is_occluded_is_left_out() -> None:
 
 
 def test_unknown_and_foreign_markers_are_ignored_and_counted(lever_world, lever_images) -> None:
-    # A scene that knows only the box's tags: the lever's DICT_4X4_50 marker is a family it
-    # does not use (not even looked for); a scene with the lever's marker under another id
-    # sees it as unknown.
-    data_scene = lever_world.scene
+    # A scene that knows one DICT_4X4_50 marker, id 1: the lever's DICT_4X4_50 id 0 in the
+    # image is found and counted as unknown; the box's AprilTags are of a family this scene
+    # does not use, so they are not even looked for.
     known_box_only = parse_scene(
         {
             "name": "box-only",
@@ -275,7 +274,6 @@ def test_unknown_and_foreign_markers_are_ignored_and_counted(lever_world, lever_
     det = marker_correspondences(lever_images["left"], "left", known_box_only)
     assert det.points == () and det.found == ()
     assert det.unknown == 1  # the lever's id 0 is not in this scene
-    assert data_scene.markers()  # the real scene's markers are there
 
 
 def test_bad_input_is_refused(lever_world, lever_images) -> None:
