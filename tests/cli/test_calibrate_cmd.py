@@ -132,3 +132,74 @@ def test_bad_input_is_one_line_without_progress(
     assert main(["calibrate", "smoke-lever", str(corr), "--estimate", "lever.yaw"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "click at least 1 more" in err[0]
+
+
+# ----------------------------------------------------------------------------- --auto (issue 13)
+@pytest.fixture(scope="module")
+def site_images(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The simulated site's left and right images, from ``teletwin site render``."""
+    folder = tmp_path_factory.mktemp("site")
+    out = {}
+    for cam in ("left", "right"):
+        out[cam] = folder / f"{cam}.png"
+        assert main(["site", "render", "smoke-lever", "--camera", cam, "-o", str(out[cam])]) == 0
+    return out
+
+
+def test_calibrate_from_images_by_edges(
+    tmp_path: Path, site_images: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    images = f"left={site_images['left']},right={site_images['right']}"
+    out = tmp_path / "cal"
+    argv = ["calibrate", "smoke-lever", "--images", images, "--auto", "edges", "--estimate",
+            POSE, "--out", str(out), "--json"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["trusted"] is True
+    est = {k: v["estimate"] for k, v in report["parameters"].items()}
+    # The default world's error (smoke-lever world file): +40.03, +15.10, −17.19 mm, +3°.
+    nominal = load_scene("smoke-lever")
+    for name, err in (("lever.position.x", 0.04003), ("lever.position.y", 0.0151),
+                      ("lever.position.z", -0.01719)):  # fmt: skip
+        assert est[name] - nominal.value(name) == pytest.approx(err, abs=1.5e-3)
+    assert est["lever.yaw"] - nominal.value("lever.yaw") == pytest.approx(0.05236, abs=3e-3)
+    written = load_scene(out / "scene.yaml")
+    assert written.value("lever.position.x") == pytest.approx(est["lever.position.x"], abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("images", "says"),
+    [
+        ("middle=IMG", "--images: unknown camera 'middle'; cameras of 'smoke-lever'"),
+        ("left", "--images: 'left' is not CAMERA=FILE"),
+        ("left=/nonexistent/x.png", "--images: /nonexistent/x.png: not a readable image file"),
+        ("left=SMALL", "is 32x24, camera 'left' is 640x480"),
+        ("left=IMG,left=IMG", "--images: camera 'left' given twice"),
+    ],
+)
+def test_bad_images_are_refused(
+    images: str, says: str, tmp_path: Path, site_images: dict[str, Path],
+    capsys: pytest.CaptureFixture[str],
+) -> None:  # fmt: skip
+    import cv2
+    import numpy as np
+
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((24, 32, 3), np.uint8))
+    arg = images.replace("IMG", str(site_images["left"])).replace("SMALL", str(small))
+    argv = ["calibrate", "smoke-lever", "--images", arg, "--auto", "edges", "--estimate", POSE]
+    assert main(argv) == 2
+    assert says in _last_error(capsys)
+
+
+def test_auto_needs_images_and_markers_need_a_scene_with_markers(
+    site_images: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["calibrate", "smoke-lever", "--auto", "edges", "--estimate", POSE]) == 2
+    assert "--auto and --images go together" in _last_error(capsys)
+    assert main(["calibrate", "smoke-lever", "--estimate", POSE]) == 2
+    assert "give a correspondences file (clicked points), or --images" in _last_error(capsys)
+    argv = ["calibrate", "smoke-lever", "--images", f"left={site_images['left']}", "--auto",
+            "markers", "--estimate", POSE]  # fmt: skip
+    assert main(argv) == 2
+    assert "scene 'smoke-lever' has no markers" in _last_error(capsys)
