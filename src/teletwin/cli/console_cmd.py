@@ -4,6 +4,11 @@ Runs the mission's simulated site and the master in real time (wall clock) behin
 delayed link, in a process of their own (:class:`~teletwin.console.process.SessionProcess`),
 serves the console with viser on 127.0.0.1 by default, prints the URL (with the token a
 browser needs to open it, see :mod:`teletwin.console.access`) and runs until Ctrl-C.
+
+With ``--site ENDPOINT`` the console is a master of a ``teletwin site serve`` process instead
+(on this machine or another): it commands if nobody does, else it observes until control is
+handed over; ``--auth``, ``--tls``, ``--site-id`` and ``--emulate-*`` are those of
+``teletwin demo --site``.
 """
 
 from __future__ import annotations
@@ -13,10 +18,15 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from teletwin.cli.argtypes import SEED_HELP, bounded, seed
+from teletwin.cli.link_args import add_emulation, add_identity, emulation, site_endpoint
 from teletwin.errors import ConsoleError
-from teletwin.missions import mission_names
+from teletwin.missions import get_mission, mission_names
+
+if TYPE_CHECKING:
+    from teletwin.console import ConsoleConfig
 
 __all__ = ["register", "run"]
 
@@ -65,13 +75,51 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "or - _ . ~; default: a random one per start, printed in the URL)",
     )
     p.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    r = p.add_argument_group(
+        "a site on another machine (`teletwin site serve WORLD`, WORLD the --mission's)"
+    )
+    r.add_argument(
+        "--site",
+        type=site_endpoint,
+        default=None,
+        metavar="ENDPOINT",
+        help="the site's endpoint, e.g. tcp/127.0.0.1:7447 (default: the embedded site); "
+        "this console commands if nobody does, else it observes",
+    )
+    add_identity(r, side="master")
+    add_emulation(p, delay_default="--delay or the mission's τ; 0 adds none")
     p.set_defaults(func=run)
+
+
+def _config(args: argparse.Namespace) -> ConsoleConfig:
+    """The console's settings from the arguments."""
+    from teletwin.console import ConsoleConfig
+    from teletwin.missions import RemoteSite
+
+    site_at = getattr(args, "site", None)
+    if site_at is None:
+        return ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed)
+    delay_s = args.delay if args.delay is not None else get_mission(args.mission).defaults.delay_s
+    emulate = emulation(args, delay_s=delay_s)
+    site = RemoteSite(
+        endpoint=site_at,
+        site_id=args.site_id,
+        auth_file=args.auth,
+        tls_dir=args.tls,
+        emulate=emulate,
+        judge=False,
+    )
+    return ConsoleConfig(
+        mission=args.mission,
+        delay_s=emulate.delay_s if emulate is not None else 0.0,
+        seed=args.seed,
+        site=site,
+    )
 
 
 def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> int:
     """Start the console; block until Ctrl-C (or ``ready``'s owner sets ``args.stop``)."""
     from teletwin.console import (
-        ConsoleConfig,
         SessionProcess,
         bind_warning,
         check_port_free,
@@ -90,9 +138,8 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
     warning = bind_warning(args.host)
     if warning is not None:
         print(f"teletwin: warning: {warning}", file=sys.stderr)
-    session = SessionProcess(
-        ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed)
-    )
+    config = _config(args)
+    session = SessionProcess(config)
     session.start()
     try:
         app = ConsoleApp(
@@ -107,9 +154,10 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
         session.stop()
         raise
     app.start()
+    where = "" if config.site is None else f", site {config.site.endpoint}"
     print(
-        f"teletwin console ({args.mission}, delay {session.config.effective_delay_s:g} s): "
-        f"{app.url}"
+        f"teletwin console ({args.mission}{where}, delay "
+        f"{session.config.effective_delay_s:g} s): {app.url}"
     )
     sys.stdout.flush()
     stop = getattr(args, "stop", None) or threading.Event()

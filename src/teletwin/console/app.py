@@ -113,6 +113,7 @@ class ConsoleApp:
         self._ui_lock = threading.RLock()
         self._camera_dirty = True
         self._frame_key: tuple[str, int, int] | None = None
+        self._target_resets = snap.target_resets
         self._decoded: dict[str, tuple[int, np.ndarray]] = {}
         self.frames_shown = 0
         self.gizmo_latency_s: collections.deque[float] = collections.deque(maxlen=2000)
@@ -287,6 +288,11 @@ class ConsoleApp:
     def _redraw(self, *, status: bool) -> None:
         with self._ui_lock:
             snap = self.session.snapshot(with_link=status)
+            if snap.target_resets != self._target_resets:
+                # This console began to command a remote site: its target is the arm's pose.
+                self._target_resets = snap.target_resets
+                self.gizmo.position = snap.target_m
+                self.panels.pitch.value = round(math.degrees(snap.pitch_rad))
             if snap.twin_scene is not self.view._twin_scene:
                 self.view.set_twin(snap.twin_scene)
                 self._camera_dirty = True

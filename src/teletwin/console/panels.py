@@ -17,7 +17,10 @@ from teletwin.console.status import (
     CASE_TEXT,
     MissionJudge,
     MissionReading,
+    commander_text,
     force_bar_percent,
+    site_banner,
+    transfer_text,
 )
 from teletwin.errors import ConsoleError
 from teletwin.missions import THICK_SMOKE_BETA_PER_M
@@ -29,6 +32,7 @@ if TYPE_CHECKING:
 __all__ = ["SHORTCUTS", "Panels"]
 
 _NUDGE_M = 0.01
+_BACK_SHOWN_S = 10.0  # "site back — control regained" stays this long
 SHORTCUTS: tuple[tuple[str, str], ...] = (
     ("I / K", "target +x / −x by 1 cm"),
     ("J / L", "target +y / −y by 1 cm"),
@@ -59,6 +63,16 @@ class Panels:
         cams = tuple(c for c in ("left", "right") if c in snap.twin_scene.cameras)
         home = snap.target_m.copy()
         self._home = home
+        self.site_md: Any = None
+        self.transfer_md: Any = None
+        if snap.remote is not None:  # a site on another machine: who commands, presence
+            with gui.add_folder("Site"):
+                self.site_md = gui.add_markdown("")
+                take = gui.add_button("Take control")
+                release = gui.add_button("Release control")
+                self.transfer_md = gui.add_markdown("")
+            take.on_click(lambda _e: self._control(take=True))
+            release.on_click(lambda _e: self._control(take=False))
         with gui.add_folder("Robot"):
             self.delay_md = gui.add_markdown("")
             self.target_md = gui.add_markdown("")
@@ -178,6 +192,15 @@ class Panels:
     def _set_click(self, kind: str) -> None:
         self.app.calibration.next_click.value = kind
 
+    def _control(self, *, take: bool) -> None:
+        try:
+            if take:
+                self.session.take_control()
+            else:
+                self.session.release_control()
+        except ConsoleError as exc:
+            self.app.notify(str(exc), True)
+
     def _set_smoke(self, beta: float) -> None:
         self.smoke.value = beta
         self.session.set_smoke(beta)
@@ -237,7 +260,32 @@ class Panels:
             self._scan_busy = False
 
     # ----------------------------------------------------------------- refresh
+    def update_site(self, snap: ConsoleSnapshot) -> None:
+        """The remote site's panel: banner, who commands, transfers on their way."""
+        r = snap.remote
+        if r is None or self.site_md is None:
+            return
+        banner = site_banner(
+            site_lost=r.site_lost,
+            back_s=r.back_s,
+            now_s=snap.t_s,
+            commanding=r.commanding,
+            shown_s=_BACK_SHOWN_S,
+        )
+        who = commander_text(commander=r.commander, commanding=r.commanding, announced=r.announced)
+        lines = [f"⚠ {banner}" if r.site_lost else banner] if banner else []
+        lines.append(f"**{who}** · site {r.endpoint} · you are {r.me}")
+        if r.note:
+            lines.append(f"_{r.note}_")
+        self.site_md.content = "\n\n".join(lines)
+        self.transfer_md.content = (
+            " · ".join(transfer_text(what, p) for what, p in r.transfers)
+            if r.transfers
+            else "_no image or RGB-D frame on its way_"
+        )
+
     def update_fast(self, snap: ConsoleSnapshot) -> None:
+        self.update_site(snap)
         est = snap.estimate
         p = snap.target_m
         self.target_md.content = (
@@ -254,6 +302,10 @@ class Panels:
             self.delay_md.content = (
                 f"**Delay τ = {tau:.2f} s** (estimated {tau_hat} s) · ghost lags **{lag:.2f} s** · "
                 f"phantom ahead of ghost by {gap:.0f} mm"
+            )
+        elif snap.remote is not None and not snap.remote.commanding:
+            self.delay_md.content = (
+                f"**Delay τ = {tau:.2f} s** · observing: no phantom, the ghost is the site's arm"
             )
         else:
             self.delay_md.content = f"**Delay τ = {tau:.2f} s** · no site state yet (waiting τ)"
@@ -284,6 +336,11 @@ class Panels:
     def update_status(self, snap: ConsoleSnapshot) -> None:
         link = snap.link or {}
         up, down = link.get("uplink", {}), link.get("downlink", {})
+        emulated = link.get("emulated")
+        if emulated is not None:  # a remote site's link, emulated on this side
+            up = {"lost": sum(emulated[k]["lost"] for k in ("out_control", "out_bulk"))}
+            down = {"lost": sum(emulated[k]["lost"] for k in ("in_control", "in_bulk"))}
+        trips = link.get("watchdog_trips")
         dropped = sum(link.get("commands_dropped", {}).values())
         states_dropped = sum(link.get("master_dropped", {}).values())
         st = snap.state
@@ -303,7 +360,7 @@ class Panels:
             f"t = {snap.t_s:.1f} s · link delay {self.session.config.effective_delay_s:.2f} s · "
             f"lost ↑{up.get('lost', 0)} ↓{down.get('lost', 0)} · commands dropped {dropped} · "
             f"states dropped {states_dropped} · "
-            f"watchdog trips {link.get('watchdog_trips', 0)} · site {hold}{behind}"
+            f"watchdog trips {'—' if trips is None else trips} · site {hold}{behind}"
         )
         wrist = float(np.linalg.norm(st.wrist_wrench_n_nm[:3])) if st is not None else math.nan
         conds = self.judge.update(

@@ -33,6 +33,7 @@ from teletwin.console.session import (
     ConsoleSession,
     ConsoleSnapshot,
     check_camera,
+    check_control,
     check_rgbd,
     check_smoke,
     check_target,
@@ -156,14 +157,15 @@ class SessionProcess:
         )
         self._proc.start()
         there.close()
+        what = "the session with the site" if self.config.site is not None else "the simulated site"
         self._conn = here
         if not here.poll(timeout_s):
             self.stop()
-            raise ConsoleError(f"the simulated site did not start within {timeout_s:g} s")
+            raise ConsoleError(f"{what} did not start within {timeout_s:g} s")
         kind, info = here.recv()
         if kind != "ready":
             self.stop()
-            raise ConsoleError(f"the simulated site did not start: {info}")
+            raise ConsoleError(f"{what} did not start: {info}")
         self._force_limit_n = float(info["force_limit_n"])
         self._take(*self._recv_snap(timeout_s))
         self._reader = threading.Thread(target=self._read, name="teletwin-site-rx", daemon=True)
@@ -281,6 +283,18 @@ class SessionProcess:
     def request_rgbd(self) -> None:
         check_rgbd(self.world.scene, self.config.mission)
         self._send("request_rgbd")
+
+    def take_control(self) -> None:
+        """See :meth:`ConsoleSession.take_control` (checked on the newest snapshot)."""
+        snap = self._snap
+        check_control(None if snap is None else snap.remote, take=True)
+        self._send("take_control")
+
+    def release_control(self) -> None:
+        """See :meth:`ConsoleSession.release_control`."""
+        snap = self._snap
+        check_control(None if snap is None else snap.remote, take=False)
+        self._send("release_control")
 
     def apply_calibration(self, result: CalibrationResult) -> None:
         self._send("apply_calibration", result)

@@ -7,6 +7,18 @@ browser's callbacks run on other threads: they never step the simulation, they q
 the operator did (a target, the gripper, the smoke) and read a :class:`ConsoleSnapshot`
 taken under the lock. Like a hand controller, the console streams the operator's current
 target to the site at a steady rate; without it the site's watchdog would hold the arm.
+
+With :attr:`ConsoleConfig.site` the console is a master of a site on another machine
+(``teletwin console --site ENDPOINT``): the session is a
+:class:`~teletwin.missions.RemoteSession` on the wall clock, without the site's ground truth
+(a real deployment has none). It commands if nobody does when it starts, else it observes;
+:meth:`ConsoleSession.take_control` and :meth:`ConsoleSession.release_control` hand control
+over. Whenever this console starts to command (at start, after taking control, after the site
+came back) its target becomes where the site's arm is, so the arm never jumps to a target
+set while someone else commanded. A remote site streams no camera by itself: the console asks
+for images of the shown camera at its image rate, a few requests in flight at most, none while
+an image of that camera is still on its way. :class:`RemoteView` says who commands, whether
+the site is lost, and how far images and RGB-D frames on their way have come.
 """
 
 from __future__ import annotations
@@ -14,6 +26,7 @@ from __future__ import annotations
 import collections
 import math
 import threading
+import time
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -24,18 +37,28 @@ from teletwin.calibrate import CalibrationResult
 from teletwin.clock import Clock
 from teletwin.console.pacing import PaceReport, RealtimePacer
 from teletwin.console.status import finger_force_components
-from teletwin.errors import ConsoleError, MissionError
-from teletwin.link import CameraImage, RgbdFrame, SiteState
+from teletwin.errors import ConsoleError, LinkError, MissionError
+from teletwin.link import CameraImage, RgbdFrame, SiteState, TransferProgress
 from teletwin.master import ForceSample, MasterStation, PhantomEstimate, grip_opening_m
-from teletwin.missions import MissionName, Session, SessionConfig, SiteServerConfig, get_mission
+from teletwin.missions import (
+    MissionName,
+    RemoteSession,
+    RemoteSite,
+    Session,
+    SessionConfig,
+    SiteServerConfig,
+    get_mission,
+)
 from teletwin.perception import BallEstimate
-from teletwin.scene import Scene, load_world
+from teletwin.scene import Scene, load_world, tcp_pitch_rad
 
 __all__ = [
     "ConsoleConfig",
     "ConsoleSession",
     "ConsoleSnapshot",
+    "RemoteView",
     "check_camera",
+    "check_control",
     "check_rgbd",
     "check_smoke",
     "check_target",
@@ -43,6 +66,8 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+_MAX_IMAGE_REQUESTS = 4  # in flight at once: bounds the backlog a slow link can build
 
 
 @dataclass(frozen=True)
@@ -60,6 +85,11 @@ class ConsoleConfig:
         stream_period_s: how often the operator's target is re-sent to the site, s.
         force_history_s: length of the force plot, s.
         grip_force_n: force per finger the closed gripper squeezes the twin's ball with, N.
+        site: a site on another machine (``teletwin site serve``) serving this mission's
+            world; None: the embedded simulated site. Its ``judge`` is ignored: a console
+            never reads the site's ground truth. With a site, ``delay_s`` is the delay the
+            phantom and the commands' lifetime are set for; the link's own delay is what it
+            is, plus ``site.emulate``'s.
     """
 
     mission: MissionName = "smoke-lever"
@@ -70,6 +100,7 @@ class ConsoleConfig:
     stream_period_s: float = 0.02
     force_history_s: float = 10.0
     grip_force_n: float = 6.0
+    site: RemoteSite | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -105,6 +136,65 @@ class ConsoleConfig:
 
 
 @dataclass(frozen=True)
+class RemoteView:
+    """What the console knows of a site on another machine (copied under the lock).
+
+    Attributes:
+        endpoint: the site's endpoint.
+        me: this console's master name.
+        announced: the site has said who commands.
+        commander: the name of who commands, None for nobody (or before the site said).
+        commanding: this console commands.
+        site_lost: the site's presence is gone: every command is withheld.
+        back_s: master time the site came back after its last loss, None if never lost.
+        losses: how many times the site was lost.
+        transfers: (what, progress) of each image or RGB-D frame on its way, oldest first;
+            what is ``"RGB-D frame"`` or ``"<camera> image"``.
+        withheld: commands not sent, by reason (``observer``, ``suspended``).
+        note: the newest thing the session said (control refused, site back …), or "".
+    """
+
+    endpoint: str
+    me: str
+    announced: bool
+    commander: str | None
+    commanding: bool
+    site_lost: bool
+    back_s: float | None
+    losses: int
+    transfers: tuple[tuple[str, TransferProgress], ...]
+    withheld: dict[str, int]
+    note: str = ""
+
+
+def check_control(view: RemoteView | None, *, take: bool) -> None:
+    """Raises ConsoleError: control cannot be taken (``take``) or released now, saying why.
+
+    Taking control is granted by the site only when nobody commands; a console asks only
+    then. Releasing needs this console to command.
+    """
+    if view is None:
+        raise ConsoleError(
+            "the embedded site has one master, this console: it always commands "
+            "(control is handed over with --site)"
+        )
+    if view.site_lost:
+        raise ConsoleError(f"the site at {view.endpoint} is lost; wait until it is back")
+    if take:
+        if view.commanding:
+            raise ConsoleError("you command already")
+        if not view.announced:
+            raise ConsoleError("the site has not said yet who commands; try again in a moment")
+        if view.commander is not None:
+            raise ConsoleError(
+                f"{view.commander} commands; control is granted only when nobody does: "
+                f"ask {view.commander} to release it"
+            )
+    elif not view.commanding:
+        raise ConsoleError("you do not command: there is nothing to release")
+
+
+@dataclass(frozen=True)
 class ConsoleSnapshot:
     """Everything the page shows, copied under the lock (messages are immutable).
 
@@ -128,6 +218,10 @@ class ConsoleSnapshot:
         targets_taken: how many of the operator's target commands the station has taken.
         finger_force_xyz_n: (3,) finger 1's virtual force along the twin ball's outward
             normal, world frame, N (Zhu eqs. 11–13); zeros without a ball or a force.
+        remote: who commands a site on another machine, its presence, transfers; None on
+            the embedded site.
+        target_resets: how many times the target was set to where the site's arm is (this
+            console began to command); the page moves its gizmo when this changes.
     """
 
     t_s: float
@@ -152,6 +246,8 @@ class ConsoleSnapshot:
     target_pending: bool
     targets_taken: int
     finger_force_xyz_n: FloatArray
+    remote: RemoteView | None = None
+    target_resets: int = 0
 
 
 def check_target(p_world: npt.ArrayLike | None, pitch_rad: float | None) -> FloatArray | None:
@@ -217,7 +313,8 @@ class ConsoleSession:
 
     Args:
         config: the session settings.
-        wall: the wall clock (a :class:`~teletwin.clock.WallClock`; tests inject one).
+        wall: the wall clock (a :class:`~teletwin.clock.WallClock`; tests inject one). With
+            a remote site it is the master's clock too.
     """
 
     def __init__(self, config: ConsoleConfig, *, wall: Clock) -> None:
@@ -250,9 +347,24 @@ class ConsoleSession:
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._failure: BaseException | None = None
-        self._session: Session | None = None
+        self._session: Session | RemoteSession | None = None
+        # A remote session: the console's loop time (a tick per millisecond of wall time, as
+        # the pacer grants them), the image requests in flight, what changed.
+        self._loop_s = 0.0
+        self._paced = False
+        self._image_asks: collections.deque[float] = collections.deque()
+        self._image_seq: int | None = None
+        self._next_image_s = -math.inf
+        self._was_commanding = False
+        self._was_lost = False
+        self._back_s: float | None = None
+        self._target_resets = 0
+        self._note = ""
 
     def _build(self) -> None:
+        if self.config.site is not None:
+            self._build_remote(self.config.site)
+            return
         # The site's renderer holds an EGL context bound to the thread that made it, so the
         # session is built (and stepped, and closed) on one thread.
         session = Session(
@@ -280,8 +392,58 @@ class ConsoleSession:
                 step_s=session.step_s, start_wall_s=self.wall.now_s(), start_sim_s=session.now_s
             )
 
+    def _build_remote(self, site: RemoteSite) -> None:
+        session = RemoteSession(
+            self.world,
+            replace(site, judge=False),  # a console sees what a deployment gives: no truth
+            seed=self.config.seed,
+            config=self.config.session_config(),
+            clock=self.wall,
+            sleep=self._pause,
+            note=self._say,
+        )
+        try:
+            session.start(take_control=False)
+            c = session.station.control
+            if c is not None and c.commander is None:
+                try:
+                    session.start(take_control=True)
+                except LinkError as exc:  # another master was quicker: observe
+                    self._say(f"observing: {exc}")
+        except BaseException:
+            session.close()
+            raise
+        with self.lock:
+            self._session = session
+            p, pitch, g = session.current_target()  # where the site's arm is
+            self._target = (np.asarray(p, dtype=np.float64).copy(), float(pitch), float(g))
+            self._open_m = 0.8 * self.world.scene.robot.gripper_max_opening_m  # as at home
+            self._was_commanding = session.station.commanding
+            if self._was_commanding:
+                self._send_target()
+            for cam in self.world.scene.cameras:
+                if cam != "rgbd":
+                    session.stream_cameras((cam,))
+            self._next_image_s = session.now_s + 1.0 / self.config.image_rate_hz
+            # From here the pacer keeps the 1 ms ticks; the session's own wait would hold
+            # the lock for up to a tick after a burst.
+            self._paced = True
+            self.pacer = RealtimePacer(step_s=session.step_s, start_wall_s=self.wall.now_s())
+
+    def _pause(self, seconds: float) -> None:
+        if not self._paced:
+            time.sleep(seconds)
+
+    def _say(self, text: str) -> None:
+        self._note = text
+
     @property
-    def session(self) -> Session:
+    def remote(self) -> bool:
+        """Whether the site is on another machine (:attr:`ConsoleConfig.site`)."""
+        return self.config.site is not None
+
+    @property
+    def session(self) -> Session | RemoteSession:
         if self._session is None:
             raise ConsoleError("the console session has not been started; call start() first")
         return self._session
@@ -321,8 +483,6 @@ class ConsoleSession:
             self._session.close()
 
     def _run(self) -> None:
-        import time
-
         try:
             self._build()
         except BaseException as exc:  # reported by start()
@@ -340,11 +500,17 @@ class ConsoleSession:
     def advance(self) -> PaceReport:
         """One pacing round: run the steps the wall clock allows (tests call this directly)."""
         with self.lock:
-            pace = self.pacer.plan(self.wall.now_s(), self.session.now_s)
+            remote = self.remote
+            at_s = self._loop_s if remote else self.session.now_s
+            pace = self.pacer.plan(self.wall.now_s(), at_s)
             for _ in range(pace.steps):
                 drained = self._drain()
                 self._stream()
                 self.session.step()
+                if remote:
+                    self._loop_s += self.session.step_s
+                    self._follow_control()
+                    self._ask_images()
                 self._sample()
                 if drained:
                     self.latest_phantom = self.station.estimate
@@ -396,6 +562,24 @@ class ConsoleSession:
         check_rgbd(self.world.scene, self.config.mission)
         self._pending.append(("rgbd", None))
 
+    def take_control(self) -> None:
+        """Ask the remote site for control (granted only when nobody commands).
+
+        Raises:
+            ConsoleError: the embedded site, the site lost, or someone commands (named).
+        """
+        check_control(self.remote_view(), take=True)
+        self._pending.append(("control", True))
+
+    def release_control(self) -> None:
+        """Stop commanding the remote site: it holds the arm; another master may ask.
+
+        Raises:
+            ConsoleError: the embedded site, the site lost, or this console does not command.
+        """
+        check_control(self.remote_view(), take=False)
+        self._pending.append(("control", False))
+
     def apply_calibration(self, result: CalibrationResult) -> None:
         with self.lock:
             self.station.twin.apply_calibration(result, t_s=self.session.now_s)
@@ -425,6 +609,9 @@ class ConsoleSession:
                 self._send_target()
                 moved = True
             elif kind == "smoke":
+                if self.remote and not self.station.commanding:
+                    self._say("observing: the smoke is for the commander to set")
+                    continue
                 self._smoke = value
                 self.station.request("set.smoke", beta_per_m=value)
             elif kind == "streaming":
@@ -434,7 +621,104 @@ class ConsoleSession:
                 self.session.stream_cameras((value,))
             elif kind == "rgbd":
                 self.station.request("request.rgbd")
+            elif kind == "control":
+                self._control(bool(value))
         return moved
+
+    def _control(self, take: bool) -> None:
+        st = self.station
+        assert isinstance(self.session, RemoteSession)
+        if not take:
+            if st.commanding:
+                st.release_control()
+                self._say("control released: the site holds the arm")
+        elif not st.commanding and st.request_control(self.session.name):
+            self._say("control asked for; the site grants it if nobody commands")
+
+    def _follow_control(self) -> None:
+        """Take the arm's pose as the target when this console begins to command; mark when
+        the site comes back (remote sessions, every tick)."""
+        session = self.session
+        assert isinstance(session, RemoteSession)
+        commanding = self.station.commanding
+        if commanding and not self._was_commanding:
+            self._adopt_arm()
+        self._was_commanding = commanding
+        lost = session.site_lost
+        if self._was_lost and not lost:
+            self._back_s = session.now_s
+        self._was_lost = lost
+
+    def _adopt_arm(self) -> None:
+        st = self.station.state
+        if st is None:
+            return
+        T = st.T_world_ee
+        spec = self.world.scene.robot
+        self._target = (T.translation().copy(), tcp_pitch_rad(spec, T), st.gripper_opening_m)
+        self._target_resets += 1
+        self._send_target()
+
+    def _ask_images(self) -> None:
+        """Ask for the shown camera's next image at the image rate, with at most a few
+        requests in flight, and none while one of its images is on its way."""
+        session = self.session
+        assert isinstance(session, RemoteSession)
+        now = session.now_s
+        cam = self._stream_camera
+        got = self.station.images.get(cam)
+        seq = None if got is None else got[1].seq
+        if seq != self._image_seq:
+            self._image_seq = seq
+            if self._image_asks:
+                self._image_asks.popleft()
+        tau = self.station.tau_s
+        expiry_s = 2.0 * max(tau or 0.0, self.config.effective_delay_s) + 2.0
+        while self._image_asks and self._image_asks[0] < now - expiry_s:
+            self._image_asks.popleft()  # lost, or answered by an image already replaced
+        if now < self._next_image_s or len(self._image_asks) >= _MAX_IMAGE_REQUESTS:
+            return
+        if any(what == f"{cam} image" for what, _ in self._transfers()):
+            return
+        self._next_image_s = now + 1.0 / self.config.image_rate_hz
+        self._image_asks.append(now)
+        session.stream_cameras((cam,))
+
+    def _transfers(self) -> tuple[tuple[str, TransferProgress], ...]:
+        session = self.session
+        assert isinstance(session, RemoteSession)
+        keys = session.zenoh.keys
+        image_prefix = f"{keys.prefix}/image/"
+        out = []
+        for p in session.endpoint.progress():
+            if p.key == keys.rgbd:
+                out.append(("RGB-D frame", p))
+            elif p.key.startswith(image_prefix):
+                out.append((f"{p.key.removeprefix(image_prefix)} image", p))
+        return tuple(out)
+
+    def remote_view(self) -> RemoteView | None:
+        """Who commands the remote site, its presence, transfers; None on the embedded site
+        (or before :meth:`start`)."""
+        session = self._session
+        if not isinstance(session, RemoteSession):
+            return None
+        with self.lock:
+            st = session.station
+            c = st.control
+            return RemoteView(
+                endpoint=session.site_spec.endpoint,
+                me=session.name,
+                announced=c is not None,
+                commander=None if c is None or c.commander is None else c.commander.name,
+                commanding=st.commanding,
+                site_lost=session.site_lost,
+                back_s=self._back_s,
+                losses=session.losses,
+                transfers=self._transfers(),
+                withheld=dict(st.withheld),
+                note=self._note,
+            )
 
     def _gripper_target(self) -> float:
         twin = self.station.twin
@@ -462,6 +746,8 @@ class ConsoleSession:
         self._next_stream_s = self.session.now_s + self.config.stream_period_s
 
     def _stream(self) -> None:
+        if self.remote and not self.station.commanding:
+            return  # an observer (or a lost site): nothing to keep alive
         if self._streaming and self.session.now_s >= self._next_stream_s:
             self._send_target()
 
@@ -523,6 +809,8 @@ class ConsoleSession:
                 target_pending=self.target_pending(),
                 targets_taken=self._targets_taken,
                 finger_force_xyz_n=self._finger_force_xyz(),
+                remote=self.remote_view(),
+                target_resets=self._target_resets,
             )
 
     def _finger_force_xyz(self) -> FloatArray:
@@ -545,4 +833,8 @@ class ConsoleSession:
         return a[:, 0], a[:, 1], a[:, 2]
 
     def force_limit_n(self) -> float:
+        """The site's contact force limit, N; NaN for a remote site (it is told only to a
+        judge, with the ground truth)."""
+        if self.remote:
+            return math.nan
         return self.session.force_limit_n

@@ -4,7 +4,13 @@ The mission conditions follow the scripted missions' success rules
 (:mod:`teletwin.missions.smoke_lever`, :mod:`teletwin.missions.space_ball`). The site's
 sensors (lever angle, fan state, finger and wrist forces) reach the master with the state
 reports; the ball's lift is judged from the site's ground truth, as the missions' referee
-does — the console shows it to say when the job is done, never feeds it to the twin.
+does — the console shows it to say when the job is done, never feeds it to the twin. A console
+on a site on another machine has no ground truth: the lift reads "—", the force limit is not
+known to it.
+
+For such a site, :func:`commander_text`, :func:`site_banner` and :func:`transfer_text` say who
+commands, whether the site is lost or back, and how far an image or RGB-D frame on its way
+has come.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from teletwin.link import TransferProgress
 from teletwin.master import ContactCase
 from teletwin.missions import THICK_SMOKE_BETA_PER_M, MissionName, get_mission
 
@@ -23,8 +30,11 @@ __all__ = [
     "Condition",
     "MissionJudge",
     "MissionReading",
+    "commander_text",
     "finger_force_components",
     "force_bar_percent",
+    "site_banner",
+    "transfer_text",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -55,6 +65,36 @@ def finger_force_components(
     if not (math.isfinite(force_n) and n > 1e-12):
         return np.zeros(3)
     return force_n * d / n
+
+
+def commander_text(*, commander: str | None, commanding: bool, announced: bool) -> str:
+    """Who commands a remote site, as the page says it: ``you command``, ``observing — ann
+    commands``, ``nobody commands`` (or ``waiting for the site to say who commands``)."""
+    if commanding:
+        return "you command"
+    if not announced:
+        return "waiting for the site to say who commands"
+    if commander is None:
+        return "nobody commands"
+    return f"observing — {commander} commands"
+
+
+def site_banner(
+    *, site_lost: bool, back_s: float | None, now_s: float, commanding: bool, shown_s: float
+) -> str:
+    """The banner over a remote site's panel: **site lost** while its presence is gone,
+    ``site back — control regained`` (or ``— observing``) for ``shown_s`` after it came back
+    at ``back_s``, else empty."""
+    if site_lost:
+        return "**site lost** — commands withheld until it comes back"
+    if back_s is not None and now_s - back_s <= shown_s:
+        return "site back — " + ("control regained" if commanding else "observing")
+    return ""
+
+
+def transfer_text(what: str, progress: TransferProgress) -> str:
+    """``RGB-D frame 43 % of 900 kB``: how far a transfer has come (kB = 1000 bytes)."""
+    return f"{what} {100.0 * progress.fraction:.0f} % of {progress.total_bytes / 1000:.0f} kB"
 
 
 @dataclass(frozen=True)
@@ -174,14 +214,24 @@ class MissionJudge:
                 self._held_s = max(self._held_s, r.t_s - self._lift_start_s)
             else:
                 self._lift_start_s = None
+            lift_now = f"{1000 * r.ball_lift_m:.0f} mm" if math.isfinite(r.ball_lift_m) else "—"
             out.append(
                 self._mark(
                     f"ball lifted {100 * lift_m:.0f} cm and held {judge.ball_hold_s:.0f} s "
-                    "(referee)",
+                    f"(referee: lift {lift_now})",
                     self._held_s >= judge.ball_hold_s,
                     r.t_s,
                 )
             )
+        if not math.isfinite(self.force_limit_n):
+            out.append(
+                Condition(
+                    f"contact force within the site's limit (not told to this console; "
+                    f"peak {self.peak_wrist_n:.1f} N)",
+                    False,
+                )
+            )
+            return out
         within = self.peak_wrist_n <= self.force_limit_n
         out.append(
             Condition(
