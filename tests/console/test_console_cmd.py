@@ -110,3 +110,37 @@ def test_the_printed_url_carries_the_token_of_the_token_file(tmp_path, capsys):
     query = urllib.parse.parse_qs(urllib.parse.urlsplit(url.split(": ", 1)[1]).query)
     assert query["token"] == [token]
     assert "warning" not in out.err  # 127.0.0.1 is not reachable from the network
+
+
+def test_site_options_make_a_remote_console_with_the_demos_link_options():
+    from teletwin.cli.console_cmd import _config
+
+    parse = build_parser().parse_args
+    embedded = _config(parse(["console", "--mission", "space-ball"]))
+    assert embedded.site is None and embedded.delay_s is None  # as without --site, always
+    args = parse(["console", "--site", "tcp/127.0.0.1:7447", "--site-id", "lab", "--seed", "3"])
+    cfg = _config(args)
+    assert cfg.site is not None
+    assert (cfg.site.endpoint, cfg.site.site_id, cfg.site.judge) == (
+        "tcp/127.0.0.1:7447",
+        "lab",
+        False,
+    )
+    # the link emulates the mission's τ by default (smoke-lever: 0.1 s), as demo --site does
+    assert cfg.site.emulate is not None and cfg.site.emulate.delay_s == 0.1
+    assert cfg.delay_s == 0.1 and cfg.seed == 3
+    slow = _config(
+        parse(["console", "--site", "tls/10.0.0.2:7447", "--emulate-delay", "0",
+               "--emulate-bandwidth", "125000"])
+    )  # fmt: skip
+    assert slow.site is not None and slow.site.emulate is not None
+    assert slow.site.emulate.bandwidth_bytes_per_s == 125000.0 and slow.delay_s == 0.0
+    bare = _config(parse(["console", "--site", "tcp/127.0.0.1:7447", "--emulate-delay", "0"]))
+    assert bare.site is not None and bare.site.emulate is None and bare.delay_s == 0.0
+
+
+@pytest.mark.parametrize("bad", ["127.0.0.1:7447", "udp/127.0.0.1:7447", "tcp/host:0"])
+def test_a_bad_site_endpoint_is_refused_naming_the_syntax(bad, capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["console", "--site", bad])
+    assert "use tcp/HOST:PORT or tls/HOST:PORT" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Texts and numbers of the force and status panels."""
+"""Texts and numbers of the force and status panels, and of a remote site's panel."""
 
 import math
 
@@ -9,9 +9,13 @@ from teletwin.console.status import (
     CASE_TEXT,
     MissionJudge,
     MissionReading,
+    commander_text,
     finger_force_components,
     force_bar_percent,
+    site_banner,
+    transfer_text,
 )
+from teletwin.link import TransferProgress
 
 
 def test_force_bars_are_centred_on_zero_and_saturate():
@@ -84,3 +88,48 @@ def test_space_ball_lift_must_be_held_for_two_seconds():
     assert not conds[3].met
     conds = judge.update(_reading(4.2, ball_lift_m=0.05))
     assert conds[3].met
+
+
+def test_without_ground_truth_the_lift_reads_a_dash_and_the_force_limit_is_not_judged():
+    # a console on a remote site: no referee's lift, no site force limit
+    judge = MissionJudge("space-ball", force_limit_n=math.nan)
+    conds = judge.update(_reading(1.0, wrist_force_n=3.25))
+    assert conds[3].text.endswith("(referee: lift —)") and not conds[3].met
+    assert conds[-1].text == (
+        "contact force within the site's limit (not told to this console; peak 3.2 N)"
+    )
+    assert not conds[-1].met
+    # with the referee's lift the readout is the lift in mm
+    judged = MissionJudge("space-ball", force_limit_n=40.0).update(_reading(1.0, ball_lift_m=0.042))
+    assert judged[3].text.endswith("(referee: lift 42 mm)")
+
+
+def test_who_commands_in_words():
+    assert commander_text(commander="bo", commanding=True, announced=True) == "you command"
+    assert (
+        commander_text(commander="ann", commanding=False, announced=True)
+        == "observing — ann commands"
+    )
+    assert commander_text(commander=None, commanding=False, announced=True) == "nobody commands"
+    assert commander_text(commander=None, commanding=False, announced=False) == (
+        "waiting for the site to say who commands"
+    )
+
+
+def test_the_site_banner_says_lost_then_back_for_a_while():
+    kw = dict(shown_s=10.0, commanding=False)
+    assert site_banner(site_lost=True, back_s=None, now_s=5.0, **kw).startswith("**site lost**")
+    assert site_banner(site_lost=False, back_s=None, now_s=5.0, **kw) == ""
+    assert site_banner(site_lost=False, back_s=20.0, now_s=29.9, shown_s=10.0, commanding=True) == (
+        "site back — control regained"
+    )
+    assert site_banner(site_lost=False, back_s=20.0, now_s=25.0, **kw) == "site back — observing"
+    assert site_banner(site_lost=False, back_s=20.0, now_s=30.5, **kw) == ""  # after 10 s
+
+
+def test_a_transfer_says_how_far_it_has_come():
+    p = TransferProgress(
+        transfer_id=7, key="teletwin/t/rgbd", bytes_received=387_000, total_bytes=900_000,
+        chunks_received=6, chunk_count=15, first_chunk_s=1.0, last_chunk_s=4.0,
+    )  # fmt: skip
+    assert transfer_text("RGB-D frame", p) == "RGB-D frame 43 % of 900 kB"
