@@ -137,6 +137,41 @@ def test_clicks_join_the_edges(world: World, images) -> None:
     assert len(res.points) == 1 and res.points[0].normalised < 4.0
 
 
+def test_a_camera_mount_error_from_the_whole_models_edges() -> None:
+    # The left camera 6 mm higher and turned 0.34° in yaw, 0.23° in pitch; the objects
+    # where the design data says. Its mount is measured against every object's edges.
+    base = load_world("smoke-lever")
+    errors = {
+        "camera.left.yaw": 0.006,
+        "camera.left.pitch": -0.004,
+        "camera.left.position.z": 0.006,
+    }
+    world = World(scene=base.scene, errors=errors)
+    clock = SimClock()
+    site = SimSite(world, clock=clock, seed=0)
+    try:
+        clock.advance(0.5)
+        site.step()
+        image = degrade(site.render("left").rgb, np.random.default_rng(0))
+    finally:
+        site.close()
+    est = [f"camera.left.{k}" for k in ("position.x", "position.y", "position.z", "roll",
+                                         "pitch", "yaw")]  # fmt: skip
+    r = calibrate_edges(world.scene, {"left": image}, est, sampler=sampler)
+    assert r.trusted, r.problems
+    e = np.array([r.estimate[n] - world.true_value(n) for n in est])
+    sig = np.array([r.sigma[n] for n in est])
+    # Measured: position 0.18 / 0.31 / 0.47 mm, angles 0.09 / 0.30 / 0.27 mrad, each < 2 σ.
+    assert np.linalg.norm(e[:3]) < 1.5e-3 and np.abs(e[3:]).max() < 1e-3, e
+    assert np.all(np.abs(e) < 3 * sig), (e, sig)
+
+
+def test_a_robot_base_parameter_needs_points(world: World, images) -> None:
+    # The robot is not drawn by the model's edges (its links are the markers' part).
+    with pytest.raises(CalibrationError, match=r"'robot\.base\.yaw' is not a pose parameter"):
+        calibrate_edges(world.scene, images, [*LEVER_POSE, "robot.base.yaw"], sampler=sampler)
+
+
 def test_a_shape_parameter_needs_points(world: World, images) -> None:
     with pytest.raises(CalibrationError, match=r"'lever\.length' is not a pose parameter"):
         calibrate_edges(world.scene, images, [*LEVER_POSE, "lever.length"], sampler=sampler)

@@ -41,7 +41,7 @@ from teletwin.calibrate.solve import (
 )
 from teletwin.camera import Camera
 from teletwin.errors import CalibrationError, SceneError
-from teletwin.scene import Geom, Scene
+from teletwin.scene import Geom, Scene, mount_values_to_T
 
 __all__ = [
     "EDGE_SIGMA_PX",
@@ -70,6 +70,7 @@ EDGE_SIGMA_PX = 0.5
 MIN_SUPPORT = 0.55
 _TUKEY_C = 4.685  # 95 % efficiency at the normal
 _MAD_TO_SIGMA = 1.4826
+_FD_STEP = 1e-7  # forward-difference step for camera-mount parameters, m or rad
 
 
 class EdgeSampleSet(Protocol):
@@ -233,19 +234,25 @@ def _frame_of(scene: Scene, obj: str) -> str:
     return o.parent if o.kind == "button" and o.parent else obj
 
 
-def _pose_frames(scene: Scene, estimate: Sequence[str], with_points: bool) -> set[str]:
+def _pose_frames(scene: Scene, estimate: Sequence[str], with_points: bool) -> tuple[set[str], bool]:
+    """The objects whose pose is estimated, and whether a camera mount is."""
     frames: set[str] = set()
+    mounts = False
     for name in estimate:
         obj, _, local = name.partition(".")
+        mount = scene.mount_of(name)
         if obj in scene.objects and local in _POSE and scene.objects[obj].kind != "button":
             frames.add(obj)
+        elif mount is not None and mount[0].startswith("camera."):
+            mounts = True
         elif not with_points:
             raise CalibrationError(
-                f"edges: {name!r} is not a pose parameter of an object; model edges estimate "
-                f"object poses (<object>.{', '.join(_POSE)}) — estimate {name!r} from "
-                "clicked points or markers given with it"
+                f"edges: {name!r} is not a pose parameter of an object or a camera mount; "
+                f"model edges estimate object poses (<object>.{', '.join(_POSE)}) and camera "
+                f"mounts (camera.<name>.…) — estimate {name!r} from clicked points or "
+                "markers given with it"
             )
-    return frames
+    return frames, mounts
 
 
 def _match(
@@ -302,20 +309,46 @@ def _match(
 
 
 class _EdgeTerm:
-    """Whitened point-to-line residuals of matched samples and their analytic Jacobian."""
+    """Whitened point-to-line residuals of matched samples and their Jacobian: analytic for
+    object poses, forward differences for camera-mount parameters (``camera.<name>.*``)."""
 
     def __init__(self, scene: Scene, names: Sequence[str], m: _Matched) -> None:
         self.m = m
+        self.scene = scene
         self.posed = PosedPoints(scene, names, m.frames, m.local, m.cameras)
+        self._mounts: dict[str, list[tuple[str, int]]] = {}
+        for j, name in enumerate(names):
+            mount = scene.mount_of(name)
+            if mount is not None and mount[0].startswith("camera."):
+                self._mounts.setdefault(mount[0].removeprefix("camera."), []).append((mount[1], j))
+        self._mount_columns = sorted(j for cols in self._mounts.values() for _, j in cols)
+
+    def _cams_at(self, x: FloatArray) -> dict[str, tuple[FloatArray, FloatArray]] | None:
+        if not self._mounts:
+            return None
+        out = {}
+        for cam, columns in self._mounts.items():
+            values = dict(self.scene.frame_values(f"camera.{cam}"))
+            values.update((local, float(x[j])) for local, j in columns)
+            T = mount_values_to_T(values).inverse()
+            out[cam] = (T.rotation().as_matrix(), T.translation())
+        return out
 
     def residuals(self, x: FloatArray) -> FloatArray:
-        uv, _ = self.posed.evaluate(x, jacobian=False)
+        uv, _ = self.posed.evaluate(x, jacobian=False, cams=self._cams_at(x))
         return np.einsum("ij,ij->i", uv - self.m.found, self.m.normal) / self.m.sigma_px
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        _, J = self.posed.evaluate(x, jacobian=True)
+        _, J = self.posed.evaluate(x, jacobian=True, cams=self._cams_at(x))
         assert J is not None
-        return np.einsum("mi,min->mn", self.m.normal, J) / self.m.sigma_px
+        out = np.einsum("mi,min->mn", self.m.normal, J) / self.m.sigma_px
+        if self._mount_columns:
+            r0 = self.residuals(x)
+            for j in self._mount_columns:
+                xp = x.copy()
+                xp[j] += _FD_STEP
+                out[:, j] = (self.residuals(xp) - r0) / _FD_STEP
+        return out
 
 
 def correlation_inflation(r: FloatArray, w: FloatArray, cluster: npt.NDArray[np.intp]) -> float:
@@ -349,7 +382,8 @@ def calibrate_edges(
     Args:
         scene: the design data (nominal parameters; cameras with intrinsics and mounts).
         images: camera name → (H, W, 3) RGB or (H, W) grey uint8 image of that camera.
-        estimate: parameter names; edges move object poses (``lever.position.x`` …);
+        estimate: parameter names; edges move object poses (``lever.position.x`` …) and
+            camera mounts (``camera.left.yaw`` …: then every object's edges are used);
             other parameters need ``points`` that determine them.
         sampler: visible edge samples of the scene at an estimate
             (:func:`teletwin.render.visible_edge_samples`).
@@ -383,8 +417,9 @@ def calibrate_edges(
                 f"{intr.width} uint8 (the camera's intrinsics in the scene)"
             )
     names = tuple(estimate)
-    frames = _pose_frames(scene, names, bool(points))
-    objects = {o for o in scene.objects if _frame_of(scene, o) in frames}
+    frames, mounts = _pose_frames(scene, names, bool(points))
+    # A camera mount is measured against the whole model; an object's pose against itself.
+    objects = {o for o in scene.objects if mounts or _frame_of(scene, o) in frames}
     frames_of = {o: _frame_of(scene, o) for o in objects}
     # What does not move hides edges all the same: its solids are expanded once.
     occluders = [g for g in scene.geoms() if g.object not in objects]
