@@ -16,6 +16,7 @@ Public surface, one concept per module:
   :mod:`~teletwin.perception.cloud_file`, the LZF of ``binary_compressed`` in
   :mod:`~teletwin.perception.lzf`);
 - :mod:`~teletwin.perception.synthetic` — ray-cast test frames;
+- :mod:`~teletwin.perception.icp` — robust point-to-plane ICP of a known model surface;
 - :mod:`~teletwin.perception.tsdf` — TSDF fusion of depth frames, its surface
   (:mod:`~teletwin.perception.tsdf_mesh`) and signed distance
   (:mod:`~teletwin.perception.tsdf_distance`).
@@ -32,6 +33,7 @@ if TYPE_CHECKING:
     from teletwin.perception.cloud_io import CloudFile, read_cloud, write_cloud
     from teletwin.perception.fit import fit_cylinder, fit_plane, fit_sphere
     from teletwin.perception.hue import hue_mask, rgb_to_hsl
+    from teletwin.perception.icp import IcpOptions, IcpResult, icp_point_to_plane, sample_surface
     from teletwin.perception.integral_normals import integral_image_normals
     from teletwin.perception.normals import estimate_normals
     from teletwin.perception.outliers import radius_outlier_mask
@@ -64,6 +66,10 @@ _WHERE = {
     "rgb_to_hsl": "hue",
     "estimate_normals": "normals",
     "integral_image_normals": "integral_normals",
+    "IcpOptions": "icp",
+    "IcpResult": "icp",
+    "icp_point_to_plane": "icp",
+    "sample_surface": "icp",
     "radius_outlier_mask": "outliers",
     "BallPipelineOptions": "pipeline",
     "PerceptionResult": "pipeline",
@@ -92,6 +98,8 @@ __all__ = [
     "Cloud",
     "CloudFile",
     "CylinderFit",
+    "IcpOptions",
+    "IcpResult",
     "IntegrationStats",
     "PerceptionResult",
     "PlaneFit",
@@ -112,6 +120,7 @@ __all__ = [
     "fit_plane",
     "fit_sphere",
     "hue_mask",
+    "icp_point_to_plane",
     "integral_image_normals",
     "kinect_weight",
     "parameter_updates",
@@ -119,6 +128,7 @@ __all__ = [
     "radius_outlier_mask",
     "read_cloud",
     "rgb_to_hsl",
+    "sample_surface",
     "signed_distance",
     "write_cloud",
 ]
