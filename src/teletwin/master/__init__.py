@@ -36,6 +36,7 @@ from teletwin.master.plans import (
     grip_opening_m,
     lever_pull_plan,
 )
+from teletwin.master.repose import repose_object
 from teletwin.master.station import ForceSample, MasterStation
 from teletwin.master.twin import Twin
 
@@ -74,5 +75,6 @@ __all__ = [
     "penalty_contact",
     "penalty_force_n",
     "rehearse",
+    "repose_object",
     "saturate",
 ]
