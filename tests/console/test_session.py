@@ -241,6 +241,19 @@ def _arm_m(cs) -> np.ndarray:
     return st.T_world_ee.translation()
 
 
+def _site_panel(cs) -> str:
+    """The Site panel's text of a console page around ``cs`` (a viser server on a free
+    port, stopped again)."""
+    from teletwin.console.app import ConsoleApp
+
+    app = ConsoleApp(cs, port=0)
+    try:
+        app.panels.update_site(cs.snapshot())
+        return app.panels.site_md.content
+    finally:
+        app.server.stop()
+
+
 def _near(cs, p, tol_m=0.005):
     return lambda: np.linalg.norm(_arm_m(cs) - p) < tol_m
 
@@ -270,6 +283,9 @@ def test_a_console_commands_a_served_site_a_second_observes_until_control_is_rel
         )
         assert wait_until(_near(bo, p_ann), 10.0)
         assert bo.snapshot().images, "an observer gets the camera images too"
+        # the pages say so, in their Site panel
+        assert _site_panel(ann).startswith("**you command** · site tcp/127.0.0.1:")
+        assert _site_panel(bo).startswith("**observing — ann commands** · site ")
         with pytest.raises(ConsoleError, match="ann commands"):
             bo.take_control()
         p_bo = home + np.array([0.0, -0.06, 0.0])
@@ -359,8 +375,8 @@ def test_kill_9_of_the_site_shows_site_lost_and_a_restart_gives_control_back(
 @pytest.mark.slow
 def test_an_image_over_a_slow_link_shows_its_progress(served_site, wait_until):
     site = served_site("smoke-lever")
-    # 20 kB/s: a camera image of tens of kB takes seconds to come through, chunk by chunk.
-    slow = LinkConfig(delay_s=0.0, allow_reorder=False, bandwidth_bytes_per_s=20_000.0)
+    # 1 Mbit/s: a camera image of ~85 kB takes ~0.7 s to come through, chunk by chunk.
+    slow = LinkConfig(delay_s=0.0, allow_reorder=False, bandwidth_bytes_per_s=125_000.0)
     cs = ConsoleSession(_remote(site.endpoint, "ann", emulate=slow), wall=WallClock())
     seen: list[str] = []
 

@@ -114,6 +114,10 @@ def test_who_commands_in_words():
     assert commander_text(commander=None, commanding=False, announced=False) == (
         "waiting for the site to say who commands"
     )
+    # lost, the site's last word is stale: ann (this console) does not command now
+    assert commander_text(commander="ann", commanding=False, announced=True, site_lost=True) == (
+        "nobody commands while the site is lost"
+    )
 
 
 def test_the_site_banner_says_lost_then_back_for_a_while():

@@ -272,10 +272,15 @@ class Panels:
             commanding=r.commanding,
             shown_s=_BACK_SHOWN_S,
         )
-        who = commander_text(commander=r.commander, commanding=r.commanding, announced=r.announced)
+        who = commander_text(
+            commander=r.commander,
+            commanding=r.commanding,
+            announced=r.announced,
+            site_lost=r.site_lost,
+        )
         lines = [f"⚠ {banner}" if r.site_lost else banner] if banner else []
         lines.append(f"**{who}** · site {r.endpoint} · you are {r.me}")
-        if r.note:
+        if r.note and not r.site_lost:  # the banner says it
             lines.append(f"_{r.note}_")
         self.site_md.content = "\n\n".join(lines)
         self.transfer_md.content = (
@@ -350,8 +355,9 @@ class Panels:
             else ("**HOLD** (watchdog or hold command)" if st.holding else "moving")
         )
         pace = snap.pace
+        loop = "simulation" if snap.remote is None else "master loop"
         behind = (
-            f" · ⚠ simulation falling behind real time ({1000 * pace.behind_s:.0f} ms, "
+            f" · ⚠ {loop} falling behind real time ({1000 * pace.behind_s:.0f} ms, "
             f"{pace.dropped_s:.1f} s skipped)"
             if pace.falling_behind
             else ""

@@ -360,6 +360,7 @@ class ConsoleSession:
         self._back_s: float | None = None
         self._target_resets = 0
         self._note = ""
+        self._releasing = False
 
     def _build(self) -> None:
         if self.config.site is not None:
@@ -631,8 +632,10 @@ class ConsoleSession:
         if not take:
             if st.commanding:
                 st.release_control()
+                self._releasing = True  # stream no more, whenever the site's answer comes
                 self._say("control released: the site holds the arm")
         elif not st.commanding and st.request_control(self.session.name):
+            self._releasing = False
             self._say("control asked for; the site grants it if nobody commands")
 
     def _follow_control(self) -> None:
@@ -746,8 +749,10 @@ class ConsoleSession:
         self._next_stream_s = self.session.now_s + self.config.stream_period_s
 
     def _stream(self) -> None:
-        if self.remote and not self.station.commanding:
-            return  # an observer (or a lost site): nothing to keep alive
+        if self.remote and (self._releasing or not self.station.commanding):
+            # An observer, a lost site, or control given up: nothing to keep alive.
+            self._releasing = self._releasing and self.station.commanding
+            return
         if self._streaming and self.session.now_s >= self._next_stream_s:
             self._send_target()
 

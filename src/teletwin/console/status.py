@@ -67,9 +67,14 @@ def finger_force_components(
     return force_n * d / n
 
 
-def commander_text(*, commander: str | None, commanding: bool, announced: bool) -> str:
+def commander_text(
+    *, commander: str | None, commanding: bool, announced: bool, site_lost: bool = False
+) -> str:
     """Who commands a remote site, as the page says it: ``you command``, ``observing — ann
-    commands``, ``nobody commands`` (or ``waiting for the site to say who commands``)."""
+    commands``, ``nobody commands`` (or ``waiting for the site to say who commands``, and
+    ``nobody commands while the site is lost``, whatever it said last)."""
+    if site_lost:
+        return "nobody commands while the site is lost"
     if commanding:
         return "you command"
     if not announced:
