@@ -124,3 +124,26 @@ def test_bad_normals_and_weights_are_fit_errors() -> None:
     nan[4:] = np.nan  # PCL marks normals it could not estimate with NaN: those points sit out
     with pytest.raises(FitError, match="only 4 points have a normal, need ≥ 5"):
         fit_cylinder(c.points, normals=nan, threshold_m=0.03, rng=rng)
+
+
+def test_refinement_jacobian_matches_finite_differences() -> None:
+    from teletwin.perception.cylinder import _apply, _basis, _residuals_and_jacobian
+
+    rng = np.random.default_rng(11)
+    u = np.array([0.2, 0.9, -0.3])
+    params = np.array([0.05, -0.02, 1.1, *(u / np.linalg.norm(u)), 0.04])
+    points = rng.uniform(-0.3, 0.3, (200, 3)) + np.array([0.0, 0.0, 1.1])
+    e1, e2 = _basis(params[3:6])
+    res, J = _residuals_and_jacobian(params, points, e1, e2)
+    h = 1e-7
+    for k in range(5):
+        step = np.zeros(5)
+        step[k] = h
+        plus, _ = _residuals_and_jacobian(_apply(params, step, e1, e2), points, e1, e2)
+        minus, _ = _residuals_and_jacobian(_apply(params, -step, e1, e2), points, e1, e2)
+        fd = (plus - minus) / (2 * h)
+        # Central differences at h = 1e-7 m / rad: error ~h² curvature plus 1e-9 rounding.
+        assert np.max(np.abs(fd - J[:, k])) < 1e-6, k
+    assert np.allclose(
+        res, np.linalg.norm(np.cross(points - params[:3], params[3:6]), axis=1) - params[6]
+    )

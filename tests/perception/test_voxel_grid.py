@@ -68,20 +68,26 @@ def test_radius_counts_equal_a_brute_force_count() -> None:
 
 def test_grid_sorts_points_by_cell_stably() -> None:
     rng = np.random.default_rng(5)
-    pts = rng.uniform(0.0, 1.0, (500, 3))
+    pts = rng.uniform(0.0, 1.0, (500, 3)) * np.array([1.0, 3.0, 2.0])
     g = build_grid(pts, 0.1)
     assert g is not None
-    assert np.array_equal(g.sorted_points, pts[g.order])
+    assert list(g.perm) == [0, 2, 1]  # the longest axis (y) is the column axis
+    assert np.array_equal(g.sorted_points, pts[g.order][:, g.perm])
     key = (g.cell_of[:, 0] * g.dims[1] + g.cell_of[:, 1]) * g.dims[2] + g.cell_of[:, 2]
     assert np.all(np.diff(key) >= 0)
     same = np.diff(key) == 0
     assert np.all(np.diff(g.order)[same] > 0)  # stable: original order within a cell
-    assert g.start[-1] == 500
+    # Every occupied cell's points, and only those, between its first and the next's.
+    for m in range(len(g.cell_l)):
+        c = g.cell_of[g.cell_first[m] : g.cell_first[m + 1]]
+        assert np.all(c[:, 2] == g.cell_l[m]) and len(np.unique(c, axis=0)) == 1
+    assert g.cell_first[-1] == 500 and g.col_start[-1] == len(g.cell_l)
 
 
 def test_grid_refuses_more_than_its_cell_budget() -> None:
     pts = np.array([[0.0, 0.0, 0.0], [1000.0, 1000.0, 1000.0]])
-    assert build_grid(pts, 0.01) is None  # 10⁵ cells a side
+    assert build_grid(pts, 0.01) is None  # 10¹⁰ columns
+    assert build_grid(pts, 1.0) is not None  # 10⁶ columns, 2 occupied cells
 
 
 def test_search_columns_are_nearest_first_with_a_sentinel() -> None:

@@ -11,7 +11,8 @@ runs along ``n₁ × n₂`` through ``a = p₁ + s n₁`` and the radius is |s| 
 A sample is degenerate when the normals are within ~3° of parallel. The residual is the
 distance to the surface, ``|(p − a) × u| − r`` for the unit axis u. The refinement is
 Gauss–Newton on that residual with 5 local parameters (axis tilt δ₁ δ₂, axis shift ε₁ ε₂
-perpendicular to u, radius) and Tukey weights; σ comes from ``(JᵀWJ)⁻¹`` scaled by the residual.
+perpendicular to u, radius), its Jacobian analytic, and Tukey weights; σ comes from ``(JᵀWJ)⁻¹``
+scaled by the residual.
 
 With a normal-distance weight w (PCL's ``setNormalDistanceWeight``) the RANSAC score of a point
 is ``w·θ + (1 − w)·|d|``, θ the angle between its normal and the radial direction (rad), so
@@ -165,10 +166,30 @@ def _apply(params: FloatArray, x: FloatArray, e1: FloatArray, e2: FloatArray) ->
     return np.array([*(a + x[2] * e1 + x[3] * e2), *u_new, params[6] + x[4]])
 
 
+def _residuals_and_jacobian(
+    params: FloatArray, points: FloatArray, e1: FloatArray, e2: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Surface distances e (N,) and their Jacobian (N, 5) in the local parameters of _apply.
+
+    With v = p − a, t = v·u, the radial vector w = v − t u and its direction n̂ = w/|w|:
+    shifting the axis by ε eₖ changes |w| by −ε n̂·eₖ; tilting u by δ eₖ changes w by
+    −δ((v·eₖ) u + t eₖ), so |w| by −δ t n̂·eₖ (n̂ ⊥ u); the radius enters as −1.
+    """
+    a, u, r = params[:3], params[3:6], params[6]
+    v = points - a
+    t = v @ u
+    w = v - t[:, None] * u
+    d = np.sqrt(np.einsum("ij,ij->i", w, w))
+    nd = w / np.maximum(d, 1e-300)[:, None]
+    n1, n2 = nd @ e1, nd @ e2
+    J = np.column_stack([-t * n1, -t * n2, -n1, -n2, -np.ones(len(points))])
+    return d - r, J
+
+
 def refine_cylinder(
     points: FloatArray, params0: FloatArray, *, iterations: int = 15
 ) -> CylinderRefinement:
-    """Gauss–Newton (numerical Jacobian in 5 local parameters) with Tukey weights.
+    """Gauss–Newton (analytic Jacobian in 5 local parameters) with Tukey weights.
 
     The returned axis point is the point of the axis closest to the points' centroid.
 
@@ -179,18 +200,12 @@ def refine_cylinder(
     if n < 5:
         raise FitError(f"no cylinder found: {n} points, need ≥ 5 for the refinement")
     params = np.asarray(params0, dtype=np.float64).copy()
-    h = 1e-6
     w = np.ones(n)
     JtWJ = np.eye(5)
     res = _distances(params[None], points)[0]
     for it in range(iterations):
         e1, e2 = _basis(params[3:6])
-        res = _distances(params[None], points)[0]
-        steps = np.eye(5) * h
-        J = np.stack(
-            [(_distances(_apply(params, s, e1, e2)[None], points)[0] - res) / h for s in steps],
-            axis=1,
-        )
+        res, J = _residuals_and_jacobian(params, points, e1, e2)
         scale = max(1.4826 * float(np.median(np.abs(res))), 1e-9)
         a = np.abs(res) / scale
         w = np.where(a <= 3.0, 1.0, 3.0 / np.maximum(a, 1e-300))  # Huber, then Tukey
@@ -199,7 +214,7 @@ def refine_cylinder(
         JtW = J.T * w
         JtWJ = JtW @ J
         try:
-            x = np.linalg.solve(JtWJ, -(JtW @ res))
+            x = np.asarray(np.linalg.solve(JtWJ, -(JtW @ res)), dtype=np.float64)
         except np.linalg.LinAlgError as exc:
             raise FitError(
                 "no cylinder found: singular normal equations in the refinement"

@@ -1,16 +1,16 @@
 """A uniform voxel grid over a cloud, and the exact neighbour searches it serves (compiled).
 
-Points are sorted by cell (a counting sort); cell ``(i, j, l)`` of side h has the linear key
-``(i·nj + j)·nl + l`` and ``start[key] : start[key + 1]`` are its points, so the cells of one
-``(i, j)`` column are one contiguous run of points. **k-NN** (:func:`knn_pca_normals`): all
-points within a radius ρ of the query are gathered — the columns in order of their lower bound
-on the lateral distance, each over the run of its cells that the ball reaches, stopping at the
-first column it cannot reach — and if there are at least k, the k nearest of them are exactly
-the query's k nearest. ρ starts at 1.15 × the previous query's k-th distance (queries run in
-cell order, so the previous one is a neighbour) and grows ×1.5 while fewer than k are found.
-The k nearest are picked by bisection on d² over branch-free counts (a quickselect's branches
-mispredict), and their scatter, its smallest eigenvector (the closed form of
-``normals.smallest_eigenvectors``), are computed in the same loop. **Radius counts**
+Points are sorted by cell; cell ``(i, j, l)`` of side h (l along the axis the cloud spans most)
+has the key ``(i·nj + j)·nl + l``, so the cells of one ``(i, j)`` column are one contiguous run
+of points, found by a binary search over the column's occupied cells. **k-NN**
+(:func:`knn_pca_normals`): all points within a radius ρ of the query are gathered — the columns
+in order of their lower bound on the lateral distance, each over the run of its cells that the
+ball reaches, stopping at the first column it cannot reach — and if there are at least k, the k
+nearest of them are exactly the query's k nearest. ρ starts at 1.15 × the previous query's k-th
+distance (queries run in cell order, so the previous one is a neighbour) and grows ×1.5 while
+fewer than k are found. The k nearest are picked by bisection on d² over branch-free counts (a
+quickselect's branches mispredict), and their scatter, its smallest eigenvector (the closed
+form of ``normals.smallest_eigenvectors``), are computed in the same loop. **Radius counts**
 (:func:`radius_counts_at_least`): cells of side r, 27 cells a point, stopping at k.
 
 The compiled loops (numba) are the reason for this module: the same search written with NumPy
@@ -41,52 +41,75 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
-_MAX_CELLS = 1 << 24  # dense start array: 128 MB of int64 at most
+_MAX_COLUMNS = 1 << 22  # dense column index: 32 MB of int64 at most
 _SIDE_PER_KTH = 1.0  # cell side / median k-th neighbour distance (tuned on PCL's captures)
 
 
 @dataclass(frozen=True)
 class VoxelGrid:
-    """Points sorted by cell: ``points[order]`` is ``sorted_points``.
+    """Points sorted by cell, their coordinates permuted so that axis 2 (l) spans the most.
 
     Attributes:
-        sorted_points: (N, 3) float64, metres, in cell order (C-contiguous).
+        sorted_points: (N, 3) float64, metres, in cell order, axes ``perm`` of the input.
         order: (N,) index into the original points of each sorted point.
-        cell_of: (N, 3) int64 cell coordinates of each sorted point.
-        start: (cells + 1,) first sorted point of each linear cell key.
-        dims: (3,) cells along x, y, z.
-        origin_m: (3,) corner of cell (0, 0, 0), metres.
+        perm: (3,) input axis of each grid axis.
+        cell_of: (N, 3) int64 cell (i, j, l) of each sorted point.
+        col_start: (ni·nj + 1,) first occupied cell of each column ``i·nj + j``.
+        cell_l: (M,) l of each occupied cell (ascending within a column).
+        cell_first: (M + 1,) first sorted point of each occupied cell.
+        dims: (3,) cells along the grid axes.
+        origin_m: (3,) corner of cell (0, 0, 0), metres, grid axes.
         side_m: cell side h, metres.
     """
 
     sorted_points: FloatArray
     order: IntArray
+    perm: IntArray
     cell_of: IntArray
-    start: IntArray
+    col_start: IntArray
+    cell_l: IntArray
+    cell_first: IntArray
     dims: IntArray
     origin_m: FloatArray
     side_m: float
 
+    @property
+    def index(self) -> tuple[IntArray, IntArray, IntArray]:
+        """(col_start, cell_l, cell_first), as the kernels take them."""
+        return self.col_start, self.cell_l, self.cell_first
+
 
 def build_grid(points: FloatArray, side_m: float) -> VoxelGrid | None:
-    """Grid of cell side ``side_m`` over (N, 3) finite points; None if it needs > 2²⁴ cells."""
+    """Grid of cell side ``side_m`` over (N, 3) finite points; None past 2²² columns.
+
+    Only the columns are dense (the two shorter axes); occupied cells are listed per column,
+    so a deep cloud with a fine grid costs memory by its points, not by its volume.
+    """
     lo = points.min(axis=0)
-    cell = np.floor((points - lo) / side_m).astype(np.int64)
+    perm = np.argsort(np.ptp(points, axis=0), kind="stable").astype(np.int64)
+    cell = np.floor((points[:, perm] - lo[perm]) / side_m).astype(np.int64)
     dims = cell.max(axis=0) + 1
-    total = int(dims[0]) * int(dims[1]) * int(dims[2])
-    if total > _MAX_CELLS:
+    columns = int(dims[0]) * int(dims[1])
+    if columns > _MAX_COLUMNS or int(dims[2]) > _MAX_COLUMNS:
         return None
     key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    start = np.zeros(total + 1, dtype=np.int64)
-    np.cumsum(np.bincount(key, minlength=total), out=start[1:])
-    order = _get()[4](key, start)  # a counting sort: stable, O(N + cells)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    first = np.flatnonzero(np.diff(sk)) + 1
+    cell_first = np.concatenate([[0], first, [len(sk)]]).astype(np.int64)
+    cell_key = sk[cell_first[:-1]]
+    col_start = np.zeros(columns + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cell_key // dims[2], minlength=columns), out=col_start[1:])
     return VoxelGrid(
-        sorted_points=np.ascontiguousarray(points[order]),
+        sorted_points=np.ascontiguousarray(points[order][:, perm]),
         order=order,
+        perm=perm,
         cell_of=np.ascontiguousarray(cell[order]),
-        start=start,
+        col_start=col_start,
+        cell_l=np.ascontiguousarray(cell_key % dims[2]),
+        cell_first=cell_first,
         dims=dims,
-        origin_m=lo,
+        origin_m=np.ascontiguousarray(lo[perm]),
         side_m=float(side_m),
     )
 
@@ -97,11 +120,35 @@ def _kernels():
     njit = numba.njit(cache=True, fastmath=False, nogil=True)
 
     @njit
-    def gather(pts, start, dims, origin, h, q, cell, columns, bounds, r2, buf):
+    def run(col_start, cell_l, cell_first, col, l0, l1):
+        # Points of the cells l0 … l1 of column ``col``: one contiguous range (binary search
+        # over the column's occupied cells, sorted by l).
+        a, b = col_start[col], col_start[col + 1]
+        lo, hi = a, b
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if cell_l[mid] < l0:
+                lo = mid + 1
+            else:
+                hi = mid
+        first = lo
+        hi = b
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if cell_l[mid] <= l1:
+                lo = mid + 1
+            else:
+                hi = mid
+        return cell_first[first], cell_first[lo]
+
+    @njit
+    def gather(
+        pts, col_start, cell_l, cell_first, dims, origin, h, q, cell, columns, bounds, r2, buf
+    ):
         # Every point within √r2 of q, as (dx, dy, dz, d²) columns of buf (4, N): the columns
         # nearest first, each over the run of its cells that the ball reaches, up to the first
         # column the ball cannot reach.
-        ni, nj, nl = dims[0], dims[1], dims[2]
+        ni, nj = dims[0], dims[1]
         ci, cj, cl = cell[0], cell[1], cell[2]
         q0, q1, q2 = q[0], q[1], q[2]
         f0 = q0 - (origin[0] + ci * h)
@@ -135,9 +182,7 @@ def _kernels():
             room = np.sqrt(room2)
             up = min(int((room + f2) / h), reach)  # cells l + m with m h − f2 ≤ room
             down = min(int((room - f2) / h) + 1, reach) if room >= f2 else 0
-            base = (i * nj + j) * nl
-            lo = start[base + max(cl - down, 0)]
-            hi = start[base + min(cl + up, nl - 1) + 1]
+            lo, hi = run(col_start, cell_l, cell_first, i * nj + j, cl - down, cl + up)
             for s in range(lo, hi):
                 d0 = pts[s, 0] - q0
                 d1 = pts[s, 1] - q1
@@ -186,7 +231,23 @@ def _kernels():
         return kth
 
     @njit
-    def knn_one(pts, start, dims, origin, h, q, cell, k, columns, bounds, guess, buf, weight):
+    def knn_one(
+        pts,
+        col_start,
+        cell_l,
+        cell_first,
+        dims,
+        origin,
+        h,
+        q,
+        cell,
+        k,
+        columns,
+        bounds,
+        guess,
+        buf,
+        weight,
+    ):
         """Mark the k nearest of q (its cell given): weight[0:size] over buf's rows.
 
         ``columns`` (M + 1, 2) are (i, j) cell offsets nearest first, ``bounds`` their lower
@@ -202,13 +263,30 @@ def _kernels():
         reach = columns[columns.shape[0] - 1, 0]
         limit = reach * h
         whole = (
-            cell[0] - reach <= 0 and cell[1] - reach <= 0 and cell[2] - reach <= 0
-            and cell[0] + reach >= ni - 1 and cell[1] + reach >= nj - 1
+            cell[0] - reach <= 0
+            and cell[1] - reach <= 0
+            and cell[2] - reach <= 0
+            and cell[0] + reach >= ni - 1
+            and cell[1] + reach >= nj - 1
             and cell[2] + reach >= nl - 1
-        )  # fmt: skip
+        )
         r = min(guess, limit)
         while True:
-            size = gather(pts, start, dims, origin, h, q, cell, columns, bounds, r * r, buf)
+            size = gather(
+                pts,
+                col_start,
+                cell_l,
+                cell_first,
+                dims,
+                origin,
+                h,
+                q,
+                cell,
+                columns,
+                bounds,
+                r * r,
+                buf,
+            )
             if size >= k:
                 return size, k, np.sqrt(keep_nearest(buf, size, k, r * r, weight))
             if r >= limit:
@@ -238,9 +316,13 @@ def _kernels():
             szz += w * z * z
         n = max(n, 1.0)
         return (
-            sxx - sx * sx / n, sxy - sx * sy / n, sxz - sx * sz / n,
-            syy - sy * sy / n, syz - sy * sz / n, szz - sz * sz / n,
-        )  # fmt: skip
+            sxx - sx * sx / n,
+            sxy - sx * sy / n,
+            sxz - sx * sz / n,
+            syy - sy * sy / n,
+            syz - sy * sz / n,
+            szz - sz * sz / n,
+        )
 
     @njit
     def smallest_eigvec(c00, c01, c02, c11, c12, c22, out):
@@ -278,7 +360,22 @@ def _kernels():
         return True
 
     @njit
-    def normals_kernel(pts, cells, start, dims, origin, h, k, columns, bounds, guess0, out, status):
+    def normals_kernel(
+        pts,
+        cells,
+        col_start,
+        cell_l,
+        cell_first,
+        dims,
+        origin,
+        h,
+        k,
+        columns,
+        bounds,
+        guess0,
+        out,
+        status,
+    ):
         # status: 1 normal set; 0 λ₀ repeated (out holds the scatter's 6 entries); −1 search
         # gave up (too far from its neighbours).
         n = pts.shape[0]
@@ -288,9 +385,22 @@ def _kernels():
         guess = guess0
         for t in range(n):
             size, found, kth = knn_one(
-                pts, start, dims, origin, h, pts[t], cells[t], k, columns, bounds, guess,
-                buf, weight,
-            )  # fmt: skip
+                pts,
+                col_start,
+                cell_l,
+                cell_first,
+                dims,
+                origin,
+                h,
+                pts[t],
+                cells[t],
+                k,
+                columns,
+                bounds,
+                guess,
+                buf,
+                weight,
+            )
             if found < 0:
                 status[t] = -1
                 continue
@@ -307,32 +417,58 @@ def _kernels():
         return 0
 
     @njit
-    def kth_kernel(pts, cells, start, dims, origin, h, k, columns, bounds, guess, which, kth):
+    def kth_kernel(
+        pts,
+        cells,
+        col_start,
+        cell_l,
+        cell_first,
+        dims,
+        origin,
+        h,
+        k,
+        columns,
+        bounds,
+        guess,
+        which,
+        kth,
+    ):
         # Distance of the k-th neighbour of the points ``which`` (inf where not found).
         buf = np.empty((4, pts.shape[0] + 1))
         weight = np.empty(pts.shape[0])
         for w in range(which.shape[0]):
             t = which[w]
             _, found, far = knn_one(
-                pts, start, dims, origin, h, pts[t], cells[t], k, columns, bounds, guess,
-                buf, weight,
-            )  # fmt: skip
+                pts,
+                col_start,
+                cell_l,
+                cell_first,
+                dims,
+                origin,
+                h,
+                pts[t],
+                cells[t],
+                k,
+                columns,
+                bounds,
+                guess,
+                buf,
+                weight,
+            )
             kth[w] = far if found == k else np.inf
         return 0
 
     @njit
-    def counts_kernel(pts, cells, start, dims, r2, k, keep):
+    def counts_kernel(pts, cells, col_start, cell_l, cell_first, dims, r2, k, keep):
         # keep[t]: at least k other points within √r2; cells of side ≥ r, so 3×3×3 suffices.
-        ni, nj, nl = dims[0], dims[1], dims[2]
+        ni, nj = dims[0], dims[1]
         for t in range(pts.shape[0]):
             q0, q1, q2 = pts[t, 0], pts[t, 1], pts[t, 2]
             ci, cj, cl = cells[t, 0], cells[t, 1], cells[t, 2]
             count = -1  # the point itself is counted once
             for i in range(max(ci - 1, 0), min(ci + 1, ni - 1) + 1):
                 for j in range(max(cj - 1, 0), min(cj + 1, nj - 1) + 1):
-                    base = (i * nj + j) * nl
-                    lo = start[base + max(cl - 1, 0)]
-                    hi = start[base + min(cl + 1, nl - 1) + 1]
+                    lo, hi = run(col_start, cell_l, cell_first, i * nj + j, cl - 1, cl + 1)
                     for s in range(lo, hi):
                         d0 = pts[s, 0] - q0
                         d1 = pts[s, 1] - q1
@@ -346,17 +482,7 @@ def _kernels():
             keep[t] = count >= k
         return 0
 
-    @njit
-    def counting_order(key, start):
-        # The stable order that sorts ``key``, given each key's first slot ``start``.
-        fill = start[:-1].copy()
-        order = np.empty(key.shape[0], dtype=np.int64)
-        for t in range(key.shape[0]):
-            order[fill[key[t]]] = t
-            fill[key[t]] += 1
-        return order
-
-    return normals_kernel, counts_kernel, kth_kernel, smallest_eigvec, counting_order
+    return normals_kernel, counts_kernel, kth_kernel, smallest_eigvec
 
 
 @functools.cache
@@ -387,9 +513,19 @@ def _kth_median(points: FloatArray, k: int) -> float:
     kth = np.empty(len(sample))
     columns, bounds = search_columns(grid.side_m, min(int(np.max(grid.dims)), 12))
     kth_kernel(
-        grid.sorted_points, grid.cell_of, grid.start, grid.dims, grid.origin_m,
-        grid.side_m, k, columns, bounds, side, sample, kth,
-    )  # fmt: skip
+        grid.sorted_points,
+        grid.cell_of,
+        *grid.index,
+        grid.dims,
+        grid.origin_m,
+        grid.side_m,
+        k,
+        columns,
+        bounds,
+        side,
+        sample,
+        kth,
+    )
     good = kth[np.isfinite(kth) & (kth > 0)]
     return float(np.median(good)) if len(good) else side
 
@@ -446,9 +582,19 @@ def knn_pca_normals(
     out = np.zeros((n, 6))
     status = np.zeros(n, dtype=np.int8)
     normals_kernel(
-        grid.sorted_points, grid.cell_of, grid.start, grid.dims, grid.origin_m,
-        grid.side_m, k, columns, bounds, kth, out, status,
-    )  # fmt: skip
+        grid.sorted_points,
+        grid.cell_of,
+        *grid.index,
+        grid.dims,
+        grid.origin_m,
+        grid.side_m,
+        k,
+        columns,
+        bounds,
+        kth,
+        out,
+        status,
+    )
     flat = np.flatnonzero(status == 0)
     if len(flat):  # λ₀ repeated (a line, a point): eigh decides, as in smallest_eigenvectors
         c = out[flat]
@@ -465,7 +611,7 @@ def knn_pca_normals(
         out[far, :3] = smallest_eigenvectors(np.einsum("nki,nkj->nij", q, q))
     out = out[:, :3]
     normals = np.empty_like(out)
-    normals[grid.order] = out
+    normals[np.ix_(grid.order, grid.perm)] = out  # back to the input's order and axes
     return normals, np.ones(n, dtype=bool)
 
 
@@ -480,7 +626,7 @@ def radius_counts_at_least(points: FloatArray, radius_m: float, k: int) -> BoolA
         return None
     counts_kernel = _get()[1]  # type: ignore[index]
     keep = np.zeros(len(points), dtype=np.bool_)
-    counts_kernel(grid.sorted_points, grid.cell_of, grid.start, grid.dims, radius_m**2, k, keep)
+    counts_kernel(grid.sorted_points, grid.cell_of, *grid.index, grid.dims, radius_m**2, k, keep)
     out = np.empty(len(points), dtype=bool)
     out[grid.order] = keep
     return out
