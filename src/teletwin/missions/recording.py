@@ -41,7 +41,7 @@ from teletwin.errors import RecordError
 from teletwin.link import CameraImage
 from teletwin.missions.metrics import RunRecord
 from teletwin.perception import depth_to_cloud
-from teletwin.record import Recorder, Recording, read_recording
+from teletwin.record import PROFILE, Recorder, Recording, read_recording
 
 if TYPE_CHECKING:
     from teletwin.missions.common import AnySession, MissionSettings
@@ -464,9 +464,13 @@ def load_run(path: str | Path) -> LoadedRun:
     """
     rec = read_recording(path)
     head = rec.last("/mission/settings")
-    if head is None:
-        raise RecordError(f"{path} holds no /mission/settings: not a teletwin mission recording")
-    settings = json.loads(head["json"])
+    meta = rec.metadata.get(PROFILE, {})
+    if head is not None:
+        mission, settings = str(head["mission"]), json.loads(head["json"])
+    elif "mission" in meta:  # cut short before its first chunk: the metadata says what it is
+        mission, settings = meta["mission"], {"seed": int(meta.get("seed", 0))}
+    else:
+        raise RecordError(f"{path} is not a recording of a teletwin mission (no /mission/settings)")
     results_msg, end_msg = rec.last("/mission/results"), rec.last("/mission/end")
     results = json.loads(results_msg["json"]) if results_msg else None
     run = None
@@ -478,7 +482,7 @@ def load_run(path: str | Path) -> LoadedRun:
             events=events,
             end=json.loads(end_msg["json"]),
         )
-    return LoadedRun(str(head["mission"]), settings, results, run, rec)
+    return LoadedRun(mission, settings, results, run, rec)
 
 
 def noting(

@@ -24,7 +24,9 @@ from teletwin.calibrate import Correspondence, calibrate
 from teletwin.errors import CalibrationError
 from teletwin.master import Plan, button_press_plan, click_features, lever_pull_plan, rehearse
 from teletwin.missions.common import AnySession, MissionSettings, park_plan, run_in_session
+from teletwin.missions.metrics import smoke_lever_final
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
+from teletwin.missions.recording import finish_run, publish
 from teletwin.missions.registry import get_mission
 from teletwin.render import draw_wireframe, render_virtual
 from teletwin.report import overlay_figure, save_png
@@ -153,6 +155,7 @@ def _smoke_lever(
             if out is not None:
                 record = {"result": result.to_json(), "clicks": [c.to_json() for c in clicks]}
                 (out / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
+                publish(session, "/calibration", record)
             metrics["calibration"] = {
                 "points": len(clicks),
                 "outliers": list(result.outliers),
@@ -229,20 +232,17 @@ def _smoke_lever(
     angle = task.lever_angle_rad["lever"]
     fan_on = task.fan_on["fan"]
     limit = session.force_limit_n
-    peak = max(session.truth.wrist_force_n) if session.truth.wrist_force_n else 0.0
     shut_rad = mission.judge.lever_shut_rad
     assert shut_rad is not None  # the registry's smoke-lever has a lever
-    metrics.update(
-        {
-            "success": bool(angle >= shut_rad and fan_on and peak <= limit),
-            "lever_angle_deg": math.degrees(angle),
-            "fan_on": fan_on,
-            "events_at_master": [(e.name, round(e.t_s, 3)) for e in session.station.events],
-            "peak_contact_force_n": peak,
-            "force_limit_n": limit,
-            "link": session.link_counters(),
-            "sim_s": session.now_s,
-            "wall_s": time.perf_counter() - t_wall,
-        }
-    )
+    end = {
+        "lever_angle_rad": float(angle),
+        "fan_on": bool(fan_on),
+        "lever_shut_rad": shut_rad,
+        "force_limit_n": limit,
+        "link": session.link_counters(),
+        "sim_s": session.now_s,
+        "wall_s": time.perf_counter() - t_wall,
+    }
+    # From recorded values alone (missions.metrics), so that a replay computes the same.
+    metrics.update(smoke_lever_final(finish_run(session, metrics, end)))
     return metrics

@@ -25,9 +25,11 @@ import numpy.typing as npt
 from teletwin.camera import Intrinsics
 from teletwin.master import ball_grasp_plan, rehearse
 from teletwin.missions.common import AnySession, MissionSettings, run_in_session
+from teletwin.missions.metrics import space_ball_figures, space_ball_final
+from teletwin.missions.recording import finish_run, publish
 from teletwin.missions.registry import get_mission
 from teletwin.perception import depth_to_cloud, perceive_ball
-from teletwin.report import plot_cloud_fit, plot_forces, plot_trajectories
+from teletwin.report import plot_cloud_fit
 from teletwin.scene import World
 
 __all__ = ["force_comparison", "held_lift", "run_space_ball"]
@@ -146,6 +148,7 @@ def _space_ball(
         T_world_sensor=frame.T_world_sensor,
     )
     metrics["perception"] = res.to_dict()
+    publish(session, "/perception", metrics["perception"])
     if res.ball is None:
         metrics.update({"success": False, "failure": f"no ball found: {res.failure}"})
         return metrics
@@ -190,89 +193,27 @@ def _space_ball(
     op = session.perform(plan)
     session.run_for(plan.duration_s + delay + 0.5)
 
-    tr = session.truth.arrays()
-    lg = session.station.log.arrays()
-    ball_z = tr["object.ball"][:, 2]
+    tau = session.station.phantom.tau_s or delay
     lift_m, hold_s = mission.judge.ball_lift_m, mission.judge.ball_hold_s
     assert lift_m is not None  # the registry's space-ball has a ball
-    held_s = held_lift(tr["t_s"], ball_z, lift_m=lift_m, hold_s=hold_s)
-    lift_mm = 1000 * float(ball_z.max() - ball_z[0])
-    spec = world.scene.robot
-    finger_limit = spec.finger_force_limit_n
-    wrist_limit = session.force_limit_n
-    peak_finger = float(tr["finger_n"].max())
-    peak_wrist = float(tr["wrist_force_n"].max())
-    tau = session.station.phantom.tau_s or delay
-    fc = force_comparison(
-        lg["t_s"],
-        lg["virtual_finger_n"],
-        lg["case"],
-        tr["t_s"],
-        tr["finger_n"],
-        tau_s=tau,
-        full_scale_n=finger_limit,
-        end_t_s=op.end_s,
-    )
-    series = fc.pop("_series", None)
-    # Phantom during free motion: the approach, before the hand slows near the ball.
-    approach_end = t_plan + plan.waypoints[0].duration_s
-    free = (lg["t_s"] >= t_plan) & (lg["t_s"] <= approach_end)
-    # The site's real TCP at t + τ̂: where the command of master time t is carried out.
-    site_shift = np.column_stack(
-        [np.interp(lg["t_s"] + tau, tr["t_s"], tr["tcp_m"][:, k]) for k in range(3)]
-    )
-    site_at = site_shift[free]
-    ph_err = np.linalg.norm(lg["phantom_m"][free] - site_at, axis=1)
-    cmd_err = np.linalg.norm(lg["command_m"][free] - site_at, axis=1)
-    metrics.update(
-        {
-            "success": bool(
-                held_s >= hold_s
-                and peak_finger <= finger_limit + 1e-6
-                and peak_wrist <= wrist_limit
-            ),
-            "ball_lift_mm": lift_mm,
-            "ball_held_s": held_s,
-            "peak_finger_force_n": peak_finger,
-            "finger_force_limit_n": finger_limit,
-            "peak_wrist_force_n": peak_wrist,
-            "wrist_force_limit_n": wrist_limit,
-            "force": fc,
-            "phantom_free_motion_rms_mm": 1000 * float(np.sqrt(np.mean(ph_err**2)))
-            if ph_err.size
-            else math.nan,
-            "command_free_motion_rms_mm": 1000 * float(np.sqrt(np.mean(cmd_err**2)))
-            if cmd_err.size
-            else math.nan,
-            "tau_estimated_s": tau,
-            "link": session.link_counters(),
-            "sim_s": session.now_s,
-            "wall_s": time.perf_counter() - t_wall,
-        }
-    )
+    end = {
+        "t_plan_s": t_plan,
+        # the phantom is judged in free motion: the approach, before the hand slows
+        "approach_end_s": t_plan + plan.waypoints[0].duration_s,
+        "plan_end_s": op.end_s,
+        "tau_s": tau,
+        "ball_lift_m": lift_m,
+        "ball_hold_s": hold_s,
+        "finger_force_limit_n": world.scene.robot.finger_force_limit_n,
+        "wrist_force_limit_n": session.force_limit_n,
+        "link": session.link_counters(),
+        "sim_s": session.now_s,
+        "wall_s": time.perf_counter() - t_wall,
+    }
+    # From recorded values alone (missions.metrics), so that a replay computes the same.
+    run = finish_run(session, metrics, end)
+    final, series = space_ball_final(run)
+    metrics.update(final)
     if out is not None:
-        sel = lg["t_s"] >= t_plan - 0.5
-        plot_trajectories(
-            lg["t_s"][sel],
-            {
-                "command": lg["command_m"][sel],
-                "phantom": lg["phantom_m"][sel],
-                "ghost": lg["ghost_m"][sel],
-                "site": site_shift[sel],
-            },
-            out / "phantom_ghost.png",
-            title="phantom (Zhu eq. 7) vs delayed measured robot (ghost); site shifted by -τ",
-            delay_s=delay,
-        )
-        if series is not None:
-            v, m, settled = series
-            plot_forces(
-                lg["t_s"] - t_plan,
-                v,
-                m,
-                out / "force.png",
-                full_scale_n=finger_limit,
-                settled=settled,
-                title="grasp force per finger: virtual (twin) vs measured (site, at t + τ)",
-            )
+        space_ball_figures(run, series, out, delay_s=delay)
     return metrics

@@ -200,8 +200,12 @@ class Recorder:
             )
             if metadata:
                 self._writer.write_metadata(PROFILE, {str(k): str(v) for k, v in metadata.items()})
-        except (OSError, RuntimeError) as exc:
-            self._stop(exc)
+            self._writer.flush()  # header and metadata on disk at once: a file killed early
+        except (OSError, RuntimeError) as exc:  # still says what it is
+            self._stop(self._file.error or exc)
+            return
+        if self._file.error is not None:
+            self._stop(self._file.error)
             return
         self._next_flush_s = self._wall.now_s() + self._period_s
 

@@ -1,0 +1,103 @@
+"""Replay: the run folder rebuilt from a recording alone equals the live run's.
+
+Both missions run once as ``teletwin demo`` runs them (``run_missions``, seed 0, recorded);
+each recording is replayed into a folder of its own and the two metrics.json are compared
+as text (NaN included). A recording cut short replays as far as it goes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from teletwin.cli.main import main
+from teletwin.errors import RecordError
+from teletwin.missions import MissionSettings, replay_run, run_missions
+
+pytestmark = pytest.mark.slow
+
+
+def _text(metrics: dict) -> str:
+    return json.dumps(metrics, sort_keys=True, indent=1)
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("live")
+    run_missions(["smoke-lever", "space-ball"], MissionSettings(seed=0, record=True), out_dir=out)
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize("name", ["smoke-lever", "space-ball"])
+def test_the_replayed_metrics_equal_the_live_ones(live, tmp_path, name):
+    out, metrics = live
+    got = replay_run(out / name / "session.mcap", tmp_path)
+    assert got.complete and got.problem is None
+    replayed = json.loads((tmp_path / "metrics.json").read_text())
+    assert _text(replayed) == _text({name: metrics[name]})
+    assert got.metrics["success"] is metrics[name]["success"] is True
+    html = (tmp_path / "report.html").read_text()
+    assert "teletwin replay" in html and "recorded messages" in html
+    if name == "space-ball":  # the time-series figures are drawn again
+        assert {p.name for p in got.figures} == {"phantom_ghost.png", "force.png"}
+        assert (tmp_path / name / "force.png").stat().st_size > 10_000
+
+
+def test_the_final_metrics_are_recomputed_not_copied(live, tmp_path):
+    # The recorded results stop before the final section: success, the lift, the force
+    # comparison are nowhere in the file but come out of the recorded series.
+    from teletwin.missions.recording import load_run
+
+    out, metrics = live
+    loaded = load_run(out / "space-ball" / "session.mcap")
+    assert loaded.results is not None and loaded.run is not None
+    for key in ("success", "ball_lift_mm", "force", "phantom_free_motion_rms_mm"):
+        assert key not in loaded.results
+    assert metrics["space-ball"]["ball_lift_mm"] > 40  # and yet replay gives them back (above)
+    assert len(loaded.run.master["t_s"]) > 10_000  # every tick of the master's log
+
+
+@pytest.mark.parametrize("fraction", [0.02, 0.5, 0.97])
+def test_a_recording_cut_short_replays_as_far_as_it_goes(live, tmp_path, fraction):
+    out, _ = live
+    whole = (out / "space-ball" / "session.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole[: int(fraction * len(whole))])
+    got = replay_run(cut, tmp_path / "replay")
+    assert not got.complete and got.problem
+    assert got.mission == "space-ball"
+    assert got.metrics == {}  # the run's end is not in the file
+    assert got.end_s is None or got.end_s > 0
+    html = (tmp_path / "replay" / "report.html").read_text()
+    assert "cut short" in html
+    assert json.loads((tmp_path / "replay" / "metrics.json").read_text()) == {}
+
+
+def test_teletwin_replay_on_the_command_line(live, tmp_path, capsys):
+    out, metrics = live
+    path = out / "smoke-lever" / "session.mcap"
+    assert main(["replay", str(path), "--out", str(tmp_path / "a")]) == 0
+    said = capsys.readouterr().out
+    assert "replayed the whole recording" in said and "success: True" in said
+    replayed = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert _text(replayed) == _text({"smoke-lever": metrics["smoke-lever"]})
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    assert main(["replay", str(cut), "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err
+    assert "cut short" in err and "replayed up to" in err
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a recording")
+    assert main(["replay", str(bad), "--out", str(tmp_path / "c")]) == 2
+    assert "not an MCAP recording" in capsys.readouterr().err
+
+
+def test_replay_refuses_what_is_not_a_mission_recording(tmp_path):
+    from teletwin.record import Recorder
+
+    with Recorder.open(tmp_path / "x.mcap") as rec:
+        rec.json("/x", 0.0, {"k": 1}, schema="X")
+    with pytest.raises(RecordError, match="not a recording of a teletwin mission"):
+        replay_run(tmp_path / "x.mcap", tmp_path / "out")
