@@ -328,3 +328,39 @@ def test_force_bars_react_when_the_gripper_closes_on_the_ball(ball, wait_until):
     page.get_by_text("grasped").first.wait_for(timeout=10_000)
     page.get_by_text("grasped").first.scroll_into_view_if_needed()
     page.screenshot(path=str(ARTIFACTS / "ball_closed.png"))
+
+
+def test_a_console_on_a_served_site_shows_who_commands_and_the_site_lost(
+    browser, served_site, wait_until
+):
+    # `teletwin console --site`: the page says who commands, hands control over with its
+    # buttons, and shows the site lost after kill -9 of the site's process.
+    from teletwin.console.app import ConsoleApp
+    from teletwin.console.process import SessionProcess
+    from teletwin.console.session import ConsoleConfig
+    from teletwin.missions import RemoteSite
+
+    site = served_site("smoke-lever")
+    remote = RemoteSite(site.endpoint, site_id="t", name="ann", connect_timeout_s=30.0)
+    session = SessionProcess(
+        ConsoleConfig(mission="smoke-lever", delay_s=0.1, image_rate_hz=2.0, site=remote)
+    )
+    session.start(timeout_s=120.0)
+    app = ConsoleApp(session, port=0)
+    app.start()
+    page = None
+    try:
+        page, _ = _open(browser, app, "remote")
+        page.get_by_text("you command").first.wait_for(timeout=30_000)
+        page.screenshot(path=str(ARTIFACTS / "remote_you_command.png"))
+        page.get_by_role("button", name="Release control").click()
+        page.get_by_text("nobody commands").first.wait_for(timeout=30_000)
+        page.get_by_role("button", name="Take control").click()
+        page.get_by_text("you command").first.wait_for(timeout=30_000)
+        site.kill()
+        page.get_by_text("site lost — commands withheld").first.wait_for(timeout=30_000)
+        page.screenshot(path=str(ARTIFACTS / "remote_site_lost.png"))
+    finally:
+        if page is not None:
+            page.close()
+        app.stop()
