@@ -89,12 +89,17 @@ EDGE_JUMP_M = 0.05
 TOF_SIGMA_M = 0.003
 
 
-def _median_time(fn: Any, repeats: int) -> tuple[float, Any]:
+def _times(fn: Any, repeats: int) -> tuple[list[float], Any]:
     out, ts = None, []
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = fn()
         ts.append(time.perf_counter() - t0)
+    return ts, out
+
+
+def _median_time(fn: Any, repeats: int) -> tuple[float, Any]:
+    ts, out = _times(fn, repeats)
     return float(np.median(ts)), out
 
 
@@ -320,7 +325,11 @@ def _pcl_exe(build: Path | None, name: str) -> Path | None:
 
 
 def normals_on_captures(tmp: Path, files: dict[str, Path], pcl_sphere: Path | None) -> dict:
-    """k-NN normals (k = 50) on the pass-through cloud, integral-image normals on the grid."""
+    """k-NN normals (k = 50) on the pass-through cloud, integral-image normals on the grid.
+
+    Ours and PCL's in turn, 3 rounds of 2 runs each, so both see the same load; the median
+    and the best of the 6 runs of each are reported (PCL: the median of its rounds' medians).
+    """
     from teletwin.perception.integral_normals import integral_image_normals
     from teletwin.perception.normals import estimate_normals
 
@@ -331,47 +340,84 @@ def normals_on_captures(tmp: Path, files: dict[str, Path], pcl_sphere: Path | No
         pts = cf.points[_pass_z(cf.points)]
         pass_file = write_cloud(tmp / f"{name}_pass.pcd", pts)  # what both tools read
         cloud = Cloud.from_points(read_cloud(pass_file).points)
-        t_knn, (n_knn, ok_knn) = _median_time(lambda c=cloud: estimate_normals(c, k=NORMALS_K), 3)
         org = _organised(cf)
-        t_ii, (n_ii, ok_ii) = _median_time(
-            lambda c=org: integral_image_normals(
+        fin = np.flatnonzero(np.all(np.isfinite(cf.points), axis=1))
+        estimate_normals(cloud.select(np.arange(min(len(cloud), 1000))), k=NORMALS_K)  # compile
+        ours = {
+            "knn": lambda c=cloud: estimate_normals(c, k=NORMALS_K),
+            "integral": lambda c=org: integral_image_normals(
                 c, smoothing_px=SMOOTHING_PX, max_depth_change_factor=DEPTH_CHANGE
             ),
-            5,
-        )
-        entry: dict[str, Any] = {
-            "pass_points": len(cloud),
-            "organised_points": len(org),
-            "ours_knn_s": t_knn,
-            "ours_integral_s": t_ii,
         }
-        if exe is not None:
-            fin = np.flatnonzero(np.all(np.isfinite(cf.points), axis=1))
-            for method, args, src in (
-                ("kdtree", [str(NORMALS_K)], pass_file),
-                ("integral-covariance", [str(SMOOTHING_PX), str(DEPTH_CHANGE)], path),
-                ("integral-gradient", [str(SMOOTHING_PX), str(DEPTH_CHANGE)], path),
-            ):
+        peers = {
+            "knn": ("kdtree", [str(NORMALS_K)], pass_file),
+            "integral": ("integral-covariance", [str(SMOOTHING_PX), str(DEPTH_CHANGE)], path),
+        }
+        ts: dict[str, list[float]] = {"knn": [], "integral": []}
+        pcl_best: dict[str, list[float]] = {"knn": [], "integral": []}
+        pcl_med: dict[str, list[float]] = {"knn": [], "integral": []}
+        got: dict[str, Any] = {}
+        pcl_normals: dict[str, Any] = {}
+        for _ in range(3):
+            for kind in ("knn", "integral"):
+                t, got[kind] = _times(ours[kind], 2)
+                ts[kind] += t
+                if exe is None:
+                    continue
+                method, args, src = peers[kind]
                 dump = tmp / f"{name}_{method}.f32"
                 r = subprocess.run(
-                    [str(exe), str(src), method, "3", str(dump), *args],
+                    [str(exe), str(src), method, "2", str(dump), *args],
                     capture_output=True,
                     text=True,
                     check=True,
                 )
                 d = json.loads(r.stdout)
-                nrm = np.fromfile(dump, dtype=np.float32).reshape(-1, 4)[:, :3].astype(float)
-                key = method.replace("-", "_")
-                entry[f"pcl_{key}_s"] = d["time_s"]
-                if method == "kdtree":
-                    entry["knn_vs_pcl_kdtree"] = _agreement(n_knn, ok_knn, nrm)
-                else:
-                    entry[f"integral_vs_pcl_{key}"] = _agreement(n_ii, ok_ii, nrm[fin])
+                pcl_best[kind].append(d["best_s"])
+                pcl_med[kind].append(d["time_s"])
+                pcl_normals[kind] = np.fromfile(dump, dtype=np.float32).reshape(-1, 4)[:, :3]
+        (n_knn, ok_knn), (n_ii, ok_ii) = got["knn"], got["integral"]
+        entry: dict[str, Any] = {
+            "pass_points": len(cloud),
+            "organised_points": len(org),
+            "threads": {"ours": 1, "pcl": 1},
+            "ours_knn_s": float(np.median(ts["knn"])),
+            "ours_knn_best_s": min(ts["knn"]),
+            "ours_integral_s": float(np.median(ts["integral"])),
+            "ours_integral_best_s": min(ts["integral"]),
+        }
+        if exe is not None:
+            entry |= {
+                "pcl_kdtree_s": float(np.median(pcl_med["knn"])),
+                "pcl_kdtree_best_s": min(pcl_best["knn"]),
+                "pcl_integral_covariance_s": float(np.median(pcl_med["integral"])),
+                "pcl_integral_covariance_best_s": min(pcl_best["integral"]),
+                "knn_vs_pcl_kdtree": _agreement(n_knn, ok_knn, pcl_normals["knn"].astype(float)),
+                "integral_vs_pcl_integral_covariance": _agreement(
+                    n_ii, ok_ii, pcl_normals["integral"].astype(float)[fin]
+                ),
+            }
+            # PCL's other integral method, for reference (agreement only).
+            dump = tmp / f"{name}_gradient.f32"
+            subprocess.run(
+                [str(exe), str(path), "integral-gradient", "1", str(dump), *peers["integral"][1]],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            grad = np.fromfile(dump, dtype=np.float32).reshape(-1, 4)[:, :3].astype(float)
+            entry["integral_vs_pcl_integral_gradient"] = _agreement(n_ii, ok_ii, grad[fin])
             entry["ratios"] = {
-                "pcl_kdtree_over_ours_knn": entry["pcl_kdtree_s"] / t_knn,
+                "pcl_kdtree_over_ours_knn": entry["pcl_kdtree_s"] / entry["ours_knn_s"],
+                "best_pcl_kdtree_over_ours_knn": entry["pcl_kdtree_best_s"]
+                / entry["ours_knn_best_s"],
                 "pcl_integral_covariance_over_ours_integral": entry["pcl_integral_covariance_s"]
-                / t_ii,
-                "pcl_kdtree_over_ours_integral": entry["pcl_kdtree_s"] / t_ii,
+                / entry["ours_integral_s"],
+                "best_pcl_integral_covariance_over_ours_integral": entry[
+                    "pcl_integral_covariance_best_s"
+                ]
+                / entry["ours_integral_best_s"],
+                "pcl_kdtree_over_ours_integral": entry["pcl_kdtree_s"] / entry["ours_integral_s"],
             }
         out[name] = entry
         print(f"  normals {name}: {json.dumps(entry)}", flush=True)
@@ -423,6 +469,7 @@ def _ours_tutorial(cf: Any, method: str, seed: int) -> dict[str, Any]:
     )
     t5 = time.perf_counter()
     return {
+        "_rest": (rest_cloud.points, nrm[rest]),  # for the cylinder check; not written out
         "pass_points": len(cloud),
         "rest_points": len(rest_cloud),
         "plane": [*plane.normal.tolist(), plane.d_m],
@@ -436,6 +483,55 @@ def _ours_tutorial(cf: Any, method: str, seed: int) -> dict[str, Any]:
         "cylinder_s": t5 - t4,
         "total_s": t5 - t0,
     }
+
+
+def _cylinder_check(rest: tuple[npt.NDArray, npt.NDArray], ours: list, pcl: list) -> dict:
+    """Both cylinders scored on the same points (ours after the plane), and what least
+    squares gives on PCL's own inliers: is PCL's radius the optimum of anything?
+
+    PCL 1.13 refines with float Levenberg–Marquardt, numerical derivatives, on the algebraic
+    residual d² − r² (``sac_model_cylinder.h``), over the points within its weighted 5 cm
+    threshold; the geometric residual is d − r.
+    """
+    from scipy.optimize import least_squares
+
+    from teletwin.perception.cylinder import CylinderModel, _distances, refine_cylinder
+
+    pts, nrm = rest
+    out: dict[str, Any] = {}
+    for name, m in (("ours", np.array(ours)), ("pcl", np.array(pcl))):
+        m = m.copy()
+        m[3:6] /= np.linalg.norm(m[3:6])
+        d = _distances(m[None], pts)[0]
+        out[name] = {
+            f"within_{t}mm": int(np.count_nonzero(np.abs(d) < t * 1e-3)) for t in (2, 5)
+        } | {"rms_within_5mm_mm": float(np.sqrt(np.mean(d[np.abs(d) < 5e-3] ** 2)) * 1e3)}
+    p = np.array(pcl, dtype=np.float64)
+    p[3:6] /= np.linalg.norm(p[3:6])
+    score = CylinderModel(pts, nrm, normal_weight=CYLINDER["weight"]).residuals(p[None], None)[0]
+    inl = pts[score < CYLINDER["threshold_m"]]
+
+    def geometric(x: npt.NDArray) -> npt.NDArray:
+        u = x[3:6] / np.linalg.norm(x[3:6])
+        v = inl - x[:3]
+        return np.linalg.norm(v - np.outer(v @ u, u), axis=1) - x[6]
+
+    def algebraic(x: npt.NDArray) -> npt.NDArray:
+        v = inl - x[:3]
+        return np.sum(v * v, axis=1) - (v @ x[3:6]) ** 2 / (x[3:6] @ x[3:6]) - x[6] ** 2
+
+    out["on_pcl_inliers"] = {
+        "points": len(inl),
+        "geometric_least_squares_radius_mm": float(
+            least_squares(geometric, p, method="lm").x[6] * 1e3
+        ),
+        "algebraic_least_squares_radius_mm": float(
+            least_squares(algebraic, p, method="lm").x[6] * 1e3
+        ),
+        "our_refinement_radius_mm": float(refine_cylinder(inl, p).params[6] * 1e3),
+        "pcl_radius_mm": float(p[6] * 1e3),
+    }
+    return out
 
 
 def _plane_diff(a: list[float], b: list[float]) -> tuple[float, float]:
@@ -482,6 +578,9 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
                     best = {"error": str(exc)}
                 runs.append(best)
             ok_runs = [r for r in runs if "error" not in r]
+            rest = ok_runs[0]["_rest"] if ok_runs else None
+            for r in ok_runs:
+                r.pop("_rest")
             entry: dict[str, Any] = {
                 "ours": ok_runs[0] if ok_runs else runs[0],
                 "ours_failures": len(runs) - len(ok_runs),
@@ -492,6 +591,9 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
             if pcl_runs:
                 entry["pcl"] = pcl_runs[0]
                 entry["pcl_total_s_median"] = float(np.median([r["total_s"] for r in pcl_runs]))
+                entry["pcl_total_best_s_median"] = float(
+                    np.median([r["total_best_s"] for r in pcl_runs])
+                )
                 entry["pcl_radius_mm_over_seeds"] = [
                     r["cylinder"][6] * 1e3 for r in pcl_runs if "cylinder" in r
                 ]
@@ -510,7 +612,13 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
                         "cylinder_axis_offset_mm": ad,
                         "time_pcl_over_ours": entry["pcl_total_s_median"]
                         / entry["ours_total_s_median"],
+                        "time_pcl_best_over_ours_best": entry["pcl_total_best_s_median"]
+                        / entry["ours_total_s_median"],
                     }
+                    if rest is not None:
+                        entry["cylinder_check"] = _cylinder_check(
+                            rest, o["cylinder"], p["cylinder"]
+                        )
             out[f"{name}/{ours_m}"] = entry
             print(
                 f"  tutorial {name}/{ours_m}: {json.dumps(entry.get('vs_pcl'))} "

@@ -149,8 +149,8 @@ int main(int argc, char** argv) {
                 cyl.values[0], cyl.values[1], cyl.values[2], cyl.values[3], cyl.values[4],
                 cyl.values[5], cyl.values[6], cyl_in->indices.size());
   std::printf(", \"pass_s\": %.9g, \"normals_s\": %.9g, \"plane_s\": %.9g, \"extract_s\": %.9g, "
-              "\"cylinder_s\": %.9g, \"total_s\": %.9g}\n",
+              "\"cylinder_s\": %.9g, \"total_s\": %.9g, \"total_best_s\": %.9g}\n",
               median(t_pass), median(t_normals), median(t_plane), median(t_extract), median(t_cyl),
-              median(t_total));
+              median(t_total), *std::min_element(t_total.begin(), t_total.end()));
   return 0;
 }

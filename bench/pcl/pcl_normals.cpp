@@ -6,7 +6,7 @@
 //   unorganised). METHOD "integral-covariance" / "integral-gradient": IntegralImageNormalEstimation
 //   (COVARIANCE_MATRIX / AVERAGE_3D_GRADIENT) on the organised FILE, normal smoothing size
 //   SMOOTHING_PX and max depth change factor MAX_DEPTH_CHANGE (PCL's tutorial: 10, 0.02).
-// Timing is in-process (file reading excluded), median of REPEATS runs. The normals of the last
+// Timing is in-process (file reading excluded), median and best of REPEATS runs. The normals of the last
 // run are written to OUT as float32 (N, 4): nx ny nz curvature per input point (NaN where PCL
 // has none), N the finite points (kdtree) or every pixel (integral). One JSON line on stdout.
 #include <pcl/features/integral_image_normal.h>
@@ -86,7 +86,9 @@ int main(int argc, char** argv) {
     defined += std::isfinite(n.normal_x) ? 1 : 0;
   }
   std::fclose(out);
-  std::printf("{\"method\": \"%s\", \"points\": %zu, \"defined\": %zu, \"time_s\": %.9g}\n",
-              method.c_str(), normals.size(), defined, median(ts));
+  std::printf("{\"method\": \"%s\", \"points\": %zu, \"defined\": %zu, \"time_s\": %.9g, "
+              "\"best_s\": %.9g}\n",
+              method.c_str(), normals.size(), defined, median(ts),
+              *std::min_element(ts.begin(), ts.end()));
   return 0;
 }

@@ -21,8 +21,6 @@ additions (its floor is the window side). The loops are compiled (numba, on firs
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import numpy.typing as npt
 
@@ -36,108 +34,12 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
-@functools.cache
-def _kernels():
-    import numba
-
-    from teletwin.perception.voxel_grid import smallest_eigenvector_kernel
-
-    njit = numba.njit(cache=True, nogil=True)
-    eigvec = smallest_eigenvector_kernel()
-
-    @njit
-    def distance(z, factor):
-        # PCL's depth-change map (0 at a jump |Δz| > 2 f (|z| + 1) to the right or below, and
-        # at a missing pixel), then its two chamfer passes (steps 1 and 1.4 px) — in float32,
-        # as PCL: the window side is the floor of this distance, and the order and precision
-        # of the additions decide it where the distance is a whole number of pixels.
-        h, w = z.shape
-        one, diag = np.float32(1.0), np.float32(1.4)
-        d = np.full((h, w), np.float32(w + h))
-        for r in range(h - 1):
-            for c in range(w - 1):
-                a = z[r, c]
-                limit = factor * (abs(a) + one) * np.float32(2.0)
-                if not abs(a - z[r, c + 1]) <= limit:  # NaN is a jump too
-                    d[r, c] = 0.0
-                    d[r, c + 1] = 0.0
-                if not abs(a - z[r + 1, c]) <= limit:
-                    d[r, c] = 0.0
-                    d[r + 1, c] = 0.0
-        for r in range(1, h):  # from the top left; column 0 keeps its value (PCL's row end)
-            for c in range(1, w):
-                v = min(d[r - 1, c - 1] + diag, d[r - 1, c] + one, d[r, c - 1] + one)
-                if c + 1 < w:
-                    v = min(v, d[r - 1, c + 1] + diag)
-                if v < d[r, c]:
-                    d[r, c] = v
-        for r in range(h - 2, -1, -1):  # from the bottom right; column w − 1 likewise
-            for c in range(w - 2, -1, -1):
-                v = min(d[r + 1, c + 1] + diag, d[r + 1, c] + one, d[r, c + 1] + one)
-                if c >= 1:
-                    v = min(v, d[r + 1, c - 1] + diag)
-                if v < d[r, c]:
-                    d[r, c] = v
-        return d
-
-    @njit
-    def integral(h, w, rows, cols, p):
-        # (h + 1, w + 1, 10) sums of 1, x, y, z, xx, xy, xz, yy, yz, zz: cumulative down the
-        # rows, then along them (numpy.cumsum's order of additions, axis 0 then 1).
-        out = np.zeros((h + 1, w + 1, 10))
-        for t in range(rows.shape[0]):
-            r, c = rows[t] + 1, cols[t] + 1
-            x, y, zz = p[t, 0], p[t, 1], p[t, 2]
-            v = out[r, c]
-            v[0], v[1], v[2], v[3] = 1.0, x, y, zz
-            v[4], v[5], v[6], v[7], v[8], v[9] = x * x, x * y, x * zz, y * y, y * zz, zz * zz
-        for r in range(1, h + 1):
-            for c in range(w + 1):
-                for k in range(10):
-                    out[r, c, k] += out[r - 1, c, k]
-        for r in range(h + 1):
-            for c in range(1, w + 1):
-                for k in range(10):
-                    out[r, c, k] += out[r, c - 1, k]
-        return out
-
-    @njit
-    def normals(ii, rows, cols, side, sel, out, status):
-        # Window sums in 4 look-ups, covariance Σppᵀ/n − p̄p̄ᵀ, its smallest eigenvector;
-        # status 0 where that is repeated (out then holds the covariance's 6 entries).
-        vec = np.empty(3)
-        s = np.empty(10)
-        for w in range(sel.shape[0]):
-            t = sel[w]
-            half = side[t] // 2
-            r0, c0 = rows[t] - half, cols[t] - half
-            r1, c1 = r0 + side[t], c0 + side[t]
-            for k in range(10):
-                s[k] = ii[r1, c1, k] - ii[r0, c1, k] - ii[r1, c0, k] + ii[r0, c0, k]
-            n = max(s[0], 1.0)
-            mx, my, mz = s[1] / n, s[2] / n, s[3] / n
-            c00 = s[4] / n - mx * mx
-            c01 = s[5] / n - mx * my
-            c02 = s[6] / n - mx * mz
-            c11 = s[7] / n - my * my
-            c12 = s[8] / n - my * mz
-            c22 = s[9] / n - mz * mz
-            if eigvec(c00, c01, c02, c11, c12, c22, vec):
-                out[w, 0], out[w, 1], out[w, 2] = vec[0], vec[1], vec[2]
-                status[w] = 1
-            else:
-                out[w, 0], out[w, 1], out[w, 2] = c00, c01, c02
-                out[w, 3], out[w, 4], out[w, 5] = c11, c12, c22
-                status[w] = 0
-        return 0
-
-    return distance, integral, normals
-
-
 def depth_change_distance_px(z: FloatArray, max_depth_change_factor: float) -> FloatArray:
     """(H, W) chamfer distance, px, from each pixel to the nearest depth edge or hole (PCL's)."""
     z32 = np.ascontiguousarray(z, dtype=np.float32)
-    return _kernels()[0](z32, np.float32(max_depth_change_factor)).astype(np.float64)
+    from teletwin.perception._compiled import depth_change_distance  # compiled on first use
+
+    return depth_change_distance(z32, np.float32(max_depth_change_factor)).astype(np.float64)
 
 
 def integral_image_normals(
@@ -177,8 +79,9 @@ def integral_image_normals(
     p = cloud.points - cloud.points.mean(axis=0)
     z = np.full((h, w), np.nan)
     z[rows, cols] = cloud.points[:, 2]
-    _, integral, window_normals = _kernels()
-    ii = integral(h, w, rows, cols, np.ascontiguousarray(p))
+    from teletwin.perception._compiled import integral_image, window_normals
+
+    ii = integral_image(h, w, rows, cols, np.ascontiguousarray(p))
     border = int(smoothing_px)
     smooth = np.minimum(depth_change_distance_px(z, max_depth_change_factor)[rows, cols],
                         smoothing_px)  # fmt: skip

@@ -1,0 +1,474 @@
+"""The compiled loops of perception (numba), imported only where a search or a filter runs.
+
+Kept apart from the modules that use them so that importing those stays cheap (numba's own
+import is ~0.5 s) and so that numba can cache the machine code on disk (``cache=True``): it
+caches module-level functions, not closures. Each function is documented where it is used:
+:mod:`~teletwin.perception.voxel_grid` (k-NN and radius searches over a voxel grid) and
+:mod:`~teletwin.perception.integral_normals` (PCL's depth-change map and window sums).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+njit = numba.njit(cache=True, nogil=True)
+
+
+@njit
+def run(col_start, cell_l, cell_first, col, l0, l1):
+    # Points of the cells l0 … l1 of column ``col``: one contiguous range (binary search
+    # over the column's occupied cells, sorted by l).
+    a, b = col_start[col], col_start[col + 1]
+    lo, hi = a, b
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cell_l[mid] < l0:
+            lo = mid + 1
+        else:
+            hi = mid
+    first = lo
+    hi = b
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cell_l[mid] <= l1:
+            lo = mid + 1
+        else:
+            hi = mid
+    return cell_first[first], cell_first[lo]
+
+
+@njit
+def gather(pts, col_start, cell_l, cell_first, dims, origin, h, q, cell, columns, bounds, r2, buf):
+    # Every point within √r2 of q, as (dx, dy, dz, d²) columns of buf (4, N): the columns
+    # nearest first, each over the run of its cells that the ball reaches, up to the first
+    # column the ball cannot reach.
+    ni, nj = dims[0], dims[1]
+    ci, cj, cl = cell[0], cell[1], cell[2]
+    q0, q1, q2 = q[0], q[1], q[2]
+    f0 = q0 - (origin[0] + ci * h)
+    f1 = q1 - (origin[1] + cj * h)
+    f2 = q2 - (origin[2] + cl * h)
+    reach = columns[columns.shape[0] - 1, 0]
+    size = 0
+    for o in range(columns.shape[0] - 1):
+        if bounds[o] * bounds[o] > r2:
+            break
+        di, dj = columns[o, 0], columns[o, 1]
+        i, j = ci + di, cj + dj
+        if i < 0 or j < 0 or i >= ni or j >= nj:
+            continue
+        g = 0.0
+        if di > 0:
+            e = di * h - f0
+            g += e * e
+        elif di < 0:
+            e = (-di - 1) * h + f0
+            g += e * e
+        if dj > 0:
+            e = dj * h - f1
+            g += e * e
+        elif dj < 0:
+            e = (-dj - 1) * h + f1
+            g += e * e
+        room2 = r2 - g
+        if room2 < 0:
+            continue
+        room = np.sqrt(room2)
+        up = min(int((room + f2) / h), reach)  # cells l + m with m h − f2 ≤ room
+        down = min(int((room - f2) / h) + 1, reach) if room >= f2 else 0
+        lo, hi = run(col_start, cell_l, cell_first, i * nj + j, cl - down, cl + up)
+        for s in range(lo, hi):
+            d0 = pts[s, 0] - q0
+            d1 = pts[s, 1] - q1
+            d2 = pts[s, 2] - q2
+            d = d0 * d0 + d1 * d1 + d2 * d2
+            buf[0, size] = d0  # branch-free: written always, kept when within the ball
+            buf[1, size] = d1
+            buf[2, size] = d2
+            buf[3, size] = d
+            size += d <= r2
+    return size
+
+
+@njit
+def keep_nearest(buf, size, k, r2, weight):
+    # weight[0:size] = 1 for the k nearest rows of buf, else 0; returns the k-th d².
+    # Bisection on d² over branch-free counts (a quickselect's branches mispredict):
+    # the bracket (lo, hi] holds the k-th distance, count(d² ≤ hi) ≥ k > count(d² ≤ lo).
+    d2 = buf[3]
+    lo, hi = 0.0, r2
+    c_hi = size
+    for _ in range(64):
+        if c_hi == k:
+            break
+        mid = 0.5 * (lo + hi)
+        if not (lo < mid < hi):
+            break
+        c = 0
+        for a in range(size):
+            c += d2[a] <= mid
+        if c >= k:
+            hi, c_hi = mid, c
+        else:
+            lo = mid
+    for a in range(size):
+        weight[a] = buf[3, a] <= hi
+    if c_hi > k:  # equal distances across the k-th: take the first of them, in order
+        extra = c_hi - k
+        for a in range(size - 1, -1, -1):
+            if extra > 0 and lo < buf[3, a] <= hi:
+                weight[a] = 0.0
+                extra -= 1
+    kth = 0.0
+    for a in range(size):
+        if weight[a] > 0 and buf[3, a] > kth:
+            kth = buf[3, a]
+    return kth
+
+
+@njit
+def knn_one(
+    pts,
+    col_start,
+    cell_l,
+    cell_first,
+    dims,
+    origin,
+    h,
+    q,
+    cell,
+    k,
+    columns,
+    bounds,
+    guess,
+    buf,
+    weight,
+):
+    """Mark the k nearest of q (its cell given): weight[0:size] over buf's rows.
+
+    ``columns`` (M + 1, 2) are (i, j) cell offsets nearest first, ``bounds`` their lower
+    bounds (metres) on the lateral distance, and the last row a sentinel whose first
+    entry is the search's reach S in cells. All points within a radius (first
+    ``guess``, grown ×1.5 until it holds k) are gathered and the k nearest of them kept,
+    so they are exactly q's k nearest. Returns (size, found, k-th distance): found is
+    k, fewer (all points, when the grid has fewer within reach of a cell that covers it),
+    or −1 when the radius would pass the reach S·h (the caller falls back).
+    ``buf`` needs room for N rows.
+    """
+    ni, nj, nl = dims[0], dims[1], dims[2]
+    reach = columns[columns.shape[0] - 1, 0]
+    limit = reach * h
+    whole = (
+        cell[0] - reach <= 0
+        and cell[1] - reach <= 0
+        and cell[2] - reach <= 0
+        and cell[0] + reach >= ni - 1
+        and cell[1] + reach >= nj - 1
+        and cell[2] + reach >= nl - 1
+    )
+    r = min(guess, limit)
+    while True:
+        size = gather(
+            pts,
+            col_start,
+            cell_l,
+            cell_first,
+            dims,
+            origin,
+            h,
+            q,
+            cell,
+            columns,
+            bounds,
+            r * r,
+            buf,
+        )
+        if size >= k:
+            return size, k, np.sqrt(keep_nearest(buf, size, k, r * r, weight))
+        if r >= limit:
+            if whole:
+                for a in range(size):
+                    weight[a] = 1.0
+                return size, size, np.inf
+            return size, -1, np.inf
+        r = min(r * 1.5, limit)
+
+
+@njit
+def scatter(buf, weight, size):
+    # Σ w (p − p̄)(p − p̄)ᵀ of the kept rows (coordinates relative to the query).
+    n = sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
+    for a in range(size):
+        w = weight[a]
+        x, y, z = buf[0, a], buf[1, a], buf[2, a]
+        n += w
+        sx += w * x
+        sy += w * y
+        sz += w * z
+        sxx += w * x * x
+        sxy += w * x * y
+        sxz += w * x * z
+        syy += w * y * y
+        syz += w * y * z
+        szz += w * z * z
+    n = max(n, 1.0)
+    return (
+        sxx - sx * sx / n,
+        sxy - sx * sy / n,
+        sxz - sx * sz / n,
+        syy - sy * sy / n,
+        syz - sy * sz / n,
+        szz - sz * sz / n,
+    )
+
+
+@njit
+def smallest_eigvec(c00, c01, c02, c11, c12, c22, out):
+    # As normals.smallest_eigenvectors, one matrix (PCL's eigen33 closed form).
+    scale = max(abs(c00), abs(c01), abs(c02), abs(c11), abs(c12), abs(c22))
+    if not scale > 0:
+        return False
+    a00, a01, a02 = c00 / scale, c01 / scale, c02 / scale
+    a11, a12, a22 = c11 / scale, c12 / scale, c22 / scale
+    m = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - m, a11 - m, a22 - m
+    qq = (b00 * b11 + b00 * b22 + b11 * b22 - a01 * a01 - a02 * a02 - a12 * a12) / 3.0
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+    det += a02 * (a01 * a12 - b11 * a02)
+    p = np.sqrt(max(-qq, 0.0))
+    cos3 = min(max(det / max(2.0 * p * p * p, 1e-300), -1.0), 1.0)
+    lam0 = m + 2.0 * p * np.cos((np.arccos(cos3) + 2.0 * np.pi) / 3.0)
+    d0, d1, d2 = a00 - lam0, a11 - lam0, a22 - lam0
+    x0, y0, z0 = a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01
+    x1, y1, z1 = a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02
+    x2, y2, z2 = d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02
+    n0 = x0 * x0 + y0 * y0 + z0 * z0
+    n1 = x1 * x1 + y1 * y1 + z1 * z1
+    n2 = x2 * x2 + y2 * y2 + z2 * z2
+    if n0 >= n1 and n0 >= n2:
+        x, y, z, nn = x0, y0, z0, n0
+    elif n1 >= n2:
+        x, y, z, nn = x1, y1, z1, n1
+    else:
+        x, y, z, nn = x2, y2, z2, n2
+    length = np.sqrt(nn)
+    if not length > 1e-6:
+        return False
+    out[0], out[1], out[2] = x / length, y / length, z / length
+    return True
+
+
+@njit
+def normals_kernel(
+    pts,
+    cells,
+    col_start,
+    cell_l,
+    cell_first,
+    dims,
+    origin,
+    h,
+    k,
+    columns,
+    bounds,
+    guess0,
+    out,
+    status,
+):
+    # status: 1 normal set; 0 λ₀ repeated (out holds the scatter's 6 entries); −1 search
+    # gave up (too far from its neighbours).
+    n = pts.shape[0]
+    buf = np.empty((4, n + 1))
+    weight = np.empty(n)
+    vec = np.empty(3)
+    guess = guess0
+    for t in range(n):
+        size, found, kth = knn_one(
+            pts,
+            col_start,
+            cell_l,
+            cell_first,
+            dims,
+            origin,
+            h,
+            pts[t],
+            cells[t],
+            k,
+            columns,
+            bounds,
+            guess,
+            buf,
+            weight,
+        )
+        if found < 0:
+            status[t] = -1
+            continue
+        if found == k:
+            guess = kth * 1.15  # the next query (the same or a nearby cell) is alike
+        c = scatter(buf, weight, size)
+        if smallest_eigvec(c[0], c[1], c[2], c[3], c[4], c[5], vec):
+            out[t, 0], out[t, 1], out[t, 2] = vec[0], vec[1], vec[2]
+            status[t] = 1
+        else:
+            for a in range(6):
+                out[t, a] = c[a]
+            status[t] = 0
+    return 0
+
+
+@njit
+def kth_kernel(
+    pts,
+    cells,
+    col_start,
+    cell_l,
+    cell_first,
+    dims,
+    origin,
+    h,
+    k,
+    columns,
+    bounds,
+    guess,
+    which,
+    kth,
+):
+    # Distance of the k-th neighbour of the points ``which`` (inf where not found).
+    buf = np.empty((4, pts.shape[0] + 1))
+    weight = np.empty(pts.shape[0])
+    for w in range(which.shape[0]):
+        t = which[w]
+        _, found, far = knn_one(
+            pts,
+            col_start,
+            cell_l,
+            cell_first,
+            dims,
+            origin,
+            h,
+            pts[t],
+            cells[t],
+            k,
+            columns,
+            bounds,
+            guess,
+            buf,
+            weight,
+        )
+        kth[w] = far if found == k else np.inf
+    return 0
+
+
+@njit
+def counts_kernel(pts, cells, col_start, cell_l, cell_first, dims, r2, k, keep):
+    # keep[t]: at least k other points within √r2; cells of side ≥ r, so 3×3×3 suffices.
+    ni, nj = dims[0], dims[1]
+    for t in range(pts.shape[0]):
+        q0, q1, q2 = pts[t, 0], pts[t, 1], pts[t, 2]
+        ci, cj, cl = cells[t, 0], cells[t, 1], cells[t, 2]
+        count = -1  # the point itself is counted once
+        for i in range(max(ci - 1, 0), min(ci + 1, ni - 1) + 1):
+            for j in range(max(cj - 1, 0), min(cj + 1, nj - 1) + 1):
+                lo, hi = run(col_start, cell_l, cell_first, i * nj + j, cl - 1, cl + 1)
+                for s in range(lo, hi):
+                    d0 = pts[s, 0] - q0
+                    d1 = pts[s, 1] - q1
+                    d2 = pts[s, 2] - q2
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= r2:
+                        count += 1
+                if count >= k:
+                    break
+            if count >= k:
+                break
+        keep[t] = count >= k
+    return 0
+
+
+@njit
+def depth_change_distance(z, factor):
+    # PCL's depth-change map (0 at a jump |Δz| > 2 f (|z| + 1) to the right or below, and
+    # at a missing pixel), then its two chamfer passes (steps 1 and 1.4 px) — in float32,
+    # as PCL: the window side is the floor of this distance, and the order and precision
+    # of the additions decide it where the distance is a whole number of pixels.
+    h, w = z.shape
+    one, diag = np.float32(1.0), np.float32(1.4)
+    d = np.full((h, w), np.float32(w + h))
+    for r in range(h - 1):
+        for c in range(w - 1):
+            a = z[r, c]
+            limit = factor * (abs(a) + one) * np.float32(2.0)
+            if not abs(a - z[r, c + 1]) <= limit:  # NaN is a jump too
+                d[r, c] = 0.0
+                d[r, c + 1] = 0.0
+            if not abs(a - z[r + 1, c]) <= limit:
+                d[r, c] = 0.0
+                d[r + 1, c] = 0.0
+    for r in range(1, h):  # from the top left; column 0 keeps its value (PCL's row end)
+        for c in range(1, w):
+            v = min(d[r - 1, c - 1] + diag, d[r - 1, c] + one, d[r, c - 1] + one)
+            if c + 1 < w:
+                v = min(v, d[r - 1, c + 1] + diag)
+            if v < d[r, c]:
+                d[r, c] = v
+    for r in range(h - 2, -1, -1):  # from the bottom right; column w − 1 likewise
+        for c in range(w - 2, -1, -1):
+            v = min(d[r + 1, c + 1] + diag, d[r + 1, c] + one, d[r, c + 1] + one)
+            if c >= 1:
+                v = min(v, d[r + 1, c - 1] + diag)
+            if v < d[r, c]:
+                d[r, c] = v
+    return d
+
+
+@njit
+def integral_image(h, w, rows, cols, p):
+    # (h + 1, w + 1, 10) sums of 1, x, y, z, xx, xy, xz, yy, yz, zz: cumulative down the
+    # rows, then along them (numpy.cumsum's order of additions, axis 0 then 1).
+    out = np.zeros((h + 1, w + 1, 10))
+    for t in range(rows.shape[0]):
+        r, c = rows[t] + 1, cols[t] + 1
+        x, y, zz = p[t, 0], p[t, 1], p[t, 2]
+        v = out[r, c]
+        v[0], v[1], v[2], v[3] = 1.0, x, y, zz
+        v[4], v[5], v[6], v[7], v[8], v[9] = x * x, x * y, x * zz, y * y, y * zz, zz * zz
+    for r in range(1, h + 1):
+        for c in range(w + 1):
+            for k in range(10):
+                out[r, c, k] += out[r - 1, c, k]
+    for r in range(h + 1):
+        for c in range(1, w + 1):
+            for k in range(10):
+                out[r, c, k] += out[r, c - 1, k]
+    return out
+
+
+@njit
+def window_normals(ii, rows, cols, side, sel, out, status):
+    # Window sums in 4 look-ups, covariance Σppᵀ/n − p̄p̄ᵀ, its smallest eigenvector;
+    # status 0 where that is repeated (out then holds the covariance's 6 entries).
+    vec = np.empty(3)
+    s = np.empty(10)
+    for w in range(sel.shape[0]):
+        t = sel[w]
+        half = side[t] // 2
+        r0, c0 = rows[t] - half, cols[t] - half
+        r1, c1 = r0 + side[t], c0 + side[t]
+        for k in range(10):
+            s[k] = ii[r1, c1, k] - ii[r0, c1, k] - ii[r1, c0, k] + ii[r0, c0, k]
+        n = max(s[0], 1.0)
+        mx, my, mz = s[1] / n, s[2] / n, s[3] / n
+        c00 = s[4] / n - mx * mx
+        c01 = s[5] / n - mx * my
+        c02 = s[6] / n - mx * mz
+        c11 = s[7] / n - my * my
+        c12 = s[8] / n - my * mz
+        c22 = s[9] / n - mz * mz
+        if smallest_eigvec(c00, c01, c02, c11, c12, c22, vec):
+            out[w, 0], out[w, 1], out[w, 2] = vec[0], vec[1], vec[2]
+            status[w] = 1
+        else:
+            out[w, 0], out[w, 1], out[w, 2] = c00, c01, c02
+            out[w, 3], out[w, 4], out[w, 5] = c11, c12, c22
+            status[w] = 0
+    return 0
