@@ -141,3 +141,47 @@ def test_the_live_view_needs_recording():
 
     with pytest.raises(MissionError, match="needs recording on"):
         MissionSettings(foxglove_port=8765)
+
+
+def test_a_full_disk_stops_the_tape_and_the_session_goes_on(caplog):
+    import errno
+    import io
+    import logging
+
+    from teletwin.missions.recording import SessionRecording
+    from teletwin.record import Recorder
+
+    class FullAfter(io.RawIOBase):
+        def __init__(self, room: int) -> None:
+            self.buf, self.room = io.BytesIO(), room
+
+        def writable(self) -> bool:
+            return True
+
+        def seekable(self) -> bool:
+            return True
+
+        def write(self, b) -> int:  # type: ignore[override]
+            if self.buf.tell() + len(b) > self.room:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return self.buf.write(b)
+
+        def seek(self, offset: int, whence: int = 0) -> int:
+            return self.buf.seek(offset, whence)
+
+    session = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.1))
+    try:
+        recorder = Recorder(FullAfter(20_000), where="full.mcap", flush_period_s=0.01)  # type: ignore[arg-type]
+        tape = SessionRecording(recorder, mission="space-ball", settings={})
+        session.taps.append(tape)
+        p, pitch, g = session.current_target()
+        session.station.command(p, pitch, gripper_m=g)
+        with caplog.at_level(logging.WARNING):
+            session.run_for(1.5)
+        assert session.now_s == pytest.approx(1.5)  # the session went on
+        assert len(session.station.log.t_s) == 1500
+        assert not recorder.active and "No space left" in (recorder.stopped or "")
+        errors = [r for r in caplog.records if r.levelno >= logging.WARNING]
+        assert len(errors) == 1 and "full.mcap" in errors[0].getMessage()
+    finally:
+        session.close()

@@ -92,6 +92,19 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+# What the SDK's writer may raise: I/O errors, its RuntimeError, and a Rust panic, which
+# PyO3 raises as PanicException — a BaseException, so it is caught as one and anything
+# that is an interrupt is raised again (see _reraise_interrupts).
+_WRITER_ERRORS = (BaseException,)
+
+
+def _reraise_interrupts(exc: BaseException) -> BaseException:
+    """``exc`` itself, unless it is an interrupt or an exit: those are raised again."""
+    if isinstance(exc, KeyboardInterrupt | SystemExit | GeneratorExit):
+        raise exc
+    return exc
+
+
 def _plain(value: Any) -> Any:
     """``json.dumps``'s ``default``: numpy arrays and scalars as lists and numbers."""
     if isinstance(value, np.ndarray | np.generic):
@@ -104,36 +117,50 @@ def _plain(value: Any) -> Any:
 class _GuardedFile:
     """The file the Rust writer writes through; remembers the first OSError.
 
-    A failed write is reported as done (its bytes dropped) and remembered: the recorder
-    sees :attr:`error` after the call and stops, with its own message — the writer does not
-    log a second one from inside the SDK.
+    It keeps the file position itself. After a failed write it goes on as if every write
+    and seek succeeded (nothing more reaches the disk): the writer's own bookkeeping stays
+    consistent — it checks positions, and panics on a file that lost bytes — and the
+    recorder, seeing :attr:`error` after the call, stops with its own single message.
     """
 
     def __init__(self, raw: BinaryIO) -> None:
         self.raw = raw
         self.error: OSError | None = None
+        self._pos = 0
+        self._end = 0
+
+    def _failed(self, exc: OSError) -> None:
+        self.error = self.error or exc
 
     def write(self, data: bytes | bytearray) -> int:
+        n = len(data)
         if self.error is None:
             try:
-                return self.raw.write(data) or 0
+                got = self.raw.write(data)
+                n = n if got is None else int(got)
             except OSError as exc:
-                self.error = exc
-        return len(data)
+                self._failed(exc)
+        self._pos += n
+        self._end = max(self._end, self._pos)
+        return n
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        try:
-            return self.raw.seek(offset, whence)
-        except OSError as exc:
-            self.error = self.error or exc
-            raise
+        base = (0, self._pos, self._end)[whence]
+        target = base + offset
+        if self.error is None:
+            try:
+                target = self.raw.seek(offset, whence)
+            except OSError as exc:
+                self._failed(exc)
+        self._pos = target
+        return target
 
     def flush(self) -> None:
-        try:
-            self.raw.flush()
-        except OSError as exc:
-            self.error = self.error or exc
-            raise
+        if self.error is None:
+            try:
+                self.raw.flush()
+            except OSError as exc:
+                self._failed(exc)
 
 
 def _schema(name: str) -> dict[str, Any]:
@@ -201,8 +228,8 @@ class Recorder:
             if metadata:
                 self._writer.write_metadata(PROFILE, {str(k): str(v) for k, v in metadata.items()})
             self._writer.flush()  # header and metadata on disk at once: a file killed early
-        except (OSError, RuntimeError) as exc:  # still says what it is
-            self._stop(self._file.error or exc)
+        except _WRITER_ERRORS as exc:  # still says what it is
+            self._stop(self._file.error or _reraise_interrupts(exc))
             return
         if self._file.error is not None:
             self._stop(self._file.error)
@@ -265,8 +292,11 @@ class Recorder:
             return
         try:
             self._writer.flush()
-        except (OSError, RuntimeError) as exc:
-            self._stop(self._file.error or exc)
+        except _WRITER_ERRORS as exc:
+            self._stop(self._file.error or _reraise_interrupts(exc))
+            return
+        if self._file.error is not None:
+            self._stop(self._file.error)
             return
         self._next_flush_s = self._wall.now_s() + self._period_s
 
@@ -278,8 +308,11 @@ class Recorder:
         try:
             self._writer.close()
             self._file.raw.close()
-        except (OSError, RuntimeError) as exc:
-            self._stop(self._file.error or exc)
+        except _WRITER_ERRORS as exc:
+            self._stop(self._file.error or _reraise_interrupts(exc))
+            return
+        if self._file.error is not None:
+            self._stop(self._file.error)
             return
         self._live = False
         self._channels.clear()
@@ -309,8 +342,8 @@ class Recorder:
             try:
                 if close is not None:
                     close()
-            except (OSError, RuntimeError):
-                pass  # reported above; the file ends where the disk did
+            except _WRITER_ERRORS as exc:
+                _reraise_interrupts(exc)  # else reported above; the file ends where the disk did
 
     # ------------------------------------------------------------------ writing
     def _channel(self, topic: str, make: Callable[[], Any]) -> Any:
@@ -323,8 +356,8 @@ class Recorder:
         ns = round(t_s * 1e9)
         try:
             channel.log(msg, log_time=ns)
-        except (OSError, RuntimeError) as exc:
-            self._stop(self._file.error or exc)
+        except _WRITER_ERRORS as exc:
+            self._stop(self._file.error or _reraise_interrupts(exc))
             return
         if self._file.error is not None:  # a chunk write inside log() failed
             self._stop(self._file.error)
