@@ -38,10 +38,13 @@ from teletwin.master.plans import (
 )
 from teletwin.master.repose import repose_object
 from teletwin.master.station import ForceSample, MasterStation
+from teletwin.master.tsdf_contact import DEFAULT_MAX_RATE_N_PER_S, BlendedTsdfContact, tsdf_penalty
 from teletwin.master.twin import Twin
 
 __all__ = [
+    "DEFAULT_MAX_RATE_N_PER_S",
     "BallContact",
+    "BlendedTsdfContact",
     "Box",
     "ChangeFinding",
     "ChangeOptions",
@@ -77,4 +80,5 @@ __all__ = [
     "rehearse",
     "repose_object",
     "saturate",
+    "tsdf_penalty",
 ]

@@ -6,9 +6,10 @@ interpolant. s is a *projective* distance (along the sensors' optical axes, Curl
 which overstates the Euclidean distance by 1/cos of the viewing angle — up to 2× on a surface
 seen at 60°. The first-order Euclidean distance to the zero level set corrects that:
 
-    d(p) = s(p) / |∇s(p)|,      n(p) = ∇s(p) / |∇s(p)|
+    d(p) = s(p) / max(1, |∇s(p)|),      n(p) = ∇s(p) / |∇s(p)|
 
-(Taubin 1991's first-order distance to an implicit surface), which is what a penalty contact
+(Taubin 1991's first-order distance to an implicit surface; |∇s| < 1 only where the band
+saturates, and there s itself is the better answer), which is what a penalty contact
 ``F = K · max(0, −d) · n`` wants. A point is ``valid`` only when all eight corners have been
 observed and |∇s| is not vanishing; elsewhere the answer is "free, one band away"
 (d = μ, zero normal) — never NaN.
@@ -104,7 +105,9 @@ def signed_distance(field: TsdfField, points_world_m: npt.ArrayLike) -> SignedDi
     valid = inside & seen & (norm > _MIN_GRADIENT)
     safe = np.where(valid, norm, 1.0)
     projective = np.where(valid, mu * value, mu)
-    distance = np.where(valid, mu * value / safe, mu)
+    # Where a corner is saturated (|F| = 1, the band's edge) the interpolant flattens and |∇s|
+    # falls below 1; a projective distance never overstates less than 1×: divide by ≥ 1.
+    distance = np.where(valid, mu * value / np.maximum(safe, 1.0), mu)
     normal = np.where(valid[:, None], grad / safe[:, None], 0.0)
     grad[~valid] = 0.0
     return SignedDistance(
