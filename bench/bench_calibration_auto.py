@@ -11,7 +11,7 @@ per seed), a slight blur (Gaussian σ = 0.7 px) and sensor noise (σ = 2 grey le
 * accuracy: the lever's position and yaw from the nominal design data by
   :func:`teletwin.calibrate.calibrate_edges`, stereo and left camera alone; errors along /
   across the line of sight (:mod:`teletwin.missions.pose_error`) and of yaw; reported σ
-  against the observed spread and against the RMS error;
+  against the observed spread and against the RMS error (trusted results only);
 * convergence: the same images, the design data wrong by the paper's error in another
   direction (±4.5 cm along, 1 cm across in a uniform direction perpendicular to the line
   of sight, ±3°): converged = trusted and within 5 mm and 1° of the truth;
@@ -256,6 +256,83 @@ def _visp_errors(T_world_lever: FloatArray, truth: Scene, nominal: Scene) -> dic
     }
 
 
+# --------------------------------------------------------------------------- solver speed
+SPEED_SEEDS, SPEED_N = 60, 12
+
+
+def solver_speed(seeds: int = SPEED_SEEDS) -> dict[str, Any]:
+    """The general solver per start against OpenCV SQPnP + refineLM (issue 13's goal ≤ 5×).
+
+    bench_calibration's PnP peer problem (a box with 3 buttons, 6-DOF pose, first 12
+    features, σ 0.5 px): per seed, interleaved, OpenCV's two calls alone, our
+    ``calibrate(starts=1)`` (model set-up, one robust LM start, the polish and the
+    covariance) and ``starts=8``; CPU time (``time.process_time``, less hurt by a loaded
+    machine than wall time) and wall time. Per start = (t₈ − t₁) / 7; error ratio as in
+    bench_calibration (median position error, ours over OpenCV).
+    """
+    from bench.bench_calibration import POSE6, peer_features, peer_scene
+    from teletwin.calibrate import calibrate, simulate_clicks
+    from teletwin.geometry import SO3
+
+    nominal = peer_scene()
+    names = peer_features(nominal)[:SPEED_N]
+    sigma = np.array([nominal.parameters[n].sigma for n in POSE6])
+    keys = ("cv_cpu", "cv_wall", "o1_cpu", "o1_wall", "o8_cpu", "o8_wall", "e_cv", "e_o1")
+    rows: dict[str, list[float]] = {k: [] for k in keys}
+    cam = nominal.camera("left")
+    K = cam.intrinsics.K
+    dist = np.asarray(cam.intrinsics.distortion, dtype=np.float64)
+    for seed in range(-3, seeds):
+        off = np.random.default_rng([11, seed + 3]).normal(0.0, sigma)
+        truth = nominal.with_offsets(dict(zip(POSE6, off.tolist(), strict=True)))
+        corr = simulate_clicks(truth, cameras=["left"], features=names, sigma_px=0.5,
+                               rng=np.random.default_rng([12, seed + 3]))  # fmt: skip
+        T_ow = truth.T_world_object("target").inverse()
+        p_obj = np.stack([T_ow.apply(truth.feature(p.feature).p_world) for p in corr.points])
+        pix = np.array([p.pixel for p in corr.points])
+        c0, w0 = time.process_time(), time.perf_counter()
+        _, rvec, tvec = cv2.solvePnP(p_obj, pix, K, dist, flags=cv2.SOLVEPNP_SQPNP)
+        rvec, tvec = cv2.solvePnPRefineLM(p_obj, pix, K, dist, rvec, tvec)
+        c1, w1 = time.process_time(), time.perf_counter()
+        r1 = calibrate(nominal, corr.points, POSE6, starts=1, rng=np.random.default_rng(seed + 3))
+        c2, w2 = time.process_time(), time.perf_counter()
+        calibrate(nominal, corr.points, POSE6, starts=8, rng=np.random.default_rng(seed + 3))
+        c3, w3 = time.process_time(), time.perf_counter()
+        if seed < 0:
+            continue
+        R = cv2.Rodrigues(rvec)[0]
+        T_cv = cam.T_world_camera @ SE3.from_rotation_and_translation(
+            SO3.from_matrix(R), tvec.reshape(3)
+        )
+        t_true = truth.T_world_object("target").translation()
+        t_o1 = r1.apply(nominal).T_world_object("target").translation()
+        for k, v in (("cv_cpu", c1 - c0), ("cv_wall", w1 - w0), ("o1_cpu", c2 - c1),
+                     ("o1_wall", w2 - w1), ("o8_cpu", c3 - c2), ("o8_wall", w3 - w2),
+                     ("e_cv", float(np.linalg.norm(T_cv.translation() - t_true))),
+                     ("e_o1", float(np.linalg.norm(t_o1 - t_true)))):  # fmt: skip
+            rows[k].append(v)
+    med = {k: float(np.median(v)) for k, v in rows.items()}
+    per_start_cpu = (med["o8_cpu"] - med["o1_cpu"]) / 7
+    per_start_wall = (med["o8_wall"] - med["o1_wall"]) / 7
+    return {
+        "seeds": seeds,
+        "features": SPEED_N,
+        "opencv_ms": {"cpu": 1e3 * med["cv_cpu"], "wall": 1e3 * med["cv_wall"]},
+        "ours_1_start_ms": {"cpu": 1e3 * med["o1_cpu"], "wall": 1e3 * med["o1_wall"]},
+        "ours_8_starts_ms": {"cpu": 1e3 * med["o8_cpu"], "wall": 1e3 * med["o8_wall"]},
+        "ours_per_extra_start_ms": {"cpu": 1e3 * per_start_cpu, "wall": 1e3 * per_start_wall},
+        "ratio_1_start_over_opencv": {
+            "cpu": med["o1_cpu"] / med["cv_cpu"],
+            "wall": med["o1_wall"] / med["cv_wall"],
+        },
+        "ratio_per_start_over_opencv": {
+            "cpu": per_start_cpu / med["cv_cpu"],
+            "wall": per_start_wall / med["cv_wall"],
+        },
+        "error_ratio_ours_over_opencv": med["e_o1"] / med["e_cv"],
+    }
+
+
 # --------------------------------------------------------------------------- summary
 def _pct(v: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(v, dtype=np.float64), q))
@@ -269,6 +346,7 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     if "wall_s" in runs[0]:
         out["wall_s_median"] = _pct([r["wall_s"] for r in runs], 50)
         out["wall_s_p90"] = _pct([r["wall_s"] for r in runs], 90)
+        out["cpu_s_median"] = _pct([r["cpu_s"] for r in runs], 50)
         out["trusted_share"] = float(np.mean([r["trusted"] for r in runs]))
     if "time_s" in runs[0]:
         out["time_s_median"] = _pct([r["time_s"] for r in runs], 50)
@@ -334,8 +412,8 @@ def _table(out: dict[str, Any]) -> str:
         f"{100 * c['ours_rate']:.0f} % | ≥ 99 % | "
         + (f"{100 * c['visp_rate']:.0f} %" if "visp_rate" in c else "–")
         + " |",
-        f"| time of one stereo calibration, median (p90) | {s['wall_s_median']:.2f} s "
-        f"({s['wall_s_p90']:.2f}) | ≤ 1 s | "
+        f"| time of one stereo calibration, wall median (p90); CPU median | "
+        f"{s['wall_s_median']:.2f} s ({s['wall_s_p90']:.2f}); {s['cpu_s_median']:.2f} s | ≤ 1 s | "
         + (
             f"{v['stereo']['time_s_median']:.2f} s ({VISP_TRACKS} track() calls)"
             if "stereo" in v
@@ -408,8 +486,8 @@ def main(seeds: int = SEEDS) -> dict[str, Any]:
         },
         "edges_stereo": _summary(stereo),
         "edges_mono": _summary(mono),
-        "sigma_check_stereo": _sigma_check(stereo),
-        "sigma_check_mono": _sigma_check(mono),
+        "sigma_check_stereo": _sigma_check([r for r in stereo if r["trusted"]]),
+        "sigma_check_mono": _sigma_check([r for r in mono if r["trusted"]]),
         "sigma_along_mm_median_stereo": _pct([r["sigma_along_mm"] for r in stereo], 50),
         "convergence": {
             "trials": seeds,
@@ -448,6 +526,7 @@ def main(seeds: int = SEEDS) -> dict[str, Any]:
         out["markers"] = {"note": "skipped: bench/calibration_markers.py not present"}
     else:
         out["markers"] = measure_markers(seeds)
+    out["solver_speed"] = solver_speed()
     out["runtime_s"] = time.perf_counter() - t_start
     out["note"] = "timings on a shared, busy 2-core machine"
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
@@ -457,4 +536,12 @@ def main(seeds: int = SEEDS) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if sys.argv[1:] == ["speed"]:  # the solver-speed part alone, into the existing results
+        done = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+        done["solver_speed"] = solver_speed()
+        RESULTS.write_text(json.dumps(done, indent=2, default=float) + "\n")
+        print(json.dumps(done["solver_speed"], indent=2))
+    else:
+        main()
