@@ -139,12 +139,15 @@ def levenberg_marquardt(
         A = Jw.T @ Jw
         g = Jw.T @ rw
         diag = np.maximum(np.diag(A), 1e-12)
+        idx = np.diag_indices_from(A)
         improved = False
         while lam < 1e16:
             try:
                 # J is ∂r/∂x of the residuals themselves: the damped Gauss–Newton step
                 # solves (JᵀJ + λ diag(JᵀJ)) Δx = −Jᵀr (Marquardt's scaling).
-                dx = np.linalg.solve(A + lam * np.diag(diag), -g)
+                damped = A.copy()
+                damped[idx] += lam * diag
+                dx = np.linalg.solve(damped, -g)
             except np.linalg.LinAlgError:
                 lam *= nu
                 nu *= 2.0

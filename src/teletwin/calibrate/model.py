@@ -134,8 +134,10 @@ def camera_transforms(
     """Camera name → (R, t) of ``T_camera_world`` for the distinct names in ``cameras``."""
     out = {}
     for c in dict.fromkeys(cameras):
-        T = scene.cameras[c].T_camera_world
-        out[c] = (T.rotation().as_matrix(), T.translation())
+        # T_camera_world = T_world_camera⁻¹ from its matrix: R_cw = R_wcᵀ, t_cw = −R_wcᵀ t_wc.
+        T = scene.cameras[c].T_world_camera
+        R = T.rotation().as_matrix()
+        out[c] = (R.T, -(R.T @ T.translation()))
     return out
 
 
