@@ -11,8 +11,10 @@ made into :class:`~teletwin.link.RgbdFrame` as the site server does (float32 met
   carried, plus a few hundred bytes of header); on the wire: ``len(encode(frame))``, colour
   as PNG (lossless, the default) and as JPEG (the option); ratio = wire / raw.
 * codec — ``encode`` and ``decode`` of each frame, ``time.perf_counter``, p50 / p90 / max over
-  the frames (single thread, after one warm-up frame), and the worst depth error against
-  the sent float32 (goal: within the 0.05 mm of half a 0.1 mm step).
+  the frames (after one warm-up frame), beside the CPU time the process spent on them
+  (``time.process_time``: what the wall time would be on an idle machine, since the 2
+  shared cores here are often busy), and the worst depth error against the sent float32
+  (goal: within the 0.05 mm of half a 0.1 mm step).
 * two processes over Zenoh on 127.0.0.1 (a free port) — a child process is the site; it
   sends ``N_E2E`` frames with :class:`~teletwin.link.ZenohEndpoint` (encode; its bulk
   sender thread cuts 60 KiB chunks and puts them), 0.3 s apart, stamping
@@ -102,6 +104,7 @@ def measure() -> dict[str, Any]:
         "encode_plus_decode_ms_max": GOAL_CODEC_MS,
         "ratio_met": png["ratio_p50"] <= GOAL_RATIO,
         "codec_ms_met": png["encode_plus_decode_ms_p50"] <= GOAL_CODEC_MS,
+        "codec_cpu_ms_met": png["encode_plus_decode_cpu_ms"]["p50"] <= GOAL_CODEC_MS,
     }
     return out
 
@@ -149,13 +152,15 @@ def with_encoding(frame: RgbdFrame, encoding: str) -> RgbdFrame:
 def codec_numbers(frames: list[RgbdFrame], encoding: str) -> dict[str, Any]:
     frames = [with_encoding(f, encoding) for f in frames]
     decode(encode(frames[0]))  # warm-up: OpenCV's first call loads its codecs
-    enc_ms, dec_ms, sizes, depth_err_m, rgb_err = [], [], [], 0.0, 0.0
+    enc_ms, dec_ms, cpu_ms, sizes, depth_err_m, rgb_err = [], [], [], [], 0.0, 0.0
     for f in frames:
+        c0 = time.process_time()
         t0 = time.perf_counter()
         data = encode(f)
         t1 = time.perf_counter()
         back = decode(data)
         t2 = time.perf_counter()
+        cpu_ms.append((time.process_time() - c0) * 1e3)
         assert isinstance(back, RgbdFrame)
         enc_ms.append((t1 - t0) * 1e3)
         dec_ms.append((t2 - t1) * 1e3)
@@ -175,6 +180,7 @@ def codec_numbers(frames: list[RgbdFrame], encoding: str) -> dict[str, Any]:
         "decode_ms": _stats(dec_ms),
         "encode_plus_decode_ms_p50": round(float(np.median(total)), 2),
         "encode_plus_decode_ms_max": round(float(np.max(total)), 2),
+        "encode_plus_decode_cpu_ms": _stats(cpu_ms),
         "depth_error_max_mm": round(depth_err_m * 1e3, 5),
         "rgb_mean_abs_error_max": round(rgb_err, 3),
     }
