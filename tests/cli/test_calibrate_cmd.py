@@ -203,3 +203,25 @@ def test_auto_needs_images_and_markers_need_a_scene_with_markers(
             "markers", "--estimate", POSE]  # fmt: skip
     assert main(argv) == 2
     assert "scene 'smoke-lever' has no markers" in _last_error(capsys)
+
+
+def test_markers_and_edges_join_one_problem(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    paths = {}
+    for cam in ("left", "right"):
+        paths[cam] = tmp_path / f"{cam}.png"
+        argv = ["site", "render", "smoke-lever-markers", "--camera", cam, "-o", str(paths[cam])]
+        assert main(argv) == 0
+    capsys.readouterr()
+    images = f"left={paths['left']},right={paths['right']}"
+    argv = ["calibrate", "smoke-lever-markers", "--images", images, "--auto", "both",
+            "--estimate", POSE, "--json"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    # 16 marker corners (two markers, both cameras) in the points, edges in the solver.
+    assert len(report["points"]) == 16 and report["trusted"] is True
+    nominal = load_scene("smoke-lever-markers")
+    # Measured +40.06 mm (true +40.03 mm).
+    est_x = report["parameters"]["lever.position.x"]["estimate"]
+    assert est_x - nominal.value("lever.position.x") == pytest.approx(0.04003, abs=1.5e-3)
