@@ -264,3 +264,16 @@ def test_a_rejected_command_does_not_advance_the_sites_last_stamp(scene, bad) ->
     later = [site.apply(ArmCommand(stamp_s=0.01 * k, p_world=GOOD_P)) for k in range(100)]
     assert sum(v.accepted for v in later) == 100
     assert not verdict.accepted
+
+
+def test_after_a_stall_a_fresh_command_is_not_taken_for_one_from_the_future(scene) -> None:
+    # Issue 11: a site on the wall clock that was not scheduled for 2 s (a busy machine) has
+    # physics 2 s behind its clock until its next step(); a command stamped now is fresh.
+    clock = SimClock()
+    site = SimSite(scene, clock=clock)
+    clock.advance(2.0)  # no step: site.time_s is still 0
+    assert site.time_s < 0.01
+    assert site.apply(ArmCommand(stamp_s=1.99, p_world=GOOD_P)).accepted
+    lead = GuardLimits().max_stamp_lead_s
+    verdict = site.apply(ArmCommand(stamp_s=2.0 + lead + 0.01, p_world=GOOD_P))
+    assert not verdict.accepted and "ahead of the site" in (verdict.reason or "")

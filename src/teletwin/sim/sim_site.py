@@ -170,9 +170,12 @@ class SimSite:
     # ----------------------------------------------------------------- commands
     def apply(self, command: object) -> Verdict:
         """Check ``command`` with the guard and, if accepted, make it the arm's goal."""
+        # "Ahead of the site" is ahead of its clock: after a stall (the machine was busy) the
+        # physics, behind its clock until the next step(), must not make fresh commands look
+        # as if they came from the future.
         verdict = check_command(
             command, self.spec, self.workspace, self._limits,
-            now_s=self.time_s, last_stamp_s=self._last_stamp_s,
+            now_s=max(self.time_s, self._clock.now_s()), last_stamp_s=self._last_stamp_s,
         )  # fmt: skip
         self.stats.record(verdict)
         if not verdict.accepted:
