@@ -282,18 +282,22 @@ def _match(
             min_gradient=options.min_gradient,
         )  # fmt: skip
         idx = np.flatnonzero(ok)
-        for i in idx:
-            f = frames_of[samples.objects[i]]
-            frames.append(f)
+        sample_frames = [frames_of[samples.objects[i]] for i in idx]
+        frames.extend(sample_frames)
         cams.extend([cam_name] * idx.size)
-        # The sample in its frame object's frame at the current estimate (Oyama eq. 6 inverted).
-        for i in idx:
-            fv = scene_x.objects[frames_of[samples.objects[i]]].values
+        # The samples in their frame object's frame at the current estimate (Oyama eq. 6
+        # inverted), one rotation per frame.
+        p_local = np.empty((idx.size, 3))
+        arr = np.asarray(sample_frames)
+        for f in set(sample_frames):
+            fv = scene_x.objects[f].values
             R, _ = rpy_matrix_and_derivatives(
                 fv.get("roll", 0.0), fv.get("pitch", 0.0), fv.get("yaw", 0.0)
             )
             t = np.array([fv["position.x"], fv["position.y"], fv["position.z"]])
-            local.append((samples.p_world[i] - t) @ R)
+            rows = arr == f
+            p_local[rows] = (samples.p_world[idx[rows]] - t) @ R
+        local.append(p_local)
         found.append(samples.pixel[idx] + (offset[idx] * scale)[:, None] * samples.normal[idx])
         normal.append(samples.normal[idx])
         _, inv = np.unique(samples.edge[idx], return_inverse=True)
@@ -303,7 +307,7 @@ def _match(
         return _Matched([], [], np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 2)),
                         np.zeros(0, dtype=np.intp), EDGE_SIGMA_PX * scale, searched)  # fmt: skip
     return _Matched(
-        frames, cams, np.array(local), np.vstack(found), np.vstack(normal),
+        frames, cams, np.vstack(local), np.vstack(found), np.vstack(normal),
         np.concatenate(cluster), EDGE_SIGMA_PX * scale, searched,
     )  # fmt: skip
 

@@ -121,7 +121,21 @@ def occluded(geoms: Sequence[Geom], camera: Camera, p_world: FloatArray) -> npt.
     limit = dist - np.maximum(_HIDDEN_TOL_M, _HIDDEN_TOL_REL * dist)
     hidden = np.zeros(len(dist), dtype=bool)
     for g in geoms:
-        hidden |= _entry(g, c, dirs) < limit
+        # Bounding-sphere test first: most solids are nowhere near the rays.
+        centre = g.T_world_geom.translation() - c
+        radius = (
+            float(np.linalg.norm(g.size))
+            if g.shape != "box"
+            else 0.5 * float(np.linalg.norm(g.size))
+        )
+        along = dirs @ centre
+        near = (along > -radius) & (along < dist + radius)
+        near &= np.sum(centre * centre) - along * along <= radius * radius
+        if not near.any():
+            continue
+        rows = np.flatnonzero(near & ~hidden)
+        if rows.size:
+            hidden[rows] |= _entry(g, c, dirs[rows]) < limit[rows]
     return hidden
 
 
