@@ -109,7 +109,9 @@ def _entry(geom: Geom, origin_world: FloatArray, dirs_world: FloatArray) -> Floa
         return _hit_box(np.ascontiguousarray(o), d, 0.5 * np.asarray(geom.size))
     if geom.shape == "cylinder":
         return _hit_cylinder(np.ascontiguousarray(o), d, geom.size[0], 0.5 * geom.size[2])
-    return _hit_sphere(np.ascontiguousarray(o), d, geom.size[0])
+    if geom.shape == "sphere":
+        return _hit_sphere(np.ascontiguousarray(o), d, geom.size[0])
+    return np.full(d.shape[0], np.inf)  # a shape without a ray test hides nothing
 
 
 def occluded(geoms: Sequence[Geom], camera: Camera, p_world: FloatArray) -> npt.NDArray[np.bool_]:
