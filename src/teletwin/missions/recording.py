@@ -12,7 +12,7 @@ step). At default rates it records
   the cloud as PointCloud), events (``/events`` as foxglove.Log, mission steps included);
 - the series the missions judge from, losslessly: every row of the master's log on
   ``/master/log`` and of the site's ground truth on ``/eval/truth`` (float64, base64), in
-  batches at 100 Hz; ``/eval/tf`` (ground-truth poses) at 20 Hz — the site's ground truth
+  batches every 0.25 s; ``/eval/tf`` (ground-truth poses) at 20 Hz — the site's ground truth
   only on ``/eval/...``;
 - at the end, what the mission computed before its final section (``/mission/results``)
   and the end-of-run snapshot its final section reads (``/mission/end``, see
@@ -96,7 +96,9 @@ class SessionRecording:
         recorder: where it goes (a disabled one records nothing).
         mission: the mission's name (in ``/mission/settings``).
         settings: the run's settings, JSON-able.
-        fast_hz: rate of tf, force, command, state and the series batches.
+        fast_hz: rate of tf, force, command and state.
+        series_hz: rate of the batches of master-log and ground-truth rows (every row is
+            recorded; a batch every 0.25 s keeps the steps that pay for one rare).
         link_hz: rate of the link statistics.
         eval_tf_hz: rate of the ground-truth poses on ``/eval/tf``.
         cloud_stride: every n-th point of an RGB-D cloud is recorded.
@@ -109,6 +111,7 @@ class SessionRecording:
         mission: str,
         settings: Mapping[str, Any],
         fast_hz: float = 100.0,
+        series_hz: float = 4.0,
         link_hz: float = 10.0,
         eval_tf_hz: float = 20.0,
         cloud_stride: int = 4,
@@ -121,9 +124,10 @@ class SessionRecording:
         self._stride = max(1, int(cloud_stride))
         # Phases within a fast period, so that no step records everything.
         p = self._fast_s / 5
-        self._next = {"tf": 0.0, "force": p, "state": 2 * p, "log": 3 * p, "truth": 4 * p}
+        self._next = {"tf": 0.0, "force": p, "state": 2 * p, "log": 3.5 * p, "truth": 1.5 * p}
         self._next["link"], self._next["eval_tf"] = 2.5 * p, 4 * p
         self._period = {k: self._fast_s for k in self._next}
+        self._period["log"] = self._period["truth"] = 1.0 / series_hz
         self._period["link"], self._period["eval_tf"] = self._link_s, self._eval_tf_s
         self._log_i = 0
         self._truth_i = 0
@@ -162,6 +166,8 @@ class SessionRecording:
             self._master_log(session, now)
         if due("truth", now):
             self._truth(session, now)
+        if due("eval_tf", now):
+            self._eval_tf(session, now)
         if due("link", now):
             self._link(session, now)
         st = session.station
@@ -286,11 +292,15 @@ class SessionRecording:
             cols[f"object.{name}"] = _pack(rows[i:n])
         self._truth_i = n
         self.recorder.evaluation("truth", now, cols)
-        if self._due("eval_tf", now):
-            at = {"truth/tcp": tr.tcp_m[-1]}
-            for name, rows in tr.objects.items():
-                at[f"truth/{name}"] = rows[-1]
-            self.recorder.tf(now, {}, p_world_frames=at, topic="/eval/tf")
+
+    def _eval_tf(self, session: AnySession, now: float) -> None:
+        tr = session.truth
+        if not tr.t_s:
+            return
+        at = {"truth/tcp": tr.tcp_m[-1]}
+        for name, rows in tr.objects.items():
+            at[f"truth/{name}"] = rows[-1]
+        self.recorder.tf(now, {}, p_world_frames=at, topic="/eval/tf")
 
     def _link(self, session: AnySession, now: float) -> None:
         counters = session.link_counters()

@@ -87,7 +87,7 @@ def frame_transforms(
     stamp = timestamp(t_s)
     out = []
     for child, p in (p_parent_child or {}).items():
-        x, y, z = (float(v) for v in np.asarray(p, dtype=np.float64).reshape(3))
+        x, y, z = np.asarray(p, dtype=np.float64).reshape(3).tolist()
         qx, qy, qz, qw = _NO_ROTATION
         out.append(
             FrameTransform(
