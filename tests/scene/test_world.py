@@ -73,3 +73,61 @@ def test_world_top_level_keys_are_checked(tmp_path: Path) -> None:
     path.write_text("scene: smoke-lever\nerorrs: {lever.yaw: 0.1}\n")
     with pytest.raises(SceneError, match=r"unknown field\(s\) \['erorrs'\]; valid: \['descr"):
         load_world(path)
+
+
+def _unmodelled_world(tmp_path: Path, body: str) -> Path:
+    path = tmp_path / "w.yaml"
+    path.write_text(f"scene: space-ball\nunmodelled:\n{body}")
+    return path
+
+
+def test_unmodelled_objects_are_in_the_true_scene_only(tmp_path: Path) -> None:
+    path = _unmodelled_world(
+        tmp_path,
+        "  mug: {kind: mesh, shape: mug, position: [0.45, 0.1, 0.4], fixed: false}\n"
+        "  crate: {kind: box, position: [0.7, 0.2, 0.45], size: [0.1, 0.1, 0.1]}\n",
+    )
+    w = load_world(path)
+    assert sorted(w.unmodelled) == ["crate", "mug"]
+    assert "mug" not in w.scene.objects and "crate" not in w.scene.objects
+    true = w.true_scene()
+    assert true.objects["mug"].kind == "mesh" and not true.objects["mug"].fixed
+    assert true.value("mug.position.x") == pytest.approx(0.45)
+    assert true.value("crate.size.x") == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("body", "match"),
+    [
+        ("  ball: {kind: sphere, radius: 0.03}\n", r"unmodelled\.ball: the scene already has"),
+        ("  mug: {kind: mesh, shape: mug, colour: [1, 0, 0]}\n", r"unmodelled\.mug: unknown fiel"),
+        ("  mug: {kind: mesh}\n", r"unmodelled\.mug: a mesh needs shape: \['bottle', 'bracket'"),
+        ("  - mug\n", r"unmodelled: must map object names to object fields"),
+        ("  robot: {kind: sphere, radius: 0.03}\n", r"unmodelled: name 'robot' must be an id"),
+    ],
+)
+def test_unmodelled_objects_are_parsed_strictly(tmp_path: Path, body: str, match: str) -> None:
+    with pytest.raises(SceneError, match=match):
+        load_world(_unmodelled_world(tmp_path, body))
+
+
+def test_builtin_unknown_object_world_has_a_mug_the_design_data_lacks() -> None:
+    import numpy as np
+
+    from teletwin.scene import inverse_kinematics
+
+    w = load_world("unknown-object")
+    assert sorted(w.scene.objects) == ["blue_box", "table"]
+    assert list(w.unmodelled) == ["mug"]
+    true = w.true_scene()
+    mug = true.objects["mug"]
+    centroid = true.feature("mug.centroid").p_world
+    cam = true.camera("rgbd")
+    distance = float(np.linalg.norm(centroid - cam.position_world))
+    assert 0.6 <= distance <= 1.0  # the issue's 0.6–1.0 m
+    p_cam = cam.to_camera(true.T_world_object("mug").apply(mug.mesh.vertices_m))
+    uv = cam.intrinsics.project_camera(p_cam)
+    assert np.all((uv >= 0) & (uv < [640, 480]))  # all of it in the sensor's image
+    # On the table top (z = 0.40) and graspable from above at its centroid.
+    assert true.value("mug.position.z") == pytest.approx(0.40)
+    assert inverse_kinematics(true.robot, centroid + np.array([0, 0, 0.02]), np.pi / 2) is not None

@@ -4,6 +4,15 @@ from teletwin.scene.faces import FACES, face_rotation
 from teletwin.scene.fields import check_keys, shown
 from teletwin.scene.loader import builtin_scene_names, load_scene, parse_scene
 from teletwin.scene.markers import FAMILIES, MARKER_STANDOFF_M, Marker, corner_feature_name
+from teletwin.scene.mesh_shape import SHARP_EDGE_DEG, MeshShape
+from teletwin.scene.meshes import (
+    SHAPES,
+    bottle_mesh,
+    bracket_mesh,
+    mug_mesh,
+    procedural_mesh,
+    shape_dimensions,
+)
 from teletwin.scene.model import Scene, SceneObject
 from teletwin.scene.mounts import (
     CAMERA_LOCALS,
@@ -22,6 +31,7 @@ from teletwin.scene.robot import (
     inverse_kinematics,
 )
 from teletwin.scene.tcp import closing_axis_world, tcp_pitch_rad, tcp_pose
+from teletwin.scene.unknown_object import UNKNOWN_OBJECT_SHAPES, unknown_object_world
 from teletwin.scene.visibility import edge_faces_camera, visible_features
 from teletwin.scene.world import World, load_world, parse_world
 from teletwin.scene.writer import save_scene, scene_to_mapping
@@ -36,17 +46,23 @@ __all__ = [
     "MARKER_STANDOFF_M",
     "ROBOT_BASE_LOCALS",
     "R_MOUNT_OPTICAL",
+    "SHAPES",
+    "SHARP_EDGE_DEG",
+    "UNKNOWN_OBJECT_SHAPES",
     "Edge",
     "Feature",
     "Geom",
     "Joint",
     "Marker",
+    "MeshShape",
     "Parameter",
     "PlacedMarker",
     "RobotSpec",
     "Scene",
     "SceneObject",
     "World",
+    "bottle_mesh",
+    "bracket_mesh",
     "builtin_scene_names",
     "camera_mount_values",
     "check_keys",
@@ -62,13 +78,17 @@ __all__ = [
     "load_scene",
     "load_world",
     "mount_values_to_T",
+    "mug_mesh",
     "parse_scene",
     "parse_world",
+    "procedural_mesh",
     "read_text",
     "save_scene",
     "scene_to_mapping",
+    "shape_dimensions",
     "shown",
     "tcp_pitch_rad",
     "tcp_pose",
+    "unknown_object_world",
     "visible_features",
 ]

@@ -12,7 +12,7 @@ Schema (lengths in metres, angles in radians unless the key ends in ``_deg``)::
         look_at: [x, y, z]                         # or rpy: [r, p, y] of the OpenCV frame
     objects:
       lever:
-        kind: lever                                # box|cylinder|sphere|lever|button|fan
+        kind: lever                                # box|cylinder|sphere|lever|button|fan|mesh
         position: [x, y, z]
         rpy: [roll, pitch, yaw]                    # or rpy_deg
         size: [x, y, z]                            # box, lever base, fan housing
@@ -29,6 +29,11 @@ Schema (lengths in metres, angles in radians unless the key ends in ``_deg``)::
         fixed: true                                # false for free bodies (the ball)
         markers:                                   # box, lever (base), fan (housing)
           - {id: 3, family: DICT_4X4_50, size_m: 0.05, face: "+x", offset: [0.0, -0.04]}
+      mug:
+        kind: mesh                                 # a solid given by its triangles:
+        shape: mug                                 # mug|bottle|bracket (teletwin.scene.meshes)
+        dimensions: {radius: 0.04, height: 0.10}   # the shape's named sizes; defaults otherwise
+        # or vertices: [[x, y, z], ...] (object frame) and faces: [[i, j, k], ...] (outward)
 
 A camera or the robot may give ``sigma:`` for its mount parameters (``camera.left.yaw``,
 ``robot.base.position.x``; see :mod:`teletwin.scene.mounts`), and the robot ``markers:``
@@ -50,6 +55,8 @@ from teletwin.geometry import SE3, SO3
 from teletwin.scene.faces import FACES
 from teletwin.scene.fields import boolean, check_keys, integer, mapping, number, shown, text, vector
 from teletwin.scene.markers import Marker, parse_markers
+from teletwin.scene.mesh_shape import MeshShape
+from teletwin.scene.meshes import SHAPES, procedural_mesh
 from teletwin.scene.model import Scene, SceneObject
 from teletwin.scene.mounts import (
     CAMERA_LOCALS,
@@ -62,12 +69,19 @@ from teletwin.scene.params import DEFAULT_SIGMA, LOCAL_PARAMETERS, Kind, closest
 from teletwin.scene.robot import parse_robot
 from teletwin.scene.yaml_file import read_yaml
 
-__all__ = ["builtin_scene_names", "load_scene", "parse_scene", "read_yaml", "resolve_scene_path"]
+__all__ = [
+    "builtin_scene_names",
+    "load_scene",
+    "parse_object",
+    "parse_scene",
+    "read_yaml",
+    "resolve_scene_path",
+]
 
 _OBJECT_KEYS = {
     "kind", "position", "rpy", "rpy_deg", "size", "radius", "length", "color", "mass_kg",
     "friction", "stiffness_n_per_m", "sigma", "parent", "face", "joint_range", "fixed",
-    "markers",
+    "markers", "shape", "dimensions", "vertices", "faces",
 }  # fmt: skip
 _CAMERA_KEYS = {"intrinsics", "distortion", "position", "look_at", "rpy", "sigma"}
 _MARKER_KINDS = ("box", "lever", "fan")
@@ -135,7 +149,57 @@ def _parse_camera(name: str, raw: Any, where: str) -> Camera:
     return Camera(name, intrinsics, T)
 
 
-def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
+def _parse_mesh(raw: Mapping[Any, Any], kind: str, where: str) -> MeshShape | None:
+    """The ``shape:``/``dimensions:`` or ``vertices:``/``faces:`` of a mesh object."""
+    keys = [k for k in ("shape", "dimensions", "vertices", "faces") if k in raw]
+    if kind != "mesh":
+        if keys:
+            raise SceneError(f"{where}.{keys[0]}: only a mesh object (kind: mesh) takes {keys}")
+        return None
+    if "shape" in raw and ("vertices" in raw or "faces" in raw):
+        raise SceneError(f"{where}: give shape: (and dimensions:) or vertices: and faces:")
+    if "shape" in raw:
+        shape = raw["shape"]
+        if not isinstance(shape, str) or shape not in SHAPES:
+            raise SceneError(f"{where}.shape: {shown(shape)} is not one of {sorted(SHAPES)}")
+        dims_raw = mapping(raw.get("dimensions") or {}, f"{where}.dimensions", "sizes (m)")
+        dims: dict[str, float] = {}
+        for k, v in dims_raw.items():
+            if not isinstance(k, str):
+                raise SceneError(f"{where}.dimensions: key {shown(k)} must be a dimension name")
+            dims[k] = number(v, f"{where}.dimensions.{k}", positive=True)
+        try:
+            return procedural_mesh(shape, dims)
+        except SceneError as exc:
+            raise SceneError(f"{where}.dimensions: {exc}") from None
+    if "dimensions" in raw:
+        raise SceneError(f"{where}.dimensions: only with shape: {sorted(SHAPES)}")
+    if "vertices" not in raw or "faces" not in raw:
+        raise SceneError(
+            f"{where}: a mesh needs shape: {sorted(SHAPES)} or both vertices: and faces:"
+        )
+    verts, faces = raw["vertices"], raw["faces"]
+    if not isinstance(verts, list) or not isinstance(faces, list):
+        raise SceneError(f"{where}: vertices: and faces: must be lists of [x, y, z] / [i, j, k]")
+    v = np.array([vector(p, 3, f"{where}.vertices[{i}]") for i, p in enumerate(verts)])
+    f = [
+        [integer(x, f"{where}.faces[{i}]") for x in (t if isinstance(t, list) else [t])]
+        for i, t in enumerate(faces)
+    ]
+    if any(len(t) != 3 for t in f):
+        raise SceneError(f"{where}.faces: each face is three vertex indices [i, j, k]")
+    try:
+        return MeshShape(v.reshape(-1, 3), np.array(f, dtype=np.int64).reshape(-1, 3))
+    except SceneError as exc:
+        raise SceneError(f"{where}: {exc}") from None
+
+
+def parse_object(name: str, raw: Any, where: str) -> SceneObject:
+    """One object's fields (the ``objects:`` schema above) → a :class:`SceneObject`.
+
+    Raises:
+        SceneError: naming ``where`` and the field.
+    """
     raw = mapping(raw, where, "object fields")
     check_keys(raw, _OBJECT_KEYS, where)
     kind = raw.get("kind")
@@ -223,6 +287,7 @@ def _parse_object(name: str, raw: Any, where: str) -> SceneObject:
         joint_range=(float(jr[0]), float(jr[1])),
         fixed=boolean(raw.get("fixed", True), f"{where}.fixed"),
         markers=markers,
+        mesh=_parse_mesh(raw, kind, where),
     )
 
 
@@ -277,7 +342,7 @@ def parse_scene(data: Mapping[str, Any], *, source: str = "<memory>") -> Scene:
                 f"{source}: objects: {name!r} is reserved for the mount parameters "
                 f"({CAMERA_PREFIX}.<name>.yaw, {ROBOT_BASE_PREFIX}.yaw); rename the object"
             )
-        objects[name] = _parse_object(name, raw, f"{source}: objects.{name}")
+        objects[name] = parse_object(name, raw, f"{source}: objects.{name}")
     for obj in objects.values():
         if obj.parent is not None:
             parent = objects.get(obj.parent)

@@ -21,6 +21,7 @@ from teletwin.errors import SceneError
 from teletwin.geometry import SE3
 from teletwin.pickling import FrozenPickle
 from teletwin.scene.markers import Marker
+from teletwin.scene.mesh_shape import MeshShape
 from teletwin.scene.mounts import (
     CAMERA_LOCALS,
     CAMERA_PREFIX,
@@ -33,6 +34,7 @@ from teletwin.scene.mounts import (
     robot_with_base,
 )
 from teletwin.scene.params import (
+    DEFAULT_SIGMA,
     LOCAL_PARAMETERS,
     Kind,
     Parameter,
@@ -73,6 +75,7 @@ class SceneObject(FrozenPickle):
         joint_range: articulation range (rad for hinges, m for slides).
         fixed: True for objects bolted to the site; False for free bodies (the ball).
         markers: fiducials on the object's box part (box, lever base, fan housing).
+        mesh: the solid of a ``mesh`` object, object frame (None for the other kinds).
     """
 
     name: str
@@ -89,8 +92,14 @@ class SceneObject(FrozenPickle):
     joint_range: tuple[float, float] = (0.0, 0.0)
     fixed: bool = True
     markers: tuple[Marker, ...] = ()
+    mesh: MeshShape | None = None
 
     def __post_init__(self) -> None:
+        if (self.kind == "mesh") != (self.mesh is not None):
+            raise SceneError(
+                f"{self.name}: a mesh object needs its MeshShape and only a mesh object has one "
+                f"(kind {self.kind!r}, mesh {'given' if self.mesh is not None else 'None'})"
+            )
         object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
         object.__setattr__(self, "sigma", MappingProxyType(dict(self.sigma)))
         for local, v in self.values.items():
@@ -224,6 +233,81 @@ class Scene(FrozenPickle):
             {n: self.value(n) + float(d) for n, d in offsets.items()}, where=where
         )
 
+    def with_object(self, obj: SceneObject) -> Scene:
+        """A new scene with ``obj`` added (or replacing the object of its name).
+
+        Raises:
+            SceneError: its name is a mount prefix, or its parent is not a box here.
+        """
+        if obj.name in ("camera", "robot") or not obj.name.isidentifier():
+            raise SceneError(f"object name {obj.name!r} must be an identifier, not camera/robot")
+        if obj.parent is not None:
+            parent = self.objects.get(obj.parent)
+            if parent is None or parent.kind != "box":
+                boxes = sorted(n for n, o in self.objects.items() if o.kind == "box")
+                raise SceneError(f"{obj.name}.parent: {obj.parent!r} is not a box; boxes: {boxes}")
+        return replace(self, objects={**self.objects, obj.name: obj}, _cache={})
+
+    def without_object(self, name: str) -> Scene:
+        """A new scene without object ``name`` (nor the buttons on it)."""
+        if name not in self.objects:
+            raise SceneError(f"unknown object {name!r}; valid: {sorted(self.objects)}")
+        keep = {n: o for n, o in self.objects.items() if n != name and o.parent != name}
+        return replace(self, objects=keep, _cache={})
+
+    def with_mesh_object(
+        self,
+        name: str,
+        vertices_m: npt.ArrayLike,
+        faces: npt.ArrayLike,
+        *,
+        T_world_object: SE3 | None = None,
+        rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0),
+        mass_kg: float = 0.3,
+        friction: float = 0.8,
+        stiffness_n_per_m: float = 3000.0,
+        fixed: bool = False,
+        sigma: Mapping[str, float] | None = None,
+    ) -> Scene:
+        """A new scene with a ``mesh`` object (e.g. a reconstructed surface) added.
+
+        Args:
+            vertices_m: (V, 3) metres in the object frame — the world frame when
+                ``T_world_object`` is None (the object's pose is then the identity).
+            faces: (F, 3) vertex indices, counter-clockwise seen from outside.
+            T_world_object: the object's pose; only its position and yaw/pitch/roll are kept.
+            sigma: prior sigma of its pose parameters (defaults otherwise).
+
+        Raises:
+            SceneError: bad vertices or faces, or a name already taken by another kind.
+        """
+        for what, v in (("mass_kg", mass_kg), ("friction", friction),
+                        ("stiffness_n_per_m", stiffness_n_per_m)):  # fmt: skip
+            if not (np.isfinite(v) and v > 0):
+                raise SceneError(f"{name}.{what}: must be a positive finite number, got {v}")
+        T = T_world_object if T_world_object is not None else SE3.identity()
+        p = T.translation()
+        roll, pitch, yaw = T.rotation().as_rpy_radians()
+        values = {
+            "position.x": float(p[0]), "position.y": float(p[1]), "position.z": float(p[2]),
+            "roll": float(roll), "pitch": float(pitch), "yaw": float(yaw),
+        }  # fmt: skip
+        prior = {k: DEFAULT_SIGMA[k] for k in LOCAL_PARAMETERS["mesh"]}
+        for k, v in (sigma or {}).items():
+            if k not in prior or not (np.isfinite(v) and v > 0):
+                raise SceneError(
+                    f"{name}.sigma.{k}: must be a positive number for one of {list(prior)}"
+                )
+            prior[k] = float(v)
+        if name in self.objects and self.objects[name].kind != "mesh":
+            raise SceneError(f"{name}: already a {self.objects[name].kind} in this scene")
+        obj = SceneObject(
+            name=name, kind="mesh", values=values, sigma=prior, rgba=rgba, mass_kg=mass_kg,
+            friction=friction, stiffness_n_per_m=stiffness_n_per_m, fixed=fixed,
+            mesh=MeshShape(vertices_m, faces),  # type: ignore[arg-type]
+        )  # fmt: skip
+        return self.with_object(obj)
+
     def with_joint(self, obj: str, joint_rad: float) -> Scene:
         objects = dict(self.objects)
         objects[obj] = replace(objects[obj], joint_rad=float(joint_rad))
@@ -256,6 +340,7 @@ class Scene(FrozenPickle):
             joint_rad=obj.joint_rad,
             joint_range=obj.joint_range,
             markers=obj.markers,
+            mesh=obj.mesh,
         )
         self._cache[key] = out
         return out

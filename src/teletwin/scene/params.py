@@ -24,7 +24,7 @@ __all__ = [
     "split_name",
 ]
 
-Kind = Literal["box", "cylinder", "sphere", "lever", "button", "fan"]
+Kind = Literal["box", "cylinder", "sphere", "lever", "button", "fan", "mesh"]
 
 _POSITION = ("position.x", "position.y", "position.z")
 _RPY = ("roll", "pitch", "yaw")
@@ -40,6 +40,8 @@ LOCAL_PARAMETERS: dict[str, tuple[str, ...]] = {
     "button": (*_POSITION, "radius", "length"),
     # housing box (size), rotor (radius)
     "fan": (*_POSITION, *_RPY, *_SIZE, "radius"),
+    # a solid given by its triangles (teletwin.scene.mesh_shape); only its pose is a parameter
+    "mesh": (*_POSITION, *_RPY),
 }
 
 # Prior sigma when the scene file gives none: design data is good to about a centimetre,

@@ -10,7 +10,9 @@ Conventions (object frame): a box is centred at its origin with full extents ``s
 cylinder's axis is local z, centred; the lever's base is a box, its hinge is on the base's
 +x face with axis local y, and its handle points along local +z at angle 0 and tips towards
 +x as the angle grows; a button is a short cylinder on a face of its parent box, axis along
-the face normal; a fan is a housing box with its rotor axis along local x.
+the face normal; a fan is a housing box with its rotor axis along local x; a mesh is its
+:class:`~teletwin.scene.mesh_shape.MeshShape` in the object frame (feature: its centroid;
+edges: its sharp edges).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy.typing as npt
 from teletwin.geometry import SE3, SO3
 from teletwin.scene.faces import face_rotation
 from teletwin.scene.markers import Marker, corner_feature_name, marker_corners_local
+from teletwin.scene.mesh_shape import MeshShape
 
 __all__ = [
     "Edge",
@@ -41,7 +44,7 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-Shape = Literal["box", "cylinder", "sphere"]
+Shape = Literal["box", "cylinder", "sphere", "mesh"]
 
 _NO_NORMALS = np.zeros((0, 3))
 _RIM_ANGLES_DEG = (0, 90, 180, 270)
@@ -50,7 +53,9 @@ _RIM_SEGMENTS = 24
 
 @dataclass(frozen=True)
 class Geom:
-    """A solid part. ``size``: box full extents; cylinder (radius, radius, length); sphere r."""
+    """A solid part. ``size``: box full extents; cylinder (radius, radius, length); sphere r;
+    mesh the full extents of its vertices' bounding box (object frame). ``mesh``: the
+    triangles of a mesh part in its geom frame (None for the other shapes)."""
 
     name: str
     object: str
@@ -59,6 +64,7 @@ class Geom:
     T_world_geom: SE3
     size: tuple[float, float, float]
     rgba: tuple[float, float, float, float]
+    mesh: MeshShape | None = None
 
 
 @dataclass(frozen=True)
@@ -229,6 +235,7 @@ def expand_object(
     joint_rad: float = 0.0,
     joint_range: tuple[float, float] = (0.0, 0.0),
     markers: Sequence[Marker] = (),
+    mesh: MeshShape | None = None,
 ) -> Expanded:
     """Expand one object into geoms, features, edges and joints (world frame).
 
@@ -239,6 +246,7 @@ def expand_object(
         joint_rad: the lever's handle angle (radians) for drawing.
         markers: fiducials on the box part (box, lever base, fan housing); their corners
             are features ``<name>.marker_<id>.corner_<k>``.
+        mesh: the solid of a ``mesh`` object (object frame).
     """
     geoms: list[Geom] = []
     features: list[Feature] = []
@@ -324,6 +332,16 @@ def expand_object(
         features += [ft for ft in f if "_bottom_" not in ft.name and "bottom_center" not in ft.name]
         edges += e
         joints.append(Joint(name, "rotor", "hinge", T_rotor, (-np.inf, np.inf)))
+    elif kind == "mesh":
+        assert mesh is not None  # SceneObject refuses a mesh object without one
+        geoms.append(Geom(name, name, "body", "mesh", T, mesh.extent_m, rgba, mesh))
+        features.append(Feature(f"{name}.centroid", name, T.apply(mesh.centroid_m)))
+        idx, normals = mesh.sharp_edges()
+        p = T.apply(mesh.vertices_m)
+        n_world = normals @ T.rotation().as_matrix().T
+        edges += [
+            Edge(name, p[a], p[b], n) for (a, b), n in zip(idx.tolist(), n_world, strict=True)
+        ]
     else:  # pragma: no cover - kinds are validated by the loader
         raise AssertionError(kind)
     placed: list[PlacedMarker] = []

@@ -10,6 +10,7 @@ import numpy as np
 import yaml
 
 from teletwin.scene.markers import Marker
+from teletwin.scene.mesh_shape import MeshShape
 from teletwin.scene.model import Scene
 
 __all__ = ["save_scene", "scene_to_mapping"]
@@ -29,6 +30,18 @@ def _marker(m: Marker) -> dict[str, Any]:
     else:
         d["face"], d["offset"] = m.face, [_r(x) for x in m.offset_m]
     return d
+
+
+def _mesh(mesh: MeshShape) -> dict[str, Any]:
+    """A procedural mesh as its recipe; any other as its vertices and faces."""
+    recipe = dict(mesh.recipe)
+    if "shape" in recipe:
+        shape = recipe.pop("shape")
+        return {"shape": shape, "dimensions": {k: _r(float(v)) for k, v in recipe.items()}}
+    return {
+        "vertices": [[float(x) for x in p] for p in mesh.vertices_m],
+        "faces": [[int(i) for i in t] for t in mesh.faces],
+    }
 
 
 def _sigma_of(scene: Scene, prefix: str) -> dict[str, float]:
@@ -65,6 +78,8 @@ def scene_to_mapping(scene: Scene) -> dict[str, Any]:
             d["fixed"] = False
         if o.markers:
             d["markers"] = [_marker(m) for m in o.markers]
+        if o.mesh is not None:
+            d |= _mesh(o.mesh)
         objects[o.name] = d
     cameras: dict[str, Any] = {}
     for c in scene.cameras.values():
