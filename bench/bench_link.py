@@ -385,6 +385,7 @@ def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
     rng = np.random.default_rng(12)
     ep = f"tcp/127.0.0.1:{free_port()}"
     detect, moved, before_hold, spurious = [], [], [], 0
+    diag: list[dict[str, Any]] = []
     with children() as kids, tempfile.TemporaryFile("w+") as log:
         site = Child(["-m", "bench.link.hold", "--role", "site", "--endpoint", ep], log=log)
         kids.append(site)
@@ -405,6 +406,13 @@ def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
             hold = _next_event(site, "hold", 15.0)
             master.kill()
             detect.append(hold["t_hold_s"] - t_kill)
+            last = hold["last_command_t_s"]
+            diag.append({
+                "hold_after_kill_s": round(detect[-1], 4),
+                "hold_after_last_command_stamp_s": None if last is None
+                else round(hold["t_hold_s"] - last, 4),
+                "site_max_tick_gap_s": round(hold["max_tick_gap_s"], 4),
+            })  # fmt: skip
             moved.append(hold["moved_after_hold_m"])
             hist = [(t, np.asarray(p)) for t, p in hold["tcp_history"]]
             at_kill = min(hist, key=lambda tp: abs(tp[0] - t_kill))[1]
@@ -427,6 +435,10 @@ def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
             "note": "towards the last command, before the watchdog; allowed",
         },
         "spurious_holds_before_kill": spurious,
+        # Per kill: the site holds WATCHDOG_S after the last command it accepted; a late
+        # hold shows either a stalled site loop (max tick gap) or commands sent before the
+        # kill but accepted late (hold − last command's stamp > 0.5 s + the link's delay).
+        "per_kill": diag,
         "setup": "smoke-lever SimSite on WallClock, SiteServer watchdog 0.5 s, master "
         "commands at 100 Hz along an 8 cm circle at 0.1 m/s, kill -9 after 2–3 s",
     }
@@ -538,6 +550,7 @@ def bench_missions(seeds: Sequence[int] = MISSION_SEEDS) -> dict[str, Any]:
                     per_seed.append({
                         "where": where, "seed": seed, "success": bool(m.get("success")),
                         "wall_s": round(time.monotonic() - t0, 1),
+                        "loadavg_1min": round(os.getloadavg()[0], 2),
                         "force_error_max_pct_fs": force.get("error_max_pct_fs")
                         if isinstance(force, dict) else None,
                         "phantom_free_motion_rms_mm": m.get("phantom_free_motion_rms_mm"),
@@ -574,11 +587,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     def part(name: str, fn: Any, *args: Any) -> None:
         # One part failing (a child that did not start, a command not there yet) leaves the
         # others' numbers and says what went wrong; the file is rewritten after each part.
+        load0 = os.getloadavg()[0]
         try:
             result[name] = fn(*args)
         except Exception as exc:  # reported in the results, not hidden
             result[name] = {"status": f"failed: {type(exc).__name__}: {exc}"}
             print(f"  {name}: FAILED: {exc}", flush=True)
+        # The machine is shared: each part says how loaded it was (1-min load, 2 cores).
+        result[name]["loadavg_1min_start_end"] = [round(load0, 2), round(os.getloadavg()[0], 2)]
         _write(result)
 
     with tempfile.TemporaryDirectory(prefix="teletwin-bench-link-") as tmp:

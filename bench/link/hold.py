@@ -63,9 +63,11 @@ def site(args: argparse.Namespace) -> None:
     p_hold = np.zeros(3)
     moved = 0.0
     end = time.monotonic() + args.max_s
-    next_tick = time.monotonic()
+    next_tick = last_tick = time.monotonic()
+    max_gap_s = 0.0  # the longest time between two ticks since the last hold (a stalled loop)
     try:
         while (now := time.monotonic()) < end:
+            max_gap_s, last_tick = max(max_gap_s, now - last_tick), now
             server.tick()
             g = server.guard.stats()
             obs = server.last_observation
@@ -86,10 +88,11 @@ def site(args: argparse.Namespace) -> None:
                     "site_time_s": clock.now_s(),
                     "last_command_t_s": None if last is None else last.t_s,
                     "accepted": g.accepted,
+                    "max_tick_gap_s": max_gap_s,
                     "rejected": dict(server.rejected),
                     "tcp_history": list(history),
                 }
-                moved = 0.0
+                moved = max_gap_s = 0.0
             if hold is not None:
                 p = sim.observe().T_world_tcp.translation()
                 moved = max(moved, float(np.linalg.norm(p - p_hold)))
