@@ -1,0 +1,153 @@
+"""Issue 12, session recordings: what recording costs the 1 kHz loop, how big the files are,
+how fast a replay rebuilds the report.
+
+* step — two space-ball sessions side by side in one process (seed 0, the same grasp plan),
+  one taped at the default rates (:class:`teletwin.missions.recording.SessionRecording`),
+  one not; their steps are run in alternating blocks of 100 so that both see the same
+  machine. Per step: the master's part (``MasterStation.tick`` plus, when taped, the tap)
+  and the whole ``Session.step`` (site physics, link, master, tap). p50 / p99 of each, and
+  the ratio on / off. Goal: master p99 on ≤ 1.1 × off.
+* size — each mission run as the demo runs it (seed 0, its default delay), recorded; the
+  file's size per minute of session (simulated time) and per minute of wall time.
+* replay — ``teletwin replay`` of each recording (metrics, figures, report) timed against
+  the live run's wall time; the metrics are checked equal.
+
+Timing: ``time.perf_counter_ns``; the 2 cores here are shared, so rerun on a quiet machine
+for absolute numbers (the ratios are measured in one run, side by side).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from teletwin.master import ball_grasp_plan
+from teletwin.missions import MissionSettings, Session, SessionConfig, get_mission, replay_run
+from teletwin.missions.recording import SessionRecording
+from teletwin.record import Recorder
+from teletwin.scene import load_world
+
+RESULTS = Path(__file__).parent / "results" / "recording.json"
+BLOCK = 100
+STEPS = 12_000  # per session: 12 s of session time
+WARMUP = 1_000
+
+
+def _timed_session(path: Path | None) -> tuple[Session, dict[str, list[int]]]:
+    session = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.1))
+    times: dict[str, list[int]] = {"master": [], "step": []}
+    tick = session.station.tick
+    tape = None
+    if path is not None:
+        tape = SessionRecording(Recorder.open(path), mission="space-ball", settings={"bench": True})
+    last = {"master": 0}
+
+    def timed_tick() -> None:
+        t0 = time.perf_counter_ns()
+        tick()
+        last["master"] = time.perf_counter_ns() - t0
+
+    session.station.tick = timed_tick  # type: ignore[method-assign]
+    if tape is not None:
+
+        def timed_tap(s: Session) -> None:
+            t0 = time.perf_counter_ns()
+            tape(s)
+            last["master"] += time.perf_counter_ns() - t0
+
+        session.taps.append(timed_tap)
+    session._bench_last = last  # type: ignore[attr-defined]
+    session._bench_tape = tape  # type: ignore[attr-defined]
+    return session, times
+
+
+def bench_step() -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as tmp:
+        on, t_on = _timed_session(Path(tmp) / "on.mcap")
+        off, t_off = _timed_session(None)
+        for s in (on, off):
+            s.perform(ball_grasp_plan(s.twin.scene, start=s.current_target()))
+        for k in range(0, STEPS + WARMUP, BLOCK):
+            for s, times in ((on, t_on), (off, t_off)):
+                last = s._bench_last  # type: ignore[attr-defined]
+                for j in range(BLOCK):
+                    t0 = time.perf_counter_ns()
+                    s.step()
+                    dt = time.perf_counter_ns() - t0
+                    if k + j >= WARMUP:
+                        times["step"].append(dt)
+                        times["master"].append(last["master"])
+        on._bench_tape.close()  # type: ignore[attr-defined]
+        size = (Path(tmp) / "on.mcap").stat().st_size
+        for s in (on, off):
+            s.close()
+
+    def stats(v: list[int]) -> dict[str, float]:
+        us = np.asarray(v) / 1e3
+        return {
+            "p50_us": round(float(np.percentile(us, 50)), 1),
+            "p99_us": round(float(np.percentile(us, 99)), 1),
+        }
+
+    out: dict[str, Any] = {"steps": STEPS, "block": BLOCK, "file_bytes": size}
+    for part in ("master", "step"):
+        a, b = stats(t_on[part]), stats(t_off[part])
+        out[part] = {
+            "on": a,
+            "off": b,
+            "p99_ratio": round(a["p99_us"] / b["p99_us"], 3),
+            "p50_ratio": round(a["p50_us"] / b["p50_us"], 3),
+        }
+    return out
+
+
+def bench_missions() -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("smoke-lever", "space-ball"):
+            run_dir = Path(tmp) / name
+            run_dir.mkdir()
+            settings = MissionSettings(seed=0, out_dir=run_dir, record=True)
+            live = get_mission(name).run(load_world(name), settings)
+            live["seed"] = 0
+            path = run_dir / "session.mcap"
+            size = path.stat().st_size
+            t0 = time.perf_counter()
+            got = replay_run(path, Path(tmp) / f"{name}-replay")
+            replay_s = time.perf_counter() - t0
+            same = json.dumps(got.metrics, sort_keys=True, default=str) == json.dumps(
+                live, sort_keys=True, default=str
+            )
+            out[name] = {
+                "sim_s": round(live["sim_s"], 2),
+                "live_wall_s": round(live["wall_s"], 2),
+                "file_mb": round(size / 1e6, 3),
+                "mb_per_session_min": round(size / 1e6 / (live["sim_s"] / 60), 2),
+                "mb_per_wall_min": round(size / 1e6 / (live["wall_s"] / 60), 2),
+                "replay_s": round(replay_s, 2),
+                "replay_over_live": round(replay_s / live["wall_s"], 3),
+                "metrics_equal": same,
+            }
+    return out
+
+
+def main() -> dict[str, Any]:
+    res = {
+        "machine": f"{platform.machine()} {platform.python_version()}",
+        "step": bench_step(),
+        "missions": bench_missions(),
+    }
+    RESULTS.parent.mkdir(exist_ok=True)
+    RESULTS.write_text(json.dumps(res, indent=2) + "\n")
+    print(json.dumps(res, indent=2))
+    return res
+
+
+if __name__ == "__main__":
+    main()
