@@ -14,7 +14,7 @@ from teletwin.camera import Intrinsics, add_kinect_noise, look_at, sigma_z_total
 from teletwin.errors import PerceptionError
 from teletwin.geometry import SE3
 from teletwin.perception.tsdf import TsdfField, TsdfVolume, kinect_weight
-from teletwin.perception.tsdf_distance import signed_distance
+from teletwin.perception.tsdf_distance import signed_distance, signed_distance_at
 from teletwin.perception.tsdf_mesh import extract_mesh
 
 K = Intrinsics(580.0, 580.0, 319.5, 239.5, 640, 480)
@@ -336,3 +336,20 @@ def test_points_outside_or_unobserved_are_free_not_nan(exact_field: TsdfField) -
         signed_distance(exact_field, [[np.nan, 0.0, 0.0]])
     one = signed_distance(exact_field, CENTRE + np.array([0.0, 0.0, RADIUS]))
     assert one.distance_m.shape == (1,) and abs(float(one.distance_m[0])) < 1e-3
+
+
+def test_one_point_query_equals_the_vectorised_one(noisy_field: TsdfField) -> None:
+    rng = np.random.default_rng(8)
+    # Near the surface, deep inside (unobserved), and outside the box.
+    dirs = rng.normal(size=(300, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    p = CENTRE + rng.uniform(0.0, 0.1, 300)[:, None] * dirs
+    many = signed_distance(noisy_field, p)
+    assert 50 < int(many.valid.sum()) < 300
+    for q, d, n, ok in zip(p, many.distance_m, many.normal_world, many.valid, strict=True):
+        d1, n1, ok1 = signed_distance_at(noisy_field, *q)
+        assert ok1 == ok
+        assert d1 == pytest.approx(d, abs=1e-9)
+        np.testing.assert_allclose(n1, n, atol=1e-9)
+    with pytest.raises(PerceptionError, match="not finite"):
+        signed_distance_at(noisy_field, np.nan, 0.0, 0.0)

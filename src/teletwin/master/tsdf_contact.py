@@ -32,7 +32,7 @@ import numpy.typing as npt
 
 from teletwin.errors import MasterError
 from teletwin.master.contact import PenaltyContact, vec3
-from teletwin.perception import TsdfField, signed_distance
+from teletwin.perception import TsdfField, signed_distance_at
 
 __all__ = ["DEFAULT_MAX_RATE_N_PER_S", "BlendedTsdfContact", "tsdf_penalty"]
 
@@ -49,15 +49,15 @@ def tsdf_penalty(
 
     Outside the observed part of the volume there is no contact (the field answers "free").
     """
-    p = np.asarray(vec3(p_m, "p_m"))
-    sd = signed_distance(field, p)
-    if not bool(sd.valid[0]):
+    x, y, z = vec3(p_m, "p_m")
+    d, n, valid = signed_distance_at(field, x, y, z)
+    if not valid:
         return PenaltyContact(0.0, np.zeros(3), np.zeros(3))
-    depth = probe_radius_m - float(sd.distance_m[0])
-    n = np.array(sd.normal_world[0])
+    depth = probe_radius_m - d
     if depth <= 0.0:
-        return PenaltyContact(0.0, n, np.zeros(3))
-    return PenaltyContact(depth, n, stiffness_n_per_m * depth * n)
+        return PenaltyContact(0.0, np.array(n), np.zeros(3))
+    f = stiffness_n_per_m * depth
+    return PenaltyContact(depth, np.array(n), np.array((f * n[0], f * n[1], f * n[2])))
 
 
 class BlendedTsdfContact:

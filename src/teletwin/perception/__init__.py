@@ -46,7 +46,11 @@ if TYPE_CHECKING:
     from teletwin.perception.reconstruct import BallEstimate, ball_estimate, parameter_updates
     from teletwin.perception.results import CylinderFit, PlaneFit, PrimitiveFit, SphereFit
     from teletwin.perception.tsdf import IntegrationStats, TsdfField, TsdfVolume, kinect_weight
-    from teletwin.perception.tsdf_distance import SignedDistance, signed_distance
+    from teletwin.perception.tsdf_distance import (
+        SignedDistance,
+        signed_distance,
+        signed_distance_at,
+    )
     from teletwin.perception.tsdf_mesh import TsdfMesh, extract_mesh
 
 # public name → module that defines it; imported on first use (PEP 562) so that ``teletwin fit``
@@ -88,6 +92,7 @@ _WHERE = {
     "kinect_weight": "tsdf",
     "SignedDistance": "tsdf_distance",
     "signed_distance": "tsdf_distance",
+    "signed_distance_at": "tsdf_distance",
     "TsdfMesh": "tsdf_mesh",
     "extract_mesh": "tsdf_mesh",
 }
@@ -130,6 +135,7 @@ __all__ = [
     "rgb_to_hsl",
     "sample_surface",
     "signed_distance",
+    "signed_distance_at",
     "write_cloud",
 ]
 

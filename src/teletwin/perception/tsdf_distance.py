@@ -17,6 +17,7 @@ observed and |∇s| is not vanishing; elsewhere the answer is "free, one band aw
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,7 @@ import numpy.typing as npt
 from teletwin.errors import PerceptionError
 from teletwin.perception.tsdf import TsdfField
 
-__all__ = ["SignedDistance", "signed_distance"]
+__all__ = ["SignedDistance", "signed_distance", "signed_distance_at"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -117,3 +118,49 @@ def signed_distance(field: TsdfField, points_world_m: npt.ArrayLike) -> SignedDi
         gradient=grad,
         valid=valid,
     )
+
+
+def signed_distance_at(
+    field: TsdfField, x_m: float, y_m: float, z_m: float
+) -> tuple[float, tuple[float, float, float], bool]:
+    """:func:`signed_distance` of one point in plain floats, for a 1 kHz loop.
+
+    NumPy's per-call overhead dominates on one point (≈ 100 µs against ≈ 10 µs here); the
+    arithmetic is the same (float64 on the stored float32 values).
+
+    Returns:
+        (distance_m, normal_world, valid), as :class:`SignedDistance` has them.
+    """
+    o = field.origin_world_m
+    v = field.voxel_m
+    mu = field.truncation_m
+    nx, ny, nz = field.shape
+    gx, gy, gz = (x_m - float(o[0])) / v, (y_m - float(o[1])) / v, (z_m - float(o[2])) / v
+    if not (math.isfinite(gx) and math.isfinite(gy) and math.isfinite(gz)):
+        raise PerceptionError(f"signed_distance_at: point ({x_m}, {y_m}, {z_m}) is not finite")
+    i, j, k = math.floor(gx), math.floor(gy), math.floor(gz)
+    free = (mu, (0.0, 0.0, 0.0), False)
+    if not (0 <= i <= nx - 2 and 0 <= j <= ny - 2 and 0 <= k <= nz - 2):
+        return free
+    W = field.weight
+    if not (W[i : i + 2, j : j + 2, k : k + 2] > 0).all():
+        return free
+    c = field.tsdf[i : i + 2, j : j + 2, k : k + 2].tolist()
+    tx, ty, tz = gx - i, gy - j, gz - k
+    # Along z, then y, then x, with the partial differences (as signed_distance).
+    cz = [[c[a][b][0] * (1 - tz) + c[a][b][1] * tz for b in (0, 1)] for a in (0, 1)]
+    dz = [[c[a][b][1] - c[a][b][0] for b in (0, 1)] for a in (0, 1)]
+    cy = [cz[a][0] * (1 - ty) + cz[a][1] * ty for a in (0, 1)]
+    dy = [cz[a][1] - cz[a][0] for a in (0, 1)]
+    dzy = [dz[a][0] * (1 - ty) + dz[a][1] * ty for a in (0, 1)]
+    value = cy[0] * (1 - tx) + cy[1] * tx
+    s = mu / v
+    g = (
+        (cy[1] - cy[0]) * s,
+        (dy[0] * (1 - tx) + dy[1] * tx) * s,
+        (dzy[0] * (1 - tx) + dzy[1] * tx) * s,
+    )
+    norm = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+    if norm <= _MIN_GRADIENT:
+        return free
+    return mu * value / max(norm, 1.0), (g[0] / norm, g[1] / norm, g[2] / norm), True
