@@ -95,8 +95,8 @@ class Twin:
         shapes: list[tuple[Shape, float]] = []
         for g in self.scene.geoms():
             obj = self.scene.objects[g.object]
-            if g.object in exclude or not obj.fixed:
-                continue
+            if g.object in exclude or not obj.fixed or g.shape == "mesh":
+                continue  # a mesh solid's contact is not one of these primitives
             shape: Shape
             if g.shape == "box":
                 h = 0.5 * np.asarray(g.size)

@@ -25,6 +25,7 @@ from foxglove.messages import (
     FrameTransforms,
     PackedElementField,
     PackedElementFieldNumericType,
+    Point3,
     PointCloud,
     Pose,
     Quaternion,
@@ -32,6 +33,7 @@ from foxglove.messages import (
     SceneUpdate,
     SpherePrimitive,
     Timestamp,
+    TriangleListPrimitive,
     Vector3,
 )
 
@@ -121,6 +123,7 @@ class _Prims:
     cubes: list[CubePrimitive] = field(default_factory=list)
     spheres: list[SpherePrimitive] = field(default_factory=list)
     cylinders: list[CylinderPrimitive] = field(default_factory=list)
+    triangles: list[TriangleListPrimitive] = field(default_factory=list)
 
 
 def scene_update(
@@ -145,7 +148,17 @@ def scene_update(
         color = _color(rgba or g.rgba)
         pose = _pose(g.T_world_geom)
         sx, sy, sz = (float(v) for v in g.size)
-        if g.shape == "box":
+        if g.shape == "mesh" and g.mesh is not None:  # a mesh solid: its triangles, geom frame
+            points = [Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in g.mesh.vertices_m]
+            prims.triangles.append(
+                TriangleListPrimitive(
+                    pose=pose,
+                    points=points,
+                    color=color,
+                    indices=[int(i) for i in g.mesh.faces.reshape(-1)],
+                )
+            )
+        elif g.shape == "box":
             prims.cubes.append(
                 CubePrimitive(pose=pose, size=Vector3(x=sx, y=sy, z=sz), color=color)
             )
@@ -172,6 +185,7 @@ def scene_update(
             cubes=p.cubes,
             spheres=p.spheres,
             cylinders=p.cylinders,
+            triangles=p.triangles,
         )
         for name, p in by_object.items()
     ]

@@ -17,13 +17,16 @@ FloatArray = npt.NDArray[np.float64]
 @dataclass(frozen=True)
 class Mesh:
     """vertices (V, 3) metres, world frame; faces (F, 3) vertex indices, counter-clockwise
-    seen from outside; rgba of the solid."""
+    seen from outside; rgba of the solid. ``convex``: a convex solid (a primitive), whose
+    faces the virtual image may orient from its centre; False for a scene ``mesh`` solid,
+    whose winding alone says which side is outside."""
 
     name: str
     object: str
     vertices: FloatArray
     faces: npt.NDArray[np.int32]
     rgba: tuple[float, float, float, float]
+    convex: bool = True
 
 
 def _box(size: tuple[float, float, float]) -> tuple[FloatArray, npt.NDArray[np.int32]]:
@@ -95,6 +98,11 @@ def _sphere(
 
 
 def geom_mesh(geom: Geom) -> Mesh:
+    if geom.shape == "mesh":
+        assert geom.mesh is not None  # the scene gives every mesh geom its triangles
+        v_world = geom.T_world_geom.apply(geom.mesh.vertices_m)
+        faces = geom.mesh.faces.astype(np.int32)
+        return Mesh(geom.name, geom.object, v_world, faces, geom.rgba, convex=False)
     if geom.shape == "box":
         v, f = _box(geom.size)
     elif geom.shape == "cylinder":

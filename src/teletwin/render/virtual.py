@@ -2,8 +2,9 @@
 
 A small painter's-algorithm rasteriser (OpenCV polygon fill) — enough for the convex
 primitives of a scene model and independent of any GL context, so the master can draw its
-twin anywhere. Back faces of each convex solid are culled with outward normals taken from
-the solid's centre, the rest drawn far to near. Pure blue (0, 0, 255) is the chroma key
+twin anywhere. Back faces are culled — with outward normals taken from the solid's centre
+for the convex primitives, from the winding for a ``mesh`` solid (a mug's inside faces
+point inwards) — and the rest drawn far to near. Pure blue (0, 0, 255) is the chroma key
 (Oyama §3.3); no shaded surface is ever drawn in that exact colour.
 """
 
@@ -56,8 +57,9 @@ def render_virtual(
         norm = np.linalg.norm(n, axis=1)
         ok = norm > 1e-15
         n[ok] /= norm[ok, None]
-        outward = np.sign(np.einsum("ij,ij->i", n, centroid - centre))
-        n *= np.where(outward == 0, 1.0, outward)[:, None]
+        if mesh.convex:
+            outward = np.sign(np.einsum("ij,ij->i", n, centroid - centre))
+            n *= np.where(outward == 0, 1.0, outward)[:, None]
         to_cam = c_world - centroid
         dist = np.linalg.norm(to_cam, axis=1)
         front = ok & (np.einsum("ij,ij->i", n, to_cam) > 0)

@@ -1,5 +1,6 @@
 """Wireframe overlay of the scene on an image (Oyama Fig. 9, 12): anti-aliased, one colour
-per object, hidden edges of convex primitives removed, silhouettes of cylinders drawn.
+per object, hidden edges of convex primitives removed, silhouettes of cylinders and of
+``mesh`` solids (their edges between a face turned to the camera and one turned away) drawn.
 
 Segments are subdivided before projection so lens distortion bends them as it bends the
 real image.
@@ -36,9 +37,13 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
 def silhouettes(
     geoms: Iterable[Geom], c_world: FloatArray
 ) -> list[tuple[str, FloatArray, FloatArray]]:
-    """The two generator lines of each cylinder where its side turns away from the camera."""
-    out = []
+    """The two generator lines of each cylinder where its side turns away from the camera,
+    and the contour edges of each mesh solid."""
+    out: list[tuple[str, FloatArray, FloatArray]] = []
     for g in geoms:
+        if g.shape == "mesh":
+            out += _mesh_contour(g, c_world)
+            continue
         if g.shape != "cylinder":
             continue
         R = g.T_world_geom.rotation().as_matrix()
@@ -57,6 +62,20 @@ def silhouettes(
             p = centre + r * radial
             out.append((g.object, p - 0.5 * g.size[2] * axis, p + 0.5 * g.size[2] * axis))
     return out
+
+
+def _mesh_contour(g: Geom, c_world: FloatArray) -> list[tuple[str, FloatArray, FloatArray]]:
+    """Edges of a mesh solid whose two faces lie on opposite sides as seen from ``c_world``
+    (a boundary edge of an open surface counts when its face is seen)."""
+    assert g.mesh is not None
+    c_obj = g.T_world_geom.inverse().apply(c_world)
+    v, f = g.mesh.vertices_m, g.mesh.faces
+    front = np.einsum("ij,ij->i", g.mesh.face_normals, c_obj - v[f[:, 0]]) > 0
+    edges, pair = g.mesh.edge_faces
+    fa, fb = front[pair[:, 0]], front[pair[:, 1]]
+    contour = (fa != fb) | ((pair[:, 0] == pair[:, 1]) & fa)
+    p = g.T_world_geom.apply(v)
+    return [(g.object, p[a], p[b]) for a, b in edges[contour].tolist()]
 
 
 def visible_segments(

@@ -32,6 +32,9 @@ SHARP_EDGE_DEG = 20.0
 rims and creases of a solid, not the facets of its tessellated curved surfaces."""
 
 
+_PAIRS_PER_CHUNK = 1 << 18
+
+
 @dataclass(frozen=True, eq=False)
 class MeshShape(FrozenPickle):
     """A triangle surface.
@@ -180,6 +183,44 @@ class MeshShape(FrozenPickle):
         fa = faces_sorted[first]
         fb = np.where(count >= 2, faces_sorted[np.minimum(first + 1, len(inv_sorted) - 1)], fa)
         return edges.astype(np.int32), np.stack([fa, fb], axis=1).astype(np.int32)
+
+    def distance_m(self, points_m: npt.ArrayLike) -> FloatArray:
+        """(N,) exact distance of each point (N, 3), object frame, to the surface, metres.
+
+        Per point and triangle: the distance to the triangle's plane where the foot lies
+        inside it (barycentric coordinates all ≥ 0), else to the nearest of its three
+        edges; the least over the triangles. Dot products are matrix products, so a
+        thousand points against a thousand triangles cost milliseconds.
+        """
+        q = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        tri = self.vertices_m[self.faces]
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        e0, e1 = b - a, c - a
+        d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((e0, e0), (e0, e1), (e1, e1)))
+        denom = d00 * d11 - d01 * d01
+        ok = np.abs(denom) > 1e-30
+        denom = np.where(ok, denom, 1.0)
+        n = self.face_normals
+        out = np.empty(len(q))
+        step = max(1, _PAIRS_PER_CHUNK // len(tri))
+        for s in range(0, len(q), step):
+            p = q[s : s + step]
+            pp = np.einsum("ij,ij->i", p, p)[:, None]
+            d20 = p @ e0.T - np.einsum("ij,ij->i", a, e0)
+            d21 = p @ e1.T - np.einsum("ij,ij->i", a, e1)
+            v = (d11 * d20 - d01 * d21) / denom
+            w = (d00 * d21 - d01 * d20) / denom
+            inside = ok & (v >= 0) & (w >= 0) & (v + w <= 1)
+            h = p @ n.T - np.einsum("ij,ij->i", a, n)
+            best = np.where(inside, h * h, np.inf)  # squared distances from here on
+            for start, edge in ((a, e0), (b, c - b), (c, a - c)):
+                ee = np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-300)
+                qs = p @ edge.T - np.einsum("ij,ij->i", start, edge)  # (q − s) · e
+                t = np.clip(qs / ee, 0.0, 1.0)
+                dist2 = pp - 2 * p @ start.T + np.einsum("ij,ij->i", start, start)  # |q − s|²
+                best = np.minimum(best, dist2 - 2 * t * qs + t * t * ee)
+            out[s : s + step] = np.sqrt(np.maximum(best.min(axis=1), 0.0))
+        return out
 
     @property
     def extent_m(self) -> tuple[float, float, float]:
