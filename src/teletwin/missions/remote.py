@@ -261,6 +261,13 @@ class RemoteSession:
         return _TICK_S
 
     @property
+    def frame_wait_s(self) -> float:
+        """How long a mission waits for a requested image or frame beyond the round trip,
+        s: a real site renders, compresses and sends it on a machine that may be busy, over
+        a link that may be slow (a 1 MB frame takes 8 s at 1 Mbit/s)."""
+        return 15.0
+
+    @property
     def force_limit_n(self) -> float:
         """The site's contact force limit, N (from its ground truth)."""
         v = self.site_info.get("force_limit_n")

@@ -218,6 +218,12 @@ class Session:
         return TIMESTEP_S
 
     @property
+    def frame_wait_s(self) -> float:
+        """How long a mission waits for a requested image or frame beyond the round trip,
+        s: on the embedded default it is rendered and sent within the step it is asked."""
+        return 2.0
+
+    @property
     def force_limit_n(self) -> float:
         """The site's contact force limit, N (what its guard holds the wrist force under)."""
         return float(self.site.gains.force_limit_n)

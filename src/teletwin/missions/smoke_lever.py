@@ -111,7 +111,7 @@ def _smoke_lever(
 
     note("parking the arm out of the cameras' view")
     _perform(session, park_plan(session, p_world=_PARK), settings)
-    images = _images(session, _CAMERAS, timeout_s=2 * delay + 2.0)
+    images = _images(session, _CAMERAS, timeout_s=2 * delay + session.frame_wait_s)
     nominal = session.twin.scene
     los = line_of_sight(nominal, _CAMERAS, nominal.T_world_object("lever").translation())
     metrics["calibration_error_before"] = pose_error(nominal, truth, "lever", los).to_json()
@@ -197,7 +197,7 @@ def _smoke_lever(
 
     note(f"smoke rises to β = {beta:g}/m")
     session.station.request("set.smoke", beta_per_m=beta)
-    smoky = _images(session, ("left",), timeout_s=2 * delay + 2.0)
+    smoky = _images(session, ("left",), timeout_s=2 * delay + session.frame_wait_s)
     if out is not None and smoky:
         cam = twin.camera("left")
         save_png(

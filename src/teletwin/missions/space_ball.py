@@ -130,7 +130,7 @@ def _space_ball(
     session.station.request("request.rgbd")
     got = session.run_until(
         lambda: session.station.rgbd is not None and session.station.rgbd[0] > t_req,
-        timeout_s=2 * delay + 5.0,
+        timeout_s=2 * delay + max(5.0, session.frame_wait_s),
     )
     if not got or session.station.rgbd is None:
         metrics.update({"success": False, "failure": "no RGB-D frame arrived"})
