@@ -3,7 +3,10 @@
 Every solid comes from :meth:`teletwin.scene.Scene.expand`; nothing is hand-written twice.
 Articulated parts get real joints: the lever handle a limited hinge (its detent torque is
 applied by :mod:`teletwin.sim.tasks`), the button a sprung slide, the fan rotor a motorised
-hinge, a non-fixed object (the ball) a free joint. Cameras become MJCF cameras whose
+hinge, a non-fixed object (the ball, a mug) a free joint. A ``mesh`` object becomes a MuJoCo
+``<mesh>`` asset of its vertices and triangles: drawn (and seen by the cameras and the depth
+sensor) as it is, collided as its convex hull — enough to stand it on a table and grasp it —
+with its inertia from that hull (``inertia="convex"``). Cameras become MJCF cameras whose
 ``fovy`` reproduces the scene's pinhole model (square pixels, centred principal point).
 
 Contact stiffness: MuJoCo's direct ``solref = (−k, −b)`` with impedance d gives a contact
@@ -40,6 +43,7 @@ __all__ = [
     "compile_scene",
     "fovy_deg",
     "joint_name",
+    "mesh_asset_name",
     "tune_pair_stiffness",
 ]
 
@@ -118,8 +122,27 @@ def fovy_deg(camera: Camera) -> float:
     return float(np.degrees(2.0 * np.arctan(0.5 * k.height / k.fy)))
 
 
+def mesh_asset_name(geom: str) -> str:
+    """The MJCF ``<mesh>`` asset of the scene geom ``geom``."""
+    return f"mesh:{geom}"
+
+
+def _mesh_asset(assets: ET.Element, g: Geom) -> None:
+    assert g.mesh is not None
+    _sub(
+        assets, "mesh", name=mesh_asset_name(g.name), inertia="convex",
+        vertex=" ".join(_f(*p) for p in g.mesh.vertices_m),
+        face=" ".join(f"{a} {b} {c}" for a, b, c in g.mesh.faces.tolist()),
+    )  # fmt: skip
+
+
 def _geom(parent: ET.Element, g: Geom, T_world_parent: SE3, **attrs: str) -> ET.Element:
     T = T_world_parent.inverse() @ g.T_world_geom
+    if g.shape == "mesh":
+        return _sub(
+            parent, "geom", name=g.name, type="mesh", mesh=mesh_asset_name(g.name),
+            rgba=_f(*g.rgba), **_pose_attrs(T), **attrs,
+        )  # fmt: skip
     if g.shape == "box":
         size = _f(*(0.5 * np.asarray(g.size)))
     elif g.shape == "cylinder":
@@ -172,6 +195,7 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
     _sub(visual, "global", offwidth=str(width), offheight=str(height))
     _sub(visual, "map", znear="0.01", zfar="5")
     _sub(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.4 0.4 0.4")
+    mesh_assets = _sub(root, "asset")
     world = _sub(root, "worldbody")
     _sub(
         world, "light", name="ceiling", pos="0.5 0 3", dir="0 0 -1", directional="true",
@@ -193,12 +217,15 @@ def compile_world_parts(scene: Scene) -> CompiledWorld:
         rest = scene.with_joint(name, 0.0) if obj.kind == "lever" else scene
         ex = rest.expand(name)
         fixed_attrs = _contact(_FIXED_REF_MASS_KG, obj.stiffness_n_per_m, obj.friction, free=False)
-        if obj.kind in ("box", "cylinder", "sphere") and obj.fixed:
+        for g in ex.geoms:
+            if g.shape == "mesh":
+                _mesh_asset(mesh_assets, g)
+        if obj.kind in ("box", "cylinder", "sphere", "mesh") and obj.fixed:
             T = scene.T_world_object(name)
             body = _sub(world, "body", name=name, **_pose_attrs(T))
             for g in ex.geoms:
                 _geom(body, g, T, **fixed_attrs)
-        elif obj.kind in ("box", "cylinder", "sphere"):
+        elif obj.kind in ("box", "cylinder", "sphere", "mesh"):
             T = scene.T_world_object(name)
             body = _sub(world, "body", name=name, **_pose_attrs(T))
             _sub(body, "freejoint", name=joint_name(name, "free"))

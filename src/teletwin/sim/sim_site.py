@@ -202,6 +202,55 @@ class SimSite:
         self._goal_pitch = hand_pitch_rad(self.data.qpos[self.arm.qpos])
         self._ref_p, self._ref_pitch = self._goal_p.copy(), self._goal_pitch
 
+    def move_object(
+        self, name: str, *, dx_m: float = 0.0, dy_m: float = 0.0, dyaw_rad: float = 0.0
+    ) -> SE3:
+        """Displace object ``name`` on the site by (dx, dy) in the world's x–y plane and turn
+        it by ``dyaw_rad`` about the world z axis through its origin — what a person at the
+        site does unseen by the master (issue 14). A free body keeps its height and is left
+        at rest; a fixed body's mount moves. :attr:`scene` (the site's truth) follows.
+
+        Returns:
+            The object's new pose in the world.
+
+        Raises:
+            SimError: an unknown or articulated object, or a non-finite displacement.
+        """
+        kinds = self.compiled.kinds
+        if name not in kinds or kinds[name] not in ("box", "cylinder", "sphere", "mesh"):
+            movable = sorted(
+                n for n, k in kinds.items() if k in ("box", "cylinder", "sphere", "mesh")
+            )
+            raise SimError(f"move_object: {name!r} is not a rigid object; valid: {movable}")
+        if not all(math.isfinite(v) for v in (dx_m, dy_m, dyaw_rad)):
+            raise SimError(f"move_object: need finite dx, dy, dyaw; got {dx_m}, {dy_m}, {dyaw_rad}")
+        m, d = self.model, self.data
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        T_old = SE3.from_rotation_and_translation(SO3(d.xquat[bid].copy()), d.xpos[bid].copy())
+        R_new = SO3.from_z_radians(dyaw_rad) @ T_old.rotation()
+        p_new = T_old.translation() + np.array([dx_m, dy_m, 0.0])
+        T_new = SE3.from_rotation_and_translation(R_new, p_new)
+        wxyz = T_new.wxyz_xyz[:4]
+        free = self.compiled.free_bodies.get(name)
+        if free is not None:
+            j = m.body_jntadr[bid]
+            qa, va = m.jnt_qposadr[j], m.jnt_dofadr[j]
+            d.qpos[qa : qa + 3] = p_new
+            d.qpos[qa + 3 : qa + 7] = wxyz
+            d.qvel[va : va + 6] = 0.0
+        else:
+            m.body_pos[bid] = p_new
+            m.body_quat[bid] = wxyz
+        mujoco.mj_forward(m, d)
+        yaw = float(R_new.as_rpy_radians()[2])
+        self.scene = self.scene.with_values(
+            {f"{name}.position.x": float(p_new[0]), f"{name}.position.y": float(p_new[1]),
+             f"{name}.yaw": yaw} if kinds[name] != "sphere" else
+            {f"{name}.position.x": float(p_new[0]), f"{name}.position.y": float(p_new[1])},
+            where="move_object",
+        )  # fmt: skip
+        return T_new
+
     def set_smoke(self, beta_per_m: float) -> None:
         """Change the smoke density (1/m) while running."""
         if not (math.isfinite(beta_per_m) and beta_per_m >= 0):
