@@ -259,3 +259,16 @@ def test_a_site_stamp_shifted_by_the_clock_offset_gives_the_same_phantom(site_mi
     if site_minus_master_s > 0:
         with pytest.raises(MasterError, match="before site_t_s"):
             PhantomPredictor().record_state(_state_at(7.0, operator(1.0)), 2.1)
+
+
+def test_a_stamp_shifted_onto_its_own_arrival_is_a_zero_delay_not_an_error() -> None:
+    # An observer takes an early-looking state as arriving at once: offset = t − arrival,
+    # and t − offset can land one ulp after the arrival (issue 11, seen at the console).
+    from teletwin.master.phantom import PhantomPredictor
+
+    p = PhantomPredictor()
+    t_site, arrival = 5.123456789012345, 0.3687219276663275
+    offset = t_site - arrival
+    assert t_site - offset > arrival  # the rounding this test is about
+    p.record_measurement(t_site - offset, arrival, (0.0, 0.0, 0.5), 0.05)
+    assert p.tau_s == 0.0

@@ -190,6 +190,8 @@ class PhantomPredictor:
         A state older than the newest one updates the delay estimate but not the ghost.
         """
         delay = arrival_s - site_t_s
+        if -1e-9 < delay < 0.0:
+            delay = 0.0  # a stamp shifted by an offset taken from this very arrival (rounding)
         if not (math.isfinite(delay) and delay >= 0.0):
             raise MasterError(
                 f"record_measurement: arrival_s={arrival_s!r} before site_t_s={site_t_s!r}"
