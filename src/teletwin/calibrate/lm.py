@@ -157,18 +157,18 @@ def levenberg_marquardt(
             x_new = x + dx
             r_new = fun(x_new)
             evals += 1
-            if np.all(np.isfinite(r_new)):
+            if np.isfinite(r_new).all():
                 w_new = robust_weights(r_new, loss=loss, scale=robust_scale)
                 # Compare with the current weights so the step acceptance is consistent.
-                cost_new_same_w = float(np.sum(w * r_new * r_new))
+                cost_new_same_w = float(w @ (r_new * r_new))
                 if cost_new_same_w < cost:
                     rel = (cost - cost_new_same_w) / max(cost, 1e-300)
                     x, r, w = x_new, r_new, w_new
-                    cost = float(np.sum(w * r * r))
+                    cost = float(w @ (r * r))
                     lam = max(lam / 3.0, 1e-12)
                     nu = 2.0
                     improved = True
-                    if np.all(np.abs(dx) < xtol * typical):
+                    if (np.abs(dx) < xtol * typical).all():
                         reason, converged = "step below xtol", True
                     elif rel < ftol:
                         reason, converged = "cost decrease below ftol", True
