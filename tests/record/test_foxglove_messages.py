@@ -62,3 +62,17 @@ def test_the_scene_and_the_cameras_of_a_mission():
     assert isinstance(cal, CameraCalibration)
     assert np.float64(cam.intrinsics.fx).tobytes() in cal.encode()
     assert b"plumb_bob" in cal.encode() and b"camera/left" in cal.encode()
+
+
+def test_a_mesh_solid_becomes_a_triangle_list_of_its_own_vertices():
+    scene = load_world("unknown-object").true_scene()
+    mug = scene.objects["mug"].mesh
+    assert mug is not None
+    data = scene_update(0.0, scene.geoms()).encode()
+    without = scene_update(0.0, [g for g in scene.geoms() if g.object != "mug"]).encode()
+    assert b"twin/mug" in data
+    # Its vertices (object frame, float64) are in the message: a few of them, byte for byte.
+    for k in (0, len(mug.vertices_m) // 2, len(mug.vertices_m) - 1):
+        assert np.float64(mug.vertices_m[k, 0]).tobytes() in data
+    # ≥ 24 bytes a vertex (three doubles) and an index a corner.
+    assert len(data) - len(without) > 24 * len(mug.vertices_m) + mug.faces.size

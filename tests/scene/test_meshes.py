@@ -164,3 +164,25 @@ def test_mesh_shape_refuses_bad_arrays() -> None:
         MeshShape(np.where(_CUBE_V == 1, np.nan, 0.0), _CUBE_F)
     with pytest.raises(SceneError, match=r"whole vertex indices"):
         MeshShape(_CUBE_V, _CUBE_F.astype(float))
+
+
+def test_distance_to_the_surface_is_exact_inside_outside_and_off_corners() -> None:
+    cube = MeshShape(_CUBE_V, _CUBE_F)
+    points = [[0.5, 0.5, 0.5], [2, 0.5, 0.5], [2, 2, 2], [0.5, 0.5, 1.1], [-1, -1, 0.5]]
+    # Centre to a face; off a face; off a corner √3; just above the top; off an edge √2.
+    np.testing.assert_allclose(
+        cube.distance_m(points), [0.5, 1.0, math.sqrt(3), 0.1, math.sqrt(2)], atol=1e-12
+    )
+    mug = mug_mesh()
+    on_surface = mug.vertices_m[mug.faces[:, :2]].mean(axis=1)  # edge midpoints
+    # Squared distances by expanded dot products: a few nm of rounding at zero distance.
+    assert mug.distance_m(on_surface).max() < 1e-8
+
+
+def test_an_open_patch_has_its_area_centre() -> None:
+    # The cube's top face alone (an open surface, like a reconstructed patch).
+    top = MeshShape(_CUBE_V, _CUBE_F[[10, 11]])
+    assert not top.is_closed
+    np.testing.assert_allclose(top.centroid_m, [0.5, 0.5, 1.0], atol=1e-12)
+    # Its boundary edges are its wireframe: the square's four sides.
+    assert len(top.sharp_edges()[0]) == 4

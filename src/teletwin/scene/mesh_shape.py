@@ -111,11 +111,11 @@ class MeshShape(FrozenPickle):
 
     @cached_property
     def centroid_m(self) -> FloatArray:
-        """(3,) centre of the enclosed volume (object frame); the surface's area centre when
-        the surface encloses none (an open reconstructed patch)."""
+        """(3,) centre of the enclosed volume (object frame) of a closed surface; the area
+        centre of an open one (a reconstructed patch encloses nothing)."""
         tri = self.vertices_m[self.faces]
         dv = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
-        if abs(dv.sum()) > 1e-12:
+        if self.is_closed and abs(dv.sum()) > 1e-15:
             return (dv[:, None] * tri.sum(axis=1) / 4.0).sum(axis=0) / dv.sum()
         area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         if area.sum() <= 0:
