@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from teletwin.cli.argtypes import bounded
-from teletwin.link import LinkConfig
+
+if TYPE_CHECKING:  # the link (Zenoh, OpenCV) loads when a command runs, not for --help
+    from teletwin.link import LinkConfig
 
 __all__ = ["add_emulation", "add_identity", "emulation", "site_endpoint"]
 
@@ -37,9 +40,11 @@ def site_endpoint(text: str) -> str:
 def add_identity(p: argparse._ActionsContainer, *, side: str) -> None:
     """``--auth FILE``, ``--tls DIR``, ``--site-id NAME``."""
     auth_help = (
-        "site.auth: the masters allowed (user:password lines, from `teletwin keys init`)"
+        "site.auth: the masters allowed (user:password lines, from `teletwin keys init`; "
+        "default: none, any master that reaches the endpoint)"
         if side == "site"
-        else "master.auth: this master's user:password line (from `teletwin keys init`)"
+        else "master.auth: this master's user:password line (from `teletwin keys init`; "
+        "default: none)"
     )
     p.add_argument("--auth", type=Path, default=None, metavar="FILE", help=auth_help)
     p.add_argument(
@@ -47,7 +52,8 @@ def add_identity(p: argparse._ActionsContainer, *, side: str) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="a `teletwin keys init` folder: TLS with its CA and certificates (use tls/ endpoints)",
+        help="a `teletwin keys init` folder: TLS with its CA and certificates (use tls/ "
+        "endpoints; default: no TLS)",
     )
     p.add_argument(
         "--site-id",
@@ -74,10 +80,18 @@ def add_emulation(p: argparse._ActionsContainer, *, delay_default: str) -> None:
         help=f"one-way delay added each way, s (default: {delay_default})",
     )
     g.add_argument(
-        "--emulate-jitter", type=_jitter, default=0.0, metavar="S", help="delay jitter σ, s"
+        "--emulate-jitter",
+        type=_jitter,
+        default=0.0,
+        metavar="S",
+        help="delay jitter σ, s (default 0)",
     )
     g.add_argument(
-        "--emulate-loss", type=_loss, default=0.0, metavar="P", help="loss probability each way"
+        "--emulate-loss",
+        type=_loss,
+        default=0.0,
+        metavar="P",
+        help="loss probability each way (default 0)",
     )
     g.add_argument(
         "--emulate-bandwidth",
@@ -91,6 +105,8 @@ def add_emulation(p: argparse._ActionsContainer, *, delay_default: str) -> None:
 def emulation(args: argparse.Namespace, *, delay_s: float | None) -> LinkConfig | None:
     """The emulated link the options ask for (``delay_s`` when no ``--emulate-delay``), or
     None when nothing is emulated."""
+    from teletwin.link import LinkConfig
+
     delay = args.emulate_delay if args.emulate_delay is not None else (delay_s or 0.0)
     if (
         delay == 0.0
