@@ -24,7 +24,6 @@ from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -136,6 +135,8 @@ def image_pyramid(
     image: Image, levels: int, *, blur_sigma_px: float = 0.5
 ) -> list[npt.NDArray[np.float32]]:
     """Grey float images, full resolution (blurred) first, each next one half the size."""
+    import cv2  # on first use: importing teletwin.calibrate does not load OpenCV
+
     if image.ndim == 3:
         grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
     else:
@@ -168,6 +169,8 @@ def search_along_normals(
     when it is weaker than ``min_gradient`` or at the end of the range (the edge is
     further away). Pixels in this image's coordinates.
     """
+    import cv2  # on first use: importing teletwin.calibrate does not load OpenCV
+
     n = pixel.shape[0]
     if n == 0:
         return np.zeros(0), np.zeros(0, dtype=bool)

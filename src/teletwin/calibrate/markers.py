@@ -28,8 +28,8 @@ see ``bench/calibration_markers.py``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -37,6 +37,9 @@ from teletwin.calibrate.correspondences import Correspondence
 from teletwin.camera import Intrinsics
 from teletwin.errors import CalibrationError
 from teletwin.scene import Marker, Scene, corner_feature_name
+
+if TYPE_CHECKING:
+    import cv2
 
 __all__ = ["SIGMA_FLOOR_PX", "MarkerDetections", "detect_markers", "marker_correspondences"]
 
@@ -72,6 +75,8 @@ class MarkerDetections:
 
 
 def _detector(dictionary: str) -> cv2.aruco.ArucoDetector:
+    import cv2  # on first use: importing teletwin.calibrate does not load OpenCV
+
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     params.minMarkerPerimeterRate = 0.02  # a 10 px marker in a 640 px image
@@ -93,6 +98,8 @@ def detect_markers(grey: npt.NDArray[np.uint8], dictionary: str) -> list[tuple[i
 
 def _sample(grey: npt.NDArray[np.floating], pts: FloatArray) -> FloatArray:
     """Bilinear samples of ``grey`` at (..., 2) pixel positions (u, v)."""
+    import cv2  # on first use: importing teletwin.calibrate does not load OpenCV
+
     flat = pts.reshape(-1, 2).astype(np.float32)
     out = cv2.remap(
         grey, flat[:, 0:1], flat[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
@@ -229,6 +236,8 @@ def marker_correspondences(
         CalibrationError: unknown camera, an image of the wrong size, or a scene without
             markers.
     """
+    import cv2  # on first use: importing teletwin.calibrate does not load OpenCV
+
     if camera_name not in scene.cameras:
         raise CalibrationError(f"unknown camera {camera_name!r}; valid: {sorted(scene.cameras)}")
     intr = scene.cameras[camera_name].intrinsics

@@ -12,8 +12,8 @@ import json
 import sys
 from collections.abc import Collection, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
 from teletwin.calibrate import (
@@ -33,8 +33,10 @@ from teletwin.calibrate import (
 from teletwin.camera import Camera
 from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, output_file, seed
 from teletwin.errors import CalibrationError
-from teletwin.render import EdgeSamples, visible_edge_samples
 from teletwin.scene import Geom, Scene, load_scene, load_world, save_scene
+
+if TYPE_CHECKING:  # the renderer (OpenCV) loads when a calibration runs, not for --help
+    from teletwin.render import EdgeSamples
 
 __all__ = ["EXIT_NOT_TRUSTED", "format_report", "register"]
 
@@ -103,6 +105,8 @@ def parse_images(text: str, scene: Scene) -> dict[str, np.ndarray]:
         CalibrationError: a malformed item, an unknown or repeated camera, an unreadable
             file, or an image whose size is not the camera's.
     """
+    import cv2  # at run time: `teletwin --help` does not load OpenCV
+
     out: dict[str, np.ndarray] = {}
     for item in (t.strip() for t in text.split(",")):
         if not item:
@@ -140,6 +144,8 @@ def edge_sampler(
     occluders: Sequence[Geom],
 ) -> EdgeSamples:  # fmt: skip
     """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
+    from teletwin.render import visible_edge_samples
+
     return visible_edge_samples(
         scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
     )
@@ -276,13 +282,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     k.add_argument(
         "--images",
         help="camera images, CAMERA=FILE comma-separated (left=L.png,right=R.png); the "
-        "scene's intrinsics of those cameras must match them",
+        "scene's intrinsics of those cameras must match them (default: none, clicks only)",
     )
     k.add_argument(
         "--auto",
         choices=AUTO_CHOICES,
         help="match the images automatically: the model's visible edges, the scene's "
-        "fiducial markers, or both (with --images)",
+        "fiducial markers, or both (with --images; default: no automatic matching)",
     )
     k.add_argument(
         "--estimate",

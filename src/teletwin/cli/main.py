@@ -27,7 +27,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "teletwin.cli.calibrate_cmd",
         "simulate operator clicks on a world's true image positions",
     ),
-    "calibrate": ("teletwin.cli.calibrate_cmd", "estimate scene parameters from clicked points"),
+    "calibrate": (
+        "teletwin.cli.calibrate_cmd",
+        "estimate scene parameters from clicked points and/or camera images",
+    ),
     "site": ("teletwin.cli.site", "render, capture and inspect the simulated remote site"),
     "fit": (
         "teletwin.cli.fit",
