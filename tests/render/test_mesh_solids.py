@@ -5,9 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.ndimage import maximum_filter
 
 from teletwin.camera import Camera, Intrinsics, look_at
-from teletwin.render import draw_wireframe, render_depth, render_virtual, scene_meshes
+from teletwin.render import (
+    draw_wireframe,
+    render_depth,
+    render_virtual,
+    scene_meshes,
+    visible_segments,
+)
 from teletwin.render.edges import occluded
 from teletwin.scene import Scene, load_world
 
@@ -84,3 +91,26 @@ def test_a_mesh_occludes_points_behind_it(site: Scene) -> None:
     geoms = [g for g in site.geoms() if g.object == "mug"]
     behind, before = c + 0.2 * ray, c - 0.2 * ray
     np.testing.assert_array_equal(occluded(geoms, cam, np.stack([behind, before])), [True, False])
+
+
+def test_the_wireframe_leaves_out_mesh_edges_the_mesh_itself_hides(site: Scene) -> None:
+    # Turn the mug so that its handle points away from the sensor: behind the body.
+    cam = site.camera("rgbd")
+    away = site.feature("mug.centroid").p_world - cam.position_world
+    yaw = float(np.arctan2(away[1], away[0]))
+    turned = site.with_values({"mug.yaw": yaw})
+    mug_only = turned.without_object("table").without_object("blue_box")
+    kept = visible_segments(mug_only, cam)
+    every = visible_segments(mug_only, cam, hidden=False)
+    depth = render_depth(scene_meshes(mug_only), cam).depth_m
+    # The farthest surface seen within 2 px (nothing: inf) — a contour edge's own pixel may
+    # show the wall in front of it at a grazing angle, a hidden edge's neighbours all do.
+    depth = maximum_filter(np.where(depth > 0, depth, np.inf), size=5)
+    mids = np.array([0.5 * (a + b) for _, a, b in kept])
+    uv = np.round(cam.project_pixels(mids)).astype(int)
+    z = cam.to_camera(mids)[:, 2]
+    # Every edge drawn is at most 3 mm behind what the camera sees around it, and some the
+    # handle has were left out.
+    assert np.all(z <= depth[uv[:, 1], uv[:, 0]] + 3e-3)
+    handle_far = [s for s in every if cam.to_camera(0.5 * (s[1] + s[2])[None])[0, 2] > z.max()]
+    assert len(kept) < len(every) and handle_far

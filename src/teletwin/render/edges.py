@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from teletwin.camera import Camera
 from teletwin.errors import RenderError
+from teletwin.render.mesh import ray_mesh_entry
 from teletwin.render.wireframe import silhouettes
 from teletwin.scene import Geom, Scene, edge_faces_camera
 
@@ -101,30 +102,6 @@ def _hit_sphere(o: FloatArray, d: FloatArray, r: float) -> FloatArray:
     return np.where((disc >= 0) & (t > 0), t, np.inf)
 
 
-def _hit_mesh(o: FloatArray, d: FloatArray, geom: Geom) -> FloatArray:
-    """Nearest ray parameter t > 0 where rays o + t d (N, 3) cross a mesh's triangles
-    (Möller–Trumbore, either side), inf for a miss."""
-    assert geom.mesh is not None
-    tri = geom.mesh.vertices_m[geom.mesh.faces]
-    a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    best = np.full(len(d), np.inf)
-    step = max(1, (1 << 18) // len(tri))
-    for s in range(0, len(d), step):
-        oo, dd = o[s : s + step, None, :], d[s : s + step, None, :]
-        pvec = np.cross(dd, e2)
-        det = np.einsum("nfk,fk->nf", pvec, e1)
-        ok = np.abs(det) > 1e-18
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tvec = oo - a
-        u = np.einsum("nfk,nfk->nf", tvec, pvec) * inv
-        qvec = np.cross(tvec, e1)
-        v = np.einsum("nfk,nfk->nf", dd, qvec) * inv
-        t = np.einsum("fk,nfk->nf", e2, qvec) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-        best[s : s + step] = np.where(hit, t, np.inf).min(axis=1)
-    return best
-
-
 def _entry(geom: Geom, origin_world: FloatArray, dirs_world: FloatArray) -> FloatArray:
     R = geom.T_world_geom.rotation().as_matrix()
     o = np.broadcast_to((origin_world - geom.T_world_geom.translation()) @ R, dirs_world.shape)
@@ -136,7 +113,7 @@ def _entry(geom: Geom, origin_world: FloatArray, dirs_world: FloatArray) -> Floa
     if geom.shape == "sphere":
         return _hit_sphere(np.ascontiguousarray(o), d, geom.size[0])
     if geom.shape == "mesh":
-        return _hit_mesh(np.ascontiguousarray(o), d, geom)
+        return ray_mesh_entry(np.ascontiguousarray(o), d, geom)
     return np.full(d.shape[0], np.inf)  # a shape without a ray test hides nothing
 
 

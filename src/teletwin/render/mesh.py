@@ -9,7 +9,7 @@ import numpy.typing as npt
 
 from teletwin.scene import Geom, Scene
 
-__all__ = ["Mesh", "geom_mesh", "scene_meshes"]
+__all__ = ["Mesh", "geom_mesh", "ray_mesh_entry", "scene_meshes"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -110,6 +110,30 @@ def geom_mesh(geom: Geom) -> Mesh:
     else:
         v, f = _sphere(geom.size[0])
     return Mesh(geom.name, geom.object, geom.T_world_geom.apply(v), f, geom.rgba)
+
+
+def ray_mesh_entry(o: FloatArray, d: FloatArray, geom: Geom) -> FloatArray:
+    """Nearest ray parameter t > 0 where rays o + t d (N, 3, the geom's frame) cross a mesh
+    geom's triangles (Möller–Trumbore, either side), inf for a miss."""
+    assert geom.mesh is not None
+    tri = geom.mesh.vertices_m[geom.mesh.faces]
+    a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    best = np.full(len(d), np.inf)
+    step = max(1, (1 << 18) // len(tri))
+    for s in range(0, len(d), step):
+        oo, dd = o[s : s + step, None, :], d[s : s + step, None, :]
+        pvec = np.cross(dd, e2)
+        det = np.einsum("nfk,fk->nf", pvec, e1)
+        ok = np.abs(det) > 1e-18
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tvec = oo - a
+        u = np.einsum("nfk,nfk->nf", tvec, pvec) * inv
+        qvec = np.cross(tvec, e1)
+        v = np.einsum("nfk,nfk->nf", dd, qvec) * inv
+        t = np.einsum("fk,nfk->nf", e2, qvec) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+        best[s : s + step] = np.where(hit, t, np.inf).min(axis=1)
+    return best
 
 
 def scene_meshes(scene: Scene) -> list[Mesh]:

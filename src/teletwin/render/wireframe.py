@@ -16,11 +16,13 @@ import numpy.typing as npt
 
 from teletwin.camera import Camera
 from teletwin.errors import RenderError
+from teletwin.render.mesh import ray_mesh_entry
 from teletwin.scene import Geom, Scene, edge_faces_camera
 
 __all__ = ["PALETTE", "draw_wireframe", "silhouettes", "visible_segments"]
 
 FloatArray = npt.NDArray[np.float64]
+_SELF_TOL_M = 1e-3  # a surface this close to the point is the point's own
 
 PALETTE: tuple[tuple[int, int, int], ...] = (
     (255, 214, 0),
@@ -88,7 +90,32 @@ def visible_segments(
         for e in scene.edges()
         if not hidden or edge_faces_camera(c, e)
     ]
-    return segs + silhouettes(scene.geoms(), c)
+    segs += silhouettes(scene.geoms(), c)
+    meshes = [g for g in scene.geoms() if g.shape == "mesh"]
+    if hidden and meshes:
+        # A mesh solid is not convex: its own faces (a mug's body) hide some of its edges
+        # (the handle behind it). Drop a mesh object's segment whose midpoint a mesh hides.
+        names = {g.object for g in meshes}
+        rows = np.array([i for i, s in enumerate(segs) if s[0] in names], dtype=np.int64)
+        mids = np.array([0.5 * (segs[i][1] + segs[i][2]) for i in rows]).reshape(-1, 3)
+        drop = set(rows[_behind_meshes(meshes, c, mids)].tolist())
+        segs = [s for i, s in enumerate(segs) if i not in drop]
+    return segs
+
+
+def _behind_meshes(
+    meshes: Sequence[Geom], c_world: FloatArray, p_world: FloatArray
+) -> npt.NDArray[np.bool_]:
+    """(N,) whether a mesh solid lies between ``c_world`` and each point, 1 mm short of it."""
+    v = p_world - c_world
+    dist = np.linalg.norm(v, axis=1)
+    dirs = v / np.maximum(dist, 1e-12)[:, None]
+    hidden = np.zeros(len(p_world), dtype=bool)
+    for g in meshes:
+        R = g.T_world_geom.rotation().as_matrix()
+        o = np.broadcast_to((c_world - g.T_world_geom.translation()) @ R, dirs.shape)
+        hidden |= ray_mesh_entry(np.ascontiguousarray(o), dirs @ R, g) < dist - _SELF_TOL_M
+    return hidden
 
 
 def draw_wireframe(
