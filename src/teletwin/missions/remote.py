@@ -46,13 +46,12 @@ from teletwin.link import (
 from teletwin.master import (
     MasterStation,
     PhantomPredictor,
-    Plan,
     ScriptedOperator,
     SimulatedHandController,
     Twin,
 )
-from teletwin.missions.runtime import SessionConfig, TaskTruth, TruthLog
-from teletwin.scene import Scene, World, hand_pitch_rad, tcp_pitch_rad
+from teletwin.missions.runtime import SessionConfig, SessionSteps, TaskTruth, TruthLog
+from teletwin.scene import Scene, World, tcp_pitch_rad
 
 __all__ = ["RemoteSession", "RemoteSite"]
 
@@ -94,7 +93,7 @@ class RemoteSite:
         return "master"
 
 
-class RemoteSession:
+class RemoteSession(SessionSteps):
     """Master side of a two-machine session (see the module docstring).
 
     Args:
@@ -291,22 +290,16 @@ class RemoteSession:
     def task_truth(self) -> TaskTruth:
         return self._task
 
-    def perform(self, plan: Plan) -> ScriptedOperator:
-        self.operator = ScriptedOperator(self.station, plan, start_s=self.now_s)
-        return self.operator
-
-    def current_target(self) -> tuple[FloatArray, float, float]:
-        cmd = self.station.last_command
-        spec = self.world.scene.robot
-        if cmd is None:
-            st = self.station.state
-            if st is not None:  # after a resync: where the site's arm is
-                T = st.T_world_ee
-                return T.translation().copy(), tcp_pitch_rad(spec, T), st.gripper_opening_m
-            home = spec.home_tcp_world()
-            return home, hand_pitch_rad(spec.home_q()), 0.8 * spec.gripper_max_opening_m
-        T = cmd.T_world_ee_target
-        return T.translation().copy(), tcp_pitch_rad(spec, T), cmd.gripper_target_m
+    def _resting_target(self) -> tuple[FloatArray, float, float]:
+        st = self.station.state
+        if st is None:
+            return super()._resting_target()
+        T = st.T_world_ee  # after a resync: where the site's arm is
+        return (
+            T.translation().copy(),
+            tcp_pitch_rad(self.world.scene.robot, T),
+            (st.gripper_opening_m),
+        )
 
     def step(self) -> None:
         """One millisecond of the wall clock: presence, the operator, the station, truth."""
@@ -325,19 +318,6 @@ class RemoteSession:
         self._take_truth()
         for tap in self.taps:
             tap(self)
-
-    def run_for(self, duration_s: float) -> None:
-        end = self.now_s + duration_s
-        while self.now_s < end - 1e-9:
-            self.step()
-
-    def run_until(self, done: Callable[[], bool], *, timeout_s: float) -> bool:
-        end = self.now_s + timeout_s
-        while self.now_s < end:
-            if done():
-                return True
-            self.step()
-        return done()
 
     def stream_cameras(self, cameras: tuple[str, ...]) -> None:
         """Ask the site for one image of each of ``cameras`` (a remote site streams none)."""

@@ -17,6 +17,7 @@ the master's clock.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
@@ -39,7 +40,7 @@ from teletwin.missions.site_server import SiteServer, SiteServerConfig
 from teletwin.scene import Scene, World, hand_pitch_rad, tcp_pitch_rad
 from teletwin.sim import TIMESTEP_S, SimSite
 
-__all__ = ["Session", "SessionConfig", "TaskTruth", "TruthLog"]
+__all__ = ["Session", "SessionConfig", "SessionSteps", "TaskTruth", "TruthLog"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -138,12 +139,68 @@ class _SiteArrivals:
         self._endpoint.send(msg)
 
     def receive(self) -> list[Received]:
-        return [
-            Received(r.arrival_s + self._offset_s, r.message) for r in self._endpoint.receive()
-        ]
+        return [Received(r.arrival_s + self._offset_s, r.message) for r in self._endpoint.receive()]
 
 
-class Session:
+class SessionSteps(ABC):
+    """What a mission does with any session (:class:`Session`, or a remote one): stream a
+    plan, ask where the hand is, run for a while or until something holds.
+
+    A subclass has ``station``, ``world``, ``operator``, ``now_s`` and ``step()``.
+    """
+
+    station: MasterStation
+    world: World
+    operator: ScriptedOperator | None
+
+    @property
+    @abstractmethod
+    def now_s(self) -> float:
+        """The session's time, seconds (the master's clock)."""
+
+    @abstractmethod
+    def step(self) -> None:
+        """Advance the session by one step (1 ms)."""
+
+    def perform(self, plan: Plan) -> ScriptedOperator:
+        """Start streaming ``plan`` now."""
+        self.operator = ScriptedOperator(self.station, plan, start_s=self.now_s)
+        return self.operator
+
+    def _resting_target(self) -> tuple[FloatArray, float, float]:
+        """Where the hand is before any command: the site's home pose."""
+        spec = self.world.scene.robot
+        home = spec.home_tcp_world()
+        return home, hand_pitch_rad(spec.home_q()), 0.8 * spec.gripper_max_opening_m
+
+    def current_target(self) -> tuple[FloatArray, float, float]:
+        """Where the operator's hand is (the last command), else :meth:`_resting_target`."""
+        cmd = self.station.last_command
+        if cmd is None:
+            return self._resting_target()
+        T = cmd.T_world_ee_target
+        return (
+            T.translation().copy(),
+            tcp_pitch_rad(self.world.scene.robot, T),
+            (cmd.gripper_target_m),
+        )
+
+    def run_for(self, duration_s: float) -> None:
+        end = self.now_s + duration_s
+        while self.now_s < end - 1e-9:
+            self.step()
+
+    def run_until(self, done: Callable[[], bool], *, timeout_s: float) -> bool:
+        """Step until ``done()`` or ``timeout_s`` passes; True if done."""
+        end = self.now_s + timeout_s
+        while self.now_s < end:
+            if done():
+                return True
+            self.step()
+        return done()
+
+
+class Session(SessionSteps):
     """Site + link + master advancing together on a simulated clock.
 
     Attributes:
@@ -273,21 +330,6 @@ class Session:
             "master_dropped": dict(self.station.dropped),
         }
 
-    def perform(self, plan: Plan) -> ScriptedOperator:
-        """Start streaming ``plan`` now."""
-        self.operator = ScriptedOperator(self.station, plan, start_s=self.now_s)
-        return self.operator
-
-    def current_target(self) -> tuple[FloatArray, float, float]:
-        """Where the operator's hand is (the last command), or the site's home pose."""
-        cmd = self.station.last_command
-        spec = self.world.scene.robot
-        if cmd is None:
-            home = spec.home_tcp_world()
-            return home, hand_pitch_rad(spec.home_q()), 0.8 * spec.gripper_max_opening_m
-        T = cmd.T_world_ee_target
-        return T.translation().copy(), tcp_pitch_rad(spec, T), cmd.gripper_target_m
-
     def step(self) -> None:
         """One millisecond: site side, then master side, then the operator's hand."""
         self.clock.advance(self.step_s)
@@ -300,20 +342,6 @@ class Session:
             self._record_truth()
         for tap in self.taps:
             tap(self)
-
-    def run_for(self, duration_s: float) -> None:
-        end = self.now_s + duration_s
-        while self.now_s < end - 1e-9:
-            self.step()
-
-    def run_until(self, done: Callable[[], bool], *, timeout_s: float) -> bool:
-        """Step until ``done()`` or ``timeout_s`` passes; True if done."""
-        end = self.now_s + timeout_s
-        while self.now_s < end:
-            if done():
-                return True
-            self.step()
-        return done()
 
     def _record_truth(self) -> None:
         obs = self.server.last_observation
