@@ -47,6 +47,7 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 ShapeName = Literal["mug", "bottle", "bracket"]
 _MERGE_M = 1e-9
+_MAX_STRIP_M = 0.01  # revolved strips no longer than this: fine enough for painters' order
 
 
 class _Builder:
@@ -143,6 +144,23 @@ def _revolve(
             b.add([a[0], a[1], c[1], c[0]], out)
 
 
+def _subdivide(
+    corners: Sequence[tuple[float, float]], max_m: float, keep: Sequence[int] = ()
+) -> tuple[list[tuple[float, float]], set[int]]:
+    """Split the profile's segments that rise more than ``max_m`` (but those numbered
+    ``keep``) into equal pieces; return the profile and the new numbers of the ``keep``
+    segments."""
+    out: list[tuple[float, float]] = [corners[0]]
+    kept: set[int] = set()
+    for s in range(len(corners) - 1):
+        (r0, z0), (r1, z1) = corners[s], corners[s + 1]
+        n = 1 if s in keep else max(1, int(np.ceil(abs(z1 - z0) / max_m)))
+        if s in keep:
+            kept.add(len(out) - 1)
+        out += [(r0 + (r1 - r0) * k / n, z0 + (z1 - z0) * k / n) for k in range(1, n + 1)]
+    return out, kept
+
+
 def _check(dims: Mapping[str, float], rules: Sequence[tuple[bool, str]], shape: str) -> None:
     for ok, what in rules:
         if not ok:
@@ -188,10 +206,15 @@ def mug_mesh(
     # One facet of the wall spans the handle exactly; the others share the rest evenly.
     theta = np.concatenate([[-alpha], np.linspace(alpha, 2 * np.pi - alpha, segments)[:-1]])
     zs = [handle_low - t2, handle_low + t2, handle_high - t2, handle_high + t2]
-    profile = [(0.0, 0.0), (radius, 0.0), *((radius, z) for z in zs), (radius, height)]
-    profile += [(radius - wall, height), (radius - wall, bottom), (0.0, bottom)]
+    corners = [(0.0, 0.0), (radius, 0.0), *((radius, z) for z in zs), (radius, height)]
+    corners += [(radius - wall, height), (radius - wall, bottom), (0.0, bottom)]
+    # The handle's two facets stay whole (the handle's ends are single rectangles); the inner
+    # wall gets the outer wall's heights, so that painters' order sorts them alike.
+    inner_z = sorted({z for z in zs if bottom < z < height})
+    corners[8:8] = [(radius - wall, z) for z in reversed(inner_z)]
+    profile, attach = _subdivide(corners, _MAX_STRIP_M, keep=(2, 4))
     b = _Builder()
-    _revolve(b, profile, theta, skip=lambda seg, k: k == 0 and seg in (2, 4))
+    _revolve(b, profile, theta, skip=lambda seg, k: k == 0 and seg in attach)
     # Handle: a rectangle swept along arm → half circle → arm, its ends the two open facets.
     xf = radius * np.cos(alpha)
     rho = 0.5 * (handle_high - handle_low)
@@ -246,8 +269,9 @@ def bottle_mesh(
     )
     theta = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
     top = body_height + shoulder_height
-    profile = [(0.0, 0.0), (radius, 0.0), (radius, body_height), (neck_radius, top)]
-    profile += [(neck_radius, height), (0.0, height)]
+    corners = [(0.0, 0.0), (radius, 0.0), (radius, body_height), (neck_radius, top)]
+    corners += [(neck_radius, height), (0.0, height)]
+    profile, _ = _subdivide(corners, _MAX_STRIP_M)
     b = _Builder()
     _revolve(b, profile, theta)
     return b.build({"shape": "bottle", **{k: float(v) for k, v in dims.items()}})
