@@ -44,3 +44,16 @@ def test_a_changed_opening_is_sent_and_none_hides(view):
     assert not sv.draw_robot("phantom", None)  # already hidden
     assert sv.draw_robot("phantom", robot_pose(spec, q, 0.04))
     assert all(n.visible for n in sv._robots["phantom"])
+
+
+def test_the_twin_draws_a_mesh_object_with_its_own_triangles(view):
+    sv, _ = view
+    scene = load_world("unknown-object").true_scene()
+    sv.set_twin(scene)
+    nodes = {n.name: n for n in sv._twin_nodes}
+    assert len(nodes) == len(scene.geoms())  # table, box, mug: one node each
+    (mug,) = [n for name, n in nodes.items() if name.endswith("_mug")]
+    truth = scene.objects["mug"].mesh
+    assert truth is not None
+    assert np.asarray(mug.vertices).shape == truth.vertices_m.shape
+    assert np.asarray(mug.faces).shape == truth.faces.shape
