@@ -227,3 +227,26 @@ def test_constructors_only_raise_message_errors_and_hold_no_nan(cls, data):
             assert math.isfinite(v), name
         if isinstance(v, np.ndarray) and v.dtype.kind == "f":
             assert np.all(np.isfinite(v)), name
+
+
+def test_a_camera_image_declaring_a_huge_size_is_refused_before_decoding() -> None:
+    # A PNG header that declares 40000 × 40000 RGB (4.8 GB decoded) in a few dozen bytes:
+    # to_array must refuse it from the header, never hand it to OpenCV.
+    import struct
+    import zlib
+
+    from teletwin.errors import MessageError
+    from teletwin.link.messages import CameraImage
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (
+            struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+        )
+
+    ihdr = struct.pack(">IIBBBBB", 40000, 40000, 8, 2, 0, 0, 0)
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64))
+    img = CameraImage(seq=0, t_s=0.0, camera="left", encoding="png", data=png)
+    with pytest.raises(MessageError, match="declares 40000×40000×3"):
+        img.to_array()
+    with pytest.raises(MessageError, match="bad magic"):  # a PNG said to be a JPEG
+        CameraImage(seq=0, t_s=0.0, camera="left", encoding="jpeg", data=png)

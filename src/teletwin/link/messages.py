@@ -93,6 +93,10 @@ class SiteState(FrozenPickle):
         _boolean(self, "holding", self.holding)
 
 
+_MAX_DECODED_IMAGE_BYTES = 64 * 1024 * 1024
+"""Largest decoded camera image accepted (the codec's message limit)."""
+
+
 @dataclass(frozen=True, eq=False)
 class CameraImage:
     """One camera image (site → master), raw RGB or compressed PNG/JPEG.
@@ -175,12 +179,25 @@ class CameraImage:
         """The pixels, (H, W, 3) RGB or (H, W) grey uint8 (decoding PNG/JPEG if needed).
 
         Raises:
-            MessageError: if the compressed bytes do not decode.
+            MessageError: if the compressed bytes do not decode, or declare an image larger
+                than 64 MiB decoded.
         """
         if self.pixels is not None:
             return self.pixels
         import cv2
 
+        from teletwin.link.compression import image_header
+
+        # What the file declares, before OpenCV allocates: a small PNG may say 40000 × 40000.
+        h = image_header(self.data)  # its format is the encoding's: checked when built
+        decoded = h.height_px * h.width_px * h.channels * max(1, h.bit_depth // 8)
+        if decoded > _MAX_DECODED_IMAGE_BYTES:
+            raise _bad(
+                self,
+                "data",
+                f"declares {h.width_px}×{h.height_px}×{h.channels}, {decoded} bytes decoded; "
+                f"at most {_MAX_DECODED_IMAGE_BYTES} are accepted",
+            )
         img = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise _bad(self, "data", f"does not decode as {self.encoding}")
