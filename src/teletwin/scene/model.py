@@ -269,7 +269,8 @@ class Scene(FrozenPickle):
         fixed: bool = False,
         sigma: Mapping[str, float] | None = None,
     ) -> Scene:
-        """A new scene with a ``mesh`` object (e.g. a reconstructed surface) added.
+        """A new scene with a ``mesh`` object (e.g. a reconstructed surface) added, or
+        replacing the mesh object of that name (a newer reconstruction).
 
         Args:
             vertices_m: (V, 3) metres in the object frame — the world frame when
