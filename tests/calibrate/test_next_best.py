@@ -74,3 +74,25 @@ def test_points_must_be_the_results() -> None:
 
     with pytest.raises(CalibrationError, match="pass its points"):
         next_best_point(w.scene, corr.points[:-1], r)
+
+
+def test_a_result_without_points_takes_its_information_from_its_covariance() -> None:
+    # An image-only fit (model edges) has no points to differentiate: its covariance is the
+    # images' information. The same clicks' result, its points dropped, must name the same
+    # point with the same σ (the covariance is (JᵀWJ/s²)⁻¹ of those very points).
+    import dataclasses
+
+    w, corr = _mono_clicks()
+    r = calibrate(w.scene, corr.points, POSE, rng=np.random.default_rng(0))
+    with_points = next_best_point(w.scene, corr.points, r, sigma_px=0.5)
+    alone = next_best_point(
+        w.scene, (), dataclasses.replace(r, points=(), outliers=()), sigma_px=0.5
+    )
+    assert with_points is not None and alone is not None
+    assert (alone.camera, alone.feature, alone.target) == (
+        with_points.camera,
+        with_points.feature,
+        with_points.target,
+    )
+    assert alone.sigma_before == pytest.approx(with_points.sigma_before, rel=1e-3)
+    assert alone.sigma_after == pytest.approx(with_points.sigma_after, rel=1e-3)

@@ -225,3 +225,15 @@ def test_markers_and_edges_join_one_problem(
     # Measured +40.06 mm (true +40.03 mm).
     est_x = report["parameters"]["lever.position.x"]["estimate"]
     assert est_x - nominal.value("lever.position.x") == pytest.approx(0.04003, abs=1.5e-3)
+
+
+def test_an_edges_only_report_names_the_next_best_point(
+    site_images: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Issue 13: "the CLI report and the console show it" — with no clicked point too. From
+    # the left image alone, a point seen by the right camera adds the stereo baseline.
+    images = f"left={site_images['left']}"
+    assert main(["calibrate", "smoke-lever", "--images", images, "--auto", "edges",
+                 "--estimate", POSE]) == 0  # fmt: skip
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("next best")]
+    assert len(lines) == 1 and "in camera right at [" in lines[0] and "lever." in lines[0]

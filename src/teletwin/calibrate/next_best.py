@@ -27,6 +27,8 @@ from teletwin.scene import Scene, visible_features
 __all__ = ["NextBest", "next_best_point"]
 
 FloatArray = npt.NDArray[np.float64]
+# σ of the point to add when the result has none to take it from: a careful mouse click.
+DEFAULT_SIGMA_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,16 @@ class NextBest:
         }
 
 
+def _information(covariance: FloatArray) -> FloatArray:
+    """``Λ = C⁺`` on the rows and columns of ``C`` that are finite, zero elsewhere."""
+    c = np.asarray(covariance, dtype=np.float64)
+    ok = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(c), axis=0)
+    info = np.zeros_like(c)
+    if np.any(ok):
+        info[np.ix_(ok, ok)] = np.linalg.pinv(c[np.ix_(ok, ok)])
+    return info
+
+
 def _rows(model: MeasurementModel, x: FloatArray) -> FloatArray:
     """(2M, n) ∂(predicted pixel)/∂x by central differences (any parameter kind)."""
     n = x.size
@@ -100,7 +112,8 @@ def next_best_point(
         points: the correspondences of the result (mis-clicks it flagged are left out).
         result: the calibration result (its parameter names, estimate, residual scale).
         cameras: cameras to consider (default: every camera of the scene).
-        sigma_px: σ of the new point (default: the median of the points' σ).
+        sigma_px: σ of the new point (default: the median of the points' σ, or
+            ``DEFAULT_SIGMA_PX`` for a result without points).
 
     Returns:
         None when no visible feature changes any estimated parameter.
@@ -115,15 +128,22 @@ def next_best_point(
         )
     keep = [p for p, r in zip(points, result.points, strict=True) if not r.outlier]
     x = np.array([result.estimate[n] for n in names])
-    model = MeasurementModel(scene, keep, names)
-    s = max(result.residual_scale, 1e-9)
-    Jw = _rows(model, x) / np.repeat(model.sigma_px, 2)[:, None]
     prior = np.array([scene.parameters[n].sigma for n in names])
-    info = Jw.T @ Jw / s**2 + np.diag(1.0 / prior**2)
+    if keep:
+        model = MeasurementModel(scene, keep, names)
+        s = max(result.residual_scale, 1e-9)
+        Jw = _rows(model, x) / np.repeat(model.sigma_px, 2)[:, None]
+        info = Jw.T @ Jw / s**2 + np.diag(1.0 / prior**2)
+        point_sigma = float(np.median(model.sigma_px))
+    else:
+        # No points (an image-only fit, e.g. model edges): the result's covariance is the
+        # images' information; a parameter in an unobservable combination adds none.
+        info = _information(result.covariance) + np.diag(1.0 / prior**2)
+        point_sigma = DEFAULT_SIGMA_PX
     cov = np.linalg.inv(info)
     rel = np.sqrt(np.diag(cov)) / prior
     target = int(np.argmax(rel))
-    new_sigma = float(np.median(model.sigma_px)) if sigma_px is None else float(sigma_px)
+    new_sigma = point_sigma if sigma_px is None else float(sigma_px)
     at_estimate = result.apply(scene)
     best: tuple[float, float, Correspondence] | None = None
     _, logdet0 = np.linalg.slogdet(info)

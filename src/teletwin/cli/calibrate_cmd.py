@@ -215,8 +215,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         corr = Correspondences(used, tuple(estimate))
     print(json.dumps(result.to_json(), indent=2) if args.json else format_report(result))
     if not args.json:
-        # Issue 13: where one more point would most reduce the largest sigma.
-        best = next_best_point(scene, corr.points, result) if corr.points else None
+        # Issue 13: where one more point would most reduce the largest sigma (an edges-only
+        # fit has no points: its covariance is the images' information).
+        best = next_best_point(scene, corr.points, result)
         if best is not None:
             print(best.text())
     out: Path | None = args.out
