@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from teletwin.console.calibration import CalibrationWorkflow, min_pairs, result_markdown
+from teletwin.console.calibration import (
+    CalibrationWorkflow,
+    min_pairs,
+    next_best_markdown,
+    result_markdown,
+)
 from teletwin.errors import ConsoleError
 from teletwin.scene import load_world
 from teletwin.scene.visibility import visible_features
@@ -156,3 +161,87 @@ def test_apply_takes_a_trusted_estimate_at_once():
     result = wf.estimate(NOMINAL, LEVER_POSE, rng=rng)
     assert result.trusted and wf.result_to_apply() is result
     assert "Not trusted" not in result_markdown(result)
+
+
+# --------------------------------------------------------------------------- Auto (issue 13)
+@pytest.fixture(scope="module")
+def real_images() -> dict[str, np.ndarray]:
+    """The simulated site's left and right images of the true scene (the arm at its start)."""
+    from teletwin.clock import SimClock
+    from teletwin.sim import SimSite
+
+    clock = SimClock()
+    site = SimSite(WORLD, clock=clock, seed=0)
+    try:
+        clock.advance(0.5)
+        site.step()
+        return {c: site.render(c).rgb for c in ("left", "right")}
+    finally:
+        site.close()
+
+
+def test_auto_finds_the_lever_from_the_real_images_without_a_click(real_images):
+    wf = CalibrationWorkflow()
+    result = wf.auto(NOMINAL, LEVER_POSE, real_images)
+    assert wf.pairs == [] and wf.result is result and result.trusted
+    # The design data is 4.5 cm and 3° off; the model's edges on both noise-free MuJoCo
+    # images find the lever to a millimetre and a few tenths of a degree (seed 0 here: under
+    # 0.5 mm, the bench calibration_auto gives the spread over seeds).
+    for name in LEVER_POSE[:3]:
+        assert abs(result.estimate[name] - TRUTH.value(name)) < 1.5e-3, name
+    assert abs(np.degrees(result.estimate["lever.yaw"] - TRUTH.value("lever.yaw"))) < 0.3
+    assert wf.result_to_apply() is result  # trusted: Apply takes it at once
+    text = result_markdown(result)
+    assert "_Auto, edges:" in text and "Not trusted" not in text
+
+
+def test_auto_marks_the_next_best_point_on_its_camera(real_images):
+    wf = CalibrationWorkflow()
+    result = wf.auto(NOMINAL, LEVER_POSE, real_images)
+    nb = wf.next_best
+    assert nb is not None and nb.camera in real_images and nb.feature.startswith("lever.")
+    # The largest σ relative to its prior is the one it reduces, by a click at 1 px.
+    assert nb.target in LEVER_POSE and nb.sigma_after < nb.sigma_before
+    marks = [m for m in wf.markers(nb.camera, NOMINAL, virtual=False) if m.kind == "next"]
+    assert [m.pixel for m in marks] == [nb.pixel]
+    # It is drawn where the estimate puts the feature, i.e. on the real image's feature.
+    at = result.apply(NOMINAL)
+    assert nb.pixel == pytest.approx(_pixel(at, nb.camera, nb.feature), abs=1e-6)
+    other = next(c for c in real_images if c != nb.camera)
+    assert all(m.kind != "next" for m in wf.markers(other, NOMINAL, virtual=False))
+    line = next_best_markdown(nb)
+    assert f"`{nb.feature}`" in line and f"camera **{nb.camera}**" in line
+    wf.clear()
+    assert wf.next_best is None and next_best_markdown(None) == ""
+
+
+def test_auto_with_one_camera_has_a_larger_sigma_along_the_line_of_sight(real_images):
+    stereo = CalibrationWorkflow().auto(NOMINAL, LEVER_POSE, real_images)
+    left = CalibrationWorkflow().auto(NOMINAL, LEVER_POSE, {"left": real_images["left"]})
+    # One camera sees depth only through the lever's size: x (mostly along the line of
+    # sight) is less certain than with two (measured: 1.8 mm against 0.86 mm).
+    assert left.sigma["lever.position.x"] > 1.5 * stereo.sigma["lever.position.x"]
+
+
+def test_auto_refuses_without_a_parameter_an_image_or_an_edge(real_images):
+    wf = CalibrationWorkflow()
+    with pytest.raises(ConsoleError, match="tick at least one parameter"):
+        wf.auto(NOMINAL, [], real_images)
+    with pytest.raises(ConsoleError, match="Auto needs a real image"):
+        wf.auto(NOMINAL, LEVER_POSE, {})
+    black = {"left": np.zeros_like(real_images["left"])}
+    with pytest.raises(ConsoleError, match="Auto \\(model edges\\) refused: edges: no edge"):
+        wf.auto(NOMINAL, LEVER_POSE, black)
+    assert wf.result is None and wf.next_best is None
+
+
+def test_estimate_from_clicks_also_names_the_next_best_point():
+    wf = CalibrationWorkflow(sigma_px=0.5)
+    rng = np.random.default_rng(3)
+    for name in _corners("left")[:3]:
+        uv = np.asarray(_pixel(TRUTH, "left", name)) + rng.normal(0.0, 0.3, 2)
+        wf.click_real("left", (float(uv[0]), float(uv[1])), size=SIZE)
+        wf.click_virtual("left", _pixel(NOMINAL, "left", name), NOMINAL)
+    wf.estimate(NOMINAL, LEVER_POSE, rng=rng)
+    nb = wf.next_best
+    assert nb is not None and nb.sigma_after < nb.sigma_before

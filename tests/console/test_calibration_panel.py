@@ -5,6 +5,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pytest
 
 from teletwin.calibrate import CalibrationResult
 from teletwin.console.calibration import CalibrationWorkflow
@@ -108,3 +109,77 @@ def test_apply_shows_why_an_untrusted_estimate_is_refused_and_apply_anyway_overr
     assert applied == [result]
     assert notes[-1][0].startswith("untrusted estimate applied: twin updated")
     assert apply.disabled and anyway.disabled
+
+
+def _auto_panel(images: dict[str, np.ndarray]) -> tuple[CalibrationPanel, _Gui, list, list]:
+    server = _Server()
+    asked: list[list[str]] = []
+    notes: list[tuple[str, bool]] = []
+
+    def real(cams):
+        asked.append(list(cams))
+        return {c: images[c] for c in cams if c in images}
+
+    panel = CalibrationPanel(
+        server,
+        CalibrationWorkflow(),
+        twin=lambda: NOMINAL,
+        apply=lambda _r: None,
+        notify=lambda text, is_error: notes.append((text, is_error)),
+        changed=lambda: None,
+        rng=np.random.default_rng(0),
+        images=real,
+    )
+    return panel, server.gui, asked, notes
+
+
+@pytest.fixture(scope="module")
+def site_images() -> dict[str, np.ndarray]:
+    from teletwin.clock import SimClock
+    from teletwin.sim import SimSite
+
+    clock = SimClock()
+    site = SimSite(load_world("smoke-lever"), clock=clock, seed=0)
+    try:
+        clock.advance(0.5)
+        site.step()
+        return {c: site.render(c).rgb for c in ("left", "right")}
+    finally:
+        site.close()
+
+
+def test_auto_estimates_from_the_ticked_cameras_images_and_shows_the_next_best_point(
+    site_images,
+):
+    panel, gui, asked, notes = _auto_panel(site_images)
+    auto = gui.buttons["Auto (model edges, no clicks)"]
+    assert sorted(panel.auto_cameras) == ["left", "right"]
+    panel.auto_cameras["right"].value = False  # the operator unticks a camera
+    auto.click()
+    assert asked == [["left"]]  # only the ticked camera's image was asked for
+    result = panel.workflow.result
+    assert result is not None and result.trusted and notes == []
+    assert "_Auto, edges:" in panel.result_md.content and "1 camera(s)" in result.solver
+    nb = panel.workflow.next_best
+    assert nb is not None and nb.camera == "left"  # the only camera Auto looked through
+    assert panel.next_md.content.startswith("**Next best point** (boxed on the left image)")
+    # trusted: Apply is offered, Apply anyway is not
+    assert not gui.buttons["Apply to twin"].disabled and gui.buttons["Apply anyway"].disabled
+    assert not auto.disabled  # ready for another run
+
+
+def test_auto_says_what_is_missing(site_images):
+    panel, gui, _, notes = _auto_panel({"left": site_images["left"]})
+    auto = gui.buttons["Auto (model edges, no clicks)"]
+    auto.click()  # right has no image yet: Auto uses the left one and says so
+    assert panel.workflow.result is not None
+    assert notes[-1] == ("Auto: no real image yet from right; used the others", False)
+    for cb in panel.auto_cameras.values():
+        cb.value = False
+    auto.click()
+    assert notes[-1] == ("tick at least one camera under 'Cameras for Auto'", True)
+    panel, gui, _, notes = _auto_panel({})
+    gui.buttons["Auto (model edges, no clicks)"].click()
+    text, is_error = notes[-1]
+    assert is_error and text.startswith("Auto needs a real image")
+    assert panel.result_md.content == "_No estimate._" and panel.next_md.content == ""

@@ -19,6 +19,7 @@ import collections
 import math
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -32,6 +33,8 @@ from teletwin.console.image_plane import ImagePlane, ViewerCamera, viewer_camera
 from teletwin.console.listen import check_port_free, netloc
 from teletwin.console.panels import Panels
 from teletwin.console.process import SessionProcess
+from teletwin.console.replay import ReplaySession
+from teletwin.console.replay_panel import ReplayPanel
 from teletwin.console.robot_view import robot_pose, robot_pose_from_tcp
 from teletwin.console.scene_view import SceneView
 from teletwin.console.session import ConsoleSession, ConsoleSnapshot
@@ -50,7 +53,9 @@ class ConsoleApp:
     Args:
         session: a started :class:`~teletwin.console.process.SessionProcess` (what
             ``teletwin console`` runs) or in-process
-            :class:`~teletwin.console.session.ConsoleSession` (tests that step it by hand).
+            :class:`~teletwin.console.session.ConsoleSession` (tests that step it by hand),
+            or a :class:`~teletwin.console.replay.ReplaySession` (``--replay``: the replay
+            panel's slider, play and pause are added).
         host, port: where to serve (port 0: any free port).
         token: the token a browser needs (in :attr:`url`); None: a fresh random one.
         seed: seed of the calibration's random starts.
@@ -65,7 +70,7 @@ class ConsoleApp:
 
     def __init__(
         self,
-        session: ConsoleSession | SessionProcess,
+        session: ConsoleSession | SessionProcess | ReplaySession,
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
@@ -119,6 +124,9 @@ class ConsoleApp:
         self.gizmo_latency_s: collections.deque[float] = collections.deque(maxlen=2000)
         self._gizmo_in_s: float | None = None
         self.panels = Panels(self.server, self, snap)
+        self.replay_panel = (
+            ReplayPanel(self.server, session) if isinstance(session, ReplaySession) else None
+        )
         self.calibration: CalibrationPanel
         with self.panels.calibration_folder:
             self.calibration = CalibrationPanel(
@@ -130,6 +138,7 @@ class ConsoleApp:
                 changed=self.mark_camera_dirty,
                 rng=np.random.default_rng(seed),
                 applied=lambda: self.panels.set_mode("wireframe"),
+                images=self.real_images,
             )
         self.calibration.next_click.on_update(lambda _e: self._follow_click_kind())
         self.gizmo = self.server.scene.add_transform_controls(
@@ -286,6 +295,8 @@ class ConsoleApp:
             self.server.flush()
 
     def _redraw(self, *, status: bool) -> None:
+        if self.replay_panel is not None:
+            self.replay_panel.follow()
         with self._ui_lock:
             snap = self.session.snapshot(with_link=status)
             if snap.target_resets != self._target_resets:
@@ -331,6 +342,12 @@ class ConsoleApp:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
         self._decoded[cam] = (msg.seq, img)
         return img
+
+    def real_images(self, cameras: Sequence[str]) -> dict[str, np.ndarray]:
+        """The latest real image of each of ``cameras`` that has one (for Auto)."""
+        snap = self.session.snapshot()
+        frames = {c: self._frame(snap, c) for c in cameras}
+        return {c: img for c, img in frames.items() if img is not None}
 
     def _redraw_camera(self, snap: ConsoleSnapshot) -> None:
         cam = self.panels.camera.value

@@ -6,23 +6,42 @@ of the two clicks does not matter (§3.2 (4)). The pairs are listed and can be d
 operator ticks the parameters to estimate (§3.2 (5)) and runs the multi-start estimate
 (§3.2 (6)); Apply hands the result to the twin — an estimate the solver does not trust
 (:attr:`~teletwin.calibrate.CalibrationResult.problems`) only when the operator confirms it.
+*Auto* needs no clicks (issue 13): it registers the model's visible edges on the current real
+images of the chosen cameras. After either, the *next best point* — the feature, in which
+camera, whose click would most reduce the largest σ — is marked on the image.
 Every refusal is a :class:`ConsoleError` whose message says what to do.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
-from teletwin.calibrate import CalibrationResult, Correspondence, calibrate
+from teletwin.calibrate import (
+    CalibrationResult,
+    Correspondence,
+    NextBest,
+    calibrate,
+    calibrate_edges,
+    next_best_point,
+)
+from teletwin.camera import Camera
 from teletwin.console.display import Marker
 from teletwin.errors import CalibrationError, ConsoleError
-from teletwin.scene import Scene, visible_features
+from teletwin.render import EdgeSamples, visible_edge_samples
+from teletwin.scene import Geom, Scene, visible_features
 
-__all__ = ["CalibrationWorkflow", "PendingFeature", "min_pairs", "result_markdown"]
+__all__ = [
+    "CalibrationWorkflow",
+    "PendingFeature",
+    "min_pairs",
+    "next_best_markdown",
+    "result_markdown",
+]
 
 _PICK_RADIUS_PX = 40.0
 
@@ -58,6 +77,8 @@ class CalibrationWorkflow:
         self.pending_real: tuple[str, tuple[float, float]] | None = None
         self.pending_feature: PendingFeature | None = None
         self.result: CalibrationResult | None = None
+        # Where one more click would most reduce the largest σ of the last result.
+        self.next_best: NextBest | None = None
 
     # ----------------------------------------------------------------- clicks
     def click_real(
@@ -145,6 +166,7 @@ class CalibrationWorkflow:
         self.pending_real = None
         self.pending_feature = None
         self.result = None
+        self.next_best = None
 
     # ----------------------------------------------------------------- estimate
     def estimate(
@@ -171,10 +193,55 @@ class CalibrationWorkflow:
                 "the real image, then the matching corner on the virtual image)."
             )
         try:
-            self.result = calibrate(scene, self.pairs, list(parameters), starts=starts, rng=rng)
+            result = calibrate(scene, self.pairs, list(parameters), starts=starts, rng=rng)
         except CalibrationError as exc:
             raise ConsoleError(f"calibration refused: {exc}") from exc
-        return self.result
+        self.result = result
+        self.next_best = self._next_best(scene, self.pairs, result, cameras=None)
+        return result
+
+    def auto(
+        self,
+        scene: Scene,
+        parameters: Sequence[str],
+        images: Mapping[str, npt.NDArray[np.uint8]],
+    ) -> CalibrationResult:
+        """Estimate ``parameters`` from the real ``images`` alone: the model's visible edges
+        are registered on them (:func:`teletwin.calibrate.calibrate_edges`); no pair is used.
+
+        Args:
+            images: camera name → its current (H, W, 3) RGB real image.
+
+        Raises:
+            ConsoleError: no parameter ticked, no image, or the solver refused (no edge
+                found, a parameter edges cannot move, an image of the wrong size).
+        """
+        if not parameters:
+            raise ConsoleError("tick at least one parameter to estimate")
+        if not images:
+            raise ConsoleError(
+                "Auto needs a real image: tick a camera whose image has arrived from the site"
+            )
+        try:
+            result = calibrate_edges(scene, images, list(parameters), sampler=_edge_sampler)
+        except CalibrationError as exc:
+            raise ConsoleError(f"Auto (model edges) refused: {exc}") from exc
+        self.result = result
+        self.next_best = self._next_best(scene, (), result, cameras=sorted(images))
+        return result
+
+    def _next_best(
+        self,
+        scene: Scene,
+        points: Sequence[Correspondence],
+        result: CalibrationResult,
+        *,
+        cameras: Sequence[str] | None,
+    ) -> NextBest | None:
+        try:
+            return next_best_point(scene, points, result, cameras=cameras, sigma_px=self.sigma_px)
+        except CalibrationError:
+            return None  # a hint, not a result: an estimate shows without it
 
     def result_to_apply(self, *, anyway: bool = False) -> CalibrationResult:
         """The estimate to hand to the twin.
@@ -228,6 +295,9 @@ class CalibrationWorkflow:
             out.append(Marker(self.pending_real[1], "pending", "?"))
         if self.pending_feature is not None and self.pending_feature.camera == camera:
             out.append(Marker(self.pending_feature.pixel, "feature", "?"))
+        nb = self.next_best
+        if nb is not None and nb.camera == camera:
+            out.append(Marker(nb.pixel, "next", "next"))
         return out
 
     def pairs_markdown(self) -> str:
@@ -244,6 +314,28 @@ class CalibrationWorkflow:
         return "\n".join(rows)
 
 
+def _edge_sampler(
+    scene: Scene, camera: Camera, objects: Collection[str], spacing_px: float,
+    occluders: Sequence[Geom],
+) -> EdgeSamples:  # fmt: skip
+    """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
+    return visible_edge_samples(
+        scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
+    )
+
+
+def next_best_markdown(nb: NextBest | None) -> str:
+    """The next best point as a line for the panel (empty without one)."""
+    if nb is None:
+        return ""
+    k, unit = (1000.0, "mm") if nb.unit == "m" else (180.0 / math.pi, "°")
+    return (
+        f"**Next best point** (boxed on the {nb.camera} image): click `{nb.feature}` "
+        f"in camera **{nb.camera}** near ({nb.pixel[0]:.0f}, {nb.pixel[1]:.0f}) — "
+        f"σ of {nb.target} {k * nb.sigma_before:.3g} → {k * nb.sigma_after:.3g} {unit}"
+    )
+
+
 def result_markdown(result: CalibrationResult) -> str:
     """RMS before/after, estimates ± sigma, flagged mis-clicks, unobservable combinations."""
     lines = [
@@ -258,6 +350,8 @@ def result_markdown(result: CalibrationResult) -> str:
         sig = "unobservable" if not math.isfinite(p.sigma) else f"{scale * p.sigma:.2f} {unit}"
         est = f"{scale * p.estimate:.1f} {unit} ± {sig}"
         lines.append(f"| {p.name} | {scale * p.nominal:.1f} {unit} | {est} |")
+    if result.solver.startswith("edges:"):
+        lines += ["", f"_Auto, {result.solver}_"]
     if result.outliers:
         nums = ", ".join(f"#{i + 1}" for i in result.outliers)
         lines += ["", f"**Probable mis-clicks** (left out): {nums} — delete and click again."]

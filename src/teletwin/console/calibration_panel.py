@@ -1,19 +1,26 @@
 """The calibration panel (Oyama §3.2) in viser: the click mode, the pair list, the parameter
-ticks, Estimate, Apply and — for an estimate that is not trusted — Apply anyway. The logic lives
-in :class:`~teletwin.console.calibration.CalibrationWorkflow`; this module wires buttons to it
+ticks, Estimate, Auto (model edges on the ticked cameras' real images, no clicks: issue 13),
+Apply and — for an estimate that is not trusted — Apply anyway; after an estimate, the next
+best point to click. The logic lives in
+:class:`~teletwin.console.calibration.CalibrationWorkflow`; this module wires buttons to it
 and shows its answers."""
 
 from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import numpy as np
 
 from teletwin.calibrate import CalibrationResult
-from teletwin.console.calibration import CalibrationWorkflow, min_pairs, result_markdown
+from teletwin.console.calibration import (
+    CalibrationWorkflow,
+    min_pairs,
+    next_best_markdown,
+    result_markdown,
+)
 from teletwin.errors import ConsoleError
 from teletwin.scene import Scene
 
@@ -48,6 +55,8 @@ class CalibrationPanel:
         applied: called after a result was applied (the app shows the wireframe).
         changed: called when the marks on the camera view changed.
         rng: random generator of the estimate's starts.
+        images: the current real images of the named cameras (those that have one), for
+            Auto: camera → (H, W, 3) RGB uint8.
     """
 
     def __init__(
@@ -61,6 +70,7 @@ class CalibrationPanel:
         changed: Callable[[], None],
         rng: np.random.Generator,
         applied: Callable[[], None] = lambda: None,
+        images: Callable[[Sequence[str]], dict[str, np.ndarray]] = lambda _cams: {},
     ) -> None:
         self.workflow = workflow
         self._twin = twin
@@ -69,6 +79,7 @@ class CalibrationPanel:
         self._changed = changed
         self._on_applied = applied
         self._rng = rng
+        self._images = images
         self._lock = threading.Lock()
         gui = server.gui
         self._intro = gui.add_markdown(
@@ -86,7 +97,13 @@ class CalibrationPanel:
         row_delete = gui.add_button("Delete pair", color="red")
         row_clear = gui.add_button("Clear all pairs")
         self.estimate_button = gui.add_button("Estimate", color="blue")
+        self.auto_button = gui.add_button("Auto (model edges, no clicks)", color="blue")
+        with gui.add_folder("Cameras for Auto", expand_by_default=False):
+            self.auto_cameras = {
+                c: gui.add_checkbox(c, initial_value=True) for c in sorted(twin().cameras)
+            }
         self.result_md = gui.add_markdown("_No estimate yet._")
+        self.next_md = gui.add_markdown("")
         self.apply_button = gui.add_button("Apply to twin", color="green", disabled=True)
         # Enabled only for an estimate the solver does not trust: the operator's override.
         self.apply_anyway_button = gui.add_button("Apply anyway", color="red", disabled=True)
@@ -94,6 +111,7 @@ class CalibrationPanel:
         row_delete.on_click(lambda _e: self._guard(self._delete))
         row_clear.on_click(lambda _e: self._guard(self._clear))
         self.estimate_button.on_click(lambda _e: self._guard(self.estimate))
+        self.auto_button.on_click(lambda _e: self._guard(self.auto))
         self.apply_button.on_click(lambda _e: self._guard(self.apply))
         self.apply_anyway_button.on_click(lambda _e: self._guard(lambda: self.apply(anyway=True)))
         self.refresh()
@@ -149,6 +167,7 @@ class CalibrationPanel:
 
     def _clear(self) -> None:
         self.workflow.clear()
+        self.next_md.content = ""
         self.apply_button.disabled = True
         self.apply_anyway_button.disabled = True
 
@@ -169,7 +188,38 @@ class CalibrationPanel:
             raise
         finally:
             self.estimate_button.disabled = False
+        self._show(result)
+
+    def auto(self) -> None:
+        """Estimate the ticked parameters from the ticked cameras' current real images."""
+        params = self.parameters()
+        cams = [c for c, cb in self.auto_cameras.items() if cb.value]
+        if not cams:
+            raise ConsoleError("tick at least one camera under 'Cameras for Auto'")
+        images = self._images(cams)
+        missing = [c for c in cams if c not in images]
+        self.auto_button.disabled = True
+        self.result_md.content = (
+            f"_Auto: registering the model's edges on {', '.join(sorted(images)) or 'no'} "
+            f"image(s) for {len(params)} parameter(s)…_"
+        )
+        try:
+            result = self.workflow.auto(self._twin(), params, images)
+        except ConsoleError:
+            self.result_md.content = "_No estimate._"
+            self.next_md.content = ""
+            raise
+        finally:
+            self.auto_button.disabled = False
+        self._show(result)
+        if missing:
+            self._notify(
+                f"Auto: no real image yet from {', '.join(missing)}; used the others", False
+            )
+
+    def _show(self, result: CalibrationResult) -> None:
         self.result_md.content = result_markdown(result)
+        self.next_md.content = next_best_markdown(self.workflow.next_best)
         self.apply_button.disabled = False
         self.apply_anyway_button.disabled = result.trusted
 

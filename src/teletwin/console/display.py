@@ -44,12 +44,14 @@ class Marker:
     Attributes:
         pixel: (u, v) pixel.
         kind: ``real`` (a clicked point), ``feature`` (a chosen model feature),
-            ``pending`` (a click waiting for its partner), ``outlier`` (a flagged mis-click).
+            ``pending`` (a click waiting for its partner), ``outlier`` (a flagged mis-click),
+            ``next`` (the next best point to click: the feature that most reduces the
+            largest σ, issue 13).
         label: short text beside the mark (the pair number).
     """
 
     pixel: tuple[float, float]
-    kind: Literal["real", "feature", "pending", "outlier"]
+    kind: Literal["real", "feature", "pending", "outlier", "next"]
     label: str = ""
 
 
@@ -58,6 +60,7 @@ _MARKER_RGB = {
     "feature": (234, 128, 252),
     "pending": (255, 255, 0),
     "outlier": (255, 64, 64),
+    "next": (0, 200, 255),
 }
 
 
@@ -158,6 +161,8 @@ def draw_markers(image: Image, markers: Sequence[Marker]) -> Image:
             cv2.circle(out, (u, v), 7, rgb, 2, cv2.LINE_AA)
         elif m.kind == "outlier":
             cv2.drawMarker(out, (u, v), rgb, cv2.MARKER_TILTED_CROSS, 14, 2, cv2.LINE_AA)
+        elif m.kind == "next":
+            cv2.rectangle(out, (u - 10, v - 10), (u + 10, v + 10), rgb, 2, cv2.LINE_AA)
         else:
             cv2.drawMarker(out, (u, v), rgb, cv2.MARKER_CROSS, 14, 2, cv2.LINE_AA)
         if m.label:
