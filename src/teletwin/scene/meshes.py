@@ -51,10 +51,16 @@ _MAX_STRIP_M = 0.01  # revolved strips no longer than this: fine enough for pain
 
 
 class _Builder:
-    """Planar convex polygons → a merged, T-junction-free triangle mesh."""
+    """Planar convex polygons → a merged, T-junction-free triangle mesh.
 
-    def __init__(self) -> None:
+    ``t_junctions``: the polygons may end at vertices inside each other's edges (the
+    bracket's cell of rays); revolved strips and swept tubes meet edge to edge and skip the
+    search.
+    """
+
+    def __init__(self, *, t_junctions: bool = False) -> None:
         self.polys: list[tuple[FloatArray, FloatArray]] = []
+        self.t_junctions = t_junctions
 
     def add(self, points: npt.ArrayLike, outward: npt.ArrayLike) -> None:
         """A planar convex polygon (corners in order, either winding) facing ``outward``."""
@@ -69,20 +75,21 @@ class _Builder:
         extra: list[FloatArray] = []
         faces: list[tuple[int, int, int]] = []
         start = 0
+        flat = inverse.reshape(-1).tolist()
+        vlist = verts.tolist()  # small polygons: plain floats beat NumPy calls
         for pts, outward in self.polys:
-            ids = inverse.reshape(-1)[start : start + len(pts)].tolist()
+            ids = flat[start : start + len(pts)]
             start += len(pts)
             loop = [i for k, i in enumerate(ids) if i != ids[k - 1]]  # drop repeated corners
             if len(loop) < 3:
                 continue
-            loop = _split_edges(loop, verts)
-            p = verts[loop]
-            newell = np.cross(p, np.roll(p, -1, axis=0)).sum(axis=0)
-            if newell @ outward < 0:
+            if self.t_junctions:
+                loop = _split_edges(loop, verts)
+            if _dot(_newell([vlist[i] for i in loop]), outward.tolist()) < 0:
                 loop = loop[::-1]
             if len(loop) == 3:
                 faces.append((loop[0], loop[1], loop[2]))
-            elif len(loop) == 4 and not _has_collinear(verts[loop]):
+            elif len(loop) == 4 and not _has_collinear([vlist[i] for i in loop]):
                 faces += [(loop[0], loop[1], loop[2]), (loop[0], loop[2], loop[3])]
             else:  # a fan about the centroid: convex polygons with points on their edges
                 c = len(verts) + len(extra)
@@ -92,10 +99,31 @@ class _Builder:
         return MeshShape(all_v, np.array(faces, dtype=np.int32), recipe)
 
 
-def _has_collinear(p: FloatArray) -> bool:
-    """Whether three consecutive corners of the polygon ``p`` (n, 3) lie on one line."""
-    e = np.roll(p, -1, axis=0) - p
-    return bool(np.any(np.linalg.norm(np.cross(np.roll(e, 1, axis=0), e), axis=1) < 1e-12))
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _newell(p: Sequence[Sequence[float]]) -> tuple[float, float, float]:
+    """Newell's normal of a polygon: Σ pᵢ × pᵢ₊₁ (twice its vector area)."""
+    nx = ny = nz = 0.0
+    for (x0, y0, z0), (x1, y1, z1) in zip(p, [*p[1:], p[0]], strict=True):
+        nx += y0 * z1 - z0 * y1
+        ny += z0 * x1 - x0 * z1
+        nz += x0 * y1 - y0 * x1
+    return (nx, ny, nz)
+
+
+def _has_collinear(p: Sequence[Sequence[float]]) -> bool:
+    """Whether three consecutive corners of the polygon ``p`` lie on one line."""
+    n = len(p)
+    for k in range(n):
+        a, b, c = p[k - 1], p[k], p[(k + 1) % n]
+        u = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+        v = (c[0] - b[0], c[1] - b[1], c[2] - b[2])
+        cx, cy, cz = u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]
+        if cx * cx + cy * cy + cz * cz < 1e-24:
+            return True
+    return False
 
 
 def _split_edges(loop: list[int], verts: FloatArray) -> list[int]:
@@ -305,7 +333,7 @@ def bracket_mesh(
         ],
         "bracket",
     )
-    b = _Builder()
+    b = _Builder(t_junctions=True)
     X, Z, Y = np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), np.array([0, 1.0, 0])
 
     def rect(x0: float, x1: float, y0: float, y1: float, z: float) -> list[list[float]]:
