@@ -580,7 +580,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "loadavg_start": [round(x, 2) for x in os.getloadavg()],
     }
-    parts = set(argv or ("latency", "detection", "frames", "missions"))
+    every = ("latency", "detection", "frames", "missions")
+    parts = set(argv or every)
+    if parts - set(every):
+        raise SystemExit(f"unknown part(s) {sorted(parts - set(every))}; parts: {list(every)}")
     if argv and RESULTS.is_file():  # some parts only: keep the others' last numbers
         result = json.loads(RESULTS.read_text()) | result
 
