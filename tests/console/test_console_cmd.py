@@ -1,5 +1,6 @@
 """``teletwin console``: its arguments, a bad host, a taken port, the token file and URL."""
 
+import re
 import socket
 
 import pytest
@@ -93,7 +94,9 @@ def test_the_printed_url_carries_the_token_of_the_token_file(tmp_path, capsys):
     token = "operator-token-0123456789"
     f = tmp_path / "token.txt"
     f.write_text(token + "\n")
-    args = build_parser().parse_args(["console", "--port", "0", "--token-file", str(f)])
+    args = build_parser().parse_args(
+        ["console", "--port", "0", "--token-file", str(f), "--out", str(tmp_path / "run")]
+    )
     args.stop = threading.Event()
     ready = threading.Event()
     codes: list[int] = []
@@ -110,6 +113,11 @@ def test_the_printed_url_carries_the_token_of_the_token_file(tmp_path, capsys):
     query = urllib.parse.parse_qs(urllib.parse.urlsplit(url.split(": ", 1)[1]).query)
     assert query["token"] == [token]
     assert "warning" not in out.err  # 127.0.0.1 is not reachable from the network
+    # recorded by default, to a timestamped file in the run folder the start line names
+    recorded = list((tmp_path / "run").glob("console-smoke-lever-*.mcap"))
+    assert len(recorded) == 1
+    assert f"recording to {recorded[0]}" in url
+    assert re.fullmatch(r"console-smoke-lever-\d{8}-\d{6}\.mcap", recorded[0].name)
 
 
 def test_site_options_make_a_remote_console_with_the_demos_link_options():
@@ -144,3 +152,45 @@ def test_a_bad_site_endpoint_is_refused_naming_the_syntax(bad, capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["console", "--site", bad])
     assert "use tcp/HOST:PORT or tls/HOST:PORT" in capsys.readouterr().err
+
+
+def test_no_record_turns_recording_off_and_the_default_is_a_timestamped_file():
+    from teletwin.cli.console_cmd import _config
+
+    parse = build_parser().parse_args
+    assert _config(parse(["console", "--no-record"])).record_path is None
+    path = _config(parse(["console", "--mission", "space-ball"])).record_path
+    assert path is not None and path.parent.parent.name == "runs"
+    assert re.fullmatch(r"console-space-ball-\d{8}-\d{6}\.mcap", path.name)
+    assert path.parent.name == path.name.removeprefix("console-space-ball-").removesuffix(".mcap")
+    assert not path.parent.exists()  # made when the console starts recording, not before
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "cannot replay {f}: cannot open the recording {f}"),
+        (b"not an mcap file at all", "cannot replay {f}: {f} is not an MCAP recording"),
+    ],
+)
+def test_replay_of_a_bad_file_fails_with_one_clear_line(tmp_path, capsys, content, message):
+    f = tmp_path / "bad.mcap"
+    if content is not None:
+        f.write_bytes(content)
+    assert main(["console", "--replay", str(f), "--port", "0"]) == 2
+    line = _one_error_line(capsys)
+    assert line.startswith("teletwin: error: " + message.format(f=f)), line
+
+
+def test_replay_of_a_recording_that_is_not_a_consoles_says_so(tmp_path, capsys):
+    from teletwin.record import Recorder
+
+    f = tmp_path / "other.mcap"
+    with Recorder.open(f) as rec:
+        rec.event(0.0, "a mission's recording, not a console's")
+    assert main(["console", "--replay", str(f), "--port", "0"]) == 2
+    line = _one_error_line(capsys)
+    assert line == (
+        f"teletwin: error: cannot replay {f}: it is not a recording of `teletwin console` "
+        "(no /console/settings or /console/view messages)"
+    )

@@ -14,13 +14,14 @@ handed over; ``--auth``, ``--tls``, ``--site-id`` and ``--emulate-*`` are those 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import signal
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from teletwin.cli.argtypes import SEED_HELP, bounded, seed
+from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, seed
 from teletwin.cli.link_args import add_emulation, add_identity, emulation, site_endpoint
 from teletwin.errors import ConsoleError
 from teletwin.missions import get_mission, mission_names
@@ -75,6 +76,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "or - _ . ~; default: a random one per start, printed in the URL)",
     )
     p.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    p.add_argument(
+        "--out",
+        type=output_dir,
+        default=None,
+        metavar="DIR",
+        help="run folder the recording goes to, created if missing (default: runs/<timestamp>)",
+    )
+    p.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not record the session (default: DIR/console-<mission>-<timestamp>.mcap, "
+        "MCAP with Foxglove schemas; `teletwin console --replay FILE` shows it again)",
+    )
+    p.add_argument(
+        "--replay",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="show a recorded console session instead of running one, with a time slider "
+        "(play, pause, scrub); --mission, --delay, --seed and --site are then ignored",
+    )
     r = p.add_argument_group(
         "a site on another machine (`teletwin site serve WORLD`, WORLD the --mission's)"
     )
@@ -91,14 +113,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _record_path(args: argparse.Namespace) -> Path | None:
+    """Where the session is recorded: a timestamped file in the run folder, ``--out`` or
+    ``runs/<timestamp>`` (made when recording starts); None with ``--no-record``."""
+    if getattr(args, "no_record", False):
+        return None
+    from teletwin.console import recording_path
+
+    now = dt.datetime.now()
+    out = getattr(args, "out", None)
+    run_dir = Path(out) if out is not None else Path("runs") / now.strftime("%Y%m%d-%H%M%S")
+    return recording_path(run_dir, args.mission, now=now)
+
+
 def _config(args: argparse.Namespace) -> ConsoleConfig:
     """The console's settings from the arguments."""
     from teletwin.console import ConsoleConfig
     from teletwin.missions import RemoteSite
 
     site_at = getattr(args, "site", None)
+    record_path = _record_path(args)
     if site_at is None:
-        return ConsoleConfig(mission=args.mission, delay_s=args.delay, seed=args.seed)
+        return ConsoleConfig(
+            mission=args.mission, delay_s=args.delay, seed=args.seed, record_path=record_path
+        )
     delay_s = args.delay if args.delay is not None else get_mission(args.mission).defaults.delay_s
     emulate = emulation(args, delay_s=delay_s)
     site = RemoteSite(
@@ -114,6 +152,7 @@ def _config(args: argparse.Namespace) -> ConsoleConfig:
         delay_s=emulate.delay_s if emulate is not None else 0.0,
         seed=args.seed,
         site=site,
+        record_path=record_path,
     )
 
 
@@ -134,15 +173,43 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
         ) from exc
     token_file = getattr(args, "token_file", None)
     token = read_token_file(token_file) if token_file is not None else None
+    replay = getattr(args, "replay", None)
+    recorded = None
+    if replay is not None:
+        from teletwin.clock import WallClock
+        from teletwin.console import ReplaySession
+
+        recorded = ReplaySession(replay, wall=WallClock())  # a bad file: one clear line
     check_port_free(args.host, args.port)
     warning = bind_warning(args.host)
     if warning is not None:
         print(f"teletwin: warning: {warning}", file=sys.stderr)
+    if recorded is not None:
+        span_s = recorded.end_s - recorded.start_s
+        start = f"teletwin console replay ({replay}: {recorded.config.mission}, {span_s:.1f} s)"
+        return _serve(ConsoleApp, recorded, args, ready, token, start=start)
     config = _config(args)
     session = SessionProcess(config)
     session.start()
+    where = "" if config.site is None else f", site {config.site.endpoint}"
+    rec = "not recorded" if config.record_path is None else f"recording to {config.record_path}"
+    delay_s = session.config.effective_delay_s
+    start = f"teletwin console ({args.mission}{where}, delay {delay_s:g} s, {rec})"
+    return _serve(ConsoleApp, session, args, ready, token, start=start)
+
+
+def _serve(
+    console_app: Any,
+    session: Any,
+    args: argparse.Namespace,
+    ready: threading.Event | None,
+    token: str | None,
+    *,
+    start: str,
+) -> int:
+    """Serve ``session`` (started) in the browser; print ``start: URL``; block until Ctrl-C."""
     try:
-        app = ConsoleApp(
+        app = console_app(
             session,
             host=args.host,
             port=args.port,
@@ -154,11 +221,7 @@ def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> in
         session.stop()
         raise
     app.start()
-    where = "" if config.site is None else f", site {config.site.endpoint}"
-    print(
-        f"teletwin console ({args.mission}{where}, delay "
-        f"{session.config.effective_delay_s:g} s): {app.url}"
-    )
+    print(f"{start}: {app.url}")
     sys.stdout.flush()
     stop = getattr(args, "stop", None) or threading.Event()
     if ready is not None:

@@ -22,6 +22,8 @@ from teletwin.console.image_plane import ImagePlane, ViewerCamera, viewer_camera
 from teletwin.console.listen import bind_warning, check_port_free
 from teletwin.console.pacing import PaceReport, RealtimePacer
 from teletwin.console.process import SessionProcess
+from teletwin.console.recording import ConsoleTape, recording_path
+from teletwin.console.replay import ReplaySession
 from teletwin.console.session import ConsoleConfig, ConsoleSession, ConsoleSnapshot
 
 if TYPE_CHECKING:
@@ -35,11 +37,13 @@ __all__ = [
     "ConsoleConfig",
     "ConsoleSession",
     "ConsoleSnapshot",
+    "ConsoleTape",
     "DisplayMode",
     "ImagePlane",
     "Marker",
     "PaceReport",
     "RealtimePacer",
+    "ReplaySession",
     "SessionProcess",
     "ViewerCamera",
     "bind_warning",
@@ -47,6 +51,7 @@ __all__ = [
     "draw_markers",
     "min_pairs",
     "read_token_file",
+    "recording_path",
     "result_markdown",
     "viewer_camera_for",
 ]

@@ -28,6 +28,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ import numpy.typing as npt
 from teletwin.calibrate import CalibrationResult
 from teletwin.clock import Clock
 from teletwin.console.pacing import PaceReport, RealtimePacer
+from teletwin.console.recording import ConsoleTape, estimate_json
 from teletwin.console.status import finger_force_components
 from teletwin.errors import ConsoleError, LinkError, MissionError
 from teletwin.link import CameraImage, RgbdFrame, SiteState, TransferProgress
@@ -90,6 +92,8 @@ class ConsoleConfig:
             never reads the site's ground truth. With a site, ``delay_s`` is the delay the
             phantom and the commands' lifetime are set for; the link's own delay is what it
             is, plus ``site.emulate``'s.
+        record_path: record the session to this MCAP file (:mod:`teletwin.console.recording`);
+            None: no recording.
     """
 
     mission: MissionName = "smoke-lever"
@@ -101,6 +105,7 @@ class ConsoleConfig:
     force_history_s: float = 10.0
     grip_force_n: float = 6.0
     site: RemoteSite | None = None
+    record_path: Path | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -361,6 +366,55 @@ class ConsoleSession:
         self._target_resets = 0
         self._note = ""
         self._releasing = False
+        self.tape: ConsoleTape | None = None
+
+    def _record(self, session: Session | RemoteSession) -> None:
+        """Tape ``session`` to :attr:`ConsoleConfig.record_path` (when set), from now on."""
+        path = self.config.record_path
+        if path is None:
+            return
+        cfg = self.config
+        settings = {
+            "mission": cfg.mission,
+            "seed": cfg.seed,
+            "delay_s": cfg.effective_delay_s,
+            "site_lag_s": cfg.effective_site_lag_s,
+            "image_rate_hz": cfg.image_rate_hz,
+            "force_history_s": cfg.force_history_s,
+            "max_force_n": session.station.device.max_force_n,
+            "site": None if cfg.site is None else cfg.site.endpoint,
+        }
+        self.tape = ConsoleTape(path, mission=cfg.mission, settings=settings, view=self._view)
+        session.taps.append(self.tape)
+
+    def _view(self) -> dict[str, Any]:
+        """The console's own state for ``/console/view`` (inside a step, under the lock)."""
+        p, pitch, g = self._target
+        return {
+            "target_m": p,
+            "pitch_rad": pitch,
+            "gripper_m": g,
+            "gripper_closed": self._closed,
+            "estimate": estimate_json(self.station.estimate),
+            "smoke_beta_per_m": self._smoke,
+            "stream_camera": self._stream_camera,
+            "ball_lift_m": self._ball_lift_m(),
+            "finger_force_xyz_n": self._finger_force_xyz(),
+            "targets_taken": self._targets_taken,
+            "target_resets": self._target_resets,
+        }
+
+    def _close_session(self) -> None:
+        """Close the recording (its summary written), then the session."""
+        tape, self.tape = self.tape, None
+        try:
+            if tape is not None:
+                if self._session is not None:
+                    tape.catch_up(self._session)  # the last rows too
+                tape.close()
+        finally:
+            if self._session is not None:
+                self._session.close()
 
     def _build(self) -> None:
         if self.config.site is not None:
@@ -384,6 +438,7 @@ class ConsoleSession:
             p, pitch, g = session.current_target()
             self._target = (np.asarray(p, dtype=np.float64).copy(), float(pitch), float(g))
             self._open_m = float(g)
+            self._record(session)
             self._send_target()
             for cam in self.world.scene.cameras:
                 if cam != "rgbd":
@@ -419,6 +474,7 @@ class ConsoleSession:
             p, pitch, g = session.current_target()  # where the site's arm is
             self._target = (np.asarray(p, dtype=np.float64).copy(), float(pitch), float(g))
             self._open_m = 0.8 * self.world.scene.robot.gripper_max_opening_m  # as at home
+            self._record(session)
             self._was_commanding = session.station.commanding
             if self._was_commanding:
                 self._send_target()
@@ -481,7 +537,7 @@ class ConsoleSession:
             self._thread.join(timeout=5.0)
             self._thread = None
         elif self._session is not None:
-            self._session.close()
+            self._close_session()
 
     def _run(self) -> None:
         try:
@@ -496,7 +552,7 @@ class ConsoleSession:
                 if self.advance().steps == 0:
                     time.sleep(self.session.step_s)  # about until the next step is due
         finally:
-            self.session.close()
+            self._close_session()
 
     def advance(self) -> PaceReport:
         """One pacing round: run the steps the wall clock allows (tests call this directly)."""
@@ -769,6 +825,8 @@ class ConsoleSession:
             # The station and the referee log every tick for reports; a console runs for
             # hours, so keep only the recent past.
             self._next_trim_s = now + 1.0
+            if self.tape is not None:
+                self.tape.catch_up(self.session)  # every row recorded before trimming
             for lst in vars(self.station.log).values():
                 del lst[:-2000]
             tr = self.session.truth
@@ -785,12 +843,7 @@ class ConsoleSession:
             t_s = self.session.now_s  # raises before start()
             p, pitch, g = self._target
             st = self.station
-            tr = self.session.truth
-            lift = math.nan
-            balls = tr.objects.get("ball")
-            if balls:
-                z0 = self._ball0_z if self._ball0_z is not None else float(balls[0][2])
-                lift = float(balls[-1][2]) - z0
+            lift = self._ball_lift_m()
             return ConsoleSnapshot(
                 t_s=t_s,
                 pace=self._pace,
@@ -817,6 +870,14 @@ class ConsoleSession:
                 remote=self.remote_view(),
                 target_resets=self._target_resets,
             )
+
+    def _ball_lift_m(self) -> float:
+        """The referee's true ball height above its start, m (NaN without a ball)."""
+        balls = self.session.truth.objects.get("ball")
+        if not balls:
+            return math.nan
+        z0 = self._ball0_z if self._ball0_z is not None else float(balls[0][2])
+        return float(balls[-1][2]) - z0
 
     def _finger_force_xyz(self) -> FloatArray:
         st = self.station

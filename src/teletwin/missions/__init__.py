@@ -25,6 +25,7 @@ from teletwin.missions.registry import (
 
 if TYPE_CHECKING:
     from teletwin.missions.common import AnySession, MissionSettings, park_plan
+    from teletwin.missions.recording import SessionRecording
     from teletwin.missions.remote import RemoteSession, RemoteSite
     from teletwin.missions.replay import ReplayOutcome, replay_run
     from teletwin.missions.runner import run_missions, summarise_trials
@@ -44,13 +45,14 @@ __all__ = [
     "MissionName",
     "MissionSettings",
     "PoseError",
-    "ReplayOutcome",
     "RemoteSession",
     "RemoteSite",
+    "ReplayOutcome",
     "ServeConfig",
     "ServedSite",
     "Session",
     "SessionConfig",
+    "SessionRecording",
     "SiteServer",
     "SiteServerConfig",
     "SuccessRule",
@@ -82,6 +84,7 @@ _LAZY: dict[str, str] = {
     "summarise_trials": "runner",
     "Session": "runtime",
     "SessionConfig": "runtime",
+    "SessionRecording": "recording",
     "TaskTruth": "runtime",
     "TruthLog": "runtime",
     "SiteServer": "site_server",

@@ -26,8 +26,10 @@ computed from, as far as the file goes.
 from __future__ import annotations
 
 import base64
+import bisect
 import json
 import logging
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -129,8 +131,8 @@ class SessionRecording:
         self._period = {k: self._fast_s for k in self._next}
         self._period["log"] = self._period["truth"] = 1.0 / series_hz
         self._period["link"], self._period["eval_tf"] = self._link_s, self._eval_tf_s
-        self._log_i = 0
-        self._truth_i = 0
+        self._log_t = -math.inf  # time of the last master-log row recorded
+        self._truth_t = -math.inf  # and of the last ground-truth row
         self._events_i = 0
         self._command_seq = -1
         self._state_seq = -1
@@ -195,6 +197,13 @@ class SessionRecording:
     def publish(self, topic: str, t_s: float, data: Mapping[str, Any]) -> None:
         """A result the mission computed (a calibration in full …) on ``topic``."""
         self.recorder.json(topic, t_s, data, schema=topic.strip("/").replace("/", "."))
+
+    def catch_up(self, session: AnySession) -> None:
+        """Record the master-log and ground-truth rows not yet recorded, now: call it
+        before trimming the heads of those logs (a console keeps only the recent past)."""
+        if self.recorder.active:
+            self._master_log(session, session.now_s)
+            self._truth(session, session.now_s)
 
     def finish(
         self, session: AnySession, results: Mapping[str, Any], end: Mapping[str, Any]
@@ -268,19 +277,20 @@ class SessionRecording:
     def _master_log(self, session: AnySession, now: float) -> None:
         lg = session.station.log
         n = len(lg.t_s)
-        if n <= self._log_i:
+        # Rows after the last one recorded, found by time: a console trims its logs' heads.
+        i = bisect.bisect_right(lg.t_s, self._log_t)
+        if n <= i:
             return
-        i = self._log_i
         cols = {k: _pack(v[i:n]) for k, v in vars(lg).items()}
-        self._log_i = n
+        self._log_t = lg.t_s[-1]
         self.recorder.json("/master/log", now, cols, schema="MasterLog")
 
     def _truth(self, session: AnySession, now: float) -> None:
         tr = session.truth
         n = len(tr.t_s)
-        if n <= self._truth_i:
+        i = bisect.bisect_right(tr.t_s, self._truth_t)
+        if n <= i:
             return
-        i = self._truth_i
         cols = {
             "t_s": _pack(tr.t_s[i:n]),
             "tcp_m": _pack(tr.tcp_m[i:n]),
@@ -290,7 +300,7 @@ class SessionRecording:
         }
         for name, rows in tr.objects.items():
             cols[f"object.{name}"] = _pack(rows[i:n])
-        self._truth_i = n
+        self._truth_t = tr.t_s[-1]
         self.recorder.evaluation("truth", now, cols)
 
     def _eval_tf(self, session: AnySession, now: float) -> None:

@@ -3,6 +3,7 @@
 from teletwin.record.foxglove_messages import (
     camera_calibration,
     compressed_image,
+    decode_compressed_image,
     frame_transforms,
     point_cloud,
     scene_update,
@@ -17,6 +18,7 @@ __all__ = [
     "Recording",
     "camera_calibration",
     "compressed_image",
+    "decode_compressed_image",
     "frame_transforms",
     "jsonable",
     "point_cloud",

@@ -45,6 +45,7 @@ from teletwin.scene import Geom
 __all__ = [
     "camera_calibration",
     "compressed_image",
+    "decode_compressed_image",
     "frame_transforms",
     "point_cloud",
     "scene_update",
@@ -219,6 +220,72 @@ def compressed_image(
     if fmt not in ("png", "jpeg"):
         raise RecordError(f"a compressed image is png or jpeg, got {fmt!r}")
     return CompressedImage(timestamp=timestamp(t_s), frame_id=frame_id, data=data, format=fmt)
+
+
+@dataclass(frozen=True)
+class DecodedImage:
+    """A ``foxglove.CompressedImage`` read back: stamp s, frame, format, the file's bytes."""
+
+    t_s: float
+    frame_id: str
+    format: str
+    data: bytes
+
+
+def _varint(buf: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        if i >= len(buf):
+            raise RecordError("a protobuf varint runs past the message's end")
+        b = buf[i]
+        i += 1
+        value |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return value, i
+        shift += 7
+
+
+def _fields(buf: bytes) -> dict[int, int | bytes]:
+    """The last value of each field of a protobuf message (varint and length-delimited
+    fields; a fixed 32/64-bit one is skipped): the wire format, protobuf's encoding guide."""
+    out: dict[int, int | bytes] = {}
+    i = 0
+    while i < len(buf):
+        key, i = _varint(buf, i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            out[number], i = _varint(buf, i)
+        elif wire == 2:
+            n, i = _varint(buf, i)
+            if i + n > len(buf):
+                raise RecordError(f"protobuf field {number} runs past the message's end")
+            out[number], i = buf[i : i + n], i + n
+        elif wire in (1, 5):
+            i += 8 if wire == 1 else 4
+        else:
+            raise RecordError(f"protobuf wire type {wire} of field {number} is not supported")
+    return out
+
+
+def decode_compressed_image(data: bytes) -> DecodedImage:
+    """A recorded ``foxglove.CompressedImage`` (protobuf: timestamp 1, data 2, format 3,
+    frame_id 4; Foxglove's schema) back to its fields. Without the protobuf runtime, which
+    teletwin does not otherwise need: the four fields' wire format is all it takes.
+
+    Raises:
+        RecordError: the bytes are not such a message.
+    """
+    f = _fields(bytes(data))
+    stamp = f.get(1, b"")
+    sec = nsec = 0
+    if isinstance(stamp, bytes) and stamp:
+        ts = _fields(stamp)
+        sec, nsec = int(ts.get(1, 0)), int(ts.get(2, 0))  # type: ignore[arg-type]
+    values = [f.get(k, b"") for k in (2, 3, 4)]
+    if not all(isinstance(v, bytes) for v in values):
+        raise RecordError("not a foxglove.CompressedImage: data, format or frame_id is a number")
+    body, fmt, frame = (bytes(v) for v in values)  # type: ignore[arg-type]
+    return DecodedImage(sec + nsec * 1e-9, frame.decode(), fmt.decode(), body)
 
 
 _F32 = PackedElementFieldNumericType.Float32

@@ -34,6 +34,8 @@ class Recording:
         counts: topic → messages read.
         messages: JSON topic → [(log time s, decoded message)] in file order (the topics
             asked for, or all JSON topics).
+        raw: topic → [(log time s, message bytes)] of the non-JSON topics asked for by
+            prefix (camera images for a replay).
         metadata: metadata record name → its key/value strings.
         complete: the footer was read (the writer closed the file).
         end_s: log time of the last message read, s (None: no message).
@@ -44,6 +46,7 @@ class Recording:
     schemas: dict[str, str] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
     messages: dict[str, list[tuple[float, Any]]] = field(default_factory=dict)
+    raw: dict[str, list[tuple[float, bytes]]] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     complete: bool = False
     end_s: float | None = None
@@ -59,8 +62,14 @@ class Recording:
         return got[-1][1] if got else None
 
 
-def read_recording(path: str | Path, *, topics: Collection[str] | None = None) -> Recording:
-    """Read ``path`` linearly; JSON messages of ``topics`` (None: all JSON topics) decoded.
+def read_recording(
+    path: str | Path,
+    *,
+    topics: Collection[str] | None = None,
+    raw_prefixes: tuple[str, ...] = (),
+) -> Recording:
+    """Read ``path`` linearly; JSON messages of ``topics`` (None: all JSON topics) decoded;
+    the bytes of other messages whose topic starts with one of ``raw_prefixes`` kept.
 
     Raises:
         RecordError: the file cannot be opened or is not an MCAP file at all.
@@ -107,6 +116,8 @@ def read_recording(path: str | Path, *, topics: Collection[str] | None = None) -
                     rec.messages.setdefault(ch.topic, []).append(
                         (r.log_time * 1e-9, json.loads(r.data))
                     )
+                elif raw_prefixes and ch.topic.startswith(raw_prefixes):
+                    rec.raw.setdefault(ch.topic, []).append((r.log_time * 1e-9, bytes(r.data)))
             elif isinstance(r, Metadata):
                 rec.metadata[r.name] = dict(r.metadata)
             elif isinstance(r, Footer):
