@@ -41,7 +41,7 @@ class ServedSite:
         self.port = port
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "teletwin.cli.main", "site", "serve", world,
-             "--listen", self.endpoint, "--site-id", site_id],
+             "--listen", self.endpoint, "--site-id", site_id, "--no-record"],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env,
         )  # fmt: skip
         self.lines: list[str] = []

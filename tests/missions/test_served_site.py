@@ -49,7 +49,7 @@ class Site:
         self.endpoint = f"tcp/127.0.0.1:{port}"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "teletwin.cli.main", "site", "serve", world,
-             "--listen", self.endpoint, "--site-id", "t", *extra],
+             "--listen", self.endpoint, "--site-id", "t", "--no-record", *extra],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
         )  # fmt: skip
         self.lines: list[str] = []

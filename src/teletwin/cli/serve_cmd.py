@@ -7,12 +7,14 @@ clock until SIGINT or SIGTERM; what happens to control goes to stderr.
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import logging
 import signal
 import sys
+from pathlib import Path
 from types import FrameType
 
-from teletwin.cli.argtypes import SEED_HELP, bounded, seed
+from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, seed
 from teletwin.cli.link_args import add_emulation, add_identity, emulation, site_endpoint
 
 __all__ = ["register"]
@@ -27,6 +29,18 @@ def _users(text: str) -> tuple[str, ...]:
     if not users:
         raise argparse.ArgumentTypeError("give one or more user names, comma-separated")
     return users
+
+
+def _record_path(args: argparse.Namespace) -> Path | None:
+    """A timestamped file in ``--out`` (default ``runs/<timestamp>``); None: --no-record."""
+    if getattr(args, "no_record", False):
+        return None
+    from teletwin.missions.site_recording import site_recording_path
+
+    now = dt.datetime.now()
+    out = getattr(args, "out", None)
+    run_dir = Path(out) if out is not None else Path("runs") / now.strftime("%Y%m%d-%H%M%S")
+    return site_recording_path(run_dir, args.world, now=now)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -47,6 +61,7 @@ def _serve(args: argparse.Namespace) -> int:
         state_rate_hz=args.state_rate,
         clock_offset_s=args.clock_offset,
         emulate=emulation(args, delay_s=0.0),
+        record_path=_record_path(args),
     )
     world = load_world(args.world)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
@@ -56,6 +71,8 @@ def _serve(args: argparse.Namespace) -> int:
         stopping.append(signum)
 
     served = ServedSite(world, config)
+    if config.record_path is not None:
+        print(f"site recording to {config.record_path}", file=sys.stderr, flush=True)
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         for endpoint in served.endpoints:
@@ -144,5 +161,18 @@ def register(sites: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="shift this site's clock by S seconds (to see clock sync at work; default 0)",
     )
     v.add_argument("--seed", type=seed, default=0, help=SEED_HELP)
+    v.add_argument(
+        "--out",
+        type=output_dir,
+        default=None,
+        metavar="DIR",
+        help="run folder the recording goes to, created if missing (default: runs/<timestamp>)",
+    )
+    v.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not record (default: DIR/site-<world>-<timestamp>.mcap: what the site sent "
+        "and received, its verdicts on commands, and its ground truth on /eval/...)",
+    )
     add_emulation(v, delay_default="0")
     v.set_defaults(func=_serve)

@@ -19,6 +19,8 @@ from teletwin.scene import World
 __all__ = ["AnySession", "MissionBody", "MissionSettings", "park_plan", "run_in_session"]
 
 Mode = Literal["stream", "rehearse"]
+CalibrationMethod = Literal["clicks", "edges", "markers"]
+CALIBRATION_METHODS: tuple[CalibrationMethod, ...] = ("clicks", "edges", "markers")
 AnySession = Session | RemoteSession
 """What a mission runs in: the embedded site, or a site on another machine."""
 
@@ -34,6 +36,9 @@ class MissionSettings:
         smoke_beta_per_m: smoke density when it rises, 1/m (None: the mission's default).
         mode: ``stream`` or ``rehearse`` (Zhu §6).
         calibrate: run the calibration step (smoke-lever).
+        calibration: how it finds the lever in the real images: the operator's ``clicks``,
+            the model's ``edges`` (issue 13, no clicks), or the scene's fiducial ``markers``
+            (a world with markers, such as ``smoke-lever-markers``).
         out_dir: where figures go (None: no figures).
         record: record the session to ``out_dir/session.mcap`` (needs ``out_dir``).
         foxglove_port: also serve the recording live to the Foxglove app on 127.0.0.1:PORT.
@@ -46,6 +51,7 @@ class MissionSettings:
     smoke_beta_per_m: float | None = None
     mode: Mode = "stream"
     calibrate: bool = True
+    calibration: CalibrationMethod = "edges"
     out_dir: Path | None = None
     site: RemoteSite | None = None
     record: bool = False
@@ -64,6 +70,11 @@ class MissionSettings:
             )
         if self.mode not in ("stream", "rehearse"):
             raise MissionError(f"mode must be stream or rehearse, got {self.mode!r}")
+        if self.calibration not in CALIBRATION_METHODS:
+            raise MissionError(
+                f"calibration must be one of {', '.join(CALIBRATION_METHODS)}, "
+                f"got {self.calibration!r}"
+            )
         if self.foxglove_port is not None and not self.record:
             raise MissionError(
                 "the Foxglove live view streams the recording: it needs recording on "

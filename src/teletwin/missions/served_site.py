@@ -40,6 +40,7 @@ from teletwin.link import (
     listen_site,
     read_users,
 )
+from teletwin.missions.site_recording import SiteTape
 from teletwin.missions.site_server import SiteServer, SiteServerConfig
 from teletwin.scene import World
 from teletwin.sim import Observation, SimSite
@@ -69,6 +70,8 @@ class ServeConfig:
         clock_offset_s: shift this site's clock (to show that clock sync works).
         emulate: impairments applied here to both directions (None: none).
         server: the site server's other settings (rates, images).
+        record_path: record what the site sent and received, and its ground truth, to this
+            MCAP file (:mod:`teletwin.missions.site_recording`); None: no recording.
     """
 
     listen: tuple[str, ...]
@@ -85,6 +88,7 @@ class ServeConfig:
     clock_offset_s: float = 0.0
     emulate: LinkConfig | None = None
     server: SiteServerConfig = field(default_factory=SiteServerConfig)
+    record_path: Path | None = None
 
 
 def truth_event(obs: Observation, *, seq: int) -> Event:
@@ -154,6 +158,13 @@ class ServedSite:
                     incoming=config.emulate,
                 )
             )
+            self.tape = (
+                None
+                if config.record_path is None
+                else SiteTape(config.record_path, clock=self.clock, world=world.source)
+            )
+            if self.tape is not None:
+                link = self.tape.endpoint(link)
             server_cfg = SiteServerConfig(
                 **{
                     **asdict(config.server),
@@ -197,6 +208,8 @@ class ServedSite:
         if now >= self._next_site_s:
             self._next_site_s = now + 1.0
             self.zenoh.publish_eval("site", self._site_event(now))
+        if self.tape is not None:
+            self.tape.tick(self)
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -231,8 +244,10 @@ class ServedSite:
                 next_s = self.clock.now_s()  # behind (a frame was rendered): no burst
 
     def close(self) -> None:
-        """Withdraw the token, release the renderer and close the session."""
+        """Close the recording; withdraw the token, release the renderer, close the session."""
         try:
+            if self.tape is not None:
+                self.tape.close()
             self.presence.close()
         finally:
             try:
