@@ -171,3 +171,27 @@ def test_five_minutes_at_the_consoles_rates_hold_no_growing_buffer(tmp_path):
     # 100 Hz × 4 channels, 50 Hz view, 10 Hz image and link stats, 4 Hz log batches
     assert s.statistics.message_count == sum(rec.counts.values()) == 142_200
     assert len(s.chunk_indexes) > 100  # streamed as many chunks, not one
+
+
+def test_an_unwritable_folder_stops_the_recording_with_one_message_and_the_console_goes_on(
+    tmp_path, caplog
+):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    wall = SimClock(100.0)
+    config = ConsoleConfig(mission="smoke-lever", record_path=blocker / "c.mcap")
+    cs = ConsoleSession(config, wall=wall)
+    with caplog.at_level("ERROR", logger="teletwin.record"):
+        cs.start(threaded=False)
+    try:
+        t0 = cs.session.now_s
+        for _ in range(100):
+            wall.advance(0.005)
+            cs.advance()
+        assert cs.session.now_s - t0 == pytest.approx(0.5, abs=0.002)  # it went on
+        assert cs.tape is not None and cs.tape.stopped is not None
+        assert "a-file" in cs.tape.stopped or "Not a directory" in cs.tape.stopped
+    finally:
+        cs.stop()
+    errors = [r for r in caplog.records if r.name == "teletwin.record"]
+    assert len(errors) == 1 and f"recording to {blocker / 'c.mcap'} stopped" in errors[0].message
