@@ -1,7 +1,8 @@
 """Issue 5, the missions end to end: success rates and accuracy over seeds, demo wall time.
 
-* smoke-lever, 20 seeds with calibration: success rate, the calibrated lever's error along
-  and across the line of sight (the operator clicks on the site's MuJoCo images);
+* smoke-lever, 20 seeds with calibration from the model's edges (the default, issue 13) and
+  20 with the operator's clicks on the site's MuJoCo images: success rate, the calibrated
+  lever's error along and across the line of sight (p95 along for edges: goal ≤ 3 mm);
 * smoke-lever, 20 seeds with ``--no-calibration``: success rate (the paper's 4.5 cm error);
 * space-ball, 20 seeds in each of ``stream`` and ``rehearse`` at τ = 3 s: success rate, the
   virtual vs measured grasp force error in % of the finger sensor's full scale once contact
@@ -44,6 +45,7 @@ def _runs(name: str, settings: MissionSettings, seeds: range) -> list[dict[str, 
                 delay_s=settings.delay_s,
                 mode=settings.mode,
                 calibrate=settings.calibrate,
+                calibration=settings.calibration,
             ),
         )
         m["seed"] = seed
@@ -67,7 +69,10 @@ def _demo_wall_s() -> float:
 def main(seeds: int = 20) -> dict[str, Any]:
     rng = range(seeds)
     groups = {
-        "smoke-lever": _runs("smoke-lever", MissionSettings(), rng),
+        "smoke-lever": _runs("smoke-lever", MissionSettings(), rng),  # --calibration edges
+        "smoke-lever --calibration clicks": _runs(
+            "smoke-lever", MissionSettings(calibration="clicks"), rng
+        ),
         "smoke-lever --no-calibration": _runs("smoke-lever", MissionSettings(calibrate=False), rng),
         "space-ball stream": _runs("space-ball", MissionSettings(mode="stream"), rng),
         "space-ball rehearse": _runs("space-ball", MissionSettings(mode="rehearse"), rng),
@@ -75,6 +80,12 @@ def main(seeds: int = 20) -> dict[str, Any]:
     summary = {k: summarise_trials(k.split()[0], v) for k, v in groups.items()}
     lever = summary["smoke-lever"].get("lever_error_mm", {})
     within_3mm = sum(r.get("lever_error_mm", 99) <= 3.0 for r in groups["smoke-lever"]) / seeds
+    along = sorted(
+        r["calibration_error_after"]["along_mm"]
+        for r in groups["smoke-lever"]
+        if "calibration_error_after" in r
+    )
+    along_p95 = along[min(len(along) - 1, round(0.95 * (len(along) - 1)))] if along else 99.0
     demo_s = _demo_wall_s()
     sb = [summary["space-ball stream"], summary["space-ball rehearse"]]
     result = {
@@ -87,10 +98,14 @@ def main(seeds: int = 20) -> dict[str, Any]:
         },
         "summary": summary,
         "lever_within_3mm_rate": within_3mm,
+        "edges_lever_along_p95_mm": along_p95,
         "demo_wall_s": demo_s,
         "goals": {
             "smoke-lever success >= 95 %": summary["smoke-lever"]["success_rate"] >= 0.95,
             "calibrated lever within 3 mm (median)": lever.get("median", 99) <= 3.0,
+            "edges: lever error along p95 <= 3 mm (issue 13)": along_p95 <= 3.0,
+            "edges: smoke-lever success >= 99 % (issue 13)": summary["smoke-lever"]["success_rate"]
+            >= 0.99,
             "space-ball success >= 95 % (both modes)": all(s["success_rate"] >= 0.95 for s in sb),
             "force error <= 5 % F.S. (p95 over seeds, both modes)": all(
                 s.get("force.error_max_pct_fs", {}).get("p95", 99) <= 5.0 for s in sb

@@ -118,3 +118,20 @@ def test_quiet_progress_prints_nothing() -> None:
     say("  perception")
     say.close()
     assert out.getvalue() == ""
+
+
+def test_markers_calibration_on_the_default_world_is_refused_in_one_line(tmp_path, capsys) -> None:
+    # smoke-lever's built-in world has no fiducial markers; the one that has them is named.
+    code = main(["demo", "--mission", "smoke-lever", "--calibration", "markers",
+                 "--out", str(tmp_path / "run")])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("teletwin: error: --calibration markers:")
+    assert "'smoke-lever-markers'" in err[0]
+    assert not (tmp_path / "run" / "metrics.json").exists()  # refused before any run
+
+
+def test_the_calibration_choice_is_checked() -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["demo", "--calibration", "guess"])
+    assert info.value.code == 2

@@ -15,22 +15,38 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Collection, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from teletwin.calibrate import Correspondence, calibrate
-from teletwin.errors import CalibrationError
+from teletwin.calibrate import (
+    CalibrationResult,
+    Correspondence,
+    calibrate,
+    calibrate_edges,
+    marker_correspondences,
+)
+from teletwin.camera import Camera
+from teletwin.errors import CalibrationError, MissionError
 from teletwin.master import Plan, button_press_plan, click_features, lever_pull_plan, rehearse
-from teletwin.missions.common import AnySession, MissionSettings, park_plan, run_in_session
+from teletwin.missions.common import (
+    AnySession,
+    CalibrationMethod,
+    MissionSettings,
+    park_plan,
+    run_in_session,
+)
 from teletwin.missions.metrics import smoke_lever_final
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.missions.recording import finish_run, publish
 from teletwin.missions.registry import get_mission
-from teletwin.render import draw_wireframe, render_virtual
+from teletwin.render import draw_wireframe, render_virtual, visible_edge_samples
 from teletwin.report import overlay_figure, save_png
-from teletwin.scene import World
+from teletwin.scene import Geom, Scene, World
+
+if TYPE_CHECKING:
+    from teletwin.render import EdgeSamples
 
 __all__ = ["run_smoke_lever"]
 
@@ -55,6 +71,72 @@ def _images(
     if not session.run_until(arrived, timeout_s=timeout_s):
         return {}
     return {c: session.station.images[c][1].to_array() for c in cameras}
+
+
+def _edge_sampler(
+    scene: Scene, camera: Camera, objects: Collection[str], spacing_px: float,
+    occluders: Sequence[Geom],
+) -> EdgeSamples:  # fmt: skip
+    """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
+    return visible_edge_samples(
+        scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
+    )
+
+
+def _from_clicks(
+    nominal: Scene, images: dict[str, np.ndarray], rng: np.random.Generator
+) -> tuple[CalibrationResult | None, list[Correspondence]]:
+    """The operator clicks the lever's corners in rounds; the last estimate and its clicks.
+
+    Raises:
+        CalibrationError: the solver refuses the clicks.
+    """
+    # A person clicks the base's corners (the hinge point is hidden, the handle's end is
+    # round), in rounds: click, estimate, look at the corrected overlay, click every corner
+    # again, estimate from the clicks made against a corrected overlay.
+    feats = [n for n in nominal.features() if n.startswith("lever.base_corner")]
+    guide = nominal
+    result = None
+    kept: list[Correspondence] = []
+    clicks: list[Correspondence] = []
+    for k in range(4):
+        clicks = []
+        for cam, rgb in images.items():
+            clicks += click_features(rgb, guide, guide.camera(cam), features=feats, rng=rng)
+        if k > 0:
+            kept += clicks
+        clicks = kept if k > 0 else clicks
+        result = calibrate(nominal, clicks, LEVER_POSE, starts=8, rng=rng)
+        guide = result.apply(nominal)
+    return result, clicks
+
+
+def _from_images(
+    nominal: Scene,
+    images: dict[str, np.ndarray],
+    method: CalibrationMethod,
+    rng: np.random.Generator,
+) -> tuple[CalibrationResult, list[Correspondence]]:
+    """Calibrate without clicks: the lever's model edges, or the scene's marker corners.
+
+    Raises:
+        CalibrationError: no image, no marker found, or the solver refuses the points.
+    """
+    if not images:
+        raise CalibrationError(
+            f"no camera image of {list(_CAMERAS)} arrived before the smoke: nothing to "
+            f"match the lever's {method} against"
+        )
+    if method == "edges":
+        return calibrate_edges(nominal, images, LEVER_POSE, sampler=_edge_sampler), []
+    points: list[Correspondence] = []
+    for cam, rgb in images.items():
+        points += marker_correspondences(rgb, cam, nominal).points
+    if not points:
+        raise CalibrationError(
+            f"markers: none of {nominal.name!r}'s markers found in the images of {sorted(images)}"
+        )
+    return calibrate(nominal, points, LEVER_POSE, starts=8, rng=rng), points
 
 
 def _perform(session: AnySession, plan: Plan, settings: MissionSettings) -> dict[str, Any]:
@@ -85,7 +167,17 @@ def run_smoke_lever(
     *,
     step: Callable[[str], Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
+    """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``).
+
+    Raises:
+        MissionError: ``calibration="markers"`` on a world whose scene has no markers.
+    """
+    if settings.calibrate and settings.calibration == "markers" and not world.scene.markers():
+        raise MissionError(
+            f"--calibration markers: the world {world.source!r} (scene {world.scene.name!r}) "
+            "has no fiducial markers; the built-in world 'smoke-lever-markers' has them, "
+            "or use --calibration edges or clicks"
+        )
     return run_in_session("smoke-lever", _smoke_lever, world, settings, step=step)
 
 
@@ -107,6 +199,8 @@ def _smoke_lever(
         "smoke_beta_per_m": beta,
         "mode": settings.mode,
         "calibrated": False,  # True once a calibration result is applied to the twin
+        # How the lever was found in the real images (None: no calibration step).
+        "calibration_method": settings.calibration if settings.calibrate else None,
     }
 
     note("parking the arm out of the cameras' view")
@@ -117,28 +211,19 @@ def _smoke_lever(
     metrics["calibration_error_before"] = pose_error(nominal, truth, "lever", los).to_json()
     clicks: list[Correspondence] = []
     if settings.calibrate:
-        note("clicking the lever's corners in both camera images; calibrating the twin")
-        # A person clicks the base's corners (the hinge point is hidden, the handle's end is
-        # round), in rounds: click, estimate, look at the corrected overlay, click every
-        # corner again, estimate from the clicks made against a corrected overlay.
-        feats = [n for n in nominal.features() if n.startswith("lever.base_corner")]
-        guide = nominal
-        result = None
-        kept: list[Correspondence] = []
-        for k in range(4):
-            clicks = []
-            for cam, rgb in images.items():
-                clicks += click_features(rgb, guide, guide.camera(cam), features=feats, rng=rng)
-            if k > 0:
-                kept += clicks
-            clicks = kept if k > 0 else clicks
-            try:
-                result = calibrate(nominal, clicks, LEVER_POSE, starts=8, rng=rng)
-            except CalibrationError as exc:
-                metrics["calibration_failure"] = str(exc)
-                result = None
-                break
-            guide = result.apply(nominal)
+        result: CalibrationResult | None = None
+        try:
+            if settings.calibration == "clicks":
+                note("clicking the lever's corners in both camera images; calibrating the twin")
+                result, clicks = _from_clicks(nominal, images, rng)
+            else:
+                note(
+                    f"calibrating the twin from the lever's {settings.calibration} in the last "
+                    "clear frames (no clicks)"
+                )
+                result, clicks = _from_images(nominal, images, settings.calibration, rng)
+        except CalibrationError as exc:
+            metrics["calibration_failure"] = str(exc)
         if result is not None:
             if result.trusted:
                 metrics["calibrated"] = True
@@ -157,7 +242,9 @@ def _smoke_lever(
                 (out / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
                 publish(session, "/calibration", record)
             metrics["calibration"] = {
-                "points": len(clicks),
+                "method": settings.calibration,
+                "solver": result.solver,
+                "points": len(clicks),  # clicked or marker corners; edges use none
                 "outliers": list(result.outliers),
                 "rms_px_before": result.rms_px_before,
                 "rms_px_after": result.rms_px_after,
