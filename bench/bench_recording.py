@@ -9,6 +9,10 @@ how fast a replay rebuilds the report.
   the ratio on / off. Goal: master p99 on ≤ 1.1 × off.
 * size — each mission run as the demo runs it (seed 0, its default delay), recorded; the
   file's size per minute of session (simulated time) and per minute of wall time.
+* console — a console session per mission (``ConsoleSession`` on an injected wall clock,
+  recorded as ``teletwin console`` records it: default rates, the left camera streamed at
+  10 Hz, the target moved every 2 s), ``CONSOLE_S`` of session time; the file's size per
+  minute of session.
 * replay — ``teletwin replay`` of each recording (metrics, figures, report) timed against
   the live run's wall time; the metrics are checked equal.
 
@@ -137,12 +141,48 @@ def bench_missions() -> dict[str, Any]:
     return out
 
 
-def main() -> dict[str, Any]:
-    res = {
-        "machine": f"{platform.machine()} {platform.python_version()}",
-        "step": bench_step(),
-        "missions": bench_missions(),
-    }
+CONSOLE_S = 30.0
+
+
+def bench_console() -> dict[str, Any]:
+    from teletwin.clock import SimClock
+    from teletwin.console import ConsoleConfig, ConsoleSession
+
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("smoke-lever", "space-ball"):
+            path = Path(tmp) / f"{name}.mcap"
+            wall = SimClock(100.0)
+            cs = ConsoleSession(ConsoleConfig(mission=name, record_path=path), wall=wall)
+            cs.start(threaded=False)
+            home = cs.snapshot().target_m
+            t0 = time.perf_counter()
+            for k in range(round(CONSOLE_S / 0.005)):
+                wall.advance(0.005)
+                cs.advance()
+                if k % 400 == 0:  # every 2 s a new target, 3 cm about home
+                    d = 0.03 * np.array([np.cos(k), np.sin(k), 0.0])
+                    cs.command_target(home + d)
+            sim_s = cs.session.now_s
+            cs.stop()
+            wall_s = time.perf_counter() - t0
+            size = path.stat().st_size
+            out[name] = {
+                "sim_s": round(sim_s, 2),
+                "wall_s": round(wall_s, 1),
+                "file_mb": round(size / 1e6, 3),
+                "mb_per_session_min": round(size / 1e6 / (sim_s / 60), 2),
+            }
+    return out
+
+
+def main(parts: tuple[str, ...] = ("step", "missions", "console")) -> dict[str, Any]:
+    """Run ``parts`` (all by default); parts not run keep their previous results."""
+    runs = {"step": bench_step, "missions": bench_missions, "console": bench_console}
+    res: dict[str, Any] = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    res["machine"] = f"{platform.machine()} {platform.python_version()}"
+    for part in parts:
+        res[part] = runs[part]()
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res, indent=2))
@@ -150,4 +190,6 @@ def main() -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(tuple(sys.argv[1:]) or ("step", "missions", "console"))
