@@ -35,7 +35,7 @@ def _record_path(args: argparse.Namespace) -> Path | None:
     """A timestamped file in ``--out`` (default ``runs/<timestamp>``); None: --no-record."""
     if getattr(args, "no_record", False):
         return None
-    from teletwin.missions.site_recording import site_recording_path
+    from teletwin.missions import site_recording_path
 
     now = dt.datetime.now()
     out = getattr(args, "out", None)

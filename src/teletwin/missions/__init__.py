@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from teletwin.missions.runner import run_missions, summarise_trials
     from teletwin.missions.runtime import Session, SessionConfig, TaskTruth, TruthLog
     from teletwin.missions.served_site import ServeConfig, ServedSite
+    from teletwin.missions.site_recording import SiteTape, site_recording_path
     from teletwin.missions.site_server import SiteServer, SiteServerConfig
     from teletwin.missions.smoke_lever import run_smoke_lever
     from teletwin.missions.space_ball import run_space_ball
@@ -55,6 +56,7 @@ __all__ = [
     "SessionRecording",
     "SiteServer",
     "SiteServerConfig",
+    "SiteTape",
     "SuccessRule",
     "TaskTruth",
     "TruthLog",
@@ -67,6 +69,7 @@ __all__ = [
     "run_missions",
     "run_smoke_lever",
     "run_space_ball",
+    "site_recording_path",
     "summarise_trials",
 ]
 
@@ -89,6 +92,8 @@ _LAZY: dict[str, str] = {
     "TruthLog": "runtime",
     "SiteServer": "site_server",
     "SiteServerConfig": "site_server",
+    "SiteTape": "site_recording",
+    "site_recording_path": "site_recording",
     "run_smoke_lever": "smoke_lever",
     "run_space_ball": "space_ball",
 }
