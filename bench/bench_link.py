@@ -379,19 +379,26 @@ def _next_event(child: Child, name: str, timeout_s: float) -> dict[str, Any]:
             return ev
 
 
-def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
+def bench_master_loss(kills: int = KILLS, served: bool = False) -> dict[str, Any]:
     """A site process (SimSite + SiteServer, wall clock) and ``kills`` master processes in
-    turn, each streaming commands for 2–3 s and then ``kill -9``'d."""
+    turn, each streaming commands for 2–3 s and then ``kill -9``'d.
+
+    ``served``: the site is ``teletwin site serve``'s ServedSite (it also holds when its
+    commander's liveliness token goes) and each master a RemoteSession that takes control.
+    """
+    extra = ["--served"] if served else []
     rng = np.random.default_rng(12)
     ep = f"tcp/127.0.0.1:{free_port()}"
-    detect, moved, before_hold, spurious = [], [], [], 0
+    detect, moved, drift, before_hold, spurious = [], [], [], [], 0
     diag: list[dict[str, Any]] = []
     with children() as kids, tempfile.TemporaryFile("w+") as log:
-        site = Child(["-m", "bench.link.hold", "--role", "site", "--endpoint", ep], log=log)
+        site = Child(["-m", "bench.link.hold", "--role", "site", "--endpoint", ep, *extra], log=log)
         kids.append(site)
         _next_event(site, "ready", 180.0)
         for i in range(kills):
-            master = Child(["-m", "bench.link.hold", "--role", "master", "--endpoint", ep], log=log)
+            master = Child(
+                ["-m", "bench.link.hold", "--role", "master", "--endpoint", ep, *extra], log=log
+            )
             kids.append(master)
             master.expect("streaming", 60.0)
             ev = _next_event(site, "session", 30.0)
@@ -414,6 +421,7 @@ def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
                 "site_max_tick_gap_s": round(hold["max_tick_gap_s"], 4),
             })  # fmt: skip
             moved.append(hold["moved_after_hold_m"])
+            drift.append(hold["drift_after_settle_m"])
             hist = [(t, np.asarray(p)) for t, p in hold["tcp_history"]]
             at_kill = min(hist, key=lambda tp: abs(tp[0] - t_kill))[1]
             before_hold.append(float(np.linalg.norm(np.asarray(hold["p_hold_m"]) - at_kill)))
@@ -429,6 +437,15 @@ def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
             "goal_met": bool(m.max() * 1e3 < 1.0),
             "window_s": 2.0,
         },
+        # Held while moving (on the token's withdrawal, at once), the arm brakes: that travel
+        # is in moved_after_hold; once stopped it must not creep.
+        "drift_after_settle_mm": {
+            "median": round(float(np.median(drift) * 1e3), 4),
+            "max": round(float(np.max(drift) * 1e3), 4),
+            "goal_max": 1.0,
+            "goal_met": bool(np.max(drift) * 1e3 < 1.0),
+            "window_s": [0.2, 2.0],
+        },
         "moved_kill_to_hold_mm": {
             "median": round(float(np.median(before_hold) * 1e3), 2),
             "max": round(float(np.max(before_hold) * 1e3), 2),
@@ -439,8 +456,13 @@ def bench_master_loss(*, kills: int = KILLS) -> dict[str, Any]:
         # hold shows either a stalled site loop (max tick gap) or commands sent before the
         # kill but accepted late (hold − last command's stamp > 0.5 s + the link's delay).
         "per_kill": diag,
-        "setup": "smoke-lever SimSite on WallClock, SiteServer watchdog 0.5 s, master "
-        "commands at 100 Hz along an 8 cm circle at 0.1 m/s, kill -9 after 2–3 s",
+        "setup": (
+            "teletwin site serve's ServedSite (presence + one commander, watchdog 0.5 s), "
+            "RemoteSession masters"
+            if served
+            else "smoke-lever SimSite on WallClock, SiteServer watchdog 0.5 s (no presence)"
+        )
+        + ", commands at 100 Hz along an 8 cm circle at 0.1 m/s, kill -9 after 2–3 s",
     }
 
 
@@ -609,6 +631,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if "detection" in parts:
             part("site_loss", bench_site_loss, templates)
             part("master_loss", bench_master_loss)
+            part("master_loss_served", bench_master_loss, KILLS, True)
     if "frames" in parts:
         part("frames", bench_frames)
     if "missions" in parts:

@@ -56,6 +56,7 @@ __all__ = ["TIMESTEP_S", "SimSite"]
 TIMESTEP_S = 0.001
 _INERTIA_PERIOD_STEPS = 20
 CONTROL_PERIOD_STEPS = 2
+_TURNED_M = 5e-5  # a held arm that comes back this far has stopped braking: held there
 """The arm and finger controllers run every 2nd physics step (500 Hz, torques held
 between), as a robot's joint-torque loop would; the physics and the sensors stay at 1 kHz."""
 _G = 9.81
@@ -127,6 +128,9 @@ class SimSite:
         self._ref_pitch = hand_pitch_rad(q0)
         self._goal_p = self._ref_p.copy()
         self._goal_pitch = self._ref_pitch
+        self._settling = False  # a hold waiting for the arm to stop (see _hold)
+        self._hold_p = self._ref_p.copy()
+        self._overshoot_m = 0.0
         self._last_stamp_s = -math.inf
         self._expires_s = math.inf
         self._inertia: InertiaTerms | None = None
@@ -152,6 +156,8 @@ class SimSite:
             self._inertia = inertia_terms(m, d, arm, self.spec, self._gains)
         if self._steps % CONTROL_PERIOD_STEPS == 0:
             dt = CONTROL_PERIOD_STEPS * TIMESTEP_S
+            if self._settling:
+                self._settle()
             self._ref_p = step_toward(self._ref_p, self._goal_p, self._limits.max_speed_m_s * dt)
             dpsi = self._goal_pitch - self._ref_pitch
             max_dpsi = self._limits.max_pitch_rate_rad_s * dt
@@ -191,16 +197,36 @@ class SimSite:
         if command.hold:
             self._hold()
         else:
+            self._settling = False
             assert verdict.p_goal_world is not None
             self._goal_p = verdict.p_goal_world
             self._goal_pitch = float(command.pitch_rad)
         return verdict
 
     def _hold(self) -> None:
-        """Anchor the impedance at the measured pose (no force, no motion)."""
+        """Anchor the impedance at the measured pose (no force, no motion), and once the arm
+        has braked, where it stopped: an arm held while moving overshoots the anchor by its
+        braking distance and would otherwise be pulled back over it (a hold must be still)."""
+        self._anchor()
+        self._settling = True
+        self._hold_p = self._goal_p.copy()
+        self._overshoot_m = 0.0
+
+    def _anchor(self) -> None:
         self._goal_p = self.data.site_xpos[self.arm.tcp_site].copy()
         self._goal_pitch = hand_pitch_rad(self.data.qpos[self.arm.qpos])
         self._ref_p, self._ref_pitch = self._goal_p.copy(), self._goal_pitch
+
+    def _settle(self) -> None:
+        # Re-anchor once, at the turning point of the braking: the first control period the
+        # TCP comes back towards the first anchor by more than _TURNED_M.
+        p = self.data.site_xpos[self.arm.tcp_site]
+        d = float(np.linalg.norm(p - self._hold_p))
+        if d > self._overshoot_m:
+            self._overshoot_m = d
+        elif d < self._overshoot_m - _TURNED_M:
+            self._anchor()
+            self._settling = False
 
     def move_object(
         self, name: str, *, dx_m: float = 0.0, dy_m: float = 0.0, dyaw_rad: float = 0.0
