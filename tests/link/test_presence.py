@@ -164,3 +164,22 @@ def test_with_access_control_masters_and_observers_see_the_site_and_are_seen(
         for session in sessions:
             session.close()
     assert out.splitlines()[-1] == "present boss,watcher appeared 2"
+
+
+@pytest.mark.slow  # a site in its own OS process, and Zenoh's 10 s close timeout
+def test_closing_a_master_whose_site_froze_does_not_raise(sites, tmp_path: Path) -> None:
+    from teletwin.link.zenoh_session import connect_master
+
+    port = free_port()
+    site = sites(port, "fz", tmp_path / "stop")
+    clock = WallClock()
+    master = connect_master(f"tcp/127.0.0.1:{port}", site_id="fz", clock=clock, timeout_s=20.0)
+    presence = Presence(master.session, master.keys, role="master", clock=clock)
+    try:
+        presence.wait(alive=True, timeout_s=20.0)
+        site.send_signal(signal.SIGSTOP)  # frozen, not killed: its socket stays open
+        presence.wait(alive=False, timeout_s=10.0)  # the lease (1 s) tells
+    finally:
+        presence.close()
+        master.close()  # Zenoh's close times out (a ZError) after 10 s: logged, not raised
+        site.send_signal(signal.SIGCONT)

@@ -29,6 +29,7 @@ subscribe to them unless it is named a judge).
 
 from __future__ import annotations
 
+import logging
 import re
 import threading
 import time
@@ -58,6 +59,7 @@ __all__ = [
 
 Channel = Literal["cmd", "req", "state", "event", "image", "rgbd", "eval"]
 
+_LOG = logging.getLogger("teletwin.link")
 _SITE_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _MAX_PENDING = 10_000
 
@@ -356,16 +358,24 @@ class ZenohEndpoint:
             time.sleep(0.02)
 
     def close(self) -> None:
-        """Undeclare this endpoint's publishers and subscribers; close the session if owned."""
+        """Undeclare this endpoint's publishers and subscribers; close the session if owned.
+
+        Never raises: a peer that froze (its process stopped, not killed) makes Zenoh's close
+        time out after 10 s with an error; that is logged, and the endpoint is closed.
+        """
         self._bulk.close(timeout_s=1.0)
-        for sub in self._subscribers:
-            sub.undeclare()
-        for pub in self._publishers.values():
-            pub.undeclare()
-        self._subscribers = []
-        self._publishers = {}
-        if self._owns_session and not self.session.is_closed():
-            self.session.close()
+        try:
+            for sub in self._subscribers:
+                sub.undeclare()
+            for pub in self._publishers.values():
+                pub.undeclare()
+            if self._owns_session and not self.session.is_closed():
+                self.session.close()
+        except zenoh.ZError as exc:
+            _LOG.warning("zenoh %s: closing did not complete cleanly: %s", self.role, exc)
+        finally:
+            self._subscribers = []
+            self._publishers = {}
 
     def __enter__(self) -> ZenohEndpoint:
         return self
