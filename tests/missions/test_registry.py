@@ -26,6 +26,7 @@ def test_the_names_are_the_literal_and_the_table_in_one_order():
         == (
             "smoke-lever",
             "space-ball",
+            "unknown-object",
         )
     )
     for name, m in MISSIONS.items():
@@ -34,7 +35,7 @@ def test_the_names_are_the_literal_and_the_table_in_one_order():
 
 def test_an_unknown_mission_lists_the_valid_ones():
     with pytest.raises(
-        MissionError, match="unknown mission 'moon'; valid: smoke-lever, space-ball"
+        MissionError, match="unknown mission 'moon'; valid: smoke-lever, space-ball, unknown-object"
     ):
         get_mission("moon")
     with pytest.raises(MissionError, match="valid"):

@@ -136,6 +136,7 @@ def _demo(args: argparse.Namespace) -> int:
         smoke_beta_per_m=args.smoke,
         mode=args.mode,
         calibrate=not args.no_calibration,
+        live_update=not args.no_update,
         calibration=args.calibration,
         record=not args.no_record,
         foxglove_port=args.foxglove,
@@ -242,6 +243,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--no-calibration",
         action="store_true",
         help="skip the calibration step: the twin keeps the design data (shows why it matters)",
+    )
+    d.add_argument(
+        "--no-update",
+        action="store_true",
+        help="unknown-object: compare later frames with the twin but never apply them (no "
+        "re-posing of a moved object, no refined mesh; shows why live updating matters)",
     )
     d.add_argument(
         "--trials",

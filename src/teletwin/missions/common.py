@@ -42,6 +42,8 @@ class MissionSettings:
         out_dir: where figures go (None: no figures).
         record: record the session to ``out_dir/session.mcap`` (needs ``out_dir``).
         foxglove_port: also serve the recording live to the Foxglove app on 127.0.0.1:PORT.
+        live_update: apply what later frames show to the twin during the run (unknown-object:
+            re-pose a moved object, refine the fused one); False only compares them.
         site: run against this remote site (``teletwin site serve``) in real time instead of
             the embedded one (None).
     """
@@ -56,6 +58,7 @@ class MissionSettings:
     site: RemoteSite | None = None
     record: bool = False
     foxglove_port: int | None = None
+    live_update: bool = True
 
     def __post_init__(self) -> None:
         if self.delay_s is not None and not (

@@ -32,7 +32,7 @@ __all__ = [
     "mission_names",
 ]
 
-MissionName = Literal["smoke-lever", "space-ball"]
+MissionName = Literal["smoke-lever", "space-ball", "unknown-object"]
 
 # Oyama §4.3's "thick" smoke for the simulated site: the cameras show nothing useful. The
 # site's smoke model defines the same density (``teletwin.sim``); a test keeps them equal.
@@ -65,12 +65,17 @@ class SuccessRule:
         fan_on: the fan must be switched on.
         ball_lift_m: how far the ball must be lifted above its start, m (None: no ball).
         ball_hold_s: how long it must stay lifted, s.
+        object_lift_m: how far the unmodelled object must be lifted above its start, m
+            (None: none to lift).
+        object_hold_s: how long it must stay lifted, s.
     """
 
     lever_shut_rad: float | None = None
     fan_on: bool = False
     ball_lift_m: float | None = None
     ball_hold_s: float = 0.0
+    object_lift_m: float | None = None
+    object_hold_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,8 @@ class Mission:
         judge: when it has succeeded.
         runner: ``module:function`` of its runner, imported on the first run.
         figures: (file name, caption) of the figures its run writes, for the report.
+        seeded_world: ``module:function`` giving the world of a seed (its variants), or
+            None: every seed runs on the built-in world of its name.
     """
 
     name: MissionName
@@ -92,6 +99,16 @@ class Mission:
     judge: SuccessRule
     runner: str
     figures: tuple[tuple[str, str], ...]
+    seeded_world: str | None = None
+
+    def world(self, seed: int) -> World:
+        """The world a run with ``seed`` uses (a seeded variant, or the built-in world)."""
+        if self.seeded_world is None:
+            from teletwin.scene import load_world
+
+            return load_world(self.name)
+        module, func = self.seeded_world.split(":")
+        return getattr(importlib.import_module(module), func)(seed)
 
     def run(
         self,
@@ -151,7 +168,31 @@ _SPACE_BALL = Mission(
     ),
 )
 
-MISSIONS: Mapping[str, Mission] = MappingProxyType({m.name: m for m in (_SMOKE_LEVER, _SPACE_BALL)})
+_UNKNOWN_OBJECT = Mission(
+    name="unknown-object",
+    summary="reconstruct an object the design data lacks from RGB-D frames (TSDF), notice a "
+    "known box the site moved, grasp the object and lift it through a 3 s link",
+    defaults=MissionDefaults(delay_s=3.0, site_lag_s=0.09, smoke_beta_per_m=0.0),
+    judge=SuccessRule(object_lift_m=0.05, object_hold_s=2.0),
+    runner="teletwin.missions.unknown_object:run_unknown_object",
+    figures=(
+        (
+            "residual.png",
+            "Change detection: measured − twin depth in units of the Kinect σ_z, on the first "
+            "frame (the object unmodelled) and after the site moved its box.",
+        ),
+        (
+            "mesh_vs_truth.png",
+            "The twin's mesh fused from the frames (TSDF, marching cubes) beside the true mesh.",
+        ),
+        ("force.png", "Virtual (TSDF contact) vs measured grasp force, % of full scale."),
+    ),
+    seeded_world="teletwin.scene:unknown_object_world",
+)
+
+MISSIONS: Mapping[str, Mission] = MappingProxyType(
+    {m.name: m for m in (_SMOKE_LEVER, _SPACE_BALL, _UNKNOWN_OBJECT)}
+)
 
 
 def mission_names() -> tuple[MissionName, ...]:

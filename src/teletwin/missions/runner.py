@@ -15,7 +15,6 @@ from teletwin.errors import MissionError
 from teletwin.missions.common import MissionSettings
 from teletwin.missions.registry import MISSIONS, get_mission
 from teletwin.report import Figure, Section, write_report
-from teletwin.scene import load_world
 
 __all__ = ["run_missions", "summarise_trials"]
 
@@ -67,6 +66,27 @@ def _rows(name: str, m: dict[str, Any]) -> list[tuple[str, str]]:
             rows.append(
                 ("RMS before → after", f"{f(cal['rms_px_before'])} → {f(cal['rms_px_after'])} px")
             )
+    elif name == "unknown-object":
+        rec, mv, fc = m.get("reconstruction", {}), m.get("moved_object") or {}, m.get("force", {})
+        rows = [
+            ("object (referee)", str(m.get("object"))),
+            ("lifted / held", f"{f(m.get('lift_mm'), '.1f')} mm / {f(m.get('held_s'), '.1f')} s"),
+            (
+                "reconstruction vs true mesh (mean / p95)",
+                f"{f(rec.get('mean_mm'))} / {f(rec.get('p95_mm'))} mm from "
+                f"{rec.get('frames')} frames",
+            ),
+            (
+                f"moved {mv.get('name')}: detected in frame / twin pose error",
+                f"{mv.get('detected_in_frame')} / {f(mv.get('pose_error_mm'))} mm, "
+                f"{f(mv.get('pose_error_deg'))}° (live update {m.get('live_update')})",
+            ),
+            (
+                "virtual vs measured force (settled)",
+                f"{f(fc.get('virtual_mean_n'))} vs {f(fc.get('measured_mean_n'))} N; max error "
+                f"{f(fc.get('error_max_pct_fs'))} % F.S.",
+            ),
+        ]
     else:
         fc = m.get("force", {})
         rows = [
@@ -138,6 +158,14 @@ def summarise_trials(name: str, runs: Sequence[dict[str, Any]]) -> dict[str, Any
         ]
         if name == "smoke-lever"
         else [
+            ("reconstruction", "mean_mm"),
+            ("reconstruction", "p95_mm"),
+            ("moved_object", "pose_error_mm"),
+            ("force", "error_max_pct_fs"),
+            ("lift_mm", None),
+        ]
+        if name == "unknown-object"
+        else [
             ("ball_radius_error_mm", None),
             ("ball_center_error_mm", None),
             ("force", "error_max_pct_fs"),
@@ -183,7 +211,8 @@ def run_missions(
                 fig_dir.mkdir(parents=True, exist_ok=True)
             say(f"{name} (seed {seed}{', with figures' if fig_dir else ''})")
             run_settings = replace(settings, seed=seed, out_dir=fig_dir)
-            m = get_mission(name).run(load_world(name), run_settings, step=lambda t: say(f"  {t}"))
+            mission = get_mission(name)
+            m = mission.run(mission.world(seed), run_settings, step=lambda t: say(f"  {t}"))
             m["seed"] = seed
             runs.append(m)
         entry: dict[str, Any] = dict(runs[0])

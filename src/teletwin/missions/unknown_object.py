@@ -1,0 +1,774 @@
+"""Mission unknown-object (issue 14): reconstruct an object the design data lacks, grasp it.
+
+1. Park the arm out of the RGB-D sensor's view and ask for three frames over the τ = 3 s
+   link. Each is compared with the twin's depth rendered from the same calibrated camera
+   (:func:`teletwin.master.detect_changes`); the *unmodelled* components that stand on a
+   modelled box (the table) are the object. Their pixels are fused into a TSDF around them
+   (3 mm voxels), the surface is extracted (marching cubes) and put in the twin as a
+   ``mesh`` object — the console, the figures and the recording draw it.
+2. Unseen by the master, the site moves its known box a few centimetres. The master asks
+   for a fourth frame: change detection finds the box *moved*, ICP re-poses it
+   (:func:`teletwin.master.repose_object`) and the twin is updated (an event); the frame
+   is also fused into the object's TSDF and its mesh replaced. Both happen before the hand
+   touches anything, so no model changes under the hand here (the bounded-rate blend for
+   that case is :class:`teletwin.master.BlendedTsdfContact`). With
+   ``MissionSettings.live_update`` off the fourth frame is only compared, never applied.
+3. The grasp is planned from the twin's mesh: across the object's upper part at 60 % of
+   its height, centred on the circle fitted to that horizontal slice of the surface (the
+   revolved mug and bottle) or on the slice's centroid (the bracket's upright), along the
+   gripper's closing axis. The virtual grasp force comes from the fused surface along that
+   axis (:class:`GraspForce`): the pad's depth past the observed surface, through the pad
+   servo in series with the object's contact stiffness, capped at the gripper's limit.
+4. The site follows τ later. Success is judged from the site's ground truth: the object
+   lifted ≥ 5 cm and held 2 s, contact forces within their limits. The twin's mesh is
+   compared with the true mesh (the referee's) for ``reconstruction.mean_mm`` / ``p95_mm``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from teletwin.camera import Camera, Intrinsics
+from teletwin.errors import TeletwinError
+from teletwin.geometry import SE3
+from teletwin.link import RgbdFrame
+from teletwin.master import (
+    ChangeReport,
+    Plan,
+    Waypoint,
+    detect_changes,
+    repose_object,
+)
+from teletwin.missions.common import AnySession, MissionSettings, park_plan, run_in_session
+from teletwin.missions.recording import finish_run, publish
+from teletwin.missions.registry import get_mission
+from teletwin.missions.space_ball import force_comparison, held_lift
+from teletwin.perception import TsdfField, TsdfVolume, extract_mesh, signed_distance
+from teletwin.render import scene_meshes
+from teletwin.scene import Scene, World, closing_axis_world
+
+__all__ = [
+    "GraspForce",
+    "GraspGeometry",
+    "grasp_geometry",
+    "object_region",
+    "reconstruction_error_mm",
+    "run_unknown_object",
+    "unknown_grasp_plan",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+TWIN_OBJECT = "unknown"
+"""The twin's name of the reconstructed object."""
+MOVED_OBJECT = "blue_box"
+"""The known object the site moves during a run."""
+LOOK_FRAMES = 3
+VOXEL_M = 0.003
+_PARK_M = (0.10, -0.35, 0.45)  # out of the RGB-D sensor's view (and of the stereo pair's)
+_MARGIN_M = 0.03  # the TSDF box around the object's observed points
+_DILATE_PX = 4  # the object's pixels grown by this much: its foot, its silhouette
+_GRIP_FORCE_N = 6.0
+_OBJECT_STIFFNESS_N_PER_M = 3000.0  # the twin's assumption (the space-ball ball's K)
+_PALM_CLEARANCE_M = 0.035  # of the hand above the TCP, less a margin
+_LIFT_PLAN_M = 0.065  # 5 cm judged, plus the arm's sag under the load
+_SETTLE_AFTER_GRASP_S = 1.0
+
+
+# ----------------------------------------------------------------------- perception
+def _support_tops(scene: Scene) -> list[tuple[SE3, FloatArray, float]]:
+    """(T_world_box, half size, top z) of the twin's level boxes (what objects stand on)."""
+    out = []
+    for g in scene.geoms():
+        if g.shape != "box":
+            continue
+        R = g.T_world_geom.rotation().as_matrix()
+        if abs(R[2, 2]) < 0.999:
+            continue
+        h = 0.5 * np.asarray(g.size, dtype=np.float64)
+        out.append((g.T_world_geom, h, float(g.T_world_geom.translation()[2] + h[2])))
+    return out
+
+
+def object_region(
+    report: ChangeReport,
+    depth_m: FloatArray,
+    camera: Camera,
+    scene: Scene,
+    *,
+    merge_m: float = 0.12,
+) -> tuple[npt.NDArray[np.bool_], float] | None:
+    """The unmodelled object's pixels in a compared frame, and the top z of what it stands on.
+
+    The unmodelled findings whose position lies over a level box of the twin (within its
+    footprint, up to 0.35 m above its top) are candidates; the largest is the object, and the
+    others within ``merge_m`` of it horizontally are parts of it (a thin neck split off).
+    None when there is no candidate.
+    """
+    best: tuple[int, int, float] | None = None
+    cands: list[tuple[int, FloatArray, float]] = []
+    supports = _support_tops(scene)
+    for f in report.of_kind("unmodelled"):
+        p = f.position_world_m
+        for T, h, top in supports:
+            q = T.inverse().apply(p[None, :])[0]
+            if abs(q[0]) <= h[0] and abs(q[1]) <= h[1] and top < p[2] < top + 0.35:
+                cands.append((f.label, p, top))
+                if best is None or f.n_pixels > best[1]:
+                    best = (f.label, f.n_pixels, top)
+                break
+    if best is None:
+        return None
+    centre = next(p for lab, p, _ in cands if lab == best[0])
+    labels = [lab for lab, p, _ in cands if float(np.linalg.norm((p - centre)[:2])) <= merge_m]
+    mask = np.isin(report.labels, labels)
+    mask = np.asarray(ndimage.binary_dilation(mask, iterations=_DILATE_PX), dtype=bool)
+    return mask & (np.asarray(depth_m) > 0), best[2]
+
+
+def _region_box(
+    mask: npt.NDArray[np.bool_], depth_m: FloatArray, camera: Camera, support_z: float
+) -> tuple[FloatArray, FloatArray]:
+    vv, uu = np.nonzero(mask)
+    pts = camera.back_project(np.stack([uu, vv], axis=1).astype(np.float64), depth_m[vv, uu])
+    pts = pts[pts[:, 2] > support_z + 0.004]
+    lo = np.percentile(pts, 1, axis=0) - _MARGIN_M
+    hi = np.percentile(pts, 99, axis=0) + _MARGIN_M
+    lo[2] = support_z + 0.003  # the table's own surface stays out of the object's volume
+    return lo, hi
+
+
+def _intrinsics(frame: RgbdFrame) -> Intrinsics:
+    K, d = frame.K, frame.depth_m()
+    return Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], d.shape[1], d.shape[0])
+
+
+def reconstruction_error_mm(
+    vertices_world_m: FloatArray, truth: Scene, name: str
+) -> dict[str, float]:
+    """Distance of the twin's reconstructed surface (its vertices) to the true mesh, mm."""
+    obj = truth.objects[name]
+    assert obj.mesh is not None
+    q = truth.T_world_object(name).inverse().apply(np.asarray(vertices_world_m))
+    d = 1000 * np.asarray(obj.mesh.distance_m(q))
+    return {
+        "mean_mm": float(d.mean()),
+        "p95_mm": float(np.percentile(d, 95)),
+        "max_mm": float(d.max()),
+        "vertices": len(d),
+    }
+
+
+# ----------------------------------------------------------------------- grasp
+class GraspGeometry:
+    """Where and how wide to grasp the reconstructed surface (from the twin alone).
+
+    Attributes:
+        centre_world_m: (3,) the grasp point: the slice's centre at the grasp height.
+        width_m: the object's width along the closing axis there.
+        support_z_m: top of what it stands on, m.
+        top_z_m: its highest observed point, m.
+        circle: the slice was fitted by a circle (a revolved body).
+    """
+
+    def __init__(
+        self, centre: FloatArray, width_m: float, support_z_m: float, top_z_m: float, circle: bool
+    ) -> None:
+        self.centre_world_m = np.asarray(centre, dtype=np.float64)
+        self.width_m = float(width_m)
+        self.support_z_m = float(support_z_m)
+        self.top_z_m = float(top_z_m)
+        self.circle = circle
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "centre_world_m": self.centre_world_m.tolist(),
+            "width_mm": 1000 * self.width_m,
+            "support_z_m": self.support_z_m,
+            "top_z_m": self.top_z_m,
+            "circle": self.circle,
+        }
+
+
+def _circle(xy: FloatArray) -> tuple[FloatArray, float, float]:
+    """Kåsa's algebraic circle fit: centre, radius, rms radial residual."""
+    A = np.column_stack([2 * xy, np.ones(len(xy))])
+    b = (xy**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    c = sol[:2]
+    r = math.sqrt(max(float(sol[2] + c @ c), 0.0))
+    res = np.linalg.norm(xy - c, axis=1) - r
+    return c, r, float(np.sqrt(np.mean(res**2)))
+
+
+def _robust_circle(xy: FloatArray, *, tol_m: float = 0.002) -> tuple[FloatArray, float, float]:
+    """The circle (radius 8–50 mm) through most slice points within ``tol_m`` — a mug's body
+    rather than its handle — from every 7th triple of points in order (deterministic),
+    refined by Kåsa's fit on its inliers."""
+    n = len(xy)
+    best, best_in = None, 0
+    idx = np.arange(n)
+    for k in range(0, min(n, 600), 1):
+        i, j, m = idx[k % n], idx[(k * 7 + n // 3) % n], idx[(k * 13 + 2 * n // 3) % n]
+        if len({int(i), int(j), int(m)}) < 3:
+            continue
+        c, r, _ = _circle(xy[[i, j, m]])
+        if not 0.008 <= r <= 0.05:
+            continue
+        inl = int((np.abs(np.linalg.norm(xy - c, axis=1) - r) < tol_m).sum())
+        if inl > best_in:
+            best, best_in = (c, r), inl
+    if best is None:
+        return _circle(xy)
+    c, r = best
+    for _ in range(2):
+        keep = np.abs(np.linalg.norm(xy - c, axis=1) - r) < 2 * tol_m
+        if keep.sum() < 10:
+            break
+        c, r, _ = _circle(xy[keep])
+    keep = np.abs(np.linalg.norm(xy - c, axis=1) - r) < 2 * tol_m
+    res = np.linalg.norm(xy[keep] - c, axis=1) - r
+    return c, r, float(np.sqrt(np.mean(res**2))) if len(res) else math.inf
+
+
+def grasp_geometry(
+    vertices_world_m: FloatArray, scene: Scene, *, support_z_m: float
+) -> GraspGeometry:
+    """The grasp of a reconstructed surface: at 60 % of its height, or higher when that
+    is more than 3.5 cm below its top (where the hand would meet the top), centred on the
+    circle through most points of that horizontal slice (radius 8–50 mm, 2 mm rms) or else
+    on the slice's centroid.
+
+    Raises:
+        MissionError: the surface has too few points above its support.
+    """
+    from teletwin.errors import MissionError
+
+    v = np.asarray(vertices_world_m, dtype=np.float64)
+    v = v[v[:, 2] > support_z_m + 0.005]
+    if len(v) < 30:
+        raise MissionError(f"grasp: {len(v)} surface points above the support; need ≥ 30")
+    top = float(np.percentile(v[:, 2], 99.5))
+    # The hand stops ≈ 5 cm above the TCP on whatever it meets: grasp within 3.5 cm of the
+    # top (a bottle by its neck), the fingertips clear of the support.
+    z = support_z_m + 0.6 * (top - support_z_m)
+    z = max(z, top - _PALM_CLEARANCE_M, support_z_m + scene.robot.finger_tip_m + 0.015)
+    sl = v[np.abs(v[:, 2] - z) < 0.008]
+    if len(sl) < 10:
+        sl = v
+    xy = sl[:, :2]
+    c, r, rms = _robust_circle(xy)
+    circle = 0.008 <= r <= 0.05 and rms <= 0.002
+    if not circle:
+        c = xy.mean(axis=0)
+    centre = np.array([c[0], c[1], z])
+    y = closing_axis_world(scene.robot, centre)
+    if circle:
+        width = 2 * r
+    else:
+        s = (xy - c) @ y[:2]
+        width = float(s.max() - s.min())
+    return GraspGeometry(centre, width, support_z_m, top, circle)
+
+
+def _wp(label: str, p: FloatArray, g: float, dt: float, f: float = 10.0) -> Waypoint:
+    return Waypoint(label, (float(p[0]), float(p[1]), float(p[2])), math.pi / 2, g, dt, f)
+
+
+def unknown_grasp_plan(
+    scene: Scene,
+    grasp: GraspGeometry,
+    *,
+    start: tuple[FloatArray, float, float],
+    grip_force_n: float = _GRIP_FORCE_N,
+    stiffness_n_per_m: float = _OBJECT_STIFFNESS_N_PER_M,
+    lift_m: float = _LIFT_PLAN_M,
+    hold_s: float = 4.0,
+) -> Plan:
+    """From above: open fully, descend to the grasp point, squeeze with ``grip_force_n``
+    per finger (the pads' servo in series with the object's stiffness, as
+    :func:`teletwin.master.grip_opening_m`), lift ``lift_m``, hold."""
+    robot = scene.robot
+    opening = 0.95 * robot.gripper_max_opening_m
+    squeeze = max(
+        0.0,
+        grasp.width_m
+        - 2 * (grip_force_n / stiffness_n_per_m + grip_force_n / robot.finger_stiffness_n_per_m),
+    )
+    c = grasp.centre_world_m
+    above = np.array([c[0], c[1], max(grasp.top_z_m + 0.06, c[2] + 0.10)])
+    lifted = c + np.array([0.0, 0.0, lift_m])
+    p0 = start[0]
+    d = float(np.linalg.norm(above - p0))
+    cap = 2.5 * grip_force_n
+    wps = (
+        _wp("approach object", above, opening, max(1.5, 1.875 * d / 0.12)),
+        _wp("descend", c, opening, 1.8),
+        _wp("grasp object", c, squeeze, 1.0, cap),
+        _wp("settle grasp", c, squeeze, 1.5, cap),
+        _wp("lift object", lifted, squeeze, 1.5, cap),
+        _wp("hold object", lifted, squeeze, hold_s, cap),
+    )
+    return Plan((float(p0[0]), float(p0[1]), float(p0[2])), start[1], start[2], wps)
+
+
+# ----------------------------------------------------------------------- virtual force
+class GraspForce:
+    """Session tap: the virtual grasp force per finger from the fused surface, every step.
+
+    The fingers close along the closing axis ``y`` through the grasp point ``c``. Along that
+    line the TSDF's signed distance (:func:`teletwin.perception.signed_distance`, sampled
+    every 0.5 mm once per model) gives where the observed surface is entered from either
+    side; a pad that far past it has pushed δ into the object, and through the pad servo in
+    series with the object's contact stiffness feels ``F = K_series · δ`` (Zhu eq. 8 with a
+    compliant pad), capped at the gripper's force limit. Only the sensor's side of the object
+    is observed, and two fingers holding a body in equilibrium push equally: both fingers
+    get the observed side's force (the mean when both sides are observed). A pad more than
+    1.5 cm off the line feels nothing (it is not on the grasped slice).
+
+    Args:
+        field: the fused object.
+        centre_world_m, axis_world: ``c`` and the unit closing axis ``y``.
+        stiffness_n_per_m: K_series, N/m.
+        force_cap_n: the gripper's per-finger force limit, N.
+    """
+
+    def __init__(
+        self,
+        field: TsdfField,
+        centre_world_m: FloatArray,
+        axis_world: FloatArray,
+        *,
+        stiffness_n_per_m: float,
+        force_cap_n: float,
+    ) -> None:
+        self.c = np.asarray(centre_world_m, dtype=np.float64)
+        self.y = np.asarray(axis_world, dtype=np.float64)
+        self.k = float(stiffness_n_per_m)
+        self.cap_n = float(force_cap_n)
+        s = np.arange(-0.06, 0.06 + 1e-9, 0.0005)
+        sd = signed_distance(field, self.c + s[:, None] * self.y)
+        d, ok = sd.distance_m, sd.valid
+        # entering from −y: the first valid step from d > 0 to d ≤ 0; from +y, the last
+        self.s_minus = self.s_plus = None
+        for k in range(len(s) - 1):
+            if ok[k] and ok[k + 1] and d[k] > 0 >= d[k + 1]:
+                self.s_minus = float(s[k] + (s[k + 1] - s[k]) * d[k] / (d[k] - d[k + 1]))
+                break
+        for k in range(len(s) - 1, 0, -1):
+            if ok[k] and ok[k - 1] and d[k] > 0 >= d[k - 1]:
+                self.s_plus = float(s[k] - (s[k] - s[k - 1]) * d[k] / (d[k] - d[k - 1]))
+                break
+        self.t_s: list[float] = []
+        self.finger_n: list[FloatArray] = []
+        self.on = False
+        self._grip_offset: FloatArray | None = None
+
+    def force_n(self, p_plus: FloatArray, p_minus: FloatArray) -> float:
+        """Per-finger force for pads at ``p_plus`` (the +y finger) and ``p_minus``, N.
+
+        Once the pads grip (> 0.5 N), the object follows the hand, as Zhu's grasped ball
+        does (case 4): its surface keeps its offset from the pads' midpoint until they let go.
+        """
+        mid = 0.5 * (np.asarray(p_plus) + np.asarray(p_minus))
+        c = self.c if self._grip_offset is None else mid - self._grip_offset
+        forces = []
+        for p, s_surf, sign in ((p_minus, self.s_minus, 1.0), (p_plus, self.s_plus, -1.0)):
+            if s_surf is None:
+                continue
+            r = np.asarray(p) - c
+            along = float(r @ self.y)
+            if float(np.linalg.norm(r - along * self.y)) > 0.015:
+                forces.append(0.0)
+                continue
+            forces.append(self.k * max(0.0, sign * (along - s_surf)))
+        f = min(float(np.mean(forces)), self.cap_n) if forces else 0.0
+        if f > 0.5 and self._grip_offset is None:
+            self._grip_offset = mid - self.c
+        elif f <= 0.0:
+            self._grip_offset = None
+        return f
+
+    def __call__(self, session: Any) -> None:
+        st = session.station
+        est, cmd = st.estimate, st.last_command
+        if not self.on or est is None or cmd is None:
+            return
+        p1, p2 = st.finger_points(est.position_m, cmd.gripper_target_m, math.pi / 2)
+        f = self.force_n(p1, p2)
+        self.t_s.append(session.now_s)
+        self.finger_n.append(np.array([f, f]))
+
+
+# ----------------------------------------------------------------------- the run
+def run_unknown_object(
+    world: World,
+    settings: MissionSettings,
+    *,
+    step: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
+    """Run the mission; returns its metrics (and writes figures to ``settings.out_dir``)."""
+    return run_in_session("unknown-object", _unknown_object, world, settings, step=step)
+
+
+def _ask_frames(session: AnySession, n: int, *, timeout_s: float) -> list[RgbdFrame]:
+    """Ask for ``n`` RGB-D frames 0.1 s apart; the ones that arrived, in order."""
+    t_req = session.now_s
+    for k in range(n):
+        session.station.request("request.rgbd")
+        if k < n - 1:
+            session.run_for(0.1)
+    frames: list[RgbdFrame] = []
+    last = t_req
+    while len(frames) < n:
+
+        def new(last: float = last) -> bool:
+            r = session.station.rgbd
+            return r is not None and r[0] > last
+
+        if not session.run_until(new, timeout_s=timeout_s):
+            break
+        r = session.station.rgbd
+        assert r is not None
+        last = r[0]
+        frames.append(r[1])
+    return frames
+
+
+def _mean_rgb(frames: Sequence[RgbdFrame], mask: npt.NDArray[np.bool_]) -> tuple[float, ...]:
+    rgb = np.median(frames[0].rgb[mask].reshape(-1, 3), axis=0) / 255.0
+    return (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
+
+
+def _unknown_object(
+    session: AnySession, settings: MissionSettings, *, note: Callable[[str], Any], t_wall: float
+) -> dict[str, Any]:
+    mission = get_mission("unknown-object")
+    world = session.world
+    delay = session.config.delay_s
+    out = settings.out_dir
+    live = settings.live_update
+    truth = session.true_scene()
+    true_name = next(iter(world.unmodelled), None)
+    metrics: dict[str, Any] = {"delay_s": delay, "live_update": live, "object": true_name}
+    wait_s = 2 * delay + max(5.0, session.frame_wait_s)
+
+    note("parking the arm out of the RGB-D sensor's view")
+    park = park_plan(session, p_world=_PARK_M)
+    session.perform(park)
+    session.run_for(park.duration_s + delay + 0.5)
+
+    note(f"asking for {LOOK_FRAMES} RGB-D frames over the {delay:g} s link")
+    frames = _ask_frames(session, LOOK_FRAMES, timeout_s=wait_s)
+    metrics["frames_used"] = len(frames)
+    if not frames:
+        metrics.update({"success": False, "failure": "no RGB-D frame arrived"})
+        return metrics
+    camera = session.twin.scene.camera(frames[0].sensor)
+    intr = _intrinsics(frames[0])
+    depths = [np.asarray(fr.depth_m(), dtype=np.float64) for fr in frames]
+    twin_meshes = scene_meshes(session.twin.scene)
+    first = detect_changes(depths[0], twin_meshes, camera)
+    metrics["changes_first_frame"] = [str(f) for f in first.findings]
+    region = object_region(first, depths[0], camera, session.twin.scene)
+    if region is None:
+        metrics.update({"success": False, "failure": "no unmodelled object on a support"})
+        return metrics
+    mask, support_z = region
+    lo, hi = _region_box(mask, depths[0], camera, support_z)
+    note(f"fusing the unmodelled region into a TSDF ({1000 * VOXEL_M:.0f} mm voxels)")
+    volume = TsdfVolume(lo, hi, voxel_m=VOXEL_M)
+    for fr, d in zip(frames, depths, strict=True):
+        volume.integrate(np.where(mask, d, 0.0), intr, fr.T_world_sensor)
+    field = volume.field()
+    mesh = extract_mesh(field)
+    rgba = _mean_rgb(frames, mask)
+
+    def place(mesh_world: Any) -> None:
+        session.twin.scene = session.twin.scene.with_mesh_object(
+            TWIN_OBJECT,
+            mesh_world.vertices_world_m,
+            mesh_world.faces,
+            rgba=rgba,  # type: ignore[arg-type]
+            stiffness_n_per_m=_OBJECT_STIFFNESS_N_PER_M,
+        )
+        session.station.refresh_twin()
+
+    place(mesh)
+    publish(session, "/perception", {"mesh_vertices": len(mesh.vertices_world_m)})
+    note(f"the twin has the object: a mesh of {len(mesh.faces)} triangles")
+    if true_name is not None:
+        metrics["reconstruction"] = reconstruction_error_mm(mesh.vertices_world_m, truth, true_name)
+        metrics["reconstruction"]["frames"] = len(frames)
+
+    # The site moves its known box, unseen by the master (embedded site only).
+    moved = _move_known_object(session, settings.seed)
+    metrics["moved_object"] = moved
+    field_final: TsdfField = field
+    report4: ChangeReport | None = None
+    if moved is not None:
+        note("asking for a frame: has anything changed?")
+        nxt = _ask_frames(session, 1, timeout_s=wait_s)
+        if nxt:
+            fr4 = nxt[0]
+            d4 = np.asarray(fr4.depth_m(), dtype=np.float64)
+            report4 = detect_changes(d4, scene_meshes(session.twin.scene), camera)
+            found = [f for f in report4.of_kind("moved") if f.object == MOVED_OBJECT]
+            moved["detected_in_frame"] = 1 if found else None
+            moved["findings"] = [str(f) for f in report4.findings]
+            for f in report4.findings:
+                note(f"change: {f}")
+            T_true = moved.pop("_T_true")
+            if found and live:
+                T_twin = session.twin.scene.T_world_object(MOVED_OBJECT)
+                try:
+                    res = repose_object(
+                        found[0],
+                        d4,
+                        camera,
+                        scene_meshes(session.twin.scene),
+                        T_twin,
+                        np.random.default_rng(settings.seed),
+                    )
+                except TeletwinError as exc:
+                    moved["repose_failure"] = str(exc)
+                else:
+                    _apply_pose(session, MOVED_OBJECT, res.T_world_object)
+                    note(
+                        f"the twin's {MOVED_OBJECT} re-posed by ICP (rms {1000 * res.rms_m:.1f} mm)"
+                    )
+                    publish(session, "/events", {"name": f"object {MOVED_OBJECT} moved"})
+                # The new frame also refines the object (before the hand is near it).
+                volume.integrate(np.where(mask, d4, 0.0), intr, fr4.T_world_sensor)
+                field_final = volume.field()
+                mesh = extract_mesh(field_final)
+                place(mesh)
+                metrics["frames_used"] += 1
+                if true_name is not None:
+                    metrics["reconstruction"] = reconstruction_error_mm(
+                        mesh.vertices_world_m, truth, true_name
+                    )
+                    metrics["reconstruction"]["frames"] = LOOK_FRAMES + 1
+            moved.update(_pose_error(session.twin.scene.T_world_object(MOVED_OBJECT), T_true))
+        else:
+            moved.pop("_T_true", None)
+            moved["detected_in_frame"] = None
+
+    try:
+        grasp = grasp_geometry(mesh.vertices_world_m, session.twin.scene, support_z_m=support_z)
+    except TeletwinError as exc:
+        metrics.update({"success": False, "failure": f"no grasp: {exc}"})
+        return metrics
+    metrics["grasp"] = grasp.to_json()
+    plan = unknown_grasp_plan(session.twin.scene, grasp, start=session.current_target())
+    tap = GraspForce(
+        field_final,
+        grasp.centre_world_m,
+        closing_axis_world(session.twin.scene.robot, grasp.centre_world_m),
+        stiffness_n_per_m=_series_stiffness(session.twin.scene),
+        force_cap_n=2.5 * _GRIP_FORCE_N,
+    )
+    taps = getattr(session, "taps", None)
+    if taps is not None:
+        taps.append(tap)
+    note("grasping and lifting the twin's object; the site follows τ later")
+    t_plan = session.now_s
+    t_grasp_wp = t_plan + sum(w.duration_s for w in plan.waypoints[:2])
+    tap.on = True
+    op = session.perform(plan)
+    session.run_for(plan.duration_s + delay + 0.5)
+
+    tau = session.station.phantom.tau_s or delay
+    judge = mission.judge
+    lift_m = judge.object_lift_m
+    assert lift_m is not None  # the registry's unknown-object lifts an object
+    tr = session.truth.arrays()
+    z_key = f"object.{true_name}"
+    end = {
+        "t_plan_s": t_plan,
+        "t_grasp_s": t_grasp_wp,
+        "plan_end_s": op.end_s,
+        "tau_s": tau,
+        "link": session.link_counters(),
+        "sim_s": session.now_s,
+        "wall_s": time.perf_counter() - t_wall,
+    }
+    finish_run(session, metrics, end)
+    if z_key in tr:
+        obj_z = tr[z_key][:, 2]
+        sel = tr["t_s"] >= t_plan
+        held = held_lift(tr["t_s"][sel], obj_z[sel], lift_m=lift_m, hold_s=judge.object_hold_s)
+        lift_mm = 1000 * float(obj_z[sel].max() - obj_z[sel][0])
+    else:
+        held, lift_mm = 0.0, math.nan
+    finger_limit = world.scene.robot.finger_force_limit_n
+    peak_finger = float(tr["finger_n"].max())
+    peak_wrist = float(tr["wrist_force_n"].max())
+    vt, vf = np.asarray(tap.t_s), np.asarray(tap.finger_n).reshape(-1, 2)
+    fc: dict[str, Any] = {"settled_samples": 0}
+    if len(vt):
+        case = np.where(vf[:, 0] > 0.5, 4, 0)
+        fc = force_comparison(
+            vt, vf, case, tr["t_s"], tr["finger_n"], tau_s=tau,
+            full_scale_n=finger_limit, end_t_s=op.end_s,
+        )  # fmt: skip
+        series = fc.pop("_series", None)
+        if out is not None and series is not None:
+            _force_figure(vt - t_plan, series, out / "force.png", finger_limit)
+    metrics.update(
+        {
+            "success": bool(
+                held >= judge.object_hold_s
+                and peak_finger <= finger_limit + 1e-6
+                and peak_wrist <= session.force_limit_n
+            ),
+            "lift_mm": lift_mm,
+            "held_s": held,
+            "peak_finger_force_n": peak_finger,
+            "finger_force_limit_n": finger_limit,
+            "peak_wrist_force_n": peak_wrist,
+            "wrist_force_limit_n": session.force_limit_n,
+            "force": fc,
+            "tau_estimated_s": tau,
+            "link": end["link"],
+            "sim_s": end["sim_s"],
+            "wall_s": time.perf_counter() - t_wall,
+        }
+    )
+    if out is not None:
+        _residual_figure(first, report4, out / "residual.png")
+        if true_name is not None:
+            _mesh_figure(mesh.vertices_world_m, truth, true_name, out / "mesh_vs_truth.png")
+    return metrics
+
+
+def _series_stiffness(scene: Scene) -> float:
+    """The pad servo in series with the object's contact: what a pad pushed δ in feels per m."""
+    kf = scene.robot.finger_stiffness_n_per_m
+    k = _OBJECT_STIFFNESS_N_PER_M
+    return k * kf / (k + kf)
+
+
+def _move_known_object(session: AnySession, seed: int) -> dict[str, Any] | None:
+    """Move the site's known box 2–4 cm and up to 8° (the referee's act; embedded site only)."""
+    site = getattr(session, "site", None)
+    if site is None or not hasattr(site, "move_object"):
+        return None
+    rng = np.random.default_rng([seed, 14])
+    dist = rng.uniform(0.02, 0.04)
+    ang = rng.uniform(-np.pi, np.pi)
+    dyaw = math.radians(rng.uniform(-8.0, 8.0))
+    T_before = session.twin.scene.T_world_object(MOVED_OBJECT)
+    T_new = site.move_object(
+        MOVED_OBJECT, dx_m=dist * math.cos(ang), dy_m=dist * math.sin(ang), dyaw_rad=dyaw
+    )
+    return {
+        "name": MOVED_OBJECT,
+        "moved_mm": 1000 * dist,
+        "turned_deg": math.degrees(dyaw),
+        "t_s": session.now_s,
+        "_T_true": T_new,
+        **{f"before_{k}": v for k, v in _pose_error(T_before, T_new).items()},
+    }
+
+
+def _pose_error(T_twin: SE3, T_true: SE3) -> dict[str, float]:
+    dp = T_twin.translation() - T_true.translation()
+    R = T_twin.rotation().as_matrix().T @ T_true.rotation().as_matrix()
+    ang = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2))))
+    return {"pose_error_mm": 1000 * float(np.linalg.norm(dp)), "pose_error_deg": ang}
+
+
+def _apply_pose(session: AnySession, name: str, T: SE3) -> None:
+    p = T.translation()
+    yaw = T.rotation().as_rpy_radians()[2]
+    vals = {
+        f"{name}.position.x": float(p[0]),
+        f"{name}.position.y": float(p[1]),
+        f"{name}.position.z": float(p[2]),
+        f"{name}.yaw": float(yaw),
+    }
+    session.twin.scene = session.twin.scene.with_values(vals, where="change detection")
+    session.station.refresh_twin()
+
+
+# ----------------------------------------------------------------------- figures
+def _residual_figure(first: ChangeReport, later: ChangeReport | None, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    reps = [("first frame: the object is unmodelled", first)]
+    if later is not None:
+        reps.append(("after the site moved its box", later))
+    fig, axes = plt.subplots(1, len(reps), figsize=(6 * len(reps), 4.6), squeeze=False)
+    for ax, (title, rep) in zip(axes[0], reps, strict=True):
+        z = np.where(rep.compared, rep.z_score, np.nan)
+        im = ax.imshow(np.clip(z, -10, 10), cmap="coolwarm", vmin=-10, vmax=10)
+        ax.contour(rep.closer, levels=[0.5], colors="k", linewidths=0.5)
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+        fig.colorbar(im, ax=ax, fraction=0.04, label="residual / σ_z (measured − twin)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _mesh_figure(vertices_world_m: FloatArray, truth: Scene, name: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    obj = truth.objects[name]
+    assert obj.mesh is not None
+    true_v = truth.T_world_object(name).apply(obj.mesh.vertices_m)
+    err = reconstruction_error_mm(vertices_world_m, truth, name)
+    fig = plt.figure(figsize=(10, 4.6))
+    for k, (title, v, colour) in enumerate(
+        (
+            (f"true mesh ({name}, the referee's)", true_v, "0.4"),
+            (
+                f"twin's mesh: mean {err['mean_mm']:.2f} mm, p95 {err['p95_mm']:.2f} mm",
+                vertices_world_m,
+                "tab:red",
+            ),
+        )
+    ):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        ax.scatter(v[:, 0], v[:, 1], v[:, 2], s=1, c=colour)  # pyright: ignore[reportArgumentType]
+        ax.set_title(title, fontsize=9)
+        c = true_v.mean(axis=0)
+        h = 0.6 * float(np.ptp(true_v, axis=0).max())
+        ax.set_xlim(c[0] - h, c[0] + h)
+        ax.set_ylim(c[1] - h, c[1] + h)
+        ax.set_zlim(c[2] - h, c[2] + h)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _force_figure(t_s: FloatArray, series: Any, path: Path, full_scale_n: float) -> None:
+    from teletwin.report import plot_forces
+
+    v, m, settled = series
+    plot_forces(
+        t_s,
+        v,
+        m,
+        path,
+        full_scale_n=full_scale_n,
+        settled=settled,
+        title="grasp force per finger: virtual (TSDF contact) vs measured (site, at t + τ)",
+    )
