@@ -95,7 +95,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="FILE",
         help="show a recorded console session instead of running one, with a time slider "
-        "(play, pause, scrub); --mission, --delay, --seed and --site are then ignored",
+        "(play, pause, scrub); --mission, --delay, --seed and --site are then ignored "
+        "(default: run a live session)",
     )
     r = p.add_argument_group(
         "a site on another machine (`teletwin site serve WORLD`, WORLD the --mission's)"
