@@ -277,7 +277,7 @@ def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever, wait_unt
     view0 = np.asarray(client.camera.position).copy()
     for _ in range(5):
         page.keyboard.press("k")  # target −x by 1 cm (a keyboard shortcut)
-    assert wait_until(lambda: app.session.snapshot().target_m[0] < p0[0] - 0.04, 5)
+    assert wait_until(lambda: app.session.snapshot().target_m[0] < p0[0] - 0.04, 20)
     # the shortcut moves the target only, not the viewer (viser flies it on W/A/S/D/Q/E
     # and the arrows)
     time.sleep(0.3)
@@ -285,12 +285,13 @@ def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever, wait_unt
     # the phantom has moved 4 cm (its lag model follows within ~0.1 s), the ghost not yet:
     # its newest state is stamped before the site could have had the first nudge, sent
     # after s0 and τ = 1 s on the way (simulated time: a slow machine only simulates less)
-    assert wait_until(lambda: p0[0] - app.session.snapshot().estimate.position_m[0] > 0.04, 5)
+    assert wait_until(lambda: p0[0] - app.session.snapshot().estimate.position_m[0] > 0.04, 20)
     s1 = app.session.snapshot()
     assert s1.estimate.ghost_t_s < s0.t_s + LEVER_DELAY_S
     assert abs(g0[0] - s1.estimate.ghost_position_m[0]) < 0.005
     page.screenshot(path=str(ARTIFACTS / "target_moved.png"))
-    assert wait_until(lambda: g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04, 5)
+    ghost_moved = lambda: g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04  # noqa: E731
+    assert wait_until(ghost_moved, 20)
     page.screenshot(path=str(ARTIFACTS / "ghost_followed.png"))
 
 

@@ -43,6 +43,11 @@ print("ready", flush=True)
 deadline = time.monotonic() + 30.0
 while not Path(stop).exists() and time.monotonic() < deadline:
     time.sleep(0.01)
+# A master that saw this site may not be seen by it yet (the tokens cross both ways):
+# give it up to 5 s more before reporting.
+settle = time.monotonic() + 5.0
+while not presence.state().present and time.monotonic() < settle:
+    time.sleep(0.01)
 st = presence.state()
 print(f"present {','.join(k.rsplit('/', 1)[1] for k in st.present) or '-'} appeared {st.appeared}",
       flush=True)
