@@ -290,7 +290,10 @@ def test_the_phantom_moves_at_once_and_the_ghost_after_the_delay(lever, wait_unt
     assert s1.estimate.ghost_t_s < s0.t_s + LEVER_DELAY_S
     assert abs(g0[0] - s1.estimate.ghost_position_m[0]) < 0.005
     page.screenshot(path=str(ARTIFACTS / "target_moved.png"))
-    ghost_moved = lambda: g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04  # noqa: E731
+
+    def ghost_moved() -> bool:
+        return g0[0] - app.session.snapshot().estimate.ghost_position_m[0] > 0.04
+
     assert wait_until(ghost_moved, 20)
     page.screenshot(path=str(ARTIFACTS / "ghost_followed.png"))
 
