@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from teletwin.cli.main import main
@@ -43,6 +44,17 @@ def test_the_replayed_metrics_equal_the_live_ones(live, tmp_path, name):
     if name == "space-ball":  # the time-series figures are drawn again
         assert {p.name for p in got.figures} == {"phantom_ghost.png", "force.png"}
         assert (tmp_path / name / "force.png").stat().st_size > 10_000
+    if name == "smoke-lever":  # the image figures, from the recorded images and twin
+        import cv2
+
+        figures = ("overlay_before.png", "overlay_after.png", "smoke_wireframe.png",
+                   "virtual_view.png")  # fmt: skip
+        assert {p.name for p in got.figures} == set(figures)
+        for f in figures:
+            a = cv2.imread(str(out / name / f))
+            b = cv2.imread(str(tmp_path / name / f))
+            assert a is not None and b is not None and a.shape == b.shape, f
+            assert np.array_equal(a, b), f"{f}: {np.count_nonzero(a != b)} values differ"
 
 
 def test_the_final_metrics_are_recomputed_not_copied(live, tmp_path):

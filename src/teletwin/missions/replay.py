@@ -6,8 +6,9 @@ evaluation against the ground truth, the settings) and every value its final sec
 (the ground-truth and master-log series, the site events, the end-of-run snapshot). The
 final section is computed again from those with the functions the live run used
 (:mod:`teletwin.missions.metrics`), so the metrics equal the live run's; the time-series
-figures are drawn again from the series. Figures drawn from camera images and scenes
-(smoke-lever's overlays, space-ball's cloud) are not rebuilt.
+figures are drawn again from the series, and smoke-lever's image figures from the recorded
+camera images and twin (:func:`smoke_lever_figures`). Space-ball's cloud figure is not
+rebuilt (the recording keeps every fourth point of the cloud, not the depth image).
 
 A recording cut short (the process killed, the disk full) replays as far as it goes: the
 outcome says up to which time the file could be read and why it stops, and the report
@@ -22,16 +23,98 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from teletwin.errors import RecordError
+from teletwin.link import CameraImage
 from teletwin.missions.metrics import smoke_lever_final, space_ball_figures, space_ball_final
 from teletwin.missions.recording import load_run
 from teletwin.missions.registry import get_mission
 from teletwin.missions.runner import _json_default, _rows
-from teletwin.report import Figure, Section, write_report
+from teletwin.record import Recording, decode_compressed_image, read_recording
+from teletwin.render import draw_wireframe, render_virtual
+from teletwin.report import Figure, Section, overlay_figure, save_png, write_report
+from teletwin.scene import load_world
 
-__all__ = ["ReplayOutcome", "replay_run"]
+__all__ = ["ReplayOutcome", "replay_run", "smoke_lever_figures"]
 
-_REBUILT = {"space-ball": ("phantom_ghost.png", "force.png"), "smoke-lever": ()}
+_CAMS = "/site/camera/"
+
+_REBUILT = {
+    "space-ball": ("phantom_ghost.png", "force.png"),
+    "smoke-lever": (
+        "overlay_before.png",
+        "overlay_after.png",
+        "smoke_wireframe.png",
+        "virtual_view.png",
+    ),
+}
+
+
+def _image_at(rec: Recording, camera: str, t_s: float, *, after: bool) -> Any:
+    """The camera's last recorded image at or before ``t_s`` (``after``: its first one
+    after ``t_s``), as an array; None if there is none."""
+    rows = rec.raw.get(f"/site/camera/{camera}/image", [])
+    pick = [r for r in rows if (r[0] > t_s if after else r[0] <= t_s)]
+    if not pick:
+        return None
+    d = decode_compressed_image((pick[0] if after else pick[-1])[1])
+    fmt = "jpeg" if d.format == "jpeg" else "png"
+    return CameraImage(seq=0, t_s=d.t_s, camera=camera, encoding=fmt, data=d.data).to_array()
+
+
+def smoke_lever_figures(path: str | Path, metrics: dict[str, Any], out: Path) -> None:
+    """Smoke-lever's image figures drawn again as the live run drew them: the calibration's
+    images are each camera's last recorded image before the calibration result was recorded
+    (the mission computes it from those without stepping), the smoky image the left
+    camera's first after it; the twin is the design data with the recorded calibration
+    values applied. Nothing is drawn for a run without a recorded calibration."""
+    from teletwin.missions.smoke_lever import after_caption
+
+    rec = read_recording(path, topics=("/calibration", "/twin/updates"), raw_prefixes=(_CAMS,))
+    cal = rec.json("/calibration")
+    if not cal:
+        return
+    t_cal, record = cal[-1]
+    nominal = load_world("smoke-lever").scene
+    twin = nominal
+    for _t, u in rec.json("/twin/updates"):
+        if u["source"] == "calibration":
+            values = {k: float(v) for k, v in u["values"].items()}
+            twin = twin.with_values(values, where="calibration result")
+    cam = "left"
+    image = _image_at(rec, cam, t_cal, after=False)
+    if image is not None:
+        clicks = [c["pixel"] for c in record.get("clicks", []) if c["camera"] == cam]
+        pix = np.array(clicks, dtype=np.float64) if clicks else None
+        save_png(
+            overlay_figure(image, nominal, nominal.camera(cam), points=pix,
+                           caption="before calibration: design data on the real image"),
+            out / "overlay_before.png",
+        )  # fmt: skip
+        save_png(
+            overlay_figure(image, twin, twin.camera(cam), points=pix,
+                           caption=after_caption(metrics)),
+            out / "overlay_after.png",
+        )  # fmt: skip
+    smoky = _image_at(rec, cam, t_cal, after=True)
+    if smoky is not None:
+        beta = metrics.get("smoke_beta_per_m", float("nan"))
+        camera = twin.camera(cam)
+        save_png(
+            overlay_figure(smoky, twin, camera, zoom=1,
+                           caption=f"thick smoke (β = {beta:g}/m) with the twin's wireframe"),
+            out / "smoke_wireframe.png",
+        )  # fmt: skip
+        save_png(
+            draw_wireframe(
+                render_virtual(twin, camera, background=(24, 26, 32)),
+                twin,
+                camera,
+                colors=(255, 214, 0),
+            ),
+            out / "virtual_view.png",
+        )
 
 
 @dataclass(frozen=True)
@@ -72,6 +155,7 @@ def replay_run(path: str | Path, out_dir: Path) -> ReplayOutcome:
     if loaded.run is not None:
         if name == "smoke-lever":
             metrics.update(smoke_lever_final(loaded.run))
+            smoke_lever_figures(path, metrics, fig_dir)
         elif name == "space-ball":
             final, series = space_ball_final(loaded.run)
             metrics.update(final)

@@ -151,7 +151,7 @@ def _perform(session: AnySession, plan: Plan, settings: MissionSettings) -> dict
     return info
 
 
-def _after_caption(metrics: dict[str, Any]) -> str:
+def after_caption(metrics: dict[str, Any]) -> str:
     if metrics["calibrated"]:
         return "after calibration"
     if "calibration_failure" in metrics:
@@ -277,7 +277,7 @@ def _smoke_lever(
                 twin,
                 twin.camera(cam),
                 points=pix,
-                caption=_after_caption(metrics),
+                caption=after_caption(metrics),
             ),
             out / "overlay_after.png",
         )
