@@ -41,12 +41,15 @@ def test_the_replayed_metrics_equal_the_live_ones(live, tmp_path, name):
     assert got.metrics["success"] is metrics[name]["success"] is True
     html = (tmp_path / "report.html").read_text()
     assert "teletwin replay" in html and "recorded messages" in html
-    if name == "space-ball":  # the time-series figures are drawn again
-        assert {p.name for p in got.figures} == {"phantom_ghost.png", "force.png"}
-        assert (tmp_path / name / "force.png").stat().st_size > 10_000
-    if name == "smoke-lever":  # the image figures, from the recorded images and twin
-        import cv2
+    import cv2
 
+    if name == "space-ball":  # the time-series figures are drawn again, and the cloud's
+        assert {p.name for p in got.figures} == {"phantom_ghost.png", "force.png", "cloud_fit.png"}
+        assert (tmp_path / name / "force.png").stat().st_size > 10_000
+        a = cv2.imread(str(out / name / "cloud_fit.png"))
+        b = cv2.imread(str(tmp_path / name / "cloud_fit.png"))
+        assert a is not None and b is not None and np.array_equal(a, b)
+    if name == "smoke-lever":  # the image figures, from the recorded images and twin
         figures = ("overlay_before.png", "overlay_after.png", "smoke_wireframe.png",
                    "virtual_view.png")  # fmt: skip
         assert {p.name for p in got.figures} == set(figures)

@@ -7,8 +7,8 @@ evaluation against the ground truth, the settings) and every value its final sec
 final section is computed again from those with the functions the live run used
 (:mod:`teletwin.missions.metrics`), so the metrics equal the live run's; the time-series
 figures are drawn again from the series, and smoke-lever's image figures from the recorded
-camera images and twin (:func:`smoke_lever_figures`). Space-ball's cloud figure is not
-rebuilt (the recording keeps every fourth point of the cloud, not the depth image).
+camera images and twin (:func:`smoke_lever_figures`), space-ball's cloud figure from the
+points, fit and title recorded on ``/perception/cloud_fit``.
 
 A recording cut short (the process killed, the disk full) replays as far as it goes: the
 outcome says up to which time the file could be read and why it stops, and the report
@@ -33,7 +33,14 @@ from teletwin.missions.registry import get_mission
 from teletwin.missions.runner import _json_default, _rows
 from teletwin.record import Recording, decode_compressed_image, read_recording
 from teletwin.render import draw_wireframe, render_virtual
-from teletwin.report import Figure, Section, overlay_figure, save_png, write_report
+from teletwin.report import (
+    Figure,
+    Section,
+    overlay_figure,
+    plot_cloud_fit,
+    save_png,
+    write_report,
+)
 from teletwin.scene import load_world
 
 __all__ = ["ReplayOutcome", "replay_run", "smoke_lever_figures"]
@@ -41,7 +48,7 @@ __all__ = ["ReplayOutcome", "replay_run", "smoke_lever_figures"]
 _CAMS = "/site/camera/"
 
 _REBUILT = {
-    "space-ball": ("phantom_ghost.png", "force.png"),
+    "space-ball": ("cloud_fit.png", "phantom_ghost.png", "force.png"),
     "smoke-lever": (
         "overlay_before.png",
         "overlay_after.png",
@@ -161,6 +168,16 @@ def replay_run(path: str | Path, out_dir: Path) -> ReplayOutcome:
             metrics.update(final)
             delay_s = float(loaded.settings["session"]["delay_s"])
             space_ball_figures(loaded.run, series, fig_dir, delay_s=delay_s)
+            cloud = rec.last("/perception/cloud_fit")
+            if cloud is not None:  # the points, fit and title the live figure was drawn from
+                plot_cloud_fit(
+                    np.asarray(cloud["points_world_m"], dtype=np.float64).reshape(-1, 3),
+                    np.asarray(cloud["center_world_m"], dtype=np.float64),
+                    float(cloud["radius_m"]),
+                    fig_dir / "cloud_fit.png",
+                    inliers=np.asarray(cloud["inliers"], dtype=bool),
+                    title=str(cloud["title"]),
+                )
         else:
             raise RecordError(f"{path}: no replay for mission {name!r}")
         figures = [fig_dir / f for f in _REBUILT.get(name, ()) if (fig_dir / f).is_file()]

@@ -165,15 +165,20 @@ def _space_ball(
         near = np.linalg.norm(cloud.points - res.fit.center_m, axis=1) < 0.12
         pts_w = T.apply(cloud.points[near])
         inl = np.linalg.norm(pts_w - res.ball.center_world_m, axis=1) < res.ball.radius_m + 0.005
-        plot_cloud_fit(
-            pts_w,
-            res.ball.center_world_m,
-            res.ball.radius_m,
-            out / "cloud_fit.png",
-            inliers=inl,
-            title=f"RGB-D cloud and fitted ball: r = "
-            f"{1000 * res.ball.radius_m:.2f} mm (true {1000 * true_r:.1f} mm)",
+        title = (
+            f"RGB-D cloud and fitted ball: r = "
+            f"{1000 * res.ball.radius_m:.2f} mm (true {1000 * true_r:.1f} mm)"
         )
+        plot_cloud_fit(
+            pts_w, res.ball.center_world_m, res.ball.radius_m, out / "cloud_fit.png",
+            inliers=inl, title=title,
+        )  # fmt: skip
+        # what the figure is drawn from, so that a replay draws it again (missions.replay)
+        publish(
+            session, "/perception/cloud_fit",
+            {"points_world_m": pts_w, "center_world_m": res.ball.center_world_m,
+             "radius_m": res.ball.radius_m, "inliers": inl, "title": title},
+        )  # fmt: skip
 
     plan = ball_grasp_plan(session.twin.scene, start=session.current_target())
     if settings.mode == "rehearse":
