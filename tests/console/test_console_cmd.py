@@ -194,3 +194,33 @@ def test_replay_of_a_recording_that_is_not_a_consoles_says_so(tmp_path, capsys):
         f"teletwin: error: cannot replay {f}: it is not a recording of `teletwin console` "
         "(no /console/settings or /console/view messages)"
     )
+
+
+def test_replay_of_a_console_recording_serves_it_and_names_it(tmp_path, capsys):
+    import threading
+
+    from teletwin.clock import SimClock
+    from teletwin.console.session import ConsoleConfig, ConsoleSession
+
+    f = tmp_path / "c.mcap"
+    wall = SimClock(100.0)
+    cs = ConsoleSession(ConsoleConfig(mission="smoke-lever", record_path=f), wall=wall)
+    cs.start(threaded=False)
+    for _ in range(200):  # 1 s of session
+        wall.advance(0.005)
+        cs.advance()
+    cs.stop()
+    args = build_parser().parse_args(["console", "--replay", str(f), "--port", "0"])
+    args.stop = threading.Event()
+    ready = threading.Event()
+    codes: list[int] = []
+    t = threading.Thread(target=lambda: codes.append(args.func(args, ready=ready)), daemon=True)
+    t.start()
+    try:
+        assert ready.wait(60), "the replay console did not start in 60 s"
+    finally:
+        args.stop.set()
+        t.join(30)
+    assert codes == [0]
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("teletwin"))
+    assert line.startswith(f"teletwin console replay ({f}: smoke-lever, 1.0 s): http://127.0.0.1:")
