@@ -57,6 +57,14 @@ def _summary(name: str, m: dict[str, Any]) -> str:
                 else f"not calibrated: the design data's lever error {error}"
             )
         )
+    elif name == "unknown-object":
+        rec, mv = m.get("reconstruction", {}), m.get("moved_object") or {}
+        text = (
+            f"{m.get('object')} reconstructed to {_num(rec.get('mean_mm'), '.2f')} mm mean "
+            f"({_num(rec.get('p95_mm'), '.2f')} p95), lifted {_num(m.get('lift_mm'), '.0f')} mm "
+            f"for {_num(m.get('held_s', 0), '.1f')} s; moved {mv.get('name')} seen in frame "
+            f"{mv.get('detected_in_frame')}, twin off by {_num(mv.get('pose_error_mm'), '.1f')} mm"
+        )
     else:
         fc = m.get("force", {})
         text = (

@@ -78,6 +78,11 @@ _MARGIN_M = 0.03  # the TSDF box around the object's observed points
 _DILATE_PX = 4  # the object's pixels grown by this much: its foot, its silhouette
 _GRIP_FORCE_N = 6.0
 _OBJECT_STIFFNESS_N_PER_M = 3000.0  # the twin's assumption (the space-ball ball's K)
+_CIRCLE_SHARE = 0.6  # of the slice's points on the circle, for a round body (a mug's handle
+# is the rest)
+_CIRCLE_ARC_RAD = math.radians(120.0)  # one sensor sees ≈ 180° of a round body; a 4 cm
+# flat face on the circle that fits it spans less
+_UNSEEN_MARGIN_M = 0.01  # a non-round slice's far face is unseen: close this much further
 _PALM_CLEARANCE_M = 0.035  # of the hand above the TCP, less a margin
 _LIFT_PLAN_M = 0.065  # 5 cm judged, plus the arm's sag under the load
 _SETTLE_AFTER_GRASP_S = 1.0
@@ -236,7 +241,18 @@ def _robust_circle(xy: FloatArray, *, tol_m: float = 0.002) -> tuple[FloatArray,
         c, r, _ = _circle(xy[keep])
     keep = np.abs(np.linalg.norm(xy - c, axis=1) - r) < 2 * tol_m
     res = np.linalg.norm(xy[keep] - c, axis=1) - r
+    if keep.mean() < _CIRCLE_SHARE or _arc_rad(xy[keep] - c) < _CIRCLE_ARC_RAD:
+        return c, r, math.inf  # a circle through a few corners or a flat face, not a round body
     return c, r, float(np.sqrt(np.mean(res**2))) if len(res) else math.inf
+
+
+def _arc_rad(d: FloatArray) -> float:
+    """The angle (rad) the directions ``d`` (N, 2) span around their centre."""
+    if len(d) < 2:
+        return 0.0
+    a = np.sort(np.arctan2(d[:, 1], d[:, 0]))
+    gaps = np.diff(np.r_[a, a[0] + 2 * np.pi])
+    return float(2 * np.pi - gaps.max())
 
 
 def grasp_geometry(
@@ -244,8 +260,8 @@ def grasp_geometry(
 ) -> GraspGeometry:
     """The grasp of a reconstructed surface: at 60 % of its height, or higher when that
     is more than 3.5 cm below its top (where the hand would meet the top), centred on the
-    circle through most points of that horizontal slice (radius 8–50 mm, 2 mm rms) or else
-    on the slice's centroid.
+    circle through most points of that horizontal slice (radius 8–50 mm, 2 mm rms, ≥ 60 %
+    of the slice on it, spanning ≥ 120° around its centre) or else on the slice's centroid.
 
     Raises:
         MissionError: the surface has too few points above its support.
@@ -295,13 +311,15 @@ def unknown_grasp_plan(
 ) -> Plan:
     """From above: open fully, descend to the grasp point, squeeze with ``grip_force_n``
     per finger (the pads' servo in series with the object's stiffness, as
-    :func:`teletwin.master.grip_opening_m`), lift ``lift_m``, hold."""
+    :func:`teletwin.master.grip_opening_m`; 1 cm further for a slice that is not round,
+    whose far face is unseen: the gripper's force cap stops it), lift ``lift_m``, hold."""
     robot = scene.robot
     opening = 0.95 * robot.gripper_max_opening_m
     squeeze = max(
         0.0,
         grasp.width_m
-        - 2 * (grip_force_n / stiffness_n_per_m + grip_force_n / robot.finger_stiffness_n_per_m),
+        - 2 * (grip_force_n / stiffness_n_per_m + grip_force_n / robot.finger_stiffness_n_per_m)
+        - (0.0 if grasp.circle else _UNSEEN_MARGIN_M),
     )
     c = grasp.centre_world_m
     above = np.array([c[0], c[1], max(grasp.top_z_m + 0.06, c[2] + 0.10)])
@@ -503,7 +521,15 @@ def _unknown_object(
         session.station.refresh_twin()
 
     place(mesh)
-    publish(session, "/perception", {"mesh_vertices": len(mesh.vertices_world_m)})
+    publish(
+        session,
+        "/twin/changes",
+        {
+            "event": f"something unmodelled, fused into the twin as {TWIN_OBJECT!r}",
+            "findings": [str(f) for f in first.findings],
+            "mesh_vertices": len(mesh.vertices_world_m),
+        },
+    )
     note(f"the twin has the object: a mesh of {len(mesh.faces)} triangles")
     if true_name is not None:
         metrics["reconstruction"] = reconstruction_error_mm(mesh.vertices_world_m, truth, true_name)
@@ -545,7 +571,11 @@ def _unknown_object(
                     note(
                         f"the twin's {MOVED_OBJECT} re-posed by ICP (rms {1000 * res.rms_m:.1f} mm)"
                     )
-                    publish(session, "/events", {"name": f"object {MOVED_OBJECT} moved"})
+                    publish(
+                        session,
+                        "/twin/changes",
+                        {"event": f"object {MOVED_OBJECT} moved", "rms_m": res.rms_m},
+                    )
                 # The new frame also refines the object (before the hand is near it).
                 volume.integrate(np.where(mask, d4, 0.0), intr, fr4.T_world_sensor)
                 field_final = volume.field()
