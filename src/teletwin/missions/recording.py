@@ -319,8 +319,10 @@ class SessionRecording:
             now,
             {**counters, "tau_s": tau, "delay_s": session.config.delay_s},
         )
-        trips = int(counters["watchdog_trips"])
-        if trips > self._watchdog:
+        # A remote site tells its guard's counters on its evaluation keys only: a master
+        # that does not read them (a console) has none.
+        trips = counters.get("watchdog_trips")
+        if isinstance(trips, int) and trips > self._watchdog:
             self.recorder.event(
                 now, f"the site's watchdog held the arm ({trips} trips so far)", level="warning",
                 name="site",
