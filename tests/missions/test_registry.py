@@ -100,3 +100,11 @@ def test_the_report_says_when_no_calibration_was_run():
     m["calibrated"] = True
     rows = dict(_rows("smoke-lever", m))
     assert "lever error before → after calibration (along / across LOS)" in rows
+
+
+def test_the_default_demo_runs_the_missions_that_succeed_on_every_seed() -> None:
+    from teletwin.missions import default_mission_names, mission_names
+
+    assert default_mission_names() == ("smoke-lever", "space-ball")
+    assert set(default_mission_names()) < set(mission_names())
+    assert "unknown-object" in mission_names()  # run with --mission unknown-object or all

@@ -15,7 +15,7 @@ from typing import Any, TextIO
 from teletwin.cli.argtypes import bounded, output_dir, seed
 from teletwin.cli.link_args import add_emulation, add_identity, emulation, site_endpoint
 from teletwin.errors import MissionError
-from teletwin.missions import MISSIONS, get_mission, mission_names
+from teletwin.missions import MISSIONS, default_mission_names, get_mission, mission_names
 
 __all__ = ["register"]
 
@@ -137,7 +137,12 @@ def _demo(args: argparse.Namespace) -> int:
     from teletwin.missions import MissionSettings, RemoteSite, run_missions
     from teletwin.report import new_run_dir
 
-    names = list(mission_names()) if args.mission == "all" else [get_mission(args.mission).name]
+    if args.mission is None:
+        names = list(default_mission_names())
+    elif args.mission == "all":
+        names = list(mission_names())
+    else:
+        names = [get_mission(args.mission).name]
     settings = MissionSettings(
         seed=args.seed,
         delay_s=args.delay,
@@ -209,8 +214,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     d.add_argument(
         "--mission",
         choices=[*mission_names(), "all"],
-        default="all",
-        help="which mission to run (default: all, in this order)",
+        default=None,
+        help="which mission to run, or all in this order (default: "
+        f"{' then '.join(default_mission_names())})",
     )
     d.add_argument(
         "--seed",

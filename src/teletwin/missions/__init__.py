@@ -19,6 +19,7 @@ from teletwin.missions.registry import (
     MissionDefaults,
     MissionName,
     SuccessRule,
+    default_mission_names,
     get_mission,
     mission_names,
 )
@@ -60,6 +61,7 @@ __all__ = [
     "SuccessRule",
     "TaskTruth",
     "TruthLog",
+    "default_mission_names",
     "get_mission",
     "line_of_sight",
     "mission_names",

@@ -28,6 +28,7 @@ __all__ = [
     "MissionDefaults",
     "MissionName",
     "SuccessRule",
+    "default_mission_names",
     "get_mission",
     "mission_names",
 ]
@@ -91,6 +92,8 @@ class Mission:
         figures: (file name, caption) of the figures its run writes, for the report.
         seeded_world: ``module:function`` giving the world of a seed (its variants), or
             None: every seed runs on the built-in world of its name.
+        in_default_run: ``teletwin demo`` (and ``make demo``) runs it without ``--mission``;
+            a mission that does not yet succeed on every seed is run only when asked for.
     """
 
     name: MissionName
@@ -100,6 +103,7 @@ class Mission:
     runner: str
     figures: tuple[tuple[str, str], ...]
     seeded_world: str | None = None
+    in_default_run: bool = True
 
     def world(self, seed: int) -> World:
         """The world a run with ``seed`` uses (a seeded variant, or the built-in world)."""
@@ -188,6 +192,8 @@ _UNKNOWN_OBJECT = Mission(
         ("force.png", "Virtual (TSDF contact) vs measured grasp force, % of full scale."),
     ),
     seeded_world="teletwin.scene:unknown_object_world",
+    # 14 of 20 seeds (seed 0 among the failures): not in the default demo until it holds.
+    in_default_run=False,
 )
 
 MISSIONS: Mapping[str, Mission] = MappingProxyType(
@@ -198,6 +204,11 @@ MISSIONS: Mapping[str, Mission] = MappingProxyType(
 def mission_names() -> tuple[MissionName, ...]:
     """The built-in missions' names, in the order the demo runs them."""
     return get_args(MissionName)
+
+
+def default_mission_names() -> tuple[MissionName, ...]:
+    """The missions ``teletwin demo`` runs without ``--mission``, in order."""
+    return tuple(n for n in mission_names() if MISSIONS[n].in_default_run)
 
 
 def get_mission(name: str) -> Mission:
