@@ -130,9 +130,7 @@ def run_in_session(
     if settings.site is None:
         session = Session(world, seed=settings.seed, config=config)
     else:
-        session = RemoteSession(
-            world, settings.site, seed=settings.seed, config=config, note=step
-        )
+        session = RemoteSession(world, settings.site, seed=settings.seed, config=config, note=step)
         try:
             session.start()
         except BaseException:
