@@ -37,7 +37,7 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Collection, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,12 +46,11 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.calibrate import calibrate_edges
-from teletwin.camera import Camera
 from teletwin.clock import SimClock
 from teletwin.geometry import SE3
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
-from teletwin.render import EdgeSamples, visible_edge_samples
-from teletwin.scene import Geom, Scene, World, load_world
+from teletwin.render import visible_edge_samples
+from teletwin.scene import Scene, World, load_world
 from teletwin.sim import SimSite
 
 __all__ = ["cao_model", "main"]
@@ -69,12 +68,6 @@ GAIN_RANGE, OFFSET_RANGE = (0.75, 0.95), (0.0, 15.0)
 CONVERGED_M, CONVERGED_RAD = 0.005, np.deg2rad(1.0)
 VISP_TRACKS = int(os.environ.get("TELETWIN_VISP_TRACKS", "10"))
 _PART_TRUTH, _PART_IMAGE, _PART_DESIGN = 1, 2, 3
-
-
-def _sampler(
-    scene: Scene, camera: Camera, objects: Collection[str], spacing: float, occ: Sequence[Geom]
-) -> EdgeSamples:
-    return visible_edge_samples(scene, camera, objects=objects, spacing_px=spacing, occluders=occ)
 
 
 def degrade(rgb: npt.NDArray[np.uint8], rng: np.random.Generator) -> npt.NDArray[np.uint8]:
@@ -124,7 +117,9 @@ def _design(truth: Scene, nominal: Scene, seed: int) -> Scene:
 # --------------------------------------------------------------------------- ours
 def _ours(nominal: Scene, truth: Scene, images: dict[str, Any], cams: Sequence[str]) -> dict:
     t_wall, t_cpu = time.perf_counter(), time.process_time()
-    res = calibrate_edges(nominal, {c: images[c] for c in cams}, LEVER_POSE, sampler=_sampler)
+    res = calibrate_edges(
+        nominal, {c: images[c] for c in cams}, LEVER_POSE, sampler=visible_edge_samples
+    )
     wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
     los = line_of_sight(nominal, cams, truth.T_world_object("lever").translation())
     err = pose_error(res.apply(nominal), truth, "lever", los)

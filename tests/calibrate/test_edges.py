@@ -6,7 +6,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from collections.abc import Collection, Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -21,21 +21,14 @@ from teletwin.calibrate.edges import (
     tukey_weights,
 )
 from teletwin.calibrate.lm import numerical_jacobian
-from teletwin.camera import Camera
 from teletwin.clock import SimClock
 from teletwin.errors import CalibrationError
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
-from teletwin.render import EdgeSamples, visible_edge_samples
-from teletwin.scene import Geom, Scene, World, load_world
+from teletwin.render import visible_edge_samples
+from teletwin.scene import Scene, World, load_world
 from teletwin.sim import SimSite
 
 STEREO = ("left", "right")
-
-
-def sampler(
-    scene: Scene, camera: Camera, objects: Collection[str], spacing: float, occ: Sequence[Geom]
-) -> EdgeSamples:
-    return visible_edge_samples(scene, camera, objects=objects, spacing_px=spacing, occluders=occ)
 
 
 def degrade(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -72,7 +65,7 @@ def _errors(nominal: Scene, truth: Scene, estimate: dict[str, float], cams: Sequ
 
 
 def test_stereo_edges_recover_the_design_error(world: World, images) -> None:
-    res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=sampler)
+    res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=visible_edge_samples)
     e = _errors(world.scene, world.true_scene(), res.estimate, STEREO)
     # Measured 0.80 mm along, 0.02 mm across, 0.03° (the design error: 46 mm, 3°); the
     # bounds leave 2x for the noise draw.
@@ -87,7 +80,9 @@ def test_stereo_edges_recover_the_design_error(world: World, images) -> None:
 
 
 def test_one_camera_is_enough_for_the_lever(world: World, images) -> None:
-    res = calibrate_edges(world.scene, {"left": images["left"]}, LEVER_POSE, sampler=sampler)
+    res = calibrate_edges(
+        world.scene, {"left": images["left"]}, LEVER_POSE, sampler=visible_edge_samples
+    )
     e = _errors(world.scene, world.true_scene(), res.estimate, ["left"])
     # Measured 0.76 mm along, 0.03 mm across, 0.03°.
     assert e.along_m < 2.5e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
@@ -106,7 +101,7 @@ def test_the_papers_error_in_other_directions_is_inside_the_basin(world, images,
         {"lever.position.x": d[0], "lever.position.y": d[1], "lever.position.z": d[2],
          "lever.yaw": np.deg2rad(-3.0 * sign)}
     )  # fmt: skip
-    res = calibrate_edges(nominal, images, LEVER_POSE, sampler=sampler)
+    res = calibrate_edges(nominal, images, LEVER_POSE, sampler=visible_edge_samples)
     e = _errors(nominal, truth, res.estimate, STEREO)
     assert e.along_m < 2.0e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
     assert res.trusted
@@ -117,7 +112,7 @@ def test_a_lock_onto_other_edges_is_not_trusted(world: World, images) -> None:
     # edges, and fewer than MIN_SUPPORT of the model's samples find an edge there.
     truth = world.true_scene()
     nominal = truth.with_offsets({"lever.position.z": 0.045, "lever.yaw": np.deg2rad(3.0)})
-    res = calibrate_edges(nominal, images, LEVER_POSE, sampler=sampler)
+    res = calibrate_edges(nominal, images, LEVER_POSE, sampler=visible_edge_samples)
     e = _errors(nominal, truth, res.estimate, STEREO)
     assert e.across_m > 0.02  # measured 42 mm
     assert not res.trusted
@@ -131,7 +126,9 @@ def test_clicks_join_the_edges(world: World, images) -> None:
         world.true_scene(), cameras=["left"], features="lever.handle_tip", sigma_px=0.5,
         rng=np.random.default_rng(3),
     )  # fmt: skip
-    res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=sampler, points=clicks.points)
+    res = calibrate_edges(
+        world.scene, images, LEVER_POSE, sampler=visible_edge_samples, points=clicks.points
+    )
     e = _errors(world.scene, world.true_scene(), res.estimate, STEREO)
     assert e.along_m < 2.0e-3 and e.across_m < 0.3e-3
     assert len(res.points) == 1 and res.points[0].normalised < 4.0
@@ -157,7 +154,7 @@ def test_a_camera_mount_error_from_the_whole_models_edges() -> None:
         site.close()
     est = [f"camera.left.{k}" for k in ("position.x", "position.y", "position.z", "roll",
                                          "pitch", "yaw")]  # fmt: skip
-    r = calibrate_edges(world.scene, {"left": image}, est, sampler=sampler)
+    r = calibrate_edges(world.scene, {"left": image}, est, sampler=visible_edge_samples)
     assert r.trusted, r.problems
     e = np.array([r.estimate[n] - world.true_value(n) for n in est])
     sig = np.array([r.sigma[n] for n in est])
@@ -169,12 +166,16 @@ def test_a_camera_mount_error_from_the_whole_models_edges() -> None:
 def test_a_robot_base_parameter_needs_points(world: World, images) -> None:
     # The robot is not drawn by the model's edges (its links are the markers' part).
     with pytest.raises(CalibrationError, match=r"'robot\.base\.yaw' is not a pose parameter"):
-        calibrate_edges(world.scene, images, [*LEVER_POSE, "robot.base.yaw"], sampler=sampler)
+        calibrate_edges(
+            world.scene, images, [*LEVER_POSE, "robot.base.yaw"], sampler=visible_edge_samples
+        )
 
 
 def test_a_shape_parameter_needs_points(world: World, images) -> None:
     with pytest.raises(CalibrationError, match=r"'lever\.length' is not a pose parameter"):
-        calibrate_edges(world.scene, images, [*LEVER_POSE, "lever.length"], sampler=sampler)
+        calibrate_edges(
+            world.scene, images, [*LEVER_POSE, "lever.length"], sampler=visible_edge_samples
+        )
 
 
 @pytest.mark.parametrize(
@@ -187,13 +188,13 @@ def test_a_shape_parameter_needs_points(world: World, images) -> None:
 )
 def test_bad_images_are_refused(world: World, images_of, says) -> None:
     with pytest.raises(CalibrationError, match=says):
-        calibrate_edges(world.scene, images_of, LEVER_POSE, sampler=sampler)
+        calibrate_edges(world.scene, images_of, LEVER_POSE, sampler=visible_edge_samples)
 
 
 def test_no_edge_in_a_blank_image_is_an_error(world: World) -> None:
     blank = {"left": np.full((480, 640, 3), 90, np.uint8)}
     with pytest.raises(CalibrationError, match="no edge of \\['lever'\\] found"):
-        calibrate_edges(world.scene, blank, LEVER_POSE, sampler=sampler)
+        calibrate_edges(world.scene, blank, LEVER_POSE, sampler=visible_edge_samples)
 
 
 # ----------------------------------------------------------------------------- pieces

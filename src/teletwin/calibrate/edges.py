@@ -20,7 +20,7 @@ weight divided by the variance inflation of the residuals' correlation along its
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection, Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -88,9 +88,20 @@ class EdgeSampleSet(Protocol):
     def __len__(self) -> int: ...
 
 
-# (scene at the current estimate, camera, objects, spacing px, the other objects' solids)
-# → samples of the objects' visible edges.
-EdgeSampler = Callable[[Scene, Camera, Collection[str], float, Sequence[Geom]], EdgeSampleSet]
+class EdgeSampler(Protocol):
+    """Samples of ``objects``' visible edges in ``camera``, ``spacing_px`` apart, hidden by
+    ``occluders`` (the other objects' solids) and each other, on the scene at the current
+    estimate — :func:`teletwin.render.visible_edge_samples` is one (the render layer's)."""
+
+    def __call__(
+        self,
+        scene: Scene,
+        camera: Camera,
+        *,
+        objects: Collection[str],
+        spacing_px: float,
+        occluders: Sequence[Geom],
+    ) -> EdgeSampleSet: ...
 
 
 @dataclass(frozen=True)
@@ -273,7 +284,10 @@ def _match(
     next_cluster = searched = 0
     for cam_name, pyr in pyramids.items():
         cam = scene_x.camera(cam_name)
-        samples = sampler(scene_x, cam, objects, options.spacing_px * scale, occluders)
+        samples = sampler(
+            scene_x, cam, objects=objects, spacing_px=options.spacing_px * scale,
+            occluders=occluders,
+        )  # fmt: skip
         if len(samples) == 0:
             continue
         searched += len(samples)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Collection, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -30,13 +30,12 @@ from teletwin.calibrate import (
     save_correspondences,
     simulate_clicks,
 )
-from teletwin.camera import Camera
 from teletwin.cli.argtypes import SEED_HELP, bounded, output_dir, output_file, seed
 from teletwin.errors import CalibrationError
-from teletwin.scene import Geom, Scene, load_scene, load_world, save_scene
+from teletwin.scene import Scene, load_scene, load_world, save_scene
 
 if TYPE_CHECKING:  # the renderer (OpenCV) loads when a calibration runs, not for --help
-    from teletwin.render import EdgeSamples
+    pass
 
 __all__ = ["EXIT_NOT_TRUSTED", "format_report", "register"]
 
@@ -139,18 +138,6 @@ def parse_images(text: str, scene: Scene) -> dict[str, np.ndarray]:
     return out
 
 
-def edge_sampler(
-    scene: Scene, camera: Camera, objects: Collection[str], spacing_px: float,
-    occluders: Sequence[Geom],
-) -> EdgeSamples:  # fmt: skip
-    """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
-    from teletwin.render import visible_edge_samples
-
-    return visible_edge_samples(
-        scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
-    )
-
-
 def solve_auto(
     scene: Scene,
     images: dict[str, np.ndarray],
@@ -172,7 +159,11 @@ def solve_auto(
                 f"{sorted(images)}"
             )
     if auto in ("edges", "both"):
-        result = calibrate_edges(scene, images, estimate, sampler=edge_sampler, points=points)
+        from teletwin.render import visible_edge_samples  # OpenCV: not for --help
+
+        result = calibrate_edges(
+            scene, images, estimate, sampler=visible_edge_samples, points=points
+        )
     else:
         result = calibrate(scene, points, estimate, starts=starts, rng=np.random.default_rng(seed))
     return result, tuple(points)

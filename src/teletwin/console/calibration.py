@@ -15,7 +15,7 @@ Every refusal is a :class:`ConsoleError` whose message says what to do.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,11 +29,10 @@ from teletwin.calibrate import (
     calibrate_edges,
     next_best_point,
 )
-from teletwin.camera import Camera
 from teletwin.console.display import Marker
 from teletwin.errors import CalibrationError, ConsoleError
-from teletwin.render import EdgeSamples, visible_edge_samples
-from teletwin.scene import Geom, Scene, visible_features
+from teletwin.render import visible_edge_samples
+from teletwin.scene import Scene, visible_features
 
 __all__ = [
     "CalibrationWorkflow",
@@ -223,7 +222,7 @@ class CalibrationWorkflow:
                 "Auto needs a real image: tick a camera whose image has arrived from the site"
             )
         try:
-            result = calibrate_edges(scene, images, list(parameters), sampler=_edge_sampler)
+            result = calibrate_edges(scene, images, list(parameters), sampler=visible_edge_samples)
         except CalibrationError as exc:
             raise ConsoleError(f"Auto (model edges) refused: {exc}") from exc
         self.result = result
@@ -312,16 +311,6 @@ class CalibrationWorkflow:
                 f"({p.pixel[0]:.1f}, {p.pixel[1]:.1f}) |"
             )
         return "\n".join(rows)
-
-
-def _edge_sampler(
-    scene: Scene, camera: Camera, objects: Collection[str], spacing_px: float,
-    occluders: Sequence[Geom],
-) -> EdgeSamples:  # fmt: skip
-    """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
-    return visible_edge_samples(
-        scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
-    )
 
 
 def next_best_markdown(nb: NextBest | None) -> str:

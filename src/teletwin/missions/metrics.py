@@ -19,7 +19,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["RunRecord", "smoke_lever_final", "space_ball_figures", "space_ball_final"]
+__all__ = [
+    "RunRecord",
+    "json_default",
+    "smoke_lever_final",
+    "space_ball_figures",
+    "space_ball_final",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -170,3 +176,14 @@ def space_ball_figures(
             settled=settled,
             title="grasp force per finger: virtual (twin) vs measured (site, at t + τ)",
         )
+
+
+def json_default(v: Any) -> Any:
+    """``json.dumps``'s ``default`` for metrics: numpy scalars and arrays, paths."""
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, Path):
+        return str(v)
+    raise TypeError(f"not JSON serialisable: {type(v).__name__}")

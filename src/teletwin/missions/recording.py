@@ -41,7 +41,7 @@ import numpy.typing as npt
 from teletwin.camera import Camera, Intrinsics
 from teletwin.errors import RecordError
 from teletwin.link import CameraImage
-from teletwin.missions.metrics import RunRecord
+from teletwin.missions.metrics import RunRecord, json_default
 from teletwin.perception import depth_to_cloud
 from teletwin.record import PROFILE, Recorder, Recording, read_recording
 
@@ -78,17 +78,9 @@ def _unpack(d: Mapping[str, Any]) -> FloatArray:
 
 def _exact(value: Any) -> dict[str, str]:
     """A JSON message holding ``value`` as Python's JSON text (NaN kept, as metrics.json)."""
-    return {"json": json.dumps(value, default=_json_default)}
+    return {"json": json.dumps(value, default=json_default)}
 
 
-def _json_default(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
 class SessionRecording:

@@ -27,10 +27,15 @@ import numpy as np
 
 from teletwin.errors import RecordError
 from teletwin.link import CameraImage
-from teletwin.missions.metrics import smoke_lever_final, space_ball_figures, space_ball_final
+from teletwin.missions.metrics import (
+    json_default,
+    smoke_lever_final,
+    space_ball_figures,
+    space_ball_final,
+)
 from teletwin.missions.recording import load_run
 from teletwin.missions.registry import get_mission
-from teletwin.missions.runner import _json_default, _rows
+from teletwin.missions.runner import _rows
 from teletwin.record import Recording, decode_compressed_image, read_recording
 from teletwin.render import draw_wireframe, render_virtual
 from teletwin.report import (
@@ -189,7 +194,7 @@ def replay_run(path: str | Path, out_dir: Path) -> ReplayOutcome:
         problem = "the recording ends before the mission's end was recorded"
     all_metrics = {name: metrics} if metrics else {}
     (out_dir / "metrics.json").write_text(
-        json.dumps(all_metrics, indent=2, default=_json_default) + "\n"
+        json.dumps(all_metrics, indent=2, default=json_default) + "\n"
     )
     reach = "nothing" if rec.end_s is None else f"{rec.end_s:.3f} s of the session"
     intro = (
@@ -214,7 +219,7 @@ def replay_run(path: str | Path, out_dir: Path) -> ReplayOutcome:
         title=f"teletwin replay: {name}",
         intro=intro,
         sections=[section],
-        metrics=json.loads(json.dumps(all_metrics, default=_json_default)),
+        metrics=json.loads(json.dumps(all_metrics, default=json_default)),
     )
     end_s = rec.end_s if rec.end_s is None or math.isfinite(rec.end_s) else None
     return ReplayOutcome(name, metrics, complete, end_s, problem, tuple(figures))

@@ -13,6 +13,7 @@ import numpy as np
 
 from teletwin.errors import MissionError
 from teletwin.missions.common import MissionSettings
+from teletwin.missions.metrics import json_default
 from teletwin.missions.registry import MISSIONS, get_mission
 from teletwin.report import Figure, Section, write_report
 
@@ -230,7 +231,7 @@ def run_missions(
             Section(name, bool(runs[0].get("success")), summary, _rows(name, runs[0]), figs)
         )
     (out_dir / "metrics.json").write_text(
-        json.dumps(metrics, indent=2, default=_json_default) + "\n"
+        json.dumps(metrics, indent=2, default=json_default) + "\n"
     )
     write_report(
         out_dir / "report.html",
@@ -238,16 +239,6 @@ def run_missions(
         intro="Both missions of teletwin on the embedded default (MuJoCo site, in-process "
         "delayed link, scripted operator). Success is judged from the site's ground truth.",
         sections=sections,
-        metrics=json.loads(json.dumps(metrics, default=_json_default)),
+        metrics=json.loads(json.dumps(metrics, default=json_default)),
     )
     return metrics
-
-
-def _json_default(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")

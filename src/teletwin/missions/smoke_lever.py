@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -27,7 +27,6 @@ from teletwin.calibrate import (
     calibrate_edges,
     marker_correspondences,
 )
-from teletwin.camera import Camera
 from teletwin.errors import CalibrationError, MissionError
 from teletwin.master import Plan, button_press_plan, click_features, lever_pull_plan, rehearse
 from teletwin.missions.common import (
@@ -43,10 +42,10 @@ from teletwin.missions.recording import finish_run, publish
 from teletwin.missions.registry import get_mission
 from teletwin.render import draw_wireframe, render_virtual, visible_edge_samples
 from teletwin.report import overlay_figure, save_png
-from teletwin.scene import Geom, Scene, World
+from teletwin.scene import Scene, World
 
 if TYPE_CHECKING:
-    from teletwin.render import EdgeSamples
+    pass
 
 __all__ = ["run_smoke_lever"]
 
@@ -71,16 +70,6 @@ def _images(
     if not session.run_until(arrived, timeout_s=timeout_s):
         return {}
     return {c: session.station.images[c][1].to_array() for c in cameras}
-
-
-def _edge_sampler(
-    scene: Scene, camera: Camera, objects: Collection[str], spacing_px: float,
-    occluders: Sequence[Geom],
-) -> EdgeSamples:  # fmt: skip
-    """The render layer's visible edges, as :func:`teletwin.calibrate.calibrate_edges` asks."""
-    return visible_edge_samples(
-        scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
-    )
 
 
 def _from_clicks(
@@ -128,7 +117,7 @@ def _from_images(
             f"match the lever's {method} against"
         )
     if method == "edges":
-        return calibrate_edges(nominal, images, LEVER_POSE, sampler=_edge_sampler), []
+        return calibrate_edges(nominal, images, LEVER_POSE, sampler=visible_edge_samples), []
     points: list[Correspondence] = []
     for cam, rgb in images.items():
         points += marker_correspondences(rgb, cam, nominal).points
