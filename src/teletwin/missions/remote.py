@@ -185,7 +185,6 @@ class RemoteSession(SessionSteps):
         self._regain = False  # commanding when the site was lost: ask again when it is back
         self._asked_at_s = -math.inf
         self._next_tick_s = self.clock.now_s()
-        self.t0_s = self.clock.now_s()
 
     # ----------------------------------------------------------------- start
     def start(self, *, take_control: bool = True) -> None:
