@@ -2,6 +2,7 @@
 
 import re
 import socket
+import threading
 
 import pytest
 
@@ -88,7 +89,6 @@ def test_a_bad_token_file_is_one_line_naming_it(tmp_path, capsys, content, messa
 
 
 def test_the_printed_url_carries_the_token_of_the_token_file(tmp_path, capsys):
-    import threading
     import urllib.parse
 
     token = "operator-token-0123456789"
@@ -97,17 +97,7 @@ def test_the_printed_url_carries_the_token_of_the_token_file(tmp_path, capsys):
     args = build_parser().parse_args(
         ["console", "--port", "0", "--token-file", str(f), "--out", str(tmp_path / "run")]
     )
-    args.stop = threading.Event()
-    ready = threading.Event()
-    codes: list[int] = []
-    t = threading.Thread(target=lambda: codes.append(args.func(args, ready=ready)), daemon=True)
-    t.start()
-    try:
-        assert ready.wait(120), "the console did not start in 120 s"
-    finally:
-        args.stop.set()
-        t.join(60)
-    assert codes == [0]
+    assert _run_until_ready(args, 120.0) == [0]
     out = capsys.readouterr()
     url = next(ln for ln in out.out.splitlines() if ln.startswith("teletwin console"))
     query = urllib.parse.parse_qs(urllib.parse.urlsplit(url.split(": ", 1)[1]).query)
@@ -197,7 +187,6 @@ def test_replay_of_a_recording_that_is_not_a_consoles_says_so(tmp_path, capsys):
 
 
 def test_replay_of_a_console_recording_serves_it_and_names_it(tmp_path, capsys):
-    import threading
 
     from teletwin.clock import SimClock
     from teletwin.console.session import ConsoleConfig, ConsoleSession
@@ -211,16 +200,22 @@ def test_replay_of_a_console_recording_serves_it_and_names_it(tmp_path, capsys):
         cs.advance()
     cs.stop()
     args = build_parser().parse_args(["console", "--replay", str(f), "--port", "0"])
+    assert _run_until_ready(args, 60.0) == [0]
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("teletwin"))
+    assert line.startswith(f"teletwin console replay ({f}: smoke-lever, 1.0 s): http://127.0.0.1:")
+
+
+def _run_until_ready(args, timeout_s: float) -> list[int]:
+    """Run the parsed console command in a thread until it says it is ready (at most
+    ``timeout_s``), then stop it; its exit codes."""
     args.stop = threading.Event()
     ready = threading.Event()
     codes: list[int] = []
     t = threading.Thread(target=lambda: codes.append(args.func(args, ready=ready)), daemon=True)
     t.start()
     try:
-        assert ready.wait(60), "the replay console did not start in 60 s"
+        assert ready.wait(timeout_s), f"the console did not start in {timeout_s:g} s"
     finally:
         args.stop.set()
-        t.join(30)
-    assert codes == [0]
-    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("teletwin"))
-    assert line.startswith(f"teletwin console replay ({f}: smoke-lever, 1.0 s): http://127.0.0.1:")
+        t.join(60)
+    return codes

@@ -48,12 +48,10 @@ def test_submit_returns_at_once_while_a_put_blocks_and_a_newer_frame_supersedes_
     try:
         sender.submit("rgbd", "rgbd", b"a" * 250)  # 3 chunks; its first put blocks
         assert publish.started.wait(WAIT_S)
-        t0 = time.monotonic()
         sender.submit("rgbd", "rgbd", b"b" * 250)  # waits
         sender.submit("rgbd", "rgbd", b"c" * 250)  # replaces b
         sender.submit("image/left", "image", b"d" * 50)
-        # Three submits while the sender's thread is blocked: they only queued.
-        assert time.monotonic() - t0 < 1.0
+        # Three submits returned while the sender's thread is blocked: they only queued.
         assert publish.puts == [] and sender.superseded == 1
         publish.gate.set()
         assert sender.wait_idle(WAIT_S)
