@@ -1,5 +1,7 @@
 """The calibration solve: exact recovery, covariance, mis-clicks, observability, bad input."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -7,6 +9,7 @@ from teletwin.calibrate import (
     MAX_RESIDUAL_SCALE,
     MAX_STARTS,
     PRIOR_LIMIT_SIGMA,
+    CalibrationResult,
     Correspondence,
     calibrate,
     simulate_clicks,
@@ -285,3 +288,51 @@ def test_clicks_far_from_any_fit_are_reported() -> None:
     r = calibrate(w.scene, pts, POSE, rng=np.random.default_rng(0), robust=False)
     assert r.residual_scale > MAX_RESIDUAL_SCALE and not r.trusted
     assert any("their stated sigma_px from the fitted model" in p for p in r.problems)
+
+
+def _equal_results(a, b) -> None:
+    assert a.parameters == b.parameters
+    assert a.points == b.points and a.starts == b.starts
+    assert (a.outliers, a.unobservable, a.converged, a.solver) == (
+        b.outliers,
+        b.unobservable,
+        b.converged,
+        b.solver,
+    )
+    assert (a.rms_px_before, a.rms_px_after, a.residual_scale, a.evaluations) == (
+        b.rms_px_before,
+        b.rms_px_after,
+        b.residual_scale,
+        b.evaluations,
+    )
+    np.testing.assert_array_equal(a.covariance, b.covariance)
+    assert (a.trusted, a.problems) == (b.trusted, b.problems)
+
+
+@pytest.mark.parametrize("case", ["trusted, a mis-click", "not trusted"])
+def test_a_result_reads_back_from_its_json_exactly(case: str) -> None:
+    w, corr = _clicks(0.5, seed=3)
+    pts = list(corr.points)
+    u, v = pts[5].pixel
+    pts[5] = Correspondence(pts[5].camera, pts[5].feature, (u + 30.0, v), 0.5)
+    if case == "not trusted":  # the clicks in a blob: outside the prior, with its reasons
+        rng = np.random.default_rng(1)
+        pts = [
+            Correspondence(p.camera, p.feature, tuple(rng.normal([300.0, 200.0], 3.0)), 0.5)
+            for p in corr.points
+        ]
+    r = calibrate(w.scene, pts, POSE, rng=np.random.default_rng(1))
+    assert r.trusted == (case != "not trusted")
+    back = CalibrationResult.from_json(json.loads(json.dumps(r.to_json())))
+    _equal_results(back, r)
+    assert back.covariance.shape == (4, 4) and np.isfinite(back.covariance).all()
+
+
+def test_reading_a_result_that_is_not_one_says_so() -> None:
+    w, corr = _clicks(0.5)
+    data = calibrate(w.scene, corr.points, POSE, rng=np.random.default_rng(0)).to_json()
+    with pytest.raises(CalibrationError, match="KeyError: 'rms_px_after'"):
+        CalibrationResult.from_json({k: v for k, v in data.items() if k != "rms_px_after"})
+    data["parameters"]["lever.yaw"]["status"] = "fine"
+    with pytest.raises(CalibrationError, match="not 'fine'"):
+        CalibrationResult.from_json(data)

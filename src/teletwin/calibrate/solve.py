@@ -20,7 +20,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -168,6 +168,9 @@ class CalibrationResult:
         return scene.with_values(self.estimate, where="calibration result")
 
     def to_json(self) -> dict[str, Any]:
+        """The result in full, JSON-able (non-finite numbers as None); :meth:`from_json`
+        reads it back (``trusted`` and ``problems`` are derived, written for readers)."""
+
         def num(v: float) -> float | None:
             return None if not np.isfinite(v) else float(v)
 
@@ -180,6 +183,7 @@ class CalibrationResult:
                     "sigma": num(p.sigma),
                     "prior_sigma": num(p.prior_sigma),
                     "status": p.status,
+                    "why": p.why,
                 }
                 for p in self.parameters
             },
@@ -207,12 +211,102 @@ class CalibrationResult:
             "trusted": self.trusted,
             "problems": list(self.problems),
             "residual_scale": self.residual_scale,
+            "covariance": [[num(v) for v in row] for row in np.asarray(self.covariance)],
             "starts": [
-                {"x0": list(s.x0), "cost": num(s.cost), "converged": s.converged}
+                {
+                    "x0": list(s.x0),
+                    "cost": num(s.cost),
+                    "converged": s.converged,
+                    "iterations": s.iterations,
+                }
                 for s in self.starts
             ],
             "evaluations": self.evaluations,
+            "solver": self.solver,
         }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> CalibrationResult:
+        """The result :meth:`to_json` wrote (a recording's ``/calibration``, a
+        ``calibration.json``). Files written before the covariance, the starts' iterations,
+        the parameters' ``why`` and the solver were saved read with NaN, 0 and "" there.
+
+        Raises:
+            CalibrationError: ``data`` is not such a result (which key, which value).
+        """
+
+        def num(v: Any) -> float:
+            return np.nan if v is None else float(v)
+
+        def inf(v: Any) -> float:
+            return np.inf if v is None else float(v)
+
+        try:
+            params = tuple(
+                ParameterEstimate(
+                    name=str(name),
+                    unit=str(p["unit"]),
+                    nominal=float(p["nominal"]),
+                    estimate=float(p["estimate"]),
+                    sigma=inf(p["sigma"]),
+                    prior_sigma=inf(p["prior_sigma"]),
+                    status=_status(p["status"]),
+                    why=str(p.get("why", "")),
+                )
+                for name, p in dict(data["parameters"]).items()
+            )
+            n = len(params)
+            cov = data.get("covariance")
+            return cls(
+                parameters=params,
+                rms_px_before=float(data["rms_px_before"]),
+                rms_px_after=float(data["rms_px_after"]),
+                points=tuple(
+                    PointResidual(
+                        index=int(r["index"]),
+                        camera=str(r["camera"]),
+                        feature=str(r["feature"]),
+                        pixel=_pair(r["pixel"]),
+                        residual_before_px=_pair(r["residual_before_px"]),
+                        residual_after_px=_pair(r["residual_after_px"]),
+                        normalised=float(r["normalised"]),
+                        outlier=bool(r["outlier"]),
+                    )
+                    for r in data["points"]
+                ),
+                outliers=tuple(int(i) for i in data["outliers"]),
+                unobservable=tuple(
+                    Unobservable(
+                        weights={str(k): float(v) for k, v in dict(u["weights"]).items()},
+                        singular_ratio=float(u["singular_ratio"]),
+                        text=str(u["text"]),
+                    )
+                    for u in data["unobservable"]
+                ),
+                converged=bool(data["converged"]),
+                residual_scale=float(data["residual_scale"]),
+                covariance=(
+                    np.full((n, n), np.nan)
+                    if cov is None
+                    else np.array([[num(v) for v in row] for row in cov], dtype=float).reshape(n, n)
+                ),
+                starts=tuple(
+                    StartOutcome(
+                        x0=tuple(float(v) for v in s["x0"]),
+                        cost=num(s["cost"]),
+                        converged=bool(s["converged"]),
+                        iterations=int(s.get("iterations", 0)),
+                    )
+                    for s in data["starts"]
+                ),
+                evaluations=int(data["evaluations"]),
+                solver=str(data.get("solver", "")),
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise CalibrationError(
+                f"not a calibration result as CalibrationResult.to_json() writes it: "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
 
 
 def _rms(res_px: FloatArray) -> float:
@@ -423,3 +517,14 @@ def _judge(p: ParameterEstimate) -> ParameterEstimate:
         )
         return replace(p, status="undetermined", why=why)
     return p
+
+
+def _pair(v: Any) -> tuple[float, float]:
+    x, y = v
+    return (float(x), float(y))
+
+
+def _status(v: Any) -> Status:
+    if v not in ("ok", "outside_prior", "undetermined"):
+        raise ValueError(f"a parameter's status is ok, outside_prior or undetermined, not {v!r}")
+    return v
