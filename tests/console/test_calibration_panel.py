@@ -65,10 +65,12 @@ class _Server:
         self.gui = _Gui()
 
 
-def _panel_with_blob_pairs() -> tuple[CalibrationPanel, _Gui, list, list]:
-    """A panel whose six pairs put the real-image points in a 3 px blob (an untrusted fit)."""
+def _panel_with_blob_pairs() -> tuple[CalibrationPanel, _Gui, list, list, list]:
+    """A panel whose six pairs put the real-image points in a 3 px blob (an untrusted fit),
+    and what it applied, notified and recorded."""
     server = _Server()
     applied: list[CalibrationResult] = []
+    recorded: list[tuple[CalibrationResult, list, bool]] = []
     notes: list[tuple[str, bool]] = []
     wf = CalibrationWorkflow(sigma_px=0.5)
     rng = np.random.default_rng(1)
@@ -87,12 +89,13 @@ def _panel_with_blob_pairs() -> tuple[CalibrationPanel, _Gui, list, list]:
         notify=lambda text, is_error: notes.append((text, is_error)),
         changed=lambda: None,
         rng=np.random.default_rng(0),
+        record=lambda r, clicks, was_applied: recorded.append((r, list(clicks), was_applied)),
     )
-    return panel, server.gui, applied, notes
+    return panel, server.gui, applied, notes, recorded
 
 
 def test_apply_shows_why_an_untrusted_estimate_is_refused_and_apply_anyway_overrides():
-    panel, gui, applied, notes = _panel_with_blob_pairs()
+    panel, gui, applied, notes, recorded = _panel_with_blob_pairs()
     apply, anyway = gui.buttons["Apply to twin"], gui.buttons["Apply anyway"]
     assert apply.disabled and anyway.disabled  # nothing estimated yet
     gui.buttons["Estimate"].click()
@@ -109,6 +112,10 @@ def test_apply_shows_why_an_untrusted_estimate_is_refused_and_apply_anyway_overr
     assert applied == [result]
     assert notes[-1][0].startswith("untrusted estimate applied: twin updated")
     assert apply.disabled and anyway.disabled
+    # recorded when estimated, with its six pairs, and again when applied (anyway)
+    pairs = list(panel.workflow.pairs)
+    assert len(pairs) == 6
+    assert recorded == [(result, pairs, False), (result, pairs, True)]
 
 
 def _auto_panel(images: dict[str, np.ndarray]) -> tuple[CalibrationPanel, _Gui, list, list]:

@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from teletwin.calibrate import calibrate, simulate_clicks
 from teletwin.clock import SimClock
 from teletwin.console.recording import recording_path
 from teletwin.console.session import ConsoleConfig, ConsoleSession
 from teletwin.geometry import SE3
 from teletwin.record import Recorder
+from teletwin.scene import load_world
 
 
 def _summary(path: Path) -> dict[str, tuple[str, int]]:
@@ -43,13 +45,50 @@ def recorded(tmp_path_factory) -> tuple[Path, ConsoleSession]:
     config = ConsoleConfig(mission="smoke-lever", delay_s=0.2, site_lag_s=0.0, record_path=path)
     cs = ConsoleSession(config, wall=wall)
     cs.start(threaded=False)
+    result, clicks = _calibration()
     for k in range(700):
         wall.advance(0.005)
         cs.advance()
         if k == 100:
             cs.command_target(cs.snapshot().target_m + np.array([0.0, 0.05, 0.02]))
+        if k == 200:  # the operator estimates (the panel records it) …
+            cs.record_calibration(result, clicks, applied=False)
+        if k == 300:  # … and applies it
+            cs.apply_calibration(result)
+            cs.record_calibration(result, clicks, applied=True)
     cs.stop()
     return path, cs
+
+
+def _calibration():
+    """A calibration of the smoke-lever's lever from simulated clicks in both cameras."""
+    w = load_world("smoke-lever")
+    corr = simulate_clicks(
+        w.true_scene(),
+        cameras=["left", "right"],
+        features="lever.*",
+        sigma_px=0.5,
+        click_sigma_px=0.5,
+        rng=np.random.default_rng(0),
+    )
+    pose = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
+    result = calibrate(w.scene, corr.points, pose, rng=np.random.default_rng(0))
+    assert result.trusted
+    return result, list(corr.points)
+
+
+def test_each_estimate_is_recorded_in_full_on_calibration_and_again_when_applied(recorded):
+    path, _cs = recorded
+    assert _summary(path)["/calibration"] == ("teletwin.Calibration", 2)
+    result, clicks = _calibration()
+    made, applied = _messages(path, "/calibration")
+    assert (made["applied"], applied["applied"]) == (False, True)
+    assert made["result"] == applied["result"] == json.loads(json.dumps(result.to_json()))
+    assert len(made["clicks"]) == len(clicks) > 8
+    assert made["clicks"][0] == json.loads(json.dumps(clicks[0].to_json()))
+    # the applied estimate changed the twin at that step: one update from the calibration
+    updates = _messages(path, "/twin/updates")
+    assert [u["source"] for u in updates] == ["calibration"]
 
 
 def test_the_file_is_named_for_the_mission_and_the_time():

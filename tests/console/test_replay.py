@@ -10,12 +10,14 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
+from teletwin.calibrate import calibrate, simulate_clicks
 from teletwin.camera import Intrinsics
 from teletwin.clock import SimClock
 from teletwin.console.replay import ReplaySession
 from teletwin.console.session import ConsoleConfig, ConsoleSession, ConsoleSnapshot
 from teletwin.errors import ConsoleError
 from teletwin.perception import BallEstimate, depth_to_cloud
+from teletwin.scene import load_world
 
 APPLY_AT_STEP = 1200
 SCAN_AT_STEP = 100
@@ -353,3 +355,58 @@ def test_the_force_limit_the_live_console_judged_against_is_replayed(tmp_path):
     replay = ReplaySession(path, wall=SimClock(0.0))
     assert math.isfinite(live) and replay.force_limit_n() == live
     replay.stop()
+
+
+def test_the_calibration_panel_shows_the_estimate_recorded_by_the_playhead(tmp_path):
+    from teletwin.console.app import ConsoleApp
+
+    w = load_world("smoke-lever")
+    corr = simulate_clicks(
+        w.true_scene(),
+        cameras=["left", "right"],
+        features="lever.*",
+        sigma_px=0.5,
+        click_sigma_px=0.5,
+        rng=np.random.default_rng(0),
+    )
+    pose = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
+    result = calibrate(w.scene, corr.points, pose, rng=np.random.default_rng(0))
+    path = tmp_path / "c.mcap"
+    wall = SimClock(100.0)
+    config = ConsoleConfig(mission="smoke-lever", delay_s=0.1, site_lag_s=0.0, record_path=path)
+    cs = ConsoleSession(config, wall=wall)
+    cs.start(threaded=False)
+    made_s = applied_s = math.nan
+    for k in range(300):
+        wall.advance(0.005)
+        cs.advance()
+        if k == 100:
+            cs.record_calibration(result, corr.points, applied=False)
+            made_s = cs.session.now_s
+        if k == 200:
+            cs.apply_calibration(result)
+            cs.record_calibration(result, corr.points, applied=True)
+            applied_s = cs.session.now_s
+    cs.stop()
+    replay = ReplaySession(path, wall=SimClock(0.0))
+    assert replay.calibration_at(made_s - 0.01) is None
+    at_s, back, applied = replay.calibration_at(made_s + 0.05)  # type: ignore[misc]
+    assert (at_s, applied) == (pytest.approx(made_s), False)
+    assert back.estimate == result.estimate and back.sigma == result.sigma
+    np.testing.assert_array_equal(back.covariance, result.covariance)
+    assert replay.calibration_at(applied_s)[2] is True  # type: ignore[index]
+    app = ConsoleApp(replay, port=0)
+    try:
+        md = app.calibration.result_md
+        replay.seek(made_s - 0.01)
+        app._redraw(status=False)
+        assert md.content == "_No estimate yet._"
+        replay.seek(made_s + 0.1)
+        app._redraw(status=False)
+        assert "lever.position.x" in md.content and "not applied._" in md.content
+        assert f"Recorded at {made_s:.1f} s" in md.content
+        replay.seek(replay.end_s)
+        app._redraw(status=False)
+        assert "applied to the twin._" in md.content
+    finally:
+        app.server.stop()

@@ -141,7 +141,11 @@ class ConsoleApp:
                 rng=np.random.default_rng(seed),
                 applied=lambda: self.panels.set_mode("wireframe"),
                 images=self.real_images,
+                record=lambda r, clicks, applied: self.session.record_calibration(
+                    r, clicks, applied=applied
+                ),
             )
+        self._shown_calibration_s: float | None = None  # a replay: the record shown
         self.calibration.next_click.on_update(lambda _e: self._follow_click_kind())
         self.gizmo = self.server.scene.add_transform_controls(
             "/target", scale=0.18, disable_rotations=True, position=snap.target_m
@@ -296,9 +300,27 @@ class ConsoleApp:
         if sent:
             self.server.flush()
 
+    def _show_recorded_calibration(self) -> None:
+        """A replay: the calibration panel shows the estimate recorded by the playhead."""
+        replay = self.session
+        assert isinstance(replay, ReplaySession)
+        try:
+            recorded = replay.calibration_at(replay.t_s)
+        except ConsoleError as exc:
+            if self._shown_calibration_s != -math.inf:  # said once, not at 4 Hz
+                self._shown_calibration_s = -math.inf
+                self.notify(str(exc), True)
+            return
+        at_s = None if recorded is None else recorded[0]
+        if at_s != self._shown_calibration_s:
+            self._shown_calibration_s = at_s
+            with self._ui_lock:
+                self.calibration.show_recorded(recorded)
+
     def _redraw(self, *, status: bool) -> None:
         if self.replay_panel is not None:
             self.replay_panel.follow()
+            self._show_recorded_calibration()
         with self._ui_lock:
             snap = self.session.snapshot(with_link=status)
             if snap.target_resets != self._target_resets:

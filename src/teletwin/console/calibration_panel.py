@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from teletwin.calibrate import CalibrationResult
+from teletwin.calibrate import CalibrationResult, Correspondence
 from teletwin.console.calibration import (
     CalibrationWorkflow,
     min_pairs,
@@ -57,6 +57,8 @@ class CalibrationPanel:
         rng: random generator of the estimate's starts.
         images: the current real images of the named cameras (those that have one), for
             Auto: camera → (H, W, 3) RGB uint8.
+        record: records a result with the clicks it used and whether it was applied (the
+            session's recording): each estimate when made, again when applied.
     """
 
     def __init__(
@@ -71,6 +73,9 @@ class CalibrationPanel:
         rng: np.random.Generator,
         applied: Callable[[], None] = lambda: None,
         images: Callable[[Sequence[str]], dict[str, np.ndarray]] = lambda _cams: {},
+        record: Callable[[CalibrationResult, Sequence[Correspondence], bool], None] = (
+            lambda _result, _clicks, _applied: None
+        ),
     ) -> None:
         self.workflow = workflow
         self._twin = twin
@@ -80,6 +85,8 @@ class CalibrationPanel:
         self._on_applied = applied
         self._rng = rng
         self._images = images
+        self._record = record
+        self._clicks: tuple[Correspondence, ...] = ()  # those the shown estimate used
         self._lock = threading.Lock()
         gui = server.gui
         self._intro = gui.add_markdown(
@@ -188,7 +195,7 @@ class CalibrationPanel:
             raise
         finally:
             self.estimate_button.disabled = False
-        self._show(result)
+        self._show(result, clicks=tuple(self.workflow.pairs))
 
     def auto(self) -> None:
         """Estimate the ticked parameters from the ticked cameras' current real images."""
@@ -211,23 +218,39 @@ class CalibrationPanel:
             raise
         finally:
             self.auto_button.disabled = False
-        self._show(result)
+        self._show(result, clicks=())
         if missing:
             self._notify(
                 f"Auto: no real image yet from {', '.join(missing)}; used the others", False
             )
 
-    def _show(self, result: CalibrationResult) -> None:
+    def _show(self, result: CalibrationResult, *, clicks: tuple[Correspondence, ...]) -> None:
+        self._clicks = clicks
+        self._record(result, clicks, False)
         self.result_md.content = result_markdown(result)
         self.next_md.content = next_best_markdown(self.workflow.next_best)
         self.apply_button.disabled = False
         self.apply_anyway_button.disabled = result.trusted
+
+    def show_recorded(self, recorded: tuple[float, CalibrationResult, bool] | None) -> None:
+        """A replay: the estimate the recording holds at the playhead (its time, the
+        result, whether it was applied), as the panel showed it live; no buttons."""
+        if recorded is None:
+            self.result_md.content = "_No estimate yet._"
+            return
+        t_s, result, applied = recorded
+        self.result_md.content = (
+            result_markdown(result)
+            + f"\n\n_Recorded at {t_s:.1f} s; "
+            + ("applied to the twin._" if applied else "not applied._")
+        )
 
     def apply(self, *, anyway: bool = False) -> None:
         """Hand the estimate to the twin; one that is not trusted only ``anyway``."""
         result = self.workflow.result_to_apply(anyway=anyway)
         before = self.workflow.misalignment_px(self._twin())
         self._apply(result)
+        self._record(result, self._clicks, True)
         self._on_applied()
         after = self.workflow.misalignment_px(self._twin())
         self.apply_button.disabled = True

@@ -20,6 +20,7 @@ import math
 import multiprocessing as mp
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.calibrate import CalibrationResult
+from teletwin.calibrate import CalibrationResult, Correspondence
 from teletwin.console.session import (
     ConsoleConfig,
     ConsoleSession,
@@ -298,6 +299,12 @@ class SessionProcess:
 
     def apply_calibration(self, result: CalibrationResult) -> None:
         self._send("apply_calibration", result)
+
+    def record_calibration(
+        self, result: CalibrationResult, clicks: Sequence[Correspondence], *, applied: bool
+    ) -> None:
+        """See :meth:`ConsoleSession.record_calibration` (the child holds the recording)."""
+        self._send("record_calibration", result, tuple(clicks), applied=applied)
 
     def apply_ball(self, ball: BallEstimate) -> None:
         self._send("apply_ball", ball)

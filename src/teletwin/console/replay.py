@@ -29,6 +29,7 @@ import bisect
 import math
 import threading
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.calibrate import CalibrationResult
+from teletwin.calibrate import CalibrationResult, Correspondence
 from teletwin.clock import Clock
 from teletwin.console.pacing import PaceReport
 from teletwin.console.session import ConsoleConfig, ConsoleSnapshot, RemoteView
@@ -65,6 +66,7 @@ _STATE = "/site/state"
 _FORCE = "/master/force"
 _EVENTS = "/master/events"
 _TWIN = "/twin/updates"
+_CALIBRATION = "/calibration"
 _LINK = "/link/stats"
 _REMOTE = "/console/remote"
 _SCENE = "/twin/scene"
@@ -550,6 +552,33 @@ class ReplaySession:
 
     def apply_calibration(self, result: CalibrationResult) -> None:
         self._read_only(result)
+
+    def record_calibration(
+        self, result: CalibrationResult, clicks: Sequence[Correspondence], *, applied: bool
+    ) -> None:
+        """Nothing: a replay records nothing."""
+        del result, clicks, applied
+
+    def calibration_at(self, t_s: float) -> tuple[float, CalibrationResult, bool] | None:
+        """The newest calibration recorded on ``/calibration`` at or before ``t_s``: its
+        time, the result and whether it was applied to the twin; None before the first
+        (or in a recording without one).
+
+        Raises:
+            ConsoleError: that record is not a calibration result (the file and time named).
+        """
+        i = self.index.index(_CALIBRATION, t_s)
+        if i < 0:
+            return None
+        at_s = self.index.times_s(_CALIBRATION)[i]
+        record = self._at(_CALIBRATION, t_s) or {}
+        try:
+            result = CalibrationResult.from_json(record["result"])
+        except (TeletwinError, KeyError, TypeError) as exc:
+            raise ConsoleError(
+                f"{self.path}: the calibration recorded at {at_s:.3f} s does not read: {exc}"
+            ) from None
+        return at_s, result, bool(record.get("applied", True))
 
     def apply_ball(self, ball: BallEstimate) -> None:
         self._read_only(ball)

@@ -27,6 +27,7 @@ import collections
 import math
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from teletwin.calibrate import CalibrationResult
+from teletwin.calibrate import CalibrationResult, Correspondence
 from teletwin.clock import Clock
 from teletwin.console.pacing import PaceReport, RealtimePacer
 from teletwin.console.recording import ConsoleTape, estimate_json, remote_json
@@ -648,6 +649,22 @@ class ConsoleSession:
         with self.lock:
             self.station.twin.apply_calibration(result, t_s=self.session.now_s)
             self.station.refresh_twin()
+
+    def record_calibration(
+        self, result: CalibrationResult, clicks: Sequence[Correspondence], *, applied: bool
+    ) -> None:
+        """Record a calibration on ``/calibration`` in full, as the demo does, with the
+        clicks it used (none for Auto) and whether it was applied to the twin: each
+        estimate when made, again when applied. Nothing without a recording."""
+        with self.lock:
+            if self.tape is None:
+                return
+            record = {
+                "result": result.to_json(),
+                "clicks": [c.to_json() for c in clicks],
+                "applied": applied,
+            }
+            self.tape.recorder.calibration(self.session.now_s, record)
 
     def apply_ball(self, ball: BallEstimate) -> None:
         with self.lock:
