@@ -251,6 +251,7 @@ SMOOTHING_PX, DEPTH_CHANGE = 10.0, 0.02
 PLANE = {"threshold_m": 0.03, "weight": 0.1}
 CYLINDER = {"threshold_m": 0.05, "weight": 0.1, "radius_m": (0.0, 0.1)}
 PIPELINE_SEEDS = range(5)
+PCL_DRAWS = 5  # PCL cylinder RANSACs on shuffled clouds, beside its own order
 LARGE_N = 5_000_000
 
 
@@ -512,52 +513,141 @@ def _ours_tutorial(cf: Any, method: str, seed: int) -> dict[str, Any]:
     }
 
 
-def _cylinder_check(rest: tuple[npt.NDArray, npt.NDArray], ours: list, pcl: list) -> dict:
-    """Both cylinders scored on the same points (ours after the plane), and what least
-    squares gives on PCL's own inliers: is PCL's radius the optimum of anything?
+def _surface_counts(pts: npt.NDArray, m: list) -> dict[str, Any]:
+    """Points within 2 and 5 mm of the cylinder m's surface, and their rms within 5 mm."""
+    from teletwin.perception.cylinder import _distances
 
-    PCL 1.13 refines with float Levenberg–Marquardt, numerical derivatives, on the algebraic
-    residual d² − r² (``sac_model_cylinder.h``), over the points within its weighted 5 cm
-    threshold; the geometric residual is d − r.
-    """
+    c = np.array(m, dtype=np.float64)
+    c[3:6] /= np.linalg.norm(c[3:6])
+    d = _distances(c[None], pts)[0]
+    return {f"within_{t}mm": int(np.count_nonzero(np.abs(d) < t * 1e-3)) for t in (2, 5)} | {
+        "rms_within_5mm_mm": float(np.sqrt(np.mean(d[np.abs(d) < 5e-3] ** 2)) * 1e3)
+    }
+
+
+def _geometric_lsq(pts: npt.NDArray, start: npt.NDArray) -> npt.NDArray:
+    """Plain least squares of the surface distance d − r (no weights), from start."""
     from scipy.optimize import least_squares
 
-    from teletwin.perception.cylinder import CylinderModel, _distances, refine_cylinder
-
-    pts, nrm = rest
-    out: dict[str, Any] = {}
-    for name, m in (("ours", np.array(ours)), ("pcl", np.array(pcl))):
-        m = m.copy()
-        m[3:6] /= np.linalg.norm(m[3:6])
-        d = _distances(m[None], pts)[0]
-        out[name] = {
-            f"within_{t}mm": int(np.count_nonzero(np.abs(d) < t * 1e-3)) for t in (2, 5)
-        } | {"rms_within_5mm_mm": float(np.sqrt(np.mean(d[np.abs(d) < 5e-3] ** 2)) * 1e3)}
-    p = np.array(pcl, dtype=np.float64)
-    p[3:6] /= np.linalg.norm(p[3:6])
-    score = CylinderModel(pts, nrm, normal_weight=CYLINDER["weight"]).residuals(p[None], None)[0]
-    inl = pts[score < CYLINDER["threshold_m"]]
-
-    def geometric(x: npt.NDArray) -> npt.NDArray:
+    def res(x: npt.NDArray) -> npt.NDArray:
         u = x[3:6] / np.linalg.norm(x[3:6])
-        v = inl - x[:3]
+        v = pts - x[:3]
         return np.linalg.norm(v - np.outer(v @ u, u), axis=1) - x[6]
 
-    def algebraic(x: npt.NDArray) -> npt.NDArray:
-        v = inl - x[:3]
-        return np.sum(v * v, axis=1) - (v @ x[3:6]) ** 2 / (x[3:6] @ x[3:6]) - x[6] ** 2
+    x = least_squares(res, start, method="lm").x
+    x[3:6] /= np.linalg.norm(x[3:6])
+    return x
 
+
+def _pcl_stage(exe: Path, *args: str) -> dict[str, Any]:
+    r = subprocess.run([str(exe), *args], capture_output=True, text=True, check=True, timeout=600)
+    return json.loads(r.stdout)
+
+
+def _load_stage(prefix: Path) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray]:
+    """PCL's cloud after the plane (points, normals) and its RANSAC inliers, as written."""
+    rest = np.fromfile(f"{prefix}.rest", np.float32).reshape(-1, 6).astype(np.float64)
+    return rest[:, :3], rest[:, 3:], np.fromfile(f"{prefix}.inliers", np.int32)
+
+
+def _cylinder_check(
+    stages: Path, path: Path, pcl_m: str, rest: tuple[npt.NDArray, npt.NDArray], ours: list
+) -> dict[str, Any]:
+    """PCL's cylinder stage taken apart (``pcl_cylinder_stages``), beside ours on its input.
+
+    PCL 1.13 keeps the RANSAC hypothesis with the most points whose ``0.1·θ + 0.9·|d|`` is
+    under 5 cm and refines it (``optimizeModelCoefficients``) by float Levenberg–Marquardt on
+    the algebraic residual d² − r² over exactly that hypothesis's inliers. Measured here:
+    its radius over draws (the cloud after its plane shuffled: its generator is seeded 12345
+    and cannot be reseeded), ours on the same cloud over our seeds; on PCL's own inliers and
+    start, its float refinement against the same objective converged in double, plain least
+    squares of d − r, and our refinement; and a cylinder of known radius (the geometric fit's)
+    sampled where PCL's inliers are, with their noise σ (1.4826·MAD), and again with their
+    points beyond 3σ left as far off as they were, refined by PCL's code and by ours.
+    """
+    from teletwin.perception.cylinder import refine_cylinder
+    from teletwin.perception.fit import fit_cylinder
+
+    tmp = path.parent
+    out: dict[str, Any] = {
+        "ours_on_ours": _surface_counts(rest[0], ours),
+    }
+    draws: list[dict[str, Any]] = []
+    for seed in (-1, *range(PCL_DRAWS)):  # -1: the tutorial's own order
+        draws.append(
+            _pcl_stage(stages, "split", str(path), pcl_m, str(tmp / f"st{seed}"), str(seed))
+        )
+    pts, nrm, inl = _load_stage(tmp / "st-1")
+    pcl = draws[0]["refined"]
+    out["pcl_on_ours"] = _surface_counts(rest[0], pcl)
+    out["pcl_radius_mm_over_draws"] = [d["refined"][6] * 1e3 for d in draws]
+    out["pcl_ransac_radius_mm_over_draws"] = [d["ransac"][6] * 1e3 for d in draws]
+    out["ours_radius_mm_on_pcl_rest_over_seeds"] = [
+        fit_cylinder(
+            pts,
+            threshold_m=CYLINDER["threshold_m"],
+            rng=np.random.default_rng(seed),
+            radius_min_m=CYLINDER["radius_m"][0],
+            radius_max_m=CYLINDER["radius_m"][1],
+            normals=nrm,
+            normal_distance_weight=CYLINDER["weight"],
+        ).radius_m
+        * 1e3
+        for seed in PIPELINE_SEEDS
+    ]
+    start = np.array(draws[0]["ransac"], dtype=np.float64)
+    ref = _pcl_stage(
+        stages,
+        "refine",
+        str(tmp / "st-1.rest"),
+        str(tmp / "st-1.inliers"),
+        *map(repr, start.tolist()),
+    )
+    geo = _geometric_lsq(pts[inl], start)
     out["on_pcl_inliers"] = {
         "points": len(inl),
-        "geometric_least_squares_radius_mm": float(
-            least_squares(geometric, p, method="lm").x[6] * 1e3
-        ),
-        "algebraic_least_squares_radius_mm": float(
-            least_squares(algebraic, p, method="lm").x[6] * 1e3
-        ),
-        "our_refinement_radius_mm": float(refine_cylinder(inl, p).params[6] * 1e3),
-        "pcl_radius_mm": float(p[6] * 1e3),
+        "pcl_ransac_radius_mm": float(start[6] * 1e3),
+        "pcl_refined_radius_mm": ref["pcl_refined"][6] * 1e3,
+        "pcl_objective_converged_in_double_radius_mm": ref["double_lm_radius"] * 1e3,
+        "geometric_least_squares_radius_mm": float(geo[6] * 1e3),
+        "our_refinement_radius_mm": float(refine_cylinder(pts[inl], start).params[6] * 1e3),
     }
+    # A cylinder of known radius seen where PCL's inliers are: axial and angular positions
+    # kept, the radial distance replaced by truth + noise (and the far points kept as they are).
+    u = geo[3:6]
+    v = pts[inl] - geo[:3]
+    t = v @ u
+    w = v - np.outer(t, u)
+    dist = np.linalg.norm(w, axis=1)
+    e = dist - geo[6]
+    sigma = 1.4826 * float(np.median(np.abs(e)))
+    far = np.abs(e) > 3 * sigma
+    rng = np.random.default_rng(0)
+    known: dict[str, Any] = {
+        "truth_mm": float(geo[6] * 1e3),
+        "noise_sigma_mm": sigma * 1e3,
+        "far_points": int(far.sum()),
+    }
+    for case, keep_far in (("noise_only", False), ("noise_and_far_points", True)):
+        radial = geo[6] + sigma * rng.standard_normal(len(inl))
+        if keep_far:
+            radial = np.where(far, dist, radial)
+        syn = (geo[:3] + np.outer(t, u) + w / dist[:, None] * radial[:, None]).astype(np.float32)
+        np.hstack([syn, nrm[inl].astype(np.float32)]).tofile(tmp / "known.rest")
+        np.arange(len(syn), dtype=np.int32).tofile(tmp / "known.inliers")
+        r = _pcl_stage(
+            stages,
+            "refine",
+            str(tmp / "known.rest"),
+            str(tmp / "known.inliers"),
+            *map(repr, start.tolist()),
+        )
+        known[case] = {
+            "pcl_radius_mm": r["pcl_refined"][6] * 1e3,
+            "pcl_objective_converged_in_double_radius_mm": r["double_lm_radius"] * 1e3,
+            "ours_radius_mm": float(refine_cylinder(syn.astype(np.float64), start).params[6] * 1e3),
+        }
+    out["known_radius_at_pcl_inliers"] = known
     return out
 
 
@@ -582,6 +672,7 @@ def _axis_diff(a: list[float], b: list[float]) -> tuple[float, float]:
 def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dict[str, Any]:
     """The cylinder-segmentation tutorial, ours and PCL's, on each capture and normal method."""
     exe = _pcl_exe(pcl_sphere, "pcl_cylinder")
+    stages = _pcl_exe(pcl_sphere, "pcl_cylinder_stages")
     out: dict[str, Any] = {}
     for name, path in files.items():
         cf = read_cloud(path)
@@ -650,9 +741,9 @@ def tutorial_on_captures(files: dict[str, Path], pcl_sphere: Path | None) -> dic
                         "cpu_pcl_over_ours": entry["pcl_total_cpu_s_median"]
                         / entry["ours_total_cpu_s_median"],
                     }
-                    if rest is not None:
+                    if rest is not None and stages is not None:
                         entry["cylinder_check"] = _cylinder_check(
-                            rest, o["cylinder"], p["cylinder"]
+                            stages, path, pcl_m, rest, o["cylinder"]
                         )
             out[f"{name}/{ours_m}"] = entry
             print(
