@@ -6,7 +6,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -17,6 +17,8 @@ from teletwin.calibrate.edges import (
     _CameraMounts,
     _EdgeTerm,
     _Matched,
+    _Projector,
+    _Rig,
     _stack_levels,
     correlation_inflation,
     image_pyramid,
@@ -28,6 +30,7 @@ from teletwin.calibrate.model import PosedPoints
 from teletwin.camera import Camera
 from teletwin.clock import SimClock
 from teletwin.errors import CalibrationError
+from teletwin.geometry import SE3, SO3
 from teletwin.missions.pose_error import LEVER_POSE, line_of_sight, pose_error
 from teletwin.render import EdgeSamples, visible_edge_samples
 from teletwin.scene import Geom, Scene, World, load_world
@@ -162,11 +165,17 @@ class _Drawn:
         objects: Collection[str],
         spacing_px: float,
         occluders: Sequence[Geom],
+        moved: Mapping[str, SE3] | None = None,
     ) -> EdgeSamples:
-        self.at.append(np.array([scene.value(n) for n in LEVER_POSE]))
+        T = scene.T_world_object("lever")
+        if moved and "lever" in moved:
+            T = moved["lever"] @ T
+        roll, pitch, yaw = (float(a) for a in T.rotation().as_rpy_radians())
+        self.at.append(np.array([*T.translation(), roll, pitch, yaw]))
         return visible_edge_samples(
-            scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders
-        )
+            scene, camera, objects=objects, spacing_px=spacing_px, occluders=occluders,
+            moved=moved,
+        )  # fmt: skip
 
 
 def test_a_fixed_point_of_stale_edges_is_not_trusted(world: World) -> None:
@@ -393,7 +402,12 @@ def test_edge_jacobian_matches_central_differences(world: World) -> None:
     cams = ["left", "right"] * 20
     normal = rng.normal(size=(n, 2))
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    posed = PosedPoints(scene, names, frames, rng.uniform(-0.1, 0.1, (n, 3)), cams)
+    rig = _Rig.of(scene, names, ["left", "right"], {"lever", "box"})
+    posed = _Projector(
+        rig, rng.uniform(-0.1, 0.1, (n, 3)),
+        np.array([rig.frames.index(f) for f in frames]),
+        np.array([("left", "right").index(c) for c in cams]),
+    )  # fmt: skip
     m = _Matched(np.arange(n), rng.uniform(100, 400, (n, 2)), normal, np.arange(n) // 5, 0.5, n)
     term = _EdgeTerm(posed, m, _CameraMounts(scene, names))
     x = np.array([scene.value(nm) for nm in names]) + rng.normal(0.0, 0.02, len(names))
@@ -410,3 +424,35 @@ def test_edge_options_are_checked() -> None:
         EdgeOptions(search_px=())
     with pytest.raises(CalibrationError, match="spacing_px > 0"):
         EdgeOptions(spacing_px=0.0)
+
+
+def test_compiled_projection_is_posed_points(world: World) -> None:
+    # The edge term's compiled projection (pixels and ∂pixel/∂x of points on two frame
+    # objects in two cameras, a camera's pose replaced) against the measurement model's
+    # numpy one, PosedPoints: the same maths, so equal to rounding.
+    scene = world.scene
+    names = [*LEVER_POSE[:3], "lever.roll", "lever.pitch", "lever.yaw", "box.position.x"]
+    rng = np.random.default_rng(3)
+    n = 50
+    frames = ["lever"] * 30 + ["box"] * 20
+    cams = ["left", "right"] * 25
+    local = rng.uniform(-0.1, 0.1, (n, 3))
+    rig = _Rig.of(scene, names, ["left", "right"], {"lever", "box"})
+    ours = _Projector(
+        rig, local, np.array([rig.frames.index(f) for f in frames]),
+        np.array([("left", "right").index(c) for c in cams]),
+    )  # fmt: skip
+    theirs = PosedPoints(scene, names, frames, local, cams)
+    x = np.array([scene.value(nm) for nm in names]) + rng.normal(0.0, 0.02, len(names))
+    T = scene.camera("right").T_world_camera
+    R = T.rotation().as_matrix() @ SO3.from_rpy_radians(0.01, -0.02, 0.03).as_matrix()
+    cams_x = {"right": (R.T, -(R.T @ (T.translation() + 0.01)))}  # moved 1 cm and ~2°
+    for c in (None, cams_x):
+        uv, J = ours.evaluate(x, jacobian=True, cams=c)
+        uv_ref, J_ref = theirs.evaluate(x, jacobian=True, cams=c)
+        assert J is not None and J_ref is not None
+        assert np.abs(uv - uv_ref).max() < 1e-9
+        assert np.abs(J - J_ref).max() < 1e-9 * np.abs(J_ref).max()
+        tip, _ = ours.evaluate(x, jacobian=False, local=local + 1e-3, cams=c)
+        tip_ref, _ = theirs.evaluate(x, jacobian=False, local=local + 1e-3, cams=c)
+        assert np.abs(tip - tip_ref).max() < 1e-9

@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 from teletwin.errors import RenderError
+from teletwin.geometry import SE3, SO3
 from teletwin.render import visible_edge_samples
 from teletwin.render.edges import occluded
+from teletwin.scene import Geom
 
 
 @pytest.fixture
@@ -105,3 +107,62 @@ def test_each_sample_carries_its_edges_direction(two_boxes) -> None:
             d = s.p_world[rows[1]] - s.p_world[rows[0]]
             d /= np.linalg.norm(d)
             assert abs(abs(d @ s.direction_world[rows[0]]) - 1.0) < 1e-9
+
+
+def _solid(shape: str, centre: np.ndarray, size, rotation: SO3 | None = None) -> Geom:
+    T = SE3.from_rotation_and_translation(rotation or SO3.identity(), centre)
+    return Geom(f"{shape}_0", "solid", "p", shape, T, tuple(size), (1.0, 1.0, 1.0, 1.0))  # type: ignore[arg-type]
+
+
+def test_ray_casts_enter_each_solid_where_it_is(two_boxes) -> None:
+    # Solids centred 1 m along a ray from the camera: a point is hidden when the ray enters
+    # a solid more than max(1 mm, 0.1 % of its range) before it. Expected entries: a box
+    # (half 5 cm) 1 − 0.05 / d_x (its x faces first), a vertical cylinder of radius 4 cm
+    # 1 − 0.04 / |d_xy| (its side), the same along x 1 − 0.1 / d_x (its cap, 20 cm long),
+    # a sphere of radius 5 cm 0.95.
+    cam = two_boxes.camera("c")
+    c = cam.position_world
+    d = np.array([1.5, 0.0, 0.5]) - c
+    d /= np.linalg.norm(d)
+    along_x = SO3.from_y_radians(np.pi / 2)  # the cylinder's z axis turned onto x
+    cases = [
+        (_solid("box", c + d, (0.1, 0.1, 0.1)), 1 - 0.05 / d[0]),
+        (_solid("cylinder", c + d, (0.04, 0.04, 0.2)), 1 - 0.04 / np.hypot(d[0], d[1])),
+        (_solid("cylinder", c + d, (0.04, 0.04, 0.2), along_x), 1 - 0.1 / d[0]),
+        (_solid("sphere", c + d, (0.05, 0.05, 0.05)), 0.95),
+    ]
+    for geom, entry in cases:
+        t = entry + np.array([-0.01, 0.0005, 0.003, 0.5])  # before, on, behind, far behind
+        hidden = occluded([geom], cam, c + t[:, None] * d)
+        assert hidden.tolist() == [False, False, True, True], (geom.shape, entry, hidden)
+    # A ray parallel to two of a box's faces: hidden when it passes between them, not when
+    # it passes 1 cm beside them.
+    x = np.array([1.0, 0.0, 0.0])
+    inside = _solid("box", c + x, (0.1, 0.1, 0.1))
+    beside = _solid("box", c + x + [0.0, 0.06, 0.0], (0.1, 0.1, 0.1))
+    p = c + np.array([[0.94, 0, 0], [0.96, 0, 0], [1.5, 0, 0]])
+    assert occluded([inside], cam, p).tolist() == [False, True, True]
+    assert not occluded([beside], cam, p).any()
+
+
+def test_a_moved_object_is_sampled_as_in_a_scene_moved_there(two_boxes) -> None:
+    # visible_edge_samples(scene, moved={obj: T}) draws obj where T puts it — the same
+    # samples as on the scene with obj's values there, which is expanded again (the
+    # front box still hides a corner of the back one: occlusion uses the moved solid too).
+    cam = two_boxes.camera("c")
+    moved_scene = two_boxes.with_values(
+        {"back.position.x": 1.52, "back.position.y": 0.03, "back.yaw": 0.2}
+    )
+    T = moved_scene.T_world_object("back") @ two_boxes.T_world_object("back").inverse()
+    ref = visible_edge_samples(moved_scene, cam, objects=["back"], spacing_px=2.0)
+    got = visible_edge_samples(two_boxes, cam, objects=["back"], spacing_px=2.0, moved={"back": T})
+    unhidden = visible_edge_samples(
+        moved_scene, cam, objects=["back"], spacing_px=2.0, occluders=[]
+    )
+    assert len(ref) > 100 and len(got) == len(ref)
+    assert _inside_front(moved_scene, cam, unhidden.pixel).sum() >= 10
+    assert len(unhidden) - len(ref) >= 10
+    np.testing.assert_array_equal(got.edge, ref.edge)
+    for a, b in ((got.p_world, ref.p_world), (got.pixel, ref.pixel), (got.normal, ref.normal),
+                 (got.direction_world, ref.direction_world)):  # fmt: skip
+        np.testing.assert_allclose(a, b, atol=1e-9)

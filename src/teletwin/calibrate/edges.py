@@ -26,6 +26,7 @@ weight divided by the variance inflation of the residuals' correlation along its
 
 from __future__ import annotations
 
+import math
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -34,8 +35,12 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.calibrate.correspondences import Correspondence
-from teletwin.calibrate.lm import levenberg_marquardt
-from teletwin.calibrate.model import MeasurementModel, PosedPoints, rpy_matrix_and_derivatives
+from teletwin.calibrate.lm import LMResult, levenberg_marquardt
+from teletwin.calibrate.model import (
+    MeasurementModel,
+    camera_transforms,
+    rpy_matrix_and_derivatives,
+)
 from teletwin.calibrate.observability import analyse
 from teletwin.calibrate.solve import (
     CalibrationResult,
@@ -46,6 +51,7 @@ from teletwin.calibrate.solve import (
 )
 from teletwin.camera import Camera
 from teletwin.errors import CalibrationError, SceneError
+from teletwin.geometry import SE3
 from teletwin.scene import Geom, Scene, mount_values_to_T
 
 __all__ = [
@@ -104,7 +110,9 @@ class EdgeSampleSet(Protocol):
 class EdgeSampler(Protocol):
     """Samples of ``objects``' visible edges in ``camera``, ``spacing_px`` apart, hidden by
     ``occluders`` (the other objects' solids) and each other, on the scene at the current
-    estimate — :func:`teletwin.render.visible_edge_samples` is one (the render layer's)."""
+    estimate — or on ``scene`` with ``moved`` (object → rigid motion, world frame) applied
+    to its objects, when only poses are estimated (the scene is not expanded again) —
+    :func:`teletwin.render.visible_edge_samples` is one (the render layer's)."""
 
     def __call__(
         self,
@@ -114,6 +122,7 @@ class EdgeSampler(Protocol):
         objects: Collection[str],
         spacing_px: float,
         occluders: Sequence[Geom],
+        moved: Mapping[str, SE3] | None = None,
     ) -> EdgeSampleSet: ...
 
 
@@ -272,43 +281,28 @@ def search_along_normals(
     """Signed offset (N,) along each normal to the edge found, and whether one was found.
 
     The grey profile is read along the normal at whole-pixel offsets ``−search_px …
-    +search_px`` (bilinear, averaged over three lines 1 px apart along the edge); its
+    +search_px`` (bilinear, the border repeated, averaged over three lines 1 px apart
+    along the edge; one compiled loop); its
     central difference is the gradient along the normal. Each ``group`` (a stretch of
     one edge) takes the polarity of the sum of its samples' strongest gradients; a sample
     then takes the strongest gradient of that polarity, refined by a parabola. No edge
     when it is weaker than ``min_gradient`` or at the end of the range (the edge is
     further away). Pixels in this image's coordinates; ``group`` non-negative ids.
     """
-    import cv2  # on first use: importing teletwin.calibrate does not load OpenCV
+    from teletwin.calibrate._edges_compiled import search  # compiled on first use
 
     n = pixel.shape[0]
     if n == 0:
         return np.zeros(0), np.zeros(0, dtype=bool)
-    k = np.arange(-search_px - 1, search_px + 2, dtype=np.float32)[None, :, None]
-    tau = np.array([-1.0, 0.0, 1.0], dtype=np.float32)[None, None, :]
-    nx = normal[:, 0].astype(np.float32)[:, None, None]
-    ny = normal[:, 1].astype(np.float32)[:, None, None]
-    # Offsets k n + τ t with the tangent t = (−n_y, n_x): (N, 2 search_px + 3, 3).
-    map_x = (pixel[:, 0].astype(np.float32)[:, None, None] + k * nx - tau * ny).reshape(n, -1)
-    map_y = (pixel[:, 1].astype(np.float32)[:, None, None] + k * ny + tau * nx).reshape(n, -1)
-    vals = cv2.remap(grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    profile = np.asarray(vals, dtype=np.float64).reshape(n, -1, 3).sum(axis=2) / 3.0
-    g = 0.5 * (profile[:, 2:] - profile[:, :-2])  # offsets −search_px … +search_px
-    strongest = np.take_along_axis(g, np.argmax(np.abs(g), axis=1)[:, None], axis=1)[:, 0]
     if group.max() >= 4 * n:  # sparse ids: made dense for the vote
         group = np.unique(group, return_inverse=True)[1]
-    vote = np.bincount(group, weights=strongest)
-    polarity = np.where(vote[group] >= 0, 1.0, -1.0)
-    score = g * polarity[:, None]
-    best = np.argmax(score, axis=1)
-    top = score[np.arange(n), best]
-    interior = (best > 0) & (best < g.shape[1] - 1)
-    ok = interior & (top >= min_gradient)
-    b = np.clip(best, 1, g.shape[1] - 2)
-    s_m, s_0, s_p = (score[np.arange(n), b + d] for d in (-1, 0, 1))
-    denom = s_m - 2 * s_0 + s_p
-    delta = np.where(denom < 0, 0.5 * (s_m - s_p) / np.where(denom < 0, denom, -1.0), 0.0)
-    return (best - search_px) + np.clip(delta, -0.5, 0.5), ok
+    offset, ok = np.empty(n), np.empty(n, dtype=np.bool_)
+    search(np.ascontiguousarray(grey, dtype=np.float32),
+           np.ascontiguousarray(pixel, dtype=np.float64),
+           np.ascontiguousarray(normal, dtype=np.float64),
+           np.ascontiguousarray(group, dtype=np.intp), int(group.max()) + 1, int(search_px),
+           float(min_gradient), offset, ok)  # fmt: skip
+    return offset, ok
 
 
 def tukey_weights(r: FloatArray, *, floor: float) -> tuple[FloatArray, float]:
@@ -361,6 +355,135 @@ def _pose_frames(scene: Scene, estimate: Sequence[str], with_points: bool) -> tu
 
 
 @dataclass(frozen=True)
+class _Rig:
+    """The cameras and the frame objects of one calibration as arrays, made once.
+
+    Attributes:
+        cameras: camera names, the images' order; ``Rc`` (C, 3, 3) and ``tc`` (C, 3) their
+            nominal ``T_camera_world``; ``intr`` (C, 4) fx fy cx cy; ``dist`` (C, 5).
+        frames: frame object names; ``poses`` (F, 6) their nominal x y z roll pitch yaw;
+            ``columns`` (F, 6) where each pose slot is in x (−1: not estimated).
+        n: parameters in x.
+    """
+
+    cameras: tuple[str, ...]
+    Rc: FloatArray
+    tc: FloatArray
+    intr: FloatArray
+    dist: FloatArray
+    frames: tuple[str, ...]
+    poses: FloatArray
+    columns: npt.NDArray[np.intp]
+    n: int
+
+    @staticmethod
+    def of(
+        scene: Scene, names: Sequence[str], cameras: Sequence[str], frames: Collection[str]
+    ) -> _Rig:
+        index = {n: i for i, n in enumerate(names)}
+        frame_names = tuple(sorted(frames))
+        transforms = camera_transforms(scene, cameras)
+        intr = [scene.cameras[c].intrinsics for c in cameras]
+        fv = [scene.frame_values(f) for f in frame_names]
+        return _Rig(
+            tuple(cameras),
+            np.array([transforms[c][0] for c in cameras]).reshape(-1, 3, 3),
+            np.array([transforms[c][1] for c in cameras]).reshape(-1, 3),
+            np.array([[i.fx, i.fy, i.cx, i.cy] for i in intr]).reshape(-1, 4),
+            np.array([i.distortion for i in intr], dtype=np.float64).reshape(-1, 5),
+            frame_names,
+            np.array([[v.get(k, 0.0) for k in _POSE] for v in fv]).reshape(-1, 6),
+            np.array(
+                [[index.get(f"{f}.{k}", -1) for k in _POSE] for f in frame_names], dtype=np.intp
+            ).reshape(-1, 6),
+            len(names),
+        )  # fmt: skip
+
+    def at(
+        self, x: FloatArray, cams: Mapping[str, tuple[FloatArray, FloatArray]] | None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The frames' poses (F, 6) at x and the cameras' (R, t) with ``cams`` put in."""
+        poses = self.poses.copy()
+        slots = self.columns >= 0
+        poses[slots] = x[self.columns[slots]]
+        Rc, tc = self.Rc, self.tc
+        if cams:
+            Rc, tc = Rc.copy(), tc.copy()
+            for c, (R, t) in cams.items():
+                if c in self.cameras:
+                    k = self.cameras.index(c)
+                    Rc[k], tc[k] = R, t
+        return poses, Rc, tc
+
+
+class _Projector:
+    """Points ``local`` (M, 3) fixed in frame objects' frames (``frame`` (M,) into the rig's
+    frames), seen by cameras (``cam`` (M,)): (M, 2) pixels and (M, 2, n) ∂pixel/∂x in one
+    compiled loop — :class:`teletwin.calibrate.model.PosedPoints`' maths (Oyama eqs. 6-8;
+    a frame's pose its nominal one with x's estimated slots put in; non-pose columns zero)
+    without its per-frame and per-camera numpy calls, which at a few hundred points cost
+    more than the arithmetic.
+    """
+
+    def __init__(
+        self,
+        rig: _Rig,
+        local: FloatArray,
+        frame: npt.NDArray[np.intp],
+        cam: npt.NDArray[np.intp],
+    ) -> None:
+        self.rig = rig
+        self.n = rig.n
+        self.local = np.ascontiguousarray(local, dtype=np.float64).reshape(-1, 3)
+        self.frame = np.ascontiguousarray(frame, dtype=np.intp)
+        self.cam = np.ascontiguousarray(cam, dtype=np.intp)
+
+    def rows(self, idx: npt.NDArray[np.intp]) -> _Projector:
+        """The points ``idx`` only."""
+        return _Projector(self.rig, self.local[idx], self.frame[idx], self.cam[idx])
+
+    def evaluate(
+        self,
+        x: FloatArray,
+        *,
+        jacobian: bool = True,
+        local: FloatArray | None = None,
+        cams: Mapping[str, tuple[FloatArray, FloatArray]] | None = None,
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """(M, 2) pixels and, if asked, (M, 2, n) ∂pixel/∂x at x; ``local`` replaces the
+        points (M, 3), ``cams`` some cameras' ``T_camera_world`` as (R, t)."""
+        from teletwin.calibrate._edges_compiled import project  # compiled on first use
+
+        points = self.local if local is None else np.ascontiguousarray(local, dtype=np.float64)
+        poses, Rc, tc = self.rig.at(x, cams)
+        m = points.shape[0]
+        uv = np.empty((m, 2))
+        J = np.zeros((m, 2, self.n)) if jacobian else np.zeros((0, 2, self.n))
+        project(points, self.frame, self.cam, poses, self.rig.columns, Rc, tc, self.rig.intr,
+                self.rig.dist, self.n, jacobian, uv, J)  # fmt: skip
+        return uv, J if jacobian else None
+
+    def along(
+        self,
+        x: FloatArray,
+        normal: FloatArray,
+        found: FloatArray,
+        sigma_px: float,
+        cams: Mapping[str, tuple[FloatArray, FloatArray]] | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Point-to-line residuals ``nᵀ (π(x) − found) / σ`` (M,) and their (M, n) ∂/∂x."""
+        from teletwin.calibrate._edges_compiled import along_normals  # compiled on first use
+
+        poses, Rc, tc = self.rig.at(x, cams)
+        m = self.local.shape[0]
+        r, J = np.empty(m), np.zeros((m, self.n))
+        along_normals(self.local, self.frame, self.cam, poses, self.rig.columns, Rc, tc,
+                      self.rig.intr, self.rig.dist, self.n, normal, found, 1.0 / sigma_px, r,
+                      J)  # fmt: skip
+        return r, J
+
+
+@dataclass(frozen=True)
 class _Samples:
     """One pyramid level's edge samples of all cameras, fixed on the model.
 
@@ -368,20 +491,65 @@ class _Samples:
     estimate); each pass re-projects them at the current estimate instead.
     """
 
-    cameras: npt.NDArray[np.str_]  # (M,)
     local: FloatArray  # (M, 3) in the frame object's frame
     tip: FloatArray  # (M, 3) 1 mm further along the sample's edge, same frame
     normal: FloatArray  # (M, 2) sampled image normal (its sign: away from the object)
     cluster: npt.NDArray[np.intp]  # (M,) one id per (camera, edge)
     group: npt.NDArray[np.intp]  # (M,) one id per stretch of an edge sharing a polarity
     cam_index: npt.NDArray[np.intp]  # (M,) the sample's camera, in the images' order
-    posed: PosedPoints  # the M samples
+    posed: _Projector  # the M samples
     pixel: FloatArray  # (M, 2) where they projected when sampled, full-resolution px
+
+
+def _frame_pose(values: Mapping[str, float]) -> tuple[FloatArray, FloatArray]:
+    """An object's pose (R, t) in the world from its values (``Rz(yaw) Ry(pitch) Rx(roll)``)."""
+    R, _ = rpy_matrix_and_derivatives(
+        values.get("roll", 0.0), values.get("pitch", 0.0), values.get("yaw", 0.0)
+    )
+    return R, np.array([values["position.x"], values["position.y"], values["position.z"]])
+
+
+def _rpy_quaternion(values: Mapping[str, float]) -> tuple[float, float, float, float]:
+    """wxyz of ``Rz(yaw) Ry(pitch) Rx(roll)`` (the half-angle products of the three)."""
+    r, p, y = (0.5 * values.get(k, 0.0) for k in ("roll", "pitch", "yaw"))
+    cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
+    return (
+        cy * cp * cr + sy * sp * sr,
+        cy * cp * sr - sy * sp * cr,
+        cy * sp * cr + sy * cp * sr,
+        sy * cp * cr - cy * sp * sr,
+    )
+
+
+def _quaternion_product(
+    a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+) -> tuple[float, float, float, float]:
+    """Hamilton product a b of wxyz quaternions."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _frame_values(scene: Scene, names: Sequence[str], x: FloatArray, frame: str) -> dict:
+    """The pose values (``position.x`` … ``yaw``) of ``frame`` with x's estimated ones."""
+    values = dict(scene.frame_values(frame))
+    prefix = f"{frame}."
+    for j, n in enumerate(names):
+        if n.startswith(prefix) and n[len(prefix) :] in _POSE:
+            values[n[len(prefix) :]] = float(x[j])
+    return values
 
 
 def _sample(
     scene: Scene,
-    scene_x: Scene,
+    rig: _Rig,
+    x: FloatArray,
     names: Sequence[str],
     cameras: Sequence[str],
     level: int,
@@ -390,34 +558,53 @@ def _sample(
     sampler: EdgeSampler,
     options: EdgeOptions,
     occluders: Sequence[Geom],
+    rigid: bool,
 ) -> _Samples:
+    """The level's samples drawn at x. ``rigid``: x holds object poses and camera mounts
+    only, so the sampler gets ``scene`` and the objects' motions from it (its expansion is
+    reused) instead of a new scene at x."""
     scale = 2.0**level
-    frames, cams, local, direction, normal, cluster, group, pixel = ([] for _ in range(8))
+    frames, local, direction, normal, cluster, group, pixel, cam_index = ([] for _ in range(8))
     next_id = 0
-    for cam_name in cameras:
+    # Each frame object's pose (R, t) at x.
+    values_x = {f: _frame_values(scene, names, x, f) for f in set(frames_of.values())}
+    at_x = {f: _frame_pose(v) for f, v in values_x.items()}
+    if rigid:
+        moved = {}
+        for f, (R, t) in at_x.items():
+            values_0 = scene.frame_values(f)
+            R0, t0 = _frame_pose(values_0)
+            # T(x) T(nominal)⁻¹: what moves the nominal scene's frame object to x.
+            w, v = _rpy_quaternion(values_x[f]), _rpy_quaternion(values_0)
+            q = _quaternion_product(w, (v[0], -v[1], -v[2], -v[3]))
+            moved[f] = SE3(np.array([*q, *(t - R @ R0.T @ t0)]))
+        moves = {o: moved[frames_of[o]] for o in objects}
+        mounts = {n: float(v) for n, v in zip(names, x, strict=True) if n.startswith("camera.")}
+        draw, seen_by = scene, scene.with_values(mounts) if mounts else scene
+    else:
+        moves = None
+        draw = seen_by = scene.with_values(dict(zip(names, x.tolist(), strict=True)))
+    for c, cam_name in enumerate(cameras):
         samples = sampler(
-            scene_x, scene_x.camera(cam_name), objects=objects,
-            spacing_px=options.spacing_px * scale, occluders=occluders,
+            draw, seen_by.camera(cam_name), objects=objects,
+            spacing_px=options.spacing_px * scale, occluders=occluders, moved=moves,
         )  # fmt: skip
         n = len(samples)
         if n == 0:
             continue
-        sample_frames = np.asarray([frames_of[o] for o in samples.objects])
+        of_frame = {o: rig.frames.index(frames_of[o]) for o in set(samples.objects)}
+        sample_frames = np.array([of_frame[o] for o in samples.objects], dtype=np.intp)
         # The samples in their frame object's frame at the current estimate (Oyama eq. 6
         # inverted), one rotation per frame.
         p_local = np.empty((n, 3))
         d_local = np.empty((n, 3))
-        for f in set(sample_frames.tolist()):
-            fv = scene_x.objects[f].values
-            R, _ = rpy_matrix_and_derivatives(
-                fv.get("roll", 0.0), fv.get("pitch", 0.0), fv.get("yaw", 0.0)
-            )
-            t = np.array([fv["position.x"], fv["position.y"], fv["position.z"]])
+        for f in set(of_frame.values()):
+            R, t = at_x[rig.frames[f]]
             rows = sample_frames == f
             p_local[rows] = (samples.p_world[rows] - t) @ R
             d_local[rows] = samples.direction_world[rows] @ R
         frames.append(sample_frames)
-        cams.append(np.full(n, cam_name))
+        cam_index.append(np.full(n, c, dtype=np.intp))
         local.append(p_local)
         direction.append(d_local)
         normal.append(samples.normal)
@@ -428,16 +615,14 @@ def _sample(
         next_id += int(inv.max()) + 1
     if not frames:
         none = np.zeros(0, dtype=np.intp)
-        return _Samples(np.zeros(0, np.str_), np.zeros((0, 3)), np.zeros((0, 3)),
-                        np.zeros((0, 2)), none, none, none,
-                        PosedPoints(scene, names, [], np.zeros((0, 3)), []),
+        return _Samples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 2)), none, none,
+                        none, _Projector(rig, np.zeros((0, 3)), none, none),
                         np.zeros((0, 2)))  # fmt: skip
-    f_all, c_all, p_all = np.concatenate(frames), np.concatenate(cams), np.vstack(local)
+    p_all, c_all = np.vstack(local), np.concatenate(cam_index)
     return _Samples(
-        c_all, p_all, p_all + _TANGENT_STEP_M * np.vstack(direction), np.vstack(normal),
+        p_all, p_all + _TANGENT_STEP_M * np.vstack(direction), np.vstack(normal),
         np.concatenate(cluster), np.unique(np.concatenate(group), return_inverse=True)[1],
-        np.array([list(cameras).index(c) for c in c_all.tolist()], dtype=np.intp),
-        PosedPoints(scene, names, f_all.tolist(), p_all, c_all.tolist()), np.vstack(pixel),
+        c_all, _Projector(rig, p_all, np.concatenate(frames), c_all), np.vstack(pixel),
     )  # fmt: skip
 
 
@@ -504,7 +689,9 @@ class _CameraMounts:
 class _EdgeTerm:
     """Whitened point-to-line residuals ``nᵀ (π(x) − u_found) / σ`` of matched samples and
     their Jacobian: analytic for object poses (the projection Jacobian along the normal),
-    forward differences for camera-mount parameters (``camera.<name>.*``).
+    forward differences for camera-mount parameters (``camera.<name>.*``). Both come from
+    one evaluation, kept for the x it was made at (LM asks for the Jacobian where it
+    has just evaluated the residuals).
 
     ``at`` = (x, pixels, ∂pixels/∂x) of all of ``posed``'s points, already evaluated at one
     x (the match's): residuals and Jacobian there cost nothing more.
@@ -512,38 +699,47 @@ class _EdgeTerm:
 
     def __init__(
         self,
-        posed: PosedPoints,
+        posed: _Projector,
         m: _Matched,
         mounts: _CameraMounts,
         *,
         at: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> None:
         self.m = m
-        self.posed = posed
         self.mounts = mounts
-        self._at = at
+        self._matched = posed.rows(m.rows)
+        self._normal = np.ascontiguousarray(m.normal, dtype=np.float64)
+        self._found = np.ascontiguousarray(m.found, dtype=np.float64)
+        self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        if at is not None:
+            x, uv, J = at
+            r = np.einsum("ij,ij->i", uv[m.rows] - m.found, m.normal) / m.sigma_px
+            Jr = np.einsum("mi,min->mn", m.normal, J[m.rows]) / m.sigma_px
+            self._last = (x.copy(), r, Jr)
 
-    def _pixels(self, x: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
-        if self._at is not None and np.array_equal(x, self._at[0]):
-            return self._at[1][self.m.rows], self._at[2][self.m.rows]
-        uv, J = self.posed.evaluate(x, jacobian=jacobian, cams=self.mounts.at(x))
-        return uv[self.m.rows], None if J is None else J[self.m.rows]
+    def _along(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self._matched.along(x, self._normal, self._found, self.m.sigma_px, self.mounts.at(x))
+
+    def _both(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        if self._last is not None and np.array_equal(x, self._last[0]):
+            return self._last[1], self._last[2]
+        r, J = self._along(x)
+        self._last = (x.copy(), r, J)
+        return r, J
 
     def residuals(self, x: FloatArray) -> FloatArray:
-        uv, _ = self._pixels(x, False)
-        return np.einsum("ij,ij->i", uv - self.m.found, self.m.normal) / self.m.sigma_px
+        return self._both(x)[0]
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        _, J = self._pixels(x, True)
-        assert J is not None
-        out = np.einsum("mi,min->mn", self.m.normal, J) / self.m.sigma_px
-        if self.mounts.columns:
-            r0 = self.residuals(x)
-            for j in self.mounts.columns:
-                xp = x.copy()
-                xp[j] += _FD_STEP
-                out[:, j] = (self.residuals(xp) - r0) / _FD_STEP
-        return out
+        r0, J = self._both(x)
+        if not self.mounts.columns:
+            return J
+        J = J.copy()
+        for j in self.mounts.columns:
+            xp = x.copy()
+            xp[j] += _FD_STEP
+            J[:, j] = (self._along(xp)[0] - r0) / _FD_STEP
+        return J
 
 
 def correlation_inflation(r: FloatArray, w: FloatArray, cluster: npt.NDArray[np.intp]) -> float:
@@ -626,6 +822,13 @@ def calibrate_edges(
             )
     names = tuple(estimate)
     frames, mounts = _pose_frames(scene, names, bool(points))
+    # Object poses and camera mounts only: the edges are drawn on the nominal scene moved
+    # rigidly, not on a new scene (expanded again) at each estimate.
+    rigid = all(
+        (n.partition(".")[0] in frames and n.partition(".")[2] in _POSE)
+        or (scene.mount_of(n) or ("",))[0].startswith("camera.")
+        for n in names
+    )
     # A camera mount is measured against the whole model; an object's pose against itself.
     objects = {o for o in scene.objects if mounts or _frame_of(scene, o) in frames}
     frames_of = {o: _frame_of(scene, o) for o in objects}
@@ -651,12 +854,12 @@ def calibrate_edges(
     robust_scale = 0.0
     camera_mounts = _CameraMounts(scene, names)
     cameras = list(images)
+    rig = _Rig.of(scene, names, cameras, set(frames_of.values()))
     stacks: list[tuple[npt.NDArray[np.float32], FloatArray]] = []
     for level in range(levels - 1, -1, -1):
         converged_level = False
-        samples = _sample(scene, scene.with_values(dict(zip(names, x.tolist(), strict=True))),
-                          names, cameras, level, objects, frames_of, sampler, opts,
-                          occluders)  # fmt: skip
+        samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of, sampler, opts,
+                          occluders, rigid)  # fmt: skip
         if not stacks:
             if options is None and np.unique(samples.cam_index).size == 1:
                 opts = ONE_CAMERA_OPTIONS
@@ -670,9 +873,8 @@ def calibrate_edges(
             passes += 1
             cams_x = camera_mounts.at(x)
             if redraw or (opts.resample_px <= 0 and not np.array_equal(x, drawn_at)):
-                scene_x = scene.with_values(dict(zip(names, x.tolist(), strict=True)))
-                samples = _sample(scene, scene_x, names, cameras, level, objects, frames_of,
-                                  sampler, opts, occluders)  # fmt: skip
+                samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of,
+                                  sampler, opts, occluders, rigid)  # fmt: skip
                 drawn_at, redraw = x.copy(), False
             projected = samples.posed.evaluate(x, jacobian=True, cams=cams_x)
             if not np.array_equal(x, drawn_at) and (
@@ -681,9 +883,8 @@ def calibrate_edges(
             ):
                 # The visible edges are found and sampled again only when the model has
                 # moved in the image since they were (visibility changes slowly).
-                scene_x = scene.with_values(dict(zip(names, x.tolist(), strict=True)))
-                samples = _sample(scene, scene_x, names, cameras, level, objects, frames_of,
-                                  sampler, opts, occluders)  # fmt: skip
+                samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of,
+                                  sampler, opts, occluders, rigid)  # fmt: skip
                 drawn_at, projected = x.copy(), None
             matched, uv, J_uv = _match(samples, x, cams_x, stacks[level], level, opts, projected)
             if matched.found.shape[0] == 0 and clicks is None:
@@ -722,7 +923,7 @@ def calibrate_edges(
                     parts.append(clicks.jacobian(z))
                 return np.vstack(parts)
 
-            res = levenberg_marquardt(
+            res: LMResult = levenberg_marquardt(
                 fun, x, step=np.full(len(names), 1e-7), jacobian=jac,
                 max_iterations=opts.lm_iterations, max_step=prior,
             )  # fmt: skip

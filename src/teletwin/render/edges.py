@@ -14,7 +14,7 @@ object, so that an edge's two sides keep the same meaning as the pose changes.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,9 +22,10 @@ import numpy.typing as npt
 
 from teletwin.camera import Camera
 from teletwin.errors import RenderError
+from teletwin.geometry import SE3
 from teletwin.render.mesh import ray_mesh_entry
 from teletwin.render.wireframe import silhouettes
-from teletwin.scene import Geom, Scene, edge_faces_camera
+from teletwin.scene import Edge, Geom, Scene
 
 __all__ = ["EdgeSamples", "occluded", "visible_edge_samples"]
 
@@ -62,88 +63,102 @@ class EdgeSamples:
         return len(self.objects)
 
 
-def _hit_box(o: FloatArray, d: FloatArray, half: FloatArray) -> FloatArray:
-    """Entry distance of rays o + t d (geom frame) into an axis-aligned box, inf if none."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        t1 = (-half - o) * inv
-        t2 = (half - o) * inv
-    lo = np.nanmax(np.minimum(t1, t2), axis=1)
-    hi = np.nanmin(np.maximum(t1, t2), axis=1)
-    return np.where((hi >= np.maximum(lo, 0.0)) & (lo > 0.0), lo, np.inf)
+_KIND = {"box": 0, "cylinder": 1, "sphere": 2}  # _edges_compiled's BOX, CYLINDER, SPHERE
 
 
-def _hit_cylinder(o: FloatArray, d: FloatArray, r: float, half_len: float) -> FloatArray:
-    """Entry distance into a solid cylinder of axis z (geom frame), inf if none."""
-    best = np.full(o.shape[0], np.inf)
-    a = d[:, 0] ** 2 + d[:, 1] ** 2
-    b = 2.0 * (o[:, 0] * d[:, 0] + o[:, 1] * d[:, 1])
-    c = o[:, 0] ** 2 + o[:, 1] ** 2 - r * r
-    disc = b * b - 4 * a * c
-    ok = (disc >= 0) & (a > 1e-15)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (-b - np.sqrt(np.where(ok, disc, 0.0))) / (2 * np.where(ok, a, 1.0))
-    z = o[:, 2] + t * d[:, 2]
-    side = ok & (t > 0) & (np.abs(z) <= half_len)
-    best[side] = t[side]
-    for zc in (-half_len, half_len):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tc = (zc - o[:, 2]) / d[:, 2]
-        px = o[:, 0] + tc * d[:, 0]
-        py = o[:, 1] + tc * d[:, 1]
-        cap = np.isfinite(tc) & (tc > 0) & (px * px + py * py <= r * r)
-        best = np.where(cap & (tc < best), tc, best)
-    return best
+@dataclass(frozen=True)
+class _Solids:
+    """Solids as arrays for the compiled ray cast: kind, geom frame (R world ← geom, t),
+    size, bounding radius; mesh solids apart (with their R, t), for the numpy ray cast."""
+
+    kind: npt.NDArray[np.intp]
+    R: FloatArray
+    t: FloatArray
+    size: FloatArray
+    radius: FloatArray
+    meshes: tuple[tuple[Geom, FloatArray, FloatArray], ...]
 
 
-def _hit_sphere(o: FloatArray, d: FloatArray, r: float) -> FloatArray:
-    b = np.einsum("ij,ij->i", o, d)
-    c = np.einsum("ij,ij->i", o, o) - r * r
-    disc = b * b - c
-    t = -b - np.sqrt(np.maximum(disc, 0.0))
-    return np.where((disc >= 0) & (t > 0), t, np.inf)
+def _solids(
+    geoms: Sequence[Geom], moved: Mapping[str, tuple[FloatArray, FloatArray]] | None = None
+) -> _Solids:
+    """The solids ``geoms``, each moved by ``moved[its object]`` (R, t) when given; a shape
+    without a ray test hides nothing."""
+    from teletwin.render._edges_compiled import solid_frames  # compiled on first use
+
+    moves = dict(moved or {})
+    order = {o: m for m, o in enumerate(moves)}
+    R_move = np.array([R for R, _ in moves.values()]).reshape(-1, 3, 3)
+    t_move = np.array([t for _, t in moves.values()]).reshape(-1, 3)
+    tested = [g for g in geoms if g.shape in _KIND or g.shape == "mesh"]
+    pose = np.array([g.T_world_geom.wxyz_xyz for g in tested]).reshape(-1, 7)
+    move = np.array([order.get(g.object, -1) for g in tested], dtype=np.intp)
+    R, t = solid_frames(pose, move, R_move, t_move)
+    prim = np.array([g.shape != "mesh" for g in tested], dtype=bool)
+    meshes = tuple((g, R[k], t[k]) for k, g in enumerate(tested) if not prim[k])
+    size = np.array([g.size for g in tested], dtype=np.float64).reshape(-1, 3)[prim]
+    # A bound of each solid about its centre (the cylinder's generously).
+    norm = np.linalg.norm(size, axis=1)
+    box = np.array([g.shape == "box" for g in tested if g.shape != "mesh"], dtype=bool)
+    return _Solids(
+        np.array([_KIND[g.shape] for g in tested if g.shape != "mesh"], dtype=np.intp),
+        np.ascontiguousarray(R[prim]), np.ascontiguousarray(t[prim]), size,
+        np.where(box, 0.5 * norm, norm), meshes,
+    )  # fmt: skip
 
 
-def _entry(geom: Geom, origin_world: FloatArray, dirs_world: FloatArray) -> FloatArray:
-    R = geom.T_world_geom.rotation().as_matrix()
-    o = np.broadcast_to((origin_world - geom.T_world_geom.translation()) @ R, dirs_world.shape)
-    d = dirs_world @ R
-    if geom.shape == "box":
-        return _hit_box(np.ascontiguousarray(o), d, 0.5 * np.asarray(geom.size))
-    if geom.shape == "cylinder":
-        return _hit_cylinder(np.ascontiguousarray(o), d, geom.size[0], 0.5 * geom.size[2])
-    if geom.shape == "sphere":
-        return _hit_sphere(np.ascontiguousarray(o), d, geom.size[0])
-    if geom.shape == "mesh":
-        return ray_mesh_entry(np.ascontiguousarray(o), d, geom)
-    return np.full(d.shape[0], np.inf)  # a shape without a ray test hides nothing
+def _hidden(solids: _Solids, c_world: FloatArray, p_world: FloatArray) -> npt.NDArray[np.bool_]:
+    from teletwin.render._edges_compiled import hidden_by_solids  # compiled on first use
 
-
-def occluded(geoms: Sequence[Geom], camera: Camera, p_world: FloatArray) -> npt.NDArray[np.bool_]:
-    """(N,) whether one of the solids ``geoms`` lies between ``camera`` and each point (N, 3)."""
-    c = camera.position_world
-    v = np.asarray(p_world, dtype=np.float64) - c
+    v = np.asarray(p_world, dtype=np.float64) - c_world
     dist = np.linalg.norm(v, axis=1)
     dirs = v / np.maximum(dist, 1e-12)[:, None]
     limit = dist - np.maximum(_HIDDEN_TOL_M, _HIDDEN_TOL_REL * dist)
     hidden = np.zeros(len(dist), dtype=bool)
-    for g in geoms:
-        # Bounding-sphere test first: most solids are nowhere near the rays.
-        centre = g.T_world_geom.translation() - c
-        radius = (
-            float(np.linalg.norm(g.size))
-            if g.shape != "box"
-            else 0.5 * float(np.linalg.norm(g.size))
-        )
-        along = dirs @ centre
-        near = (along > -radius) & (along < dist + radius)
-        near &= np.sum(centre * centre) - along * along <= radius * radius
-        if not near.any():
-            continue
-        rows = np.flatnonzero(near & ~hidden)
+    if solids.kind.size:
+        hidden_by_solids(np.array(c_world, dtype=np.float64), dirs, dist, limit, solids.kind,
+                         solids.R, solids.t, solids.size, solids.radius, hidden)  # fmt: skip
+    for g, R, t in solids.meshes:
+        rows = np.flatnonzero(~hidden)
         if rows.size:
-            hidden[rows] |= _entry(g, c, dirs[rows]) < limit[rows]
+            o = np.broadcast_to((c_world - t) @ R, (rows.size, 3))
+            hidden[rows] |= ray_mesh_entry(np.ascontiguousarray(o), dirs[rows] @ R, g) < limit[rows]
     return hidden
+
+
+def occluded(geoms: Sequence[Geom], camera: Camera, p_world: FloatArray) -> npt.NDArray[np.bool_]:
+    """(N,) whether one of the solids ``geoms`` lies between ``camera`` and each point (N, 3).
+
+    An exact ray cast (compiled): boxes by the slab test, cylinders and spheres by their
+    quadrics, meshes by their triangles; a bounding-sphere test first.
+    """
+    return _hidden(_solids(geoms), camera.position_world, p_world)
+
+
+def _facing(edges: Sequence[Edge], c: FloatArray) -> list[tuple[str, FloatArray, FloatArray]]:
+    """(object, a, b) of the edges with a face towards the camera at c
+    (:func:`teletwin.scene.edge_faces_camera`, all edges at once)."""
+    if not edges:
+        return []
+    a = np.array([e.a_world for e in edges])
+    b = np.array([e.b_world for e in edges])
+    counts = [e.normals_world.shape[0] for e in edges]
+    sees = np.array([k == 0 for k in counts])
+    if sum(counts):
+        normals = np.concatenate([e.normals_world for e in edges if e.normals_world.shape[0]])
+        owner = np.repeat(np.arange(len(edges)), counts)
+        towards = np.einsum("ij,ij->i", normals, c - 0.5 * (a + b)[owner]) > 0.0
+        sees |= np.bincount(owner[towards], minlength=len(edges)) > 0
+    return [(e.object, e.a_world, e.b_world) for e, s in zip(edges, sees, strict=True) if s]
+
+
+def _origin_world(scene: Scene, obj: str) -> FloatArray:
+    """Where ``scene.T_world_object(obj)`` puts the object's origin (a button's pose is its
+    joint's: expanded; any other object's is its position, not worth a rotation)."""
+    o = scene.objects[obj]
+    if o.kind == "button":
+        return scene.T_world_object(obj).translation()
+    return np.array([o.values["position.x"], o.values["position.y"], o.values["position.z"]])
 
 
 def visible_edge_samples(
@@ -155,6 +170,7 @@ def visible_edge_samples(
     end_margin_px: float = 4.0,
     image_margin_px: float = 4.0,
     occluders: Sequence[Geom] | None = None,
+    moved: Mapping[str, SE3] | None = None,
 ) -> EdgeSamples:
     """Samples along the visible edges of ``objects`` (default all) seen by ``camera``.
 
@@ -162,6 +178,10 @@ def visible_edge_samples(
         occluders: the solids that can hide a sample besides those of ``objects``
             (default: every other solid of the scene). A caller that moves only some
             objects passes the others' solids once instead of re-expanding the scene.
+        moved: object → rigid motion ``T`` (world frame) that puts it where it is seen:
+            its geometry is ``T`` applied to ``scene``'s (the occluders are not moved). A
+            caller estimating poses passes one scene and the motions instead of a new
+            scene per estimate, whose objects would all be expanded again.
         spacing_px: distance between samples along the projected edge.
         end_margin_px: no sample closer than this to an edge's projected ends.
         image_margin_px: no sample closer than this to the image border.
@@ -177,74 +197,63 @@ def visible_edge_samples(
             raise RenderError(f"unknown object(s) {unknown}; valid: {sorted(scene.objects)}")
     wanted = list(scene.objects) if objects is None else list(dict.fromkeys(objects))
     intr = camera.intrinsics
-    T = camera.T_camera_world
-    Rc, tc = T.rotation().as_matrix(), T.translation()
+    # T_camera_world = T_world_camera⁻¹ from its matrix: R_cw = R_wcᵀ, t_cw = −R_wcᵀ t_wc.
+    R_wc = camera.T_world_camera.rotation().as_matrix()
+    Rc = np.ascontiguousarray(R_wc.T)
+    tc = -(Rc @ camera.T_world_camera.translation())
 
     def to_cam(p: FloatArray) -> FloatArray:
         return p @ Rc.T + tc
 
     c_world = camera.position_world
-    own = [g for o in wanted for g in scene.expand(o).geoms]
-    segments = [
-        (e.object, e.a_world, e.b_world)
+    moves = {
+        o: (moved[o].rotation().as_matrix(), moved[o].translation())
         for o in wanted
-        for e in scene.expand(o).edges
-        if edge_faces_camera(c_world, e)
-    ] + silhouettes(own, c_world)
+        if moved and o in moved
+    }
+    # An object's edges facing the camera and its silhouettes, judged where ``scene`` has
+    # it (the camera moved by T⁻¹ instead), then moved by T.
+    c_in = {o: (c_world - moves[o][1]) @ moves[o][0] if o in moves else c_world for o in wanted}
+    facing = [s for o in wanted for s in _facing(scene.expand(o).edges, c_in[o])]
+    segments = facing + [s for o in wanted for s in silhouettes(scene.expand(o).geoms, c_in[o])]
     empty = EdgeSamples(
         camera.name, (), np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 2)),
         np.zeros((0, 2)), np.zeros((0, 3)),
     )  # fmt: skip
     if not segments:
         return empty
-    # All segments at once: ends in the camera, their projections, how many samples each.
+    from teletwin.render._edges_compiled import sample_segments  # compiled on first use
+
+    index = {o: i for i, o in enumerate(wanted)}
     seg_obj = [o for o, _, _ in segments]
     a = np.array([sa for _, sa, _ in segments])
     b = np.array([sb for _, _, sb in segments])
-    a_c, b_c = to_cam(a), to_cam(b)
-    in_front = np.flatnonzero((a_c[:, 2] > camera.near_m) & (b_c[:, 2] > camera.near_m))
-    uv_a, uv_b = intr.project_camera(a_c[in_front]), intr.project_camera(b_c[in_front])
-    length = np.linalg.norm(uv_b - uv_a, axis=1)
-    usable = length - 2 * end_margin_px
-    ok = usable > 0
-    seg, uv_a, uv_b, length, usable = in_front[ok], uv_a[ok], uv_b[ok], length[ok], usable[ok]
-    if seg.size == 0:
+    for o, (R, t) in moves.items():
+        rows = [i for i, so in enumerate(seg_obj) if so == o]
+        a[rows], b[rows] = a[rows] @ R.T + t, b[rows] @ R.T + t
+    # Each object's origin in the camera: the normals point away from its projection.
+    origins = np.array([_origin_world(scene, o) for o in wanted])
+    for o, (R, t) in moves.items():
+        origins[index[o]] = R @ origins[index[o]] + t
+    origins_c = to_cam(origins)
+    ahead = origins_c[:, 2] > camera.near_m
+    centre = np.zeros((len(wanted), 2))
+    centre[ahead] = intr.project_camera(origins_c[ahead])
+    kept, k, p, pixel, normal = sample_segments(
+        a, b, np.array([index[o] for o in seg_obj], dtype=np.intp), centre, ahead,
+        np.ascontiguousarray(Rc), np.array(tc, dtype=np.float64),
+        np.array([intr.fx, intr.fy, intr.cx, intr.cy]),
+        np.array(intr.distortion, dtype=np.float64), float(camera.near_m),
+        float(spacing_px), float(end_margin_px),
+    )  # fmt: skip
+    if kept.size == 0:
         return empty
-    count = (usable // spacing_px).astype(np.intp) + 1
-    first = np.cumsum(count) - count
-    k = np.repeat(np.arange(seg.size), count)  # (N,) which kept segment
-    j = np.arange(k.size) - first[k]
-    s_px = end_margin_px + ((usable - (count - 1) * spacing_px) / 2)[k] + spacing_px * j
-    t = s_px / length[k]
-    ab = b[seg] - a[seg]
-    p = a[seg][k] + t[:, None] * ab[k]
-    # The tangent from the projection of nearby points (lens distortion bends edges).
-    eps = np.minimum(0.25, 0.5 / length)[k]
-    fwd = intr.project_camera(to_cam(a[seg][k] + np.minimum(t + eps, 1)[:, None] * ab[k]))
-    back = intr.project_camera(to_cam(a[seg][k] + np.maximum(t - eps, 0)[:, None] * ab[k]))
-    tangent = fwd - back
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-    # Away from the object's projected centre (the first kept segment's middle when the
-    # centre is behind the camera), judged at each segment's middle sample.
-    names_kept = [seg_obj[i] for i in seg]
-    centres: dict[str, FloatArray] = {}
-    for i, obj in enumerate(names_kept):
-        if obj not in centres:
-            centre_c = to_cam(scene.T_world_object(obj).translation()[None])
-            centres[obj] = (
-                intr.project_camera(centre_c)[0]
-                if centre_c[0, 2] > camera.near_m
-                else 0.5 * (uv_a[i] + uv_b[i])
-            )
-    centre = np.array([centres[o] for o in names_kept])
-    mid = 0.5 * (uv_a + uv_b)
-    flip = np.einsum("ij,ij->i", mid - centre, normal[first + count // 2]) < 0
-    normal[flip[k]] *= -1.0
+    names_kept = [seg_obj[i] for i in kept]
+    ab = b[kept] - a[kept]
     direction = ab / np.linalg.norm(ab, axis=1, keepdims=True)
-    pixel = intr.project_camera(to_cam(p))
-    solids = scene.geoms() if occluders is None else [*occluders, *own]
-    keep = intr.inside(pixel, margin_px=image_margin_px) & ~occluded(solids, camera, p)
+    own = [g for o in wanted for g in scene.expand(o).geoms]
+    solids = _solids(scene.geoms() if occluders is None else [*occluders, *own], moves)
+    keep = intr.inside(pixel, margin_px=image_margin_px) & ~_hidden(solids, c_world, p)
     idx = np.flatnonzero(keep)
     return EdgeSamples(
         camera=camera.name,

@@ -1,0 +1,195 @@
+"""The compiled loops of the edge calibration (numba), imported on first use.
+
+Kept apart from :mod:`~teletwin.calibrate.edges` so that importing it stays cheap (numba's
+own import is ~0.5 s) and so that numba caches the machine code on disk (``cache=True``
+caches module-level functions only). Each loop is documented where it is used:
+:class:`teletwin.calibrate.edges._Projector` (the samples' pixels and ∂pixel/∂x, the same
+maths as :class:`teletwin.calibrate.model.PosedPoints`) and
+:func:`teletwin.calibrate.edges.search_along_normals` (the moving-edges search).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+njit = numba.njit(cache=True, nogil=True)
+
+
+@njit
+def project(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, jacobian, uv, J):
+    # Points local[i] (frame frame[i]'s coordinates) seen by camera cam[i]: pixels uv (M, 2)
+    # and, if jacobian, ∂uv/∂x into J (M, 2, n) (left untouched where columns[f, k] < 0:
+    # pose slot k of frame f is not estimated). Frame f's pose: poses[f] = x y z roll pitch
+    # yaw, R = Rz(yaw) Ry(pitch) Rx(roll); the camera: T_camera_world = (Rc[c], tc[c]),
+    # intr[c] = fx fy cx cy, dist[c] = k1 k2 p1 p2 k3. x_c = Rc (R p + t) + tc (Oyama eq. 6),
+    # then eqs. 7-8 with OpenCV's lens distortion.
+    F = poses.shape[0]
+    R = np.empty((F, 3, 3))
+    dR = np.empty((F, 3, 3, 3))
+    for f in range(F):
+        cr, sr = math.cos(poses[f, 3]), math.sin(poses[f, 3])
+        cp, sp = math.cos(poses[f, 4]), math.sin(poses[f, 4])
+        cy, sy = math.cos(poses[f, 5]), math.sin(poses[f, 5])
+        R[f, 0, 0] = cy * cp
+        R[f, 0, 1] = cy * sp * sr - sy * cr
+        R[f, 0, 2] = cy * sp * cr + sy * sr
+        R[f, 1, 0] = sy * cp
+        R[f, 1, 1] = sy * sp * sr + cy * cr
+        R[f, 1, 2] = sy * sp * cr - cy * sr
+        R[f, 2, 0] = -sp
+        R[f, 2, 1] = cp * sr
+        R[f, 2, 2] = cp * cr
+        # ∂R/∂roll
+        dR[f, 0, 0, 0] = 0.0
+        dR[f, 0, 0, 1] = cy * sp * cr + sy * sr
+        dR[f, 0, 0, 2] = -cy * sp * sr + sy * cr
+        dR[f, 0, 1, 0] = 0.0
+        dR[f, 0, 1, 1] = sy * sp * cr - cy * sr
+        dR[f, 0, 1, 2] = -sy * sp * sr - cy * cr
+        dR[f, 0, 2, 0] = 0.0
+        dR[f, 0, 2, 1] = cp * cr
+        dR[f, 0, 2, 2] = -cp * sr
+        # ∂R/∂pitch
+        dR[f, 1, 0, 0] = -cy * sp
+        dR[f, 1, 0, 1] = cy * cp * sr
+        dR[f, 1, 0, 2] = cy * cp * cr
+        dR[f, 1, 1, 0] = -sy * sp
+        dR[f, 1, 1, 1] = sy * cp * sr
+        dR[f, 1, 1, 2] = sy * cp * cr
+        dR[f, 1, 2, 0] = -cp
+        dR[f, 1, 2, 1] = -sp * sr
+        dR[f, 1, 2, 2] = -sp * cr
+        # ∂R/∂yaw
+        dR[f, 2, 0, 0] = -sy * cp
+        dR[f, 2, 0, 1] = -sy * sp * sr - cy * cr
+        dR[f, 2, 0, 2] = -sy * sp * cr + cy * sr
+        dR[f, 2, 1, 0] = cy * cp
+        dR[f, 2, 1, 1] = cy * sp * sr - sy * cr
+        dR[f, 2, 1, 2] = cy * sp * cr + sy * sr
+        dR[f, 2, 2, 0] = 0.0
+        dR[f, 2, 2, 1] = 0.0
+        dR[f, 2, 2, 2] = 0.0
+    q = np.empty(3)  # R p + t, world frame
+    pc = np.empty(3)
+    dpc = np.empty((3, 6))  # ∂x_c/∂pose
+    for i in range(local.shape[0]):
+        f, c = frame[i], cam[i]
+        for a in range(3):
+            q[a] = (
+                R[f, a, 0] * local[i, 0] + R[f, a, 1] * local[i, 1] + R[f, a, 2] * local[i, 2]
+                + poses[f, a]
+            )  # fmt: skip
+        for a in range(3):
+            pc[a] = Rc[c, a, 0] * q[0] + Rc[c, a, 1] * q[1] + Rc[c, a, 2] * q[2] + tc[c, a]
+        iz = 1.0 / pc[2]
+        x, y = pc[0] * iz, pc[1] * iz
+        k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
+        r2 = x * x + y * y
+        radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        fx, fy = intr[c, 0], intr[c, 1]
+        uv[i, 0] = fx * xd + intr[c, 2]
+        uv[i, 1] = fy * yd + intr[c, 3]
+        if not jacobian:
+            continue
+        dradial = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2
+        d00 = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x
+        d01 = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
+        d11 = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x
+        # ∂uv/∂x_c = diag(f) D ∂(x, y)/∂x_c
+        a00, a01, a02 = fx * d00 * iz, fx * d01 * iz, -fx * (d00 * x + d01 * y) * iz
+        a10, a11, a12 = fy * d01 * iz, fy * d11 * iz, -fy * (d01 * x + d11 * y) * iz
+        for a in range(3):
+            for k in range(3):
+                dpc[a, k] = Rc[c, a, k]
+            for k in range(3):
+                s = 0.0
+                for b in range(3):
+                    db = (
+                        dR[f, k, b, 0] * local[i, 0] + dR[f, k, b, 1] * local[i, 1]
+                        + dR[f, k, b, 2] * local[i, 2]
+                    )  # fmt: skip
+                    s += Rc[c, a, b] * db
+                dpc[a, 3 + k] = s
+        for k in range(6):
+            j = columns[f, k]
+            if j < 0:
+                continue
+            J[i, 0, j] = a00 * dpc[0, k] + a01 * dpc[1, k] + a02 * dpc[2, k]
+            J[i, 1, j] = a10 * dpc[0, k] + a11 * dpc[1, k] + a12 * dpc[2, k]
+
+
+@njit
+def along_normals(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, normal, found,
+                  inv_sigma, r, Jr):  # fmt: skip
+    # Point-to-line residuals r (M,) = normal · (π(x) − found) · inv_sigma and their
+    # Jacobian Jr (M, n) (left untouched in non-pose columns), π as in project.
+    m = local.shape[0]
+    uv = np.empty((m, 2))
+    J = np.zeros((m, 2, n))
+    project(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, True, uv, J)
+    for i in range(m):
+        n0, n1 = normal[i, 0], normal[i, 1]
+        r[i] = (n0 * (uv[i, 0] - found[i, 0]) + n1 * (uv[i, 1] - found[i, 1])) * inv_sigma
+        for j in range(n):
+            Jr[i, j] = (n0 * J[i, 0, j] + n1 * J[i, 1, j]) * inv_sigma
+
+
+@njit
+def _bilinear(img, x, y):
+    # Bilinear interpolation with the border repeated (cv2.BORDER_REPLICATE).
+    h, w = img.shape
+    x = min(max(x, 0.0), w - 1.0)
+    y = min(max(y, 0.0), h - 1.0)
+    x0 = min(int(x), w - 2) if w > 1 else 0
+    y0 = min(int(y), h - 2) if h > 1 else 0
+    fx, fy = x - x0, y - y0
+    x1, y1 = min(x0 + 1, w - 1), min(y0 + 1, h - 1)
+    top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
+    bottom = img[y1, x0] * (1.0 - fx) + img[y1, x1] * fx
+    return top * (1.0 - fy) + bottom * fy
+
+
+@njit
+def search(grey, pixel, normal, group, n_groups, search_px, min_gradient, offset, ok):
+    # The moving-edges search of search_along_normals (see there), one sample at a time:
+    # the profile along the normal (mean of three lines 1 px apart along the edge), its
+    # central difference g, each group's polarity from the sum of its samples' strongest
+    # gradients, then each sample's strongest gradient of that polarity refined by a
+    # parabola. Writes offset (N,) and ok (N,).
+    n = pixel.shape[0]
+    width = 2 * search_px + 1
+    g = np.empty((n, width))
+    profile = np.empty(width + 2)
+    vote = np.zeros(n_groups)
+    for i in range(n):
+        px, py, nx, ny = pixel[i, 0], pixel[i, 1], normal[i, 0], normal[i, 1]
+        for kk in range(width + 2):
+            k = kk - search_px - 1.0
+            s = 0.0
+            for tau in (-1.0, 0.0, 1.0):
+                s += _bilinear(grey, px + k * nx - tau * ny, py + k * ny + tau * nx)
+            profile[kk] = s / 3.0
+        best, strongest = -1.0, 0.0
+        for j in range(width):
+            g[i, j] = 0.5 * (profile[j + 2] - profile[j])
+            if abs(g[i, j]) > best:
+                best, strongest = abs(g[i, j]), g[i, j]
+        vote[group[i]] += strongest
+    for i in range(n):
+        polarity = 1.0 if vote[group[i]] >= 0.0 else -1.0
+        b = 0
+        for j in range(1, width):
+            if g[i, j] * polarity > g[i, b] * polarity:
+                b = j
+        top = g[i, b] * polarity
+        ok[i] = 0 < b < width - 1 and top >= min_gradient
+        bc = min(max(b, 1), width - 2)
+        s_m, s_0, s_p = g[i, bc - 1] * polarity, g[i, bc] * polarity, g[i, bc + 1] * polarity
+        denom = s_m - 2.0 * s_0 + s_p
+        delta = 0.5 * (s_m - s_p) / denom if denom < 0.0 else 0.0
+        offset[i] = (b - search_px) + min(max(delta, -0.5), 0.5)
