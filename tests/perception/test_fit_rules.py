@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 
 from teletwin.errors import FitError
-from teletwin.perception.fit_rules import CHUNK, check_extent, chunked, judge, subsample
+from teletwin.perception.fit_rules import (
+    CHUNK,
+    check_extent,
+    chunked,
+    judge,
+    subsample,
+    unit_normals,
+)
 
 
 def test_subsample_is_seeded_sorted_and_only_for_large_clouds() -> None:
@@ -39,3 +46,12 @@ def test_check_extent() -> None:
     check_extent(np.array([[0, 0, 0], [0.011, 0, 0]]), 0.005, "plane")  # 11 mm > 2 × 5 mm
     with pytest.raises(FitError, match=r"span 0\.009 m, less than twice the threshold"):
         check_extent(np.array([[0, 0, 0], [0.009, 0, 0]]), 0.005, "plane")
+
+
+def test_unit_normals_scales_rows_and_marks_nan_and_zero_rows_unusable() -> None:
+    raw = np.array([[0.0, 3.0, 4.0], [np.nan, 0.0, 1.0], [0.0, 0.0, 0.0], [1e-13, 0.0, 0.0]])
+    got, ok = unit_normals(raw, 4, "plane")
+    assert ok.tolist() == [True, False, False, False]
+    assert got.tolist() == [[0.0, 0.6, 0.8], [0.0] * 3, [0.0] * 3, [0.0] * 3]
+    with pytest.raises(FitError, match=r"normals must be \(3, 3\)"):
+        unit_normals(raw, 3, "plane")

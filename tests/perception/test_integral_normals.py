@@ -137,22 +137,75 @@ def test_each_normal_is_the_pca_of_its_own_window() -> None:
     assert checked > 1000
 
 
-def test_one_pass_integral_image_is_numpys_two_cumsums_bit_for_bit() -> None:
-    # The compiled integral images keep numpy.cumsum's order of additions (down the rows, then
-    # along them), so the window sums — differences of large totals — round as they did.
-    from teletwin.perception._compiled import integral_image
+def _window_normals(cloud: Cloud, ring_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compiled loop alone, with a ring of ``ring_rows`` integral-image rows."""
+    from teletwin.perception._compiled import depth_change_distance, depth_image, window_normals
 
+    assert cloud.image_shape is not None
+    h, w = cloud.image_shape
+    rows, cols = _pixels(cloud)
+    p = cloud.points
+    z = depth_image(h, w, rows, cols, p[:, 2].astype(np.float32))
+    dist = depth_change_distance(z, np.float32(0.02))
+    n = len(p)
+    out, cov, ok, status = (
+        np.empty((n, 3)),
+        np.empty((n, 6)),
+        np.empty(n, bool),
+        np.empty(n, np.int8),
+    )
+    ring = np.empty((ring_rows, w + 1, 10))
+    done = window_normals(
+        h, w, rows, cols, np.zeros(0, np.int64), dist, 10.0, 10, np.ones(n, bool), p,
+        p.mean(axis=0), np.zeros(3), ring, out, cov, ok, status,
+    )  # fmt: skip
+    assert done == 0
+    return out, ok, ring
+
+
+def test_integral_images_are_numpys_two_cumsums_bit_for_bit_and_a_ring_changes_nothing() -> None:
+    # The integral images keep numpy.cumsum's order of additions (down the rows, then along
+    # them), so the window sums — differences of large totals — round as they did. A ring as
+    # tall as the image holds them all at the end; the 14 rows the normals use give the same
+    # bits.
     rng = np.random.default_rng(5)
-    h, w = 37, 53
-    pix = np.sort(rng.choice(h * w, 1500, replace=False))
-    rows, cols = np.divmod(pix, w)
-    p = rng.uniform(-1.0, 1.0, (1500, 3)) + np.array([0.0, 0.0, 2.0])
-    mean = p.mean(axis=0)
-    got = integral_image(h, w, rows, cols, p, mean)
-    q = p - mean
-    raw = np.zeros((h + 1, w + 1, 10))
+    depth = _plane_depth(np.array([0.0, 0.6, -0.8]), 1.0) * (
+        1 + 0.01 * rng.standard_normal((K.height, K.width))
+    )
+    depth[rng.random(depth.shape) < 0.01] = 0.0  # holes: windows of every side
+    cloud = depth_to_cloud(depth, K)
+    full_n, full_ok, ii = _window_normals(cloud, K.height + 1)
+    ring_n, ring_ok, _ = _window_normals(cloud, 14)
+    q = cloud.points - cloud.points.mean(axis=0)
+    raw = np.zeros((K.height + 1, K.width + 1, 10))
     x, y, z = q.T
+    rows, cols = _pixels(cloud)
     raw[rows + 1, cols + 1] = np.column_stack(
         [np.ones(len(q)), x, y, z, x * x, x * y, x * z, y * y, y * z, z * z]
     )
-    assert np.array_equal(got, np.cumsum(np.cumsum(raw, axis=0), axis=1))
+    assert np.array_equal(ii, np.cumsum(np.cumsum(raw, axis=0), axis=1))
+    assert full_ok.sum() > 5_000
+    assert np.array_equal(ring_ok, full_ok) and np.array_equal(ring_n, full_n)
+
+
+def test_points_out_of_pixel_order_get_the_same_normals() -> None:
+    rng = np.random.default_rng(6)
+    depth = _plane_depth(np.array([0.0, 0.6, -0.8]), 1.0) * (
+        1 + 0.002 * rng.standard_normal((K.height, K.width))
+    )
+    cloud = depth_to_cloud(depth, K)
+    want, ok_want = integral_image_normals(cloud)
+    perm = rng.permutation(len(cloud))
+    rows, cols = _pixels(cloud)
+    shuffled = Cloud(
+        points=cloud.points[perm],
+        sigma_z_m=cloud.sigma_z_m[perm],
+        rows=rows[perm],
+        cols=cols[perm],
+        image_shape=cloud.image_shape,
+    )
+    got, ok = integral_image_normals(shuffled)
+    assert ok_want.sum() > 10_000
+    # Not bit for bit: the sums are taken about the mean, which rounds by the points' order.
+    assert np.array_equal(ok, ok_want[perm])
+    assert np.max(np.abs(got - want[perm])) < 1e-9  # measured 7e-12

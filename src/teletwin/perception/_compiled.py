@@ -523,35 +523,6 @@ def depth_change_distance(z, factor):
 
 
 @njit
-def integral_image(h, w, rows, cols, p, mean):
-    # (h + 1, w + 1, 10) sums of 1, x, y, z, xx, xy, xz, yy, yz, zz of p − mean, in one pass
-    # with numpy.cumsum's order of additions (down the rows, then along them): a running sum
-    # down each column, and each entry that plus its left neighbour. Each entry is written
-    # once (a pixel → point index image instead of a zeroed array and a scatter).
-    at = np.full((h, w), -1, dtype=np.int64)
-    for t in range(rows.shape[0]):
-        at[rows[t], cols[t]] = t
-    out = np.empty((h + 1, w + 1, 10))
-    out[0, :, :] = 0.0
-    down = np.zeros((w + 1, 10))
-    v = np.empty(10)
-    for r in range(1, h + 1):
-        out[r, 0, :] = 0.0
-        for c in range(1, w + 1):
-            t = at[r - 1, c - 1]
-            if t >= 0:
-                x, y, zz = p[t, 0] - mean[0], p[t, 1] - mean[1], p[t, 2] - mean[2]
-                v[0], v[1], v[2], v[3] = 1.0, x, y, zz
-                v[4], v[5], v[6], v[7] = x * x, x * y, x * zz, y * y
-                v[8], v[9] = y * zz, zz * zz
-                for k in range(10):
-                    down[c, k] += v[k]
-            for k in range(10):
-                out[r, c, k] = out[r, c - 1, k] + down[c, k]
-    return out
-
-
-@njit
 def depth_image(h, w, rows, cols, z):
     # (h, w) float32 depth of each pixel, NaN where the cloud has no point.
     out = np.full((h, w), np.float32(np.nan))
@@ -561,18 +532,56 @@ def depth_image(h, w, rows, cols, z):
 
 
 @njit
+def integral_row(k, ring, down, at, p, mean):
+    # Row k ≥ 1 of the (h + 1, w + 1, 10) integral images of 1, x, y, z, xx, xy, xz, yy, yz, zz
+    # of p − mean, into ring[k % len(ring)], with numpy.cumsum's order of additions (down the
+    # rows, then along them): down (w + 1, 10) holds each column's running sum over the rows
+    # above, and each entry is that plus its left neighbour. at (h, w): pixel → point, or −1.
+    w = at.shape[1]
+    row = ring[k % ring.shape[0]]
+    row[0, :] = 0.0
+    v = np.empty(10)
+    for c in range(1, w + 1):
+        t = at[k - 1, c - 1]
+        if t >= 0:
+            x, y, zz = p[t, 0] - mean[0], p[t, 1] - mean[1], p[t, 2] - mean[2]
+            v[0], v[1], v[2], v[3] = 1.0, x, y, zz
+            v[4], v[5], v[6], v[7] = x * x, x * y, x * zz, y * y
+            v[8], v[9] = y * zz, zz * zz
+            for j in range(10):
+                down[c, j] += v[j]
+        for j in range(10):
+            row[c, j] = row[c - 1, j] + down[c, j]
+
+
+@njit
 def window_normals(
-    ii, rows, cols, dist, smoothing, border, which, pts, origin, out, cov, ok, status
-):
-    # For each point: window side ⌊min(distance, smoothing)⌋ px, defined where that minimum
-    # is > 2 px, the pixel is ≥ border px inside the image and ``which`` holds (ok); window
-    # sums in 4 look-ups, covariance Σppᵀ/n − p̄p̄ᵀ, its smallest eigenvector, turned to face
-    # ``origin`` (out, (N, 3)). status 0 where λ₀ is repeated: cov[t] (N, 6) then holds the
-    # covariance's 6 entries (the caller decides with eigh and turns them).
-    h, w = dist.shape
+    h, w, rows, cols, order, dist, smoothing, border, which, pts, mean, origin, ring, out, cov,
+    ok, status,
+):  # fmt: skip
+    # For each point, in the pixel order ``order`` (row-major; empty: the points' own order,
+    # already row-major): window side ⌊min(distance, smoothing)⌋ px, defined where that
+    # minimum is > 2 px, the pixel is ≥ border px inside the image and ``which`` holds (ok);
+    # window sums in 4 look-ups of the integral images, covariance Σppᵀ/n − p̄p̄ᵀ, its
+    # smallest eigenvector, turned to face ``origin`` (out, (N, 3)). status 0 where λ₀ is
+    # repeated: cov[t] (N, 6) then holds the covariance's 6 entries (the caller decides with
+    # eigh and turns them). The integral images are made a row at a time, as the windows
+    # reach them, into ``ring`` (R, w + 1, 10), row k in ring[k % R]: a window spans
+    # ≤ smoothing + 1 rows, so R ≥ smoothing + 4 keeps every row a window still needs (the
+    # 25 MB of whole images written once and read back was a third of this loop's time).
+    # With R > h the ring is the whole integral image at the end. Returns −1 if R is short.
+    n = rows.shape[0]
+    at = np.full((h, w), -1, dtype=np.int64)
+    for t in range(n):
+        at[rows[t], cols[t]] = t
+    nring = ring.shape[0]
+    down = np.zeros((w + 1, 10))
+    ring[0, :, :] = 0.0
+    made = 0
     vec = np.empty(3)
     s = np.empty(10)
-    for t in range(rows.shape[0]):
+    for q in range(n):
+        t = order[q] if order.shape[0] > 0 else q
         r, c = rows[t], cols[t]
         smooth = min(np.float64(dist[r, c]), smoothing)
         good = (
@@ -592,16 +601,22 @@ def window_normals(
         half = side // 2
         r0, c0 = r - half, c - half
         r1, c1 = r0 + side, c0 + side
+        while made < r1:
+            made += 1
+            integral_row(made, ring, down, at, pts, mean)
+        if r0 <= made - nring:
+            return -1
+        a0, a1 = ring[r0 % nring], ring[r1 % nring]
         for k in range(10):
-            s[k] = ii[r1, c1, k] - ii[r0, c1, k] - ii[r1, c0, k] + ii[r0, c0, k]
-        n = max(s[0], 1.0)
-        mx, my, mz = s[1] / n, s[2] / n, s[3] / n
-        c00 = s[4] / n - mx * mx
-        c01 = s[5] / n - mx * my
-        c02 = s[6] / n - mx * mz
-        c11 = s[7] / n - my * my
-        c12 = s[8] / n - my * mz
-        c22 = s[9] / n - mz * mz
+            s[k] = a1[c1, k] - a0[c1, k] - a1[c0, k] + a0[c0, k]
+        m = max(s[0], 1.0)
+        mx, my, mz = s[1] / m, s[2] / m, s[3] / m
+        c00 = s[4] / m - mx * mx
+        c01 = s[5] / m - mx * my
+        c02 = s[6] / m - mx * mz
+        c11 = s[7] / m - my * my
+        c12 = s[8] / m - my * mz
+        c22 = s[9] / m - mz * mz
         if smallest_eigvec(c00, c01, c02, c11, c12, c22, vec):
             e0, e1, e2 = origin[0] - pts[t, 0], origin[1] - pts[t, 1], origin[2] - pts[t, 2]
             sign = -1.0 if vec[0] * e0 + vec[1] * e1 + vec[2] * e2 < 0 else 1.0
@@ -610,6 +625,26 @@ def window_normals(
             cov[t, 0], cov[t, 1], cov[t, 2] = c00, c01, c02
             cov[t, 3], cov[t, 4], cov[t, 5] = c11, c12, c22
             status[t] = 0
+    if nring > h:
+        while made < h:
+            made += 1
+            integral_row(made, ring, down, at, pts, mean)
+    return 0
+
+
+@njit
+def unit_rows(nrm, out, ok):
+    # fit_rules.unit_normals in one pass: each row over its length where that is finite and
+    # > 1e-12 (ok), else zeros.
+    for t in range(nrm.shape[0]):
+        x, y, z = nrm[t, 0], nrm[t, 1], nrm[t, 2]
+        length = np.sqrt(x * x + y * y + z * z)
+        good = np.isfinite(length) and length > 1e-12
+        ok[t] = good
+        if good:
+            out[t, 0], out[t, 1], out[t, 2] = x / length, y / length, z / length
+        else:
+            out[t, 0], out[t, 1], out[t, 2] = 0.0, 0.0, 0.0
     return 0
 
 
@@ -749,11 +784,15 @@ def cylinder_normal_equations(params, e1, e2, pts, res, scale, tukey_c, weights,
     # cylinder._residuals_and_jacobian (−t n̂·e₁, −t n̂·e₂, −n̂·e₁, −n̂·e₂, −1); the weights
     # (Tukey's biweight at tukey_c σ if tukey_c > 0, else Huber's at 3 σ; σ = scale) are
     # written to ``weights``.
+    # The sums are scalars (the 20 entries kept in registers, not in the arrays: 4× faster),
+    # each added in the points' order as before.
     a0, a1, a2 = params[0], params[1], params[2]
     u0, u1, u2 = params[3], params[4], params[5]
-    jtwj[:, :] = 0.0
-    jtwr[:] = 0.0
-    row = np.empty(5)
+    f0, f1, f2, f3, f4 = e1[0], e1[1], e1[2], e2[0], e2[1]
+    f5 = e2[2]
+    g0 = g1 = g2 = g3 = g4 = 0.0
+    h00 = h01 = h02 = h03 = h04 = h11 = h12 = h13 = h14 = 0.0
+    h22 = h23 = h24 = h33 = h34 = h44 = 0.0
     for t in range(pts.shape[0]):
         a = abs(res[t]) / scale
         if tukey_c > 0.0:
@@ -768,14 +807,40 @@ def cylinder_normal_equations(params, e1, e2, pts, res, scale, tukey_c, weights,
         along = v0 * u0 + v1 * u1 + v2 * u2
         w0, w1, w2 = v0 - along * u0, v1 - along * u1, v2 - along * u2
         inv = 1.0 / max(np.sqrt(w0 * w0 + w1 * w1 + w2 * w2), 1e-300)
-        n1 = (w0 * e1[0] + w1 * e1[1] + w2 * e1[2]) * inv
-        n2 = (w0 * e2[0] + w1 * e2[1] + w2 * e2[2]) * inv
-        row[0], row[1], row[2], row[3], row[4] = -along * n1, -along * n2, -n1, -n2, -1.0
-        for i in range(5):
-            wi = wt * row[i]
-            jtwr[i] += wi * res[t]
-            for j in range(i, 5):
-                jtwj[i, j] += wi * row[j]
+        n1 = (w0 * f0 + w1 * f1 + w2 * f2) * inv
+        n2 = (w0 * f3 + w1 * f4 + w2 * f5) * inv
+        r0, r1, r2, r3, r4 = -along * n1, -along * n2, -n1, -n2, -1.0
+        e = res[t]
+        wi = wt * r0
+        g0 += wi * e
+        h00 += wi * r0
+        h01 += wi * r1
+        h02 += wi * r2
+        h03 += wi * r3
+        h04 += wi * r4
+        wi = wt * r1
+        g1 += wi * e
+        h11 += wi * r1
+        h12 += wi * r2
+        h13 += wi * r3
+        h14 += wi * r4
+        wi = wt * r2
+        g2 += wi * e
+        h22 += wi * r2
+        h23 += wi * r3
+        h24 += wi * r4
+        wi = wt * r3
+        g3 += wi * e
+        h33 += wi * r3
+        h34 += wi * r4
+        wi = wt * r4
+        g4 += wi * e
+        h44 += wi * r4
+    jtwr[0], jtwr[1], jtwr[2], jtwr[3], jtwr[4] = g0, g1, g2, g3, g4
+    jtwj[0, 0], jtwj[0, 1], jtwj[0, 2], jtwj[0, 3], jtwj[0, 4] = h00, h01, h02, h03, h04
+    jtwj[1, 1], jtwj[1, 2], jtwj[1, 3], jtwj[1, 4] = h11, h12, h13, h14
+    jtwj[2, 2], jtwj[2, 3], jtwj[2, 4] = h22, h23, h24
+    jtwj[3, 3], jtwj[3, 4], jtwj[4, 4] = h33, h34, h44
     for i in range(5):
         for j in range(i):
             jtwj[i, j] = jtwj[j, i]

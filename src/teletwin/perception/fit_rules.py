@@ -134,13 +134,12 @@ def unit_normals(normals: npt.ArrayLike, n: int, what: str) -> tuple[FloatArray,
         raise FitError(
             f"no {what} found: normals must be ({n}, 3) like the points, got {nrm.shape}"
         )
-    length = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
-    ok = np.isfinite(length) & (length > 1e-12)
-    # One division over all rows, then zeros where unusable: the masked gathers it replaces
-    # took 11 of 12 ms on 120,000 normals.
-    with np.errstate(all="ignore"):
-        out = nrm / np.where(ok, length, 1.0)[:, None]
-    out[~ok] = 0.0
+    from teletwin.perception._compiled import unit_rows  # compiled on first use
+
+    # One compiled pass (NumPy's length, test, division and zeroing took 2 ms on 120,000).
+    out = np.empty((n, 3))
+    ok = np.empty(n, dtype=np.bool_)
+    unit_rows(np.ascontiguousarray(nrm), out, ok)
     return out, ok
 
 

@@ -15,9 +15,11 @@ out-of-row reads at the ends of a row in the distance transform (here the row en
 
 Sums are taken in float64 about the cloud's mean, so the covariance ``Σppᵀ/n − p̄p̄ᵀ`` does
 not cancel away at sensor ranges; the distance transform is float32 with PCL's order of
-additions (its floor is the window side). The loops are compiled (numba, on first use): the
-integral images in one pass (in numpy.cumsum's order of additions), and the window
-side, test, sums, eigenvector and its turn toward the sensor in one loop over the points.
+additions (its floor is the window side). The loops are compiled (numba, on first use): one
+loop walks the points row by row through the grid and takes each one's window side, test,
+sums, eigenvector and its turn toward the sensor; the integral images (in numpy.cumsum's
+order of additions) are made a row at a time as the windows reach them, into a ring of the
+rows still in use, not written whole (25 MB for 640 × 480) and read back.
 """
 
 from __future__ import annotations
@@ -81,11 +83,9 @@ def integral_image_normals(
     from teletwin.perception._compiled import (  # compiled on first use
         depth_change_distance,
         depth_image,
-        integral_image,
         window_normals,
     )
 
-    ii = integral_image(h, w, rows, cols, pts, pts.mean(axis=0))
     z = depth_image(h, w, rows, cols, pts[:, 2].astype(np.float32))
     dist = depth_change_distance(z, np.float32(max_depth_change_factor))
     which_b = (
@@ -93,15 +93,20 @@ def integral_image_normals(
         if which is None
         else np.ascontiguousarray(np.asarray(which, dtype=bool).reshape(n))
     )
+    key = rows.astype(np.int64) * w + cols  # the windows walk the grid row by row
+    row_major = bool(np.all(key[1:] > key[:-1]))
+    order = np.zeros(0, dtype=np.int64) if row_major else np.argsort(key, kind="stable")
     out = np.empty((n, 3))
     cov6 = np.empty((n, 6))  # written only where λ₀ is repeated (its pages stay unmapped)
     ok = np.empty(n, dtype=np.bool_)
     status = np.empty(n, dtype=np.int8)
     origin = np.asarray(origin_m, dtype=np.float64).reshape(3)
-    window_normals(
-        ii, rows, cols, dist, float(smoothing_px), int(smoothing_px), which_b, pts, origin, out,
-        cov6, ok, status,
+    ring = np.empty((int(smoothing_px) + 4, w + 1, 10))  # the integral images' rows in use
+    done = window_normals(
+        h, w, rows, cols, order, dist, float(smoothing_px), int(smoothing_px), which_b, pts,
+        pts.mean(axis=0), origin, ring, out, cov6, ok, status,
     )  # fmt: skip
+    assert done == 0, "the ring of integral-image rows is shorter than a window"
     flat = np.flatnonzero(status == 0)
     if len(flat):  # λ₀ repeated: eigh decides, as in smallest_eigenvectors
         c = cov6[flat]

@@ -200,14 +200,13 @@ def sample_indices(rng: np.random.Generator, n: int, m: int, s: int) -> IntArray
 
 
 def _local_optimise(
-    model: SacModel, params: FloatArray, cost: float, t: float, rounds: int
+    model: SacModel, params: FloatArray, cost: float, t: float, rounds: int, res: FloatArray
 ) -> tuple[FloatArray, float, FloatArray]:
     """LO-RANSAC: refit on the inliers while the MSAC cost falls; returns |residuals| too.
 
-    ``cost`` is the MSAC cost of ``params``; a refit's cost comes from the residuals that the
-    next round needs anyway (one pass over the points a round).
+    ``cost`` and ``res`` are the MSAC cost and |residuals| of ``params``; a refit's cost comes
+    from the residuals that the next round needs anyway (one pass over the points a round).
     """
-    res = np.abs(model.residuals(params[None], None)[0])
     for _ in range(rounds):
         inl = np.flatnonzero(res < t)
         if len(inl) < model.sample_size:
@@ -255,10 +254,19 @@ def run_msac(
         params = params[ok]
         pre_cost = model_costs(model, params, preview, t)
         cand = params[int(np.argmin(pre_cost))]
-        cand_cost = float(model_costs(model, cand[None], None, t)[0])
+        if best_params is None:
+            # The first candidate becomes the best whatever its cost: its residuals, which
+            # LO needs, give the cost too (one pass over the points fewer).
+            cand_res = np.abs(model.residuals(cand[None], None)[0])
+            cand_cost = float(msac_cost(cand_res, t))
+        else:
+            cand_cost = float(model_costs(model, cand[None], None, t)[0])
+            cand_res = None
         if cand_cost < best_cost:
+            if cand_res is None:
+                cand_res = np.abs(model.residuals(cand[None], None)[0])
             best_params, best_cost, best_res = _local_optimise(
-                model, cand, cand_cost, t, options.lo_rounds
+                model, cand, cand_cost, t, options.lo_rounds, cand_res
             )
             n_in = int(np.count_nonzero(best_res < t))
             needed = required_iterations(n_in / n_points, s, options.confidence)
