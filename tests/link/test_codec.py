@@ -54,7 +54,9 @@ def commands(draw):
         expires_s=t + draw(st.floats(0.0, 100.0)),
         T_world_ee_target=draw(poses()),
         gripper_target_m=draw(st.floats(0.0, 0.2)),
+        gripper_force_n=draw(st.floats(0.0, 1e3)),
         mode=draw(st.sampled_from(["move", "hold"])),
+        session_id=draw(seqs),
     )
 
 
@@ -154,28 +156,26 @@ FRAME = RgbdFrame(
     ("mutate", "reason", "field"),
     [
         (lambda w: w.update(kind="teleport"), "unknown_kind", "kind"),
-        (lambda w: w.update(version=CMD.version + 1), "bad_version", "version"),
-        (lambda w: w.pop("expires_s"), "missing_field", "expires_s"),
+        (lambda w: w.update(version=FRAME.version + 1), "bad_version", "version"),
+        (lambda w: w.pop("t_s"), "missing_field", "t_s"),
         (lambda w: w.update(colour="red"), "unknown_field", "colour"),
-        (lambda w: w.update(expires_s=float("nan")), "bad_field", "expires_s"),
-        (lambda w: w.update(expires_s="soon"), "bad_field", "expires_s"),
+        (lambda w: w.update(t_s=float("nan")), "bad_field", "t_s"),
+        (lambda w: w.update(t_s="soon"), "bad_field", "t_s"),
+        (lambda w: w.update(T_world_sensor=[0, 0, 0, 0, 0, 0, 0]), "bad_field", "T_world_sensor"),
+        (lambda w: w.update(T_world_sensor=[2, 0, 0, 0, 0, 0, 0]), "bad_field", "T_world_sensor"),
+        (lambda w: w.update(T_world_sensor=[1, 0, 0]), "bad_field", "T_world_sensor"),
         (
-            lambda w: w.update(T_world_ee_target=[0, 0, 0, 0, 0, 0, 0]),
+            lambda w: w.update(T_world_sensor=[1, 0, 0, 0, True, 0, 0]),
             "bad_field",
-            "T_world_ee_target",
+            "T_world_sensor",
         ),
-        (
-            lambda w: w.update(T_world_ee_target=[2, 0, 0, 0, 0, 0, 0]),
-            "bad_field",
-            "T_world_ee_target",
-        ),
-        (lambda w: w.update(T_world_ee_target=[1, 0, 0]), "bad_field", "T_world_ee_target"),
-        (lambda w: w.update(mode="fly"), "bad_field", "mode"),
+        (lambda w: w.update(sensor=""), "bad_field", "sensor"),
         (lambda w: w.update(seq=-3), "bad_field", "seq"),
     ],
 )
-def test_decode_names_what_is_wrong_in_a_command(mutate, reason, field):
-    w = wire(CMD)
+def test_decode_names_what_is_wrong_in_a_map(mutate, reason, field):
+    # States and commands have their fixed layout: tests/link/test_fixed_wire.py.
+    w = wire(FRAME)
     mutate(w)
     with pytest.raises(MessageError) as info:
         decode(repack(w))
@@ -293,8 +293,8 @@ def test_an_unforeseen_failure_in_a_field_check_is_a_message_error(monkeypatch):
     def broken(wxyz_xyz):
         raise ZeroDivisionError("a bug in a field check")
 
-    data = encode(CMD)
-    monkeypatch.setattr(codec, "SE3", broken)  # the check of the command's pose
+    data = encode(FRAME)
+    monkeypatch.setattr(codec, "SE3", broken)  # the check of the frame's pose
     with pytest.raises(MessageError, match="ZeroDivisionError") as info:
         decode(data)
     assert info.value.reason == "malformed"
@@ -385,8 +385,13 @@ def test_random_msgpack_structures_only_raise_project_errors(value):
     only_project_errors(msgpack.packb(value, use_bin_type=True))
 
 
+MAP_KINDS = [m for m in ALL_KINDS if not isinstance(m, Command | SiteState)]
+"""(States and commands have a fixed layout: tests/link/test_fixed_wire.py holds their
+decoder to their constructors' verdicts, field by field.)"""
+
+
 @settings(max_examples=400, deadline=None)
-@given(st.sampled_from(ALL_KINDS), st.data())
+@given(st.sampled_from(MAP_KINDS), st.data())
 def test_a_wrong_value_in_any_field_only_raises_project_errors(msg, data):
     w = wire(msg)
     for name in data.draw(st.lists(st.sampled_from(sorted(w)), min_size=1, max_size=3)):

@@ -293,11 +293,21 @@ def test_a_rejected_new_session_command_changes_nothing():
 def test_a_version_1_command_without_a_session_is_refused_by_the_codec():
     import msgpack
 
-    from teletwin.link.codec import Decoder, encode
+    from teletwin.link.codec import Decoder, decode, encode
 
-    wire = msgpack.unpackb(encode(cmd(1, 1.0)))
-    del wire["session_id"]
-    wire["version"] = 1
+    c = cmd(1, 1.0)
+    assert decode(encode(c)).session_id == c.session_id  # v2 (the fixed layout) carries it
+    wire = {  # how a v1 command travelled, before sessions (a msgpack map)
+        "kind": "command",
+        "version": 1,
+        "seq": 1,
+        "t_s": 1.0,
+        "expires_s": c.expires_s,
+        "T_world_ee_target": c.T_world_ee_target.wxyz_xyz.tolist(),
+        "gripper_target_m": c.gripper_target_m,
+        "gripper_force_n": c.gripper_force_n,
+        "mode": c.mode,
+    }
     dec = Decoder()
     assert dec(msgpack.packb(wire, use_bin_type=True)) is None
     assert dec.dropped == {"bad_version": 1}

@@ -9,7 +9,6 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from teletwin.geometry import SO3
-from teletwin.link.codec import encode
 from teletwin.link.messages import Command
 from teletwin.missions import Session, SessionConfig
 from teletwin.scene import load_world
@@ -120,9 +119,10 @@ def test_a_message_that_overflows_numpy_is_dropped_and_the_loop_lives() -> None:
 
     s = _session()
     s.run_for(0.1)
-    # An ~80-byte site state whose q_rad shape [2**32, 2**32] wraps to 0 elements in int64.
-    wire = msgpack.unpackb(encode(s.server.state()), raw=False)
-    wire["q_rad"] = ["<f8", [2**32, 2**32], b""]
+    # A raw camera image whose pixels' shape [2**32, 2**32] wraps to 0 elements in int64 (a
+    # state's arrays have a fixed layout now, whose sizes cannot overflow).
+    wire = {"kind": "camera_image", "version": 1, "seq": 1, "t_s": 0.1, "camera": "left",
+            "encoding": "raw", "pixels": ["|u1", [2**32, 2**32], b""], "data": b""}  # fmt: skip
     s.link.master.send(msgpack.packb(wire, use_bin_type=True))
     s.link.site.send(msgpack.packb(wire, use_bin_type=True))
     s.run_for(0.2)
@@ -211,6 +211,22 @@ def wire_commands(draw, now_s, seq):
     return {"kind": "command", "version": 2, "session_id": 0, **fields}
 
 
+def command_bytes(wire):
+    """``wire`` in the command's fixed layout (``teletwin.link.fixed_wire``) when its values
+    fit it (any numbers do); else as a msgpack map, which the codec refuses as it is."""
+    import struct
+
+    import msgpack
+
+    try:
+        mode = {"move": 0, "hold": 1}.get(wire["mode"], 2) if isinstance(wire["mode"], str) else 3
+        return struct.pack("<BBBQQ11d", 0x43, 2, mode, wire["seq"], wire["session_id"],
+                           wire["t_s"], wire["expires_s"], *wire["T_world_ee_target"],
+                           wire["gripper_target_m"], wire["gripper_force_n"])  # fmt: skip
+    except (struct.error, TypeError):
+        return msgpack.packb(wire, use_bin_type=True)
+
+
 @pytest.fixture(scope="module")
 def e2e():
     s = Session(load_world("smoke-lever"), seed=0, config=SessionConfig(delay_s=0.0))
@@ -229,13 +245,11 @@ def e2e():
 @settings(max_examples=150, deadline=None)
 @given(st.data())
 def test_no_decoded_command_puts_a_non_finite_value_into_the_site(e2e, data) -> None:
-    import msgpack
-
     s, applied = e2e
     seq = s.server.guard.current.seq + 1 if s.server.guard.current is not None else 0
     wire = data.draw(wire_commands(s.now_s, seq))
     del applied[:]
-    s.link.master.send(msgpack.packb(wire, use_bin_type=True))
+    s.link.master.send(command_bytes(wire))
     s.run_for(0.003)  # the site loop must survive whatever arrived
     for cmd, verdict in applied:
         event("site accepted" if verdict.accepted else "site rejected")

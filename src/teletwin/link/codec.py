@@ -1,6 +1,10 @@
 """Safe binary encoding of link messages: msgpack maps, numpy arrays as (dtype, shape, bytes).
 
-Never pickle: a message from the link is data, not code. The wire form of a message is a
+Never pickle: a message from the link is data, not code. Site states and commands, sent
+every tick, have a fixed binary layout (:mod:`teletwin.link.fixed_wire`: a tag byte, a
+version byte, numbers at fixed offsets); :func:`decode` tells it by its first byte, which
+no msgpack map starts with, and refuses a map of those two kinds. The wire form of every
+other message is a
 msgpack map ``{"kind": …, "version": …, <field>: <value>, …}``; arrays travel as
 ``[dtype_str, shape, raw_bytes]`` with a whitelisted little-endian dtype, poses as 7 floats
 ``wxyz_xyz``. :func:`decode` checks the kind, the version, that exactly the expected fields
@@ -37,6 +41,7 @@ import numpy as np
 from teletwin.errors import GeometryError, LinkError, MessageError
 from teletwin.geometry import SE3
 from teletwin.link.compression import decode_depth, decode_rgb, encode_depth, encode_rgb
+from teletwin.link.fixed_wire import FIXED_TAGS, decode_fixed, encode_command, encode_state
 from teletwin.link.messages import CameraImage, Command, Event, Message, RgbdFrame, SiteState
 
 __all__ = ["DEFAULT_MAX_MESSAGE_BYTES", "Decoder", "decode", "encode"]
@@ -47,9 +52,9 @@ to (a raw 640×480 RGB-D frame is about 2.2 MB)."""
 
 _LOG = logging.getLogger("teletwin.link")
 
-_CLASSES: dict[str, type[Any]] = {
-    cls.kind: cls for cls in (SiteState, CameraImage, RgbdFrame, Command, Event)
-}
+_CLASSES: dict[str, type[Any]] = {cls.kind: cls for cls in (CameraImage, RgbdFrame, Event)}
+"""The kinds that travel as msgpack maps."""
+_FIXED = {cls.kind: cls.version for cls in FIXED_TAGS.values()}
 _DTYPES = {np.dtype(t).str: np.dtype(t) for t in (np.float64, np.float32, np.uint8, np.uint16)}
 _QUATERNION_NORM_TOL = 1e-6
 _MAX_ARRAY_BYTES = 2**62
@@ -61,15 +66,20 @@ _IMAGE_ENCODINGS = ("png", "jpeg")
 
 
 def encode(msg: Message) -> bytes:
-    """Encode a message as msgpack bytes.
+    """Encode a message: a state or command in its fixed layout, the others as msgpack.
 
     Raises:
-        MessageError: if ``msg`` is not a link message.
+        MessageError: if ``msg`` is not a link message (or a state with > 255 joints).
     """
-    if type(msg) not in _CLASSES.values():
+    if type(msg) is SiteState:
+        return encode_state(msg)
+    if type(msg) is Command:
+        return encode_command(msg)
+    cls = type(msg)
+    if cls not in _CLASSES.values():
         raise MessageError(
-            f"encode: {type(msg).__name__} is not a link message; valid: "
-            f"{sorted(c.__name__ for c in _CLASSES.values())}",
+            f"encode: {cls.__name__} is not a link message; valid: "
+            f"{sorted(c.__name__ for c in (*_CLASSES.values(), SiteState, Command))}",
             reason="unknown_kind",
         )
     wire: dict[str, Any] = {"kind": msg.kind, "version": msg.version}
@@ -83,7 +93,8 @@ def encode(msg: Message) -> bytes:
 
 
 def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Message:
-    """Decode and validate msgpack bytes from the link.
+    """Decode and validate bytes from the link (a fixed-layout state or command, or a
+    msgpack map).
 
     Args:
         data: the bytes received.
@@ -113,6 +124,8 @@ def _decode(data: bytes, max_bytes: int) -> Message:
             f"decode: message of {len(data)} bytes exceeds max_bytes={max_bytes}",
             reason="too_large",
         )
+    if data and data[0] in FIXED_TAGS:
+        return decode_fixed(data)
     try:
         wire = msgpack.unpackb(data, raw=False, strict_map_key=True)
     except (ValueError, TypeError, OverflowError, msgpack.UnpackException) as exc:
@@ -126,8 +139,15 @@ def _decode(data: bytes, max_bytes: int) -> Message:
     kind = wire.pop("kind", None)
     cls = _CLASSES.get(kind) if isinstance(kind, str) else None
     if cls is None:
+        if kind in _FIXED:  # how a state or command travelled before its fixed layout
+            raise MessageError(
+                f"decode: a {kind} as a msgpack map (version {wire.get('version')!r}) is not "
+                f"supported; valid: its fixed layout, version {_FIXED[kind]}",
+                reason="bad_version",
+                field="version",
+            )
         raise MessageError(
-            f"decode: unknown kind {kind!r}; valid: {sorted(_CLASSES)}",
+            f"decode: unknown kind {kind!r}; valid: {sorted([*_CLASSES, *_FIXED])}",
             reason="unknown_kind",
             field="kind",
         )
@@ -209,7 +229,7 @@ def _to_wire(name: str, value: Any) -> Any:
     if isinstance(value, np.ndarray):
         arr = np.ascontiguousarray(value)
         return [arr.dtype.str, list(arr.shape), arr.tobytes()]
-    if name in ("task_state", "data") and not isinstance(value, bytes):
+    if name == "data" and not isinstance(value, bytes):
         return dict(value)
     return value
 
@@ -364,13 +384,7 @@ def _is_power_of_ten(n: int) -> bool:
 
 
 _CONVERTERS: dict[str, Callable[[str, str, Any], Any]] = {
-    "T_world_ee": _pose_from_wire,
     "T_world_sensor": _pose_from_wire,
-    "T_world_ee_target": _pose_from_wire,
-    "q_rad": _array_from_wire,
-    "qd_rad_per_s": _array_from_wire,
-    "finger_force_n": _array_from_wire,
-    "wrist_wrench_n_nm": _array_from_wire,
     "pixels": _array_or_none_from_wire,
     "rgb": _array_from_wire,
     "depth": _array_from_wire,
