@@ -25,6 +25,7 @@ force and phantom errors within 10 % of in-process.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
@@ -220,7 +221,9 @@ def _row(parts: list[dict[str, Any]]) -> dict[str, Any]:
     row |= _quantiles_us(ready)
     if not np.array_equal(arrival, ready):  # raw: one stamp, nothing to decode
         row["to_arrival"] = _quantiles_us(arrival)  # the endpoint's stamp, before decoding
+        row["decode"] = _quantiles_us(ready - arrival)  # ready − arrival (ZenohEndpoint)
     row["send_call_p50_us"] = round(float(np.percentile(calls, 50) * 1e6), 1)
+    row["send_call_p99_us"] = round(float(np.percentile(calls, 99) * 1e6), 1)
     return row
 
 
@@ -266,13 +269,20 @@ def run_flow(
 
 
 def bench_latency(
-    templates: Path, *, rounds: int = LATENCY_ROUNDS, measure_s: float = ROUND_MEASURE_S
+    templates: Path,
+    *,
+    rounds: int = LATENCY_ROUNDS,
+    measure_s: float = ROUND_MEASURE_S,
+    configs: Sequence[str] = tuple(CONFIGS),
 ) -> dict[str, Any]:
-    """The four configs in interleaved rounds (raw, ours, emulated 0, emulated 0.1, raw, …),
-    so that the machine's changing load falls on each alike."""
-    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in CONFIGS}
+    """The configs in interleaved rounds (raw, ours, emulated 0, emulated 0.1, raw, …), so
+    that the machine's changing load falls on each alike. ``configs`` (names of
+    :data:`CONFIGS`, raw Zenoh always among them) picks some, for a shorter run."""
+    configs = ["raw_zenoh", *(c for c in configs if c != "raw_zenoh")]
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in configs}
     for r in range(rounds):
-        for name, (impl, delay_s) in CONFIGS.items():
+        for name in configs:
+            impl, delay_s = CONFIGS[name]
             runs[name].append(run_flow(impl, templates, delay_s=delay_s, measure_s=measure_s))
             print(f"  latency round {r + 1}/{rounds} {name} done", flush=True)
     rows: dict[str, Any] = {}
@@ -286,7 +296,7 @@ def bench_latency(
     ratios: dict[str, Any] = {}
     for flow in FLOWS:
         raw = rows["raw_zenoh"][flow]
-        for name in ("zenoh_endpoint", "emulated_0s", "emulated_0.1s"):
+        for name in configs[1:]:
             ours = rows[name][flow]
             ratios[f"{name}/{flow}"] = {
                 "p50_ratio": round(ours["p50_us"] / raw["p50_us"], 2),
@@ -596,18 +606,53 @@ def bench_missions(seeds: Sequence[int] = MISSION_SEEDS) -> dict[str, Any]:
     return out
 
 
+def _parse(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m bench.bench_link",
+        description="Issue 11's link bench; without parts, all of them.",
+    )
+    p.add_argument("parts", nargs="*", metavar="PART", help=f"of {list(PARTS)}")
+    p.add_argument("--rounds", type=int, default=LATENCY_ROUNDS, help="latency rounds")
+    p.add_argument(
+        "--round-s", type=float, default=ROUND_MEASURE_S, help="latency: seconds per round"
+    )
+    p.add_argument(
+        "--configs",
+        default=",".join(CONFIGS),
+        help=f"latency: comma-separated, of {list(CONFIGS)} (raw_zenoh always runs)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=RESULTS, help=f"results file (default {RESULTS.name})"
+    )
+    args = p.parse_args(argv)
+    if set(args.parts) - set(PARTS):
+        p.error(f"unknown part(s) {sorted(set(args.parts) - set(PARTS))}; parts: {list(PARTS)}")
+    args.configs = [c for c in args.configs.split(",") if c]
+    unknown = sorted(set(args.configs) - set(CONFIGS))
+    if unknown:
+        p.error(f"unknown config(s) {unknown}; valid: {list(CONFIGS)}")
+    return args
+
+
+PARTS = ("latency", "detection", "frames", "missions")
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """``python -m bench.bench_link [PART …] [--rounds N] [--round-s S] [--configs A,B]
+    [--out FILE]``:
+    the parts named (all by default) with the others' last numbers kept. A short latency
+    run for comparing changes: ``latency --rounds 3 --round-s 8 --configs
+    raw_zenoh,zenoh_endpoint`` (the goal's numbers: the default 4 rounds of 15 s)."""
+    opts = _parse(argv or [])
     result: dict[str, Any] = {
         "issue": 11,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "loadavg_start": [round(x, 2) for x in os.getloadavg()],
     }
-    every = ("latency", "detection", "frames", "missions")
-    parts = set(argv or every)
-    if parts - set(every):
-        raise SystemExit(f"unknown part(s) {sorted(parts - set(every))}; parts: {list(every)}")
-    if argv and RESULTS.is_file():  # some parts only: keep the others' last numbers
-        result = json.loads(RESULTS.read_text()) | result
+    every = PARTS
+    parts = set(opts.parts or every)
+    if opts.parts and opts.out.is_file():  # some parts only: keep the others' last numbers
+        result = json.loads(opts.out.read_text()) | result
 
     def part(name: str, fn: Any, *args: Any) -> None:
         # One part failing (a child that did not start, a command not there yet) leaves the
@@ -620,14 +665,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(f"  {name}: FAILED: {exc}", flush=True)
         # The machine is shared: each part says how loaded it was (1-min load, 2 cores).
         result[name]["loadavg_1min_start_end"] = [round(load0, 2), round(os.getloadavg()[0], 2)]
-        _write(result)
+        _write(result, opts.out)
 
     with tempfile.TemporaryDirectory(prefix="teletwin-bench-link-") as tmp:
         templates = Path(tmp)
         result["message_bytes"] = write_templates(templates)
         if "latency" in parts:
-            print("  latency: raw Zenoh, ZenohEndpoint, emulated 0 s and 0.1 s", flush=True)
-            part("latency", bench_latency, templates)
+            names = dict.fromkeys(["raw_zenoh", *opts.configs])
+            print(f"  latency: {', '.join(names)}", flush=True)
+            part(
+                "latency",
+                lambda t: bench_latency(
+                    t, rounds=opts.rounds, measure_s=opts.round_s, configs=opts.configs
+                ),
+                templates,
+            )
         if "detection" in parts:
             part("site_loss", bench_site_loss, templates)
             part("master_loss", bench_master_loss)
@@ -637,13 +689,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if "missions" in parts:
         part("missions", bench_missions)
     result["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
-    _write(result)
+    _write(result, opts.out)
     return result
 
 
-def _write(result: dict[str, Any]) -> None:
-    RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=1))
+def _write(result: dict[str, Any], path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":
