@@ -101,7 +101,8 @@ def test_which_computes_only_those_normals_and_the_same_ones() -> None:
     which = rng.random(len(cloud)) < 0.3
     part, ok_part = integral_image_normals(cloud, which=which)
     assert np.array_equal(ok_part, ok_full & which)
-    assert np.array_equal(part[ok_part], full[ok_part])
+    # The same to rounding: each eigenvector's Newton start is the previous normal computed.
+    assert np.max(np.abs(part[ok_part] - full[ok_part])) < 1e-12
 
 
 def test_each_normal_is_the_pca_of_its_own_window() -> None:

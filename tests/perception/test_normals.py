@@ -34,3 +34,30 @@ def test_knn_normals_of_a_noisy_plane_face_the_sensor() -> None:
     assert np.all(n @ n_true < 0)  # flipped toward the origin, which lies below the plane
     ang = np.degrees(np.arccos(np.clip(np.abs(n @ n_true), 0, 1)))
     assert np.median(ang) < 0.5 and np.percentile(ang, 99) < 2.0
+
+
+def test_compiled_eigenvector_from_a_guess_is_the_closed_forms() -> None:
+    # The compiled per-matrix solver starts Newton's method at the Rayleigh quotient of the
+    # vector it is given (the previous normal); good, poor, orthogonal or no guess, it must
+    # return the closed form's eigenvector.
+    from teletwin.perception._compiled import smallest_eigvec
+
+    rng = np.random.default_rng(3)
+    q, _ = np.linalg.qr(rng.standard_normal((300, 3, 3)))
+    lam = np.sort(rng.uniform(0.0, 1.0, (300, 3)), axis=1) * [1e-3, 1.0, 1.0]
+    lam[:100, 1] = lam[:100, 0] * 3.0  # nearly repeated smallest two
+    cov = np.einsum("nij,nj,nkj->nik", q, lam, q)
+    want = smallest_eigenvectors(cov)
+    tilt = want + 0.05 * rng.standard_normal(want.shape)
+    guesses = {
+        "none": np.full((300, 3), np.nan),
+        "exact": want,
+        "tilted": tilt / np.linalg.norm(tilt, axis=1, keepdims=True),
+        "orthogonal": q[:, :, 2],
+    }
+    for name, g in guesses.items():
+        for t in range(300):
+            c = cov[t]
+            vec = g[t].copy()
+            assert smallest_eigvec(c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2], vec)
+            assert abs(abs(vec @ want[t]) - 1.0) < 1e-9, (name, t)

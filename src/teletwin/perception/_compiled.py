@@ -227,7 +227,14 @@ def scatter(buf, weight, size):
 
 @njit
 def smallest_eigvec(c00, c01, c02, c11, c12, c22, out):
-    # As normals.smallest_eigenvectors, one matrix (PCL's eigen33 closed form).
+    # As normals.smallest_eigenvectors, one matrix (PCL's eigen33 closed form). If out holds
+    # a unit vector on entry (the previous point's normal: neighbours' windows overlap), the
+    # smallest root y₀ of the cubic y³ − 3p²y − det (y = λ − m) comes from Newton's method
+    # started at that vector's Rayleigh quotient (≥ λ₀), when it lies below the cubic's local
+    # maximum at −p: there the cubic is increasing and concave, so the first step lands at
+    # or below y₀ and the next rise to it, quadratically (2–3 steps instead of acos and cos,
+    # a third of this function's time). Otherwise, or unconverged after 5 steps, the
+    # trigonometric closed form.
     scale = max(abs(c00), abs(c01), abs(c02), abs(c11), abs(c12), abs(c22))
     if not scale > 0:
         return False
@@ -238,9 +245,24 @@ def smallest_eigvec(c00, c01, c02, c11, c12, c22, out):
     qq = (b00 * b11 + b00 * b22 + b11 * b22 - a01 * a01 - a02 * a02 - a12 * a12) / 3.0
     det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
     det += a02 * (a01 * a12 - b11 * a02)
-    p = np.sqrt(max(-qq, 0.0))
-    cos3 = min(max(det / max(2.0 * p * p * p, 1e-300), -1.0), 1.0)
-    lam0 = m + 2.0 * p * np.cos((np.arccos(cos3) + 2.0 * np.pi) / 3.0)
+    p2 = max(-qq, 0.0)
+    p = np.sqrt(p2)
+    g0, g1, g2 = out[0], out[1], out[2]
+    y = b00 * g0 * g0 + b11 * g1 * g1 + b22 * g2 * g2  # NaN when out holds no vector
+    y += 2.0 * (a01 * g0 * g1 + a02 * g0 * g2 + a12 * g1 * g2)
+    found = False
+    if y < -p:
+        for _ in range(5):
+            step = ((y * y - 3.0 * p2) * y - det) / (3.0 * (y * y - p2))
+            y -= step
+            if abs(step) <= 1e-9 * p:  # one more step: the error is then ~ step²
+                y -= ((y * y - 3.0 * p2) * y - det) / (3.0 * (y * y - p2))
+                found = True
+                break
+    if not found:
+        cos3 = min(max(det / max(2.0 * p * p * p, 1e-300), -1.0), 1.0)
+        y = 2.0 * p * np.cos((np.arccos(cos3) + 2.0 * np.pi) / 3.0)
+    lam0 = m + y
     d0, d1, d2 = a00 - lam0, a11 - lam0, a22 - lam0
     x0, y0, z0 = a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01
     x1, y1, z1 = a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02
@@ -338,7 +360,7 @@ def normals_by_cell(
     buf = np.empty((4, n + 1))
     cand = np.empty((3, n + 1))
     weight = np.empty(n)
-    vec = np.empty(3)
+    vec = np.full(3, np.nan)  # smallest_eigvec's guess: none yet
     box = np.empty(3)
     guess = guess0
     most = 0.999 * bounds[bounds.shape[0] - 1]  # within the columns listed (exact up to it)
@@ -393,7 +415,7 @@ def brute_normals(pts, which, k, out, status):
     buf = np.empty((4, n))
     weight = np.empty(n)
     d2 = np.empty(n)
-    vec = np.empty(3)
+    vec = np.full(3, np.nan)  # smallest_eigvec's guess: none yet
     for w in range(which.shape[0]):
         t = which[w]
         for s in range(n):
@@ -578,7 +600,7 @@ def window_normals(
     down = np.zeros((w + 1, 10))
     ring[0, :, :] = 0.0
     made = 0
-    vec = np.empty(3)
+    vec = np.full(3, np.nan)  # smallest_eigvec's guess: none yet
     s = np.empty(10)
     for q in range(n):
         t = order[q] if order.shape[0] > 0 else q

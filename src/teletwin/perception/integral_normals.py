@@ -58,7 +58,8 @@ def integral_image_normals(
     Args:
         cloud: an organised cloud (its ``rows``, ``cols`` and ``image_shape``).
         which: optional (N,) bool, the points that need a normal (PCL's indices); the windows
-            still sum every point of the cloud, so each normal is the one computed for all.
+            still sum every point of the cloud, so each normal is the one computed for all
+            (to rounding, ~1e-15: its eigenvalue's Newton start is the previous normal).
         smoothing_px: the largest window side, px (PCL's normal smoothing size).
         max_depth_change_factor: f of the depth-edge test ``|Δz| > 2 f (|z| + 1)``.
         origin_m: sensor origin; normals are flipped to face it.
