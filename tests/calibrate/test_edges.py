@@ -19,6 +19,7 @@ from teletwin.calibrate.edges import (
     _Matched,
     _Projector,
     _Rig,
+    _solve_pass,
     _stack_levels,
     correlation_inflation,
     image_pyramid,
@@ -456,3 +457,37 @@ def test_compiled_projection_is_posed_points(world: World) -> None:
         tip, _ = ours.evaluate(x, jacobian=False, local=local + 1e-3, cams=c)
         tip_ref, _ = theirs.evaluate(x, jacobian=False, local=local + 1e-3, cams=c)
         assert np.abs(tip - tip_ref).max() < 1e-9
+
+
+def test_compiled_marquardt_takes_the_python_lms_steps(world: World) -> None:
+    # The pass's compiled LM (no clicks, no camera mounts) against levenberg_marquardt on
+    # the same residuals (point-to-line, Tukey-like weights, the design data's prior):
+    # the same steps, so the same estimate, iterations, evaluations and stop, both for a
+    # pass's two steps and run to convergence.
+    scene = world.scene
+    names = list(LEVER_POSE)
+    rng = np.random.default_rng(5)
+    n = 80
+    rig = _Rig.of(scene, names, ["left", "right"], {"lever"})
+    posed = _Projector(
+        rig, rng.uniform(-0.1, 0.1, (n, 3)), np.zeros(n, dtype=np.intp), np.arange(n) % 2
+    )
+    x0 = np.array([scene.value(nm) for nm in names])
+    x_true = x0 + np.array([0.01, -0.02, 0.005, 0.03])
+    uv, _ = posed.evaluate(x_true, jacobian=False)
+    normal = rng.normal(size=(n, 2))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    found = uv + rng.normal(0.0, 0.5, n)[:, None] * normal
+    term = _EdgeTerm(posed, _Matched(np.arange(n), found, normal, np.arange(n) // 8, 0.5, n),
+                     _CameraMounts(scene, names))  # fmt: skip
+    sw = rng.uniform(0.2, 1.0, n)
+    prior = np.array([scene.parameters[nm].sigma for nm in names])
+    for iterations in (2, 100):
+        ref = _solve_pass(term, None, x0, sw, x0, prior, iterations)
+        got = term.marquardt(x0, sw, x0, prior, max_iterations=iterations)
+        np.testing.assert_allclose(got.x, ref.x, rtol=0, atol=1e-12)
+        assert (got.iterations, got.evaluations, got.reason, got.converged) == (
+            ref.iterations, ref.evaluations, ref.reason, ref.converged,
+        )  # fmt: skip
+        assert got.cost == pytest.approx(ref.cost, rel=1e-9)
+    assert ref.converged and np.abs(ref.x - x_true).max() < 2e-3  # (the 100-step run)

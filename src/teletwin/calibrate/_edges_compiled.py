@@ -193,3 +193,111 @@ def search(grey, pixel, normal, group, n_groups, search_px, min_gradient, offset
         denom = s_m - 2.0 * s_0 + s_p
         delta = 0.5 * (s_m - s_p) / denom if denom < 0.0 else 0.0
         offset[i] = (b - search_px) + min(max(delta, -0.5), 0.5)
+
+
+# Why marquardt stopped, as calibrate.lm.levenberg_marquardt's reasons (see edges.py).
+ITERATION_LIMIT, STEP_BELOW_XTOL, COST_BELOW_FTOL, AT_MINIMUM, NO_STEP, NOT_FINITE = range(6)
+
+
+@njit
+def _prior_residuals(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, found,
+                     inv_sigma, sw, x_prior, prior, z, jacobian, r, J):  # fmt: skip
+    # r = [sw · along-normal residuals at z ; (z − x_prior) / prior] and, if jacobian, its
+    # Jacobian J = [sw · ∂/∂z ; diag(1 / prior)] (the edge term of a pass with the design
+    # data's prior, edges.py).
+    m, n = local.shape[0], z.shape[0]
+    poses = nominal.copy()
+    for f in range(poses.shape[0]):
+        for k in range(6):
+            if columns[f, k] >= 0:
+                poses[f, k] = z[columns[f, k]]
+    re = np.empty(m)
+    Je = np.zeros((m, n))
+    along_normals(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, normal, found,
+                  inv_sigma, re, Je)  # fmt: skip
+    for i in range(m):
+        r[i] = re[i] * sw[i]
+    for j in range(n):
+        r[m + j] = (z[j] - x_prior[j]) / prior[j]
+    if jacobian:
+        J[:, :] = 0.0
+        for i in range(m):
+            for j in range(n):
+                J[i, j] = Je[i, j] * sw[i]
+        for j in range(n):
+            J[m + j, j] = 1.0 / prior[j]
+
+
+@njit
+def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, found,
+              inv_sigma, sw, x_prior, prior, x_start, h, max_step, max_iterations, xtol,
+              ftol):  # fmt: skip
+    # calibrate.lm.levenberg_marquardt (linear loss, the Jacobian given, the step bounded
+    # by max_step), step for step, on _prior_residuals: returns (x, cost, residuals,
+    # iterations, evaluations, why it stopped).
+    m, n = local.shape[0] + x_start.shape[0], x_start.shape[0]
+    x = x_start.copy()
+    r = np.empty(m)
+    J = np.empty((m, n))
+    r_new = np.empty(m)
+    args = (local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, found, inv_sigma,
+            sw, x_prior, prior)  # fmt: skip
+    _prior_residuals(*args, x, False, r, J)
+    evals = 1
+    if not np.all(np.isfinite(r)):
+        return x, np.inf, r, 0, evals, NOT_FINITE
+    cost = float(np.sum(r * r))
+    lam, nu = 1e-3, 2.0
+    typical = np.maximum(h / 1e-7, np.abs(x))
+    status = ITERATION_LIMIT
+    it = 0
+    for it in range(1, max_iterations + 1):  # noqa: B007 — `it` is returned
+        _prior_residuals(*args, x, True, r_new, J)  # r_new: the same r, unused
+        evals += 1
+        A = J.T @ J
+        g = J.T @ r
+        diag = np.maximum(np.diag(A).copy(), 1e-12)
+        improved = False
+        while lam < 1e16:
+            damped = A.copy()
+            for j in range(n):
+                damped[j, j] += lam * diag[j]
+            try:
+                dx = np.linalg.solve(damped, -g)
+            except Exception:  # numba's LinAlgError: a singular system
+                lam *= nu
+                nu *= 2.0
+                continue
+            dx = dx / max(1.0, float(np.max(np.abs(dx) / max_step)))
+            x_new = x + dx
+            _prior_residuals(*args, x_new, False, r_new, J)
+            evals += 1
+            if np.all(np.isfinite(r_new)):
+                cost_new = float(np.sum(r_new * r_new))
+                if cost_new < cost:
+                    rel = (cost - cost_new) / max(cost, 1e-300)
+                    x = x_new
+                    r[:] = r_new
+                    cost = cost_new
+                    lam = max(lam / 3.0, 1e-12)
+                    nu = 2.0
+                    improved = True
+                    if np.all(np.abs(dx) < xtol * typical):
+                        status = STEP_BELOW_XTOL
+                    elif rel < ftol:
+                        status = COST_BELOW_FTOL
+                    break
+            lam *= nu
+            nu *= 2.0
+        if not improved:
+            # A minimum when even the undamped Gauss–Newton step predicts no decrease.
+            try:
+                gn = np.linalg.solve(A + 1e-12 * np.diag(diag), -g)
+                predicted = float(-(g @ gn))
+            except Exception:
+                predicted = np.inf
+            status = AT_MINIMUM if predicted <= 1e-8 * max(cost, 1.0) else NO_STEP
+            break
+        if status != ITERATION_LIMIT:
+            break
+    return x, cost, r, it, evals, status

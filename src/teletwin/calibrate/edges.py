@@ -686,6 +686,17 @@ class _CameraMounts:
         return out
 
 
+# compiled.marquardt's stops as levenberg_marquardt words them, and whether converged.
+_LM_REASONS = (
+    ("iteration limit", False),
+    ("step below xtol", True),
+    ("cost decrease below ftol", True),
+    ("no step lowers the cost (at a minimum)", True),
+    ("no step lowers the cost", False),
+    ("residuals not finite at the start", False),
+)
+
+
 class _EdgeTerm:
     """Whitened point-to-line residuals ``nᵀ (π(x) − u_found) / σ`` of matched samples and
     their Jacobian: analytic for object poses (the projection Jacobian along the normal),
@@ -730,6 +741,32 @@ class _EdgeTerm:
     def residuals(self, x: FloatArray) -> FloatArray:
         return self._both(x)[0]
 
+    def marquardt(
+        self,
+        x: FloatArray,
+        sw: FloatArray,
+        x_prior: FloatArray,
+        prior: FloatArray,
+        *,
+        max_iterations: int,
+    ) -> LMResult:
+        """:func:`~teletwin.calibrate.lm.levenberg_marquardt` on ``[sw · r(z); (z −
+        x_prior) / prior]`` from x, each step at most ``prior``, compiled (object poses
+        only): the same iteration, without its numpy calls and the residual function's,
+        which cost more than the arithmetic of a pass (~300 residuals, 4 parameters)."""
+        from teletwin.calibrate import _edges_compiled as compiled  # compiled on first use
+
+        p = self._matched
+        rig = p.rig
+        z, cost, r, it, evals, status = compiled.marquardt(
+            p.local, p.frame, p.cam, rig.poses, rig.columns, rig.Rc, rig.tc, rig.intr,
+            rig.dist, self._normal, self._found, 1.0 / self.m.sigma_px,
+            np.ascontiguousarray(sw, dtype=np.float64), x_prior, prior, x,
+            np.full(x.size, 1e-7), prior, max_iterations, 1e-8, 1e-10,
+        )  # fmt: skip
+        reason, converged = _LM_REASONS[status]
+        return LMResult(z, cost, r, it, evals, converged, reason)
+
     def jacobian(self, x: FloatArray) -> FloatArray:
         r0, J = self._both(x)
         if not self.mounts.columns:
@@ -767,6 +804,37 @@ def _sigma_of(
     s = float(np.sqrt(np.sum(w * r**2) / dof)) if dof > 0 else np.inf
     k = correlation_inflation(r, w, term.m.cluster)
     return analyse(J * np.sqrt(w / k)[:, None], names, sigma_prior, residual_scale=s).sigma
+
+
+def _solve_pass(
+    term: _EdgeTerm,
+    clicks: MeasurementModel | None,
+    x: FloatArray,
+    sw: FloatArray,
+    x_prior: FloatArray,
+    prior: FloatArray,
+    max_iterations: int,
+) -> LMResult:
+    """One pass's LM steps on the edge term (weights ``sw``), the design data's prior and
+    the clicked points (:meth:`_EdgeTerm.marquardt` when there are neither clicks nor
+    camera mounts)."""
+
+    def fun(z: FloatArray) -> FloatArray:
+        parts = [term.residuals(z) * sw, (z - x_prior) / prior]
+        if clicks is not None:
+            parts.append(clicks.whitened(z))
+        return np.concatenate(parts)
+
+    def jac(z: FloatArray) -> FloatArray:
+        parts = [term.jacobian(z) * sw[:, None], np.diag(1.0 / prior)]
+        if clicks is not None:
+            parts.append(clicks.jacobian(z))
+        return np.vstack(parts)
+
+    return levenberg_marquardt(
+        fun, x, step=np.full(x.size, 1e-7), jacobian=jac, max_iterations=max_iterations,
+        max_step=prior,
+    )  # fmt: skip
 
 
 def calibrate_edges(
@@ -901,32 +969,10 @@ def calibrate_edges(
             # The design data's prior joins the search (a MAP estimate): at a coarse level a
             # few wrong matches cannot throw the pose metres or radians off. It does not
             # enter the reported covariance, which is the images' alone.
-            def fun(
-                z: FloatArray,
-                sw: FloatArray = sw,
-                term: _EdgeTerm = term,
-                prior: FloatArray = prior,
-            ) -> FloatArray:
-                parts = [term.residuals(z) * sw, (z - x0) / prior]
-                if clicks is not None:
-                    parts.append(clicks.whitened(z))
-                return np.concatenate(parts)
-
-            def jac(
-                z: FloatArray,
-                sw: FloatArray = sw,
-                term: _EdgeTerm = term,
-                prior: FloatArray = prior,
-            ) -> FloatArray:
-                parts = [term.jacobian(z) * sw[:, None], np.diag(1.0 / prior)]
-                if clicks is not None:
-                    parts.append(clicks.jacobian(z))
-                return np.vstack(parts)
-
-            res: LMResult = levenberg_marquardt(
-                fun, x, step=np.full(len(names), 1e-7), jacobian=jac,
-                max_iterations=opts.lm_iterations, max_step=prior,
-            )  # fmt: skip
+            if clicks is None and not camera_mounts.columns:
+                res = term.marquardt(x, sw, x0, prior, max_iterations=opts.lm_iterations)
+            else:
+                res = _solve_pass(term, clicks, x, sw, x0, prior, opts.lm_iterations)
             evals += res.evaluations
             # A pass's few LM steps need not converge on its matches; the passes do.
             inner_ok = res.converged or res.reason == "iteration limit"
