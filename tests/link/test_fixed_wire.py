@@ -150,6 +150,24 @@ def test_decode_reads_the_documented_layout_into_frozen_messages():
     assert decode(pack_command(mode=1)).mode == "hold"  # type: ignore[union-attr]
 
 
+def test_a_decoded_pose_is_an_se3_like_any_other_and_unit_to_rounding():
+    off_by_1e7 = (1.0 + 1e-7, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)  # within 1e-6: normalised
+    for data, name in (
+        (pack_command(), "T_world_ee_target"),
+        (pack_state(), "T_world_ee"),
+        (pack_command(pose=off_by_1e7), "T_world_ee_target"),
+        (pack_state(pose=off_by_1e7), "T_world_ee"),
+    ):
+        pose = getattr(decode(data), name)
+        assert type(pose) is SE3 and vars(pose).keys() == vars(POSE).keys()
+        assert pose.wxyz_xyz.dtype == np.float64 and pose.wxyz_xyz.shape == (7,)
+        assert not pose.wxyz_xyz.flags.writeable
+        assert abs(float(np.linalg.norm(pose.wxyz_xyz[:4])) - 1.0) < 1e-15
+        built = SE3(np.array(struct.unpack_from("<7d", data, 35 if data[0] == 0x43 else 40)))
+        np.testing.assert_allclose(pose.wxyz_xyz, built.wxyz_xyz, rtol=0, atol=1e-15)
+        np.testing.assert_allclose((pose @ POSE).wxyz_xyz, (built @ POSE).wxyz_xyz, atol=1e-15)
+
+
 def test_a_state_decoded_from_a_bytearray_does_not_follow_later_writes():
     buf = bytearray(pack_state())
     state = decode(buf)  # type: ignore[arg-type]  # bytes-like is accepted
@@ -252,10 +270,10 @@ def test_a_state_with_more_joints_than_the_layout_carries_is_refused_at_encode()
 def test_an_unforeseen_failure_in_a_fixed_layout_check_is_a_message_error(monkeypatch):
     import teletwin.link.fixed_wire as fixed_wire
 
-    def broken(wxyz_xyz):
-        raise ZeroDivisionError("a bug in a field check")
+    def broken(cls, **values):
+        raise ZeroDivisionError("a bug in the decoder")
 
-    monkeypatch.setattr(fixed_wire, "SE3", broken)
+    monkeypatch.setattr(fixed_wire, "_assemble", broken)
     for data in (pack_command(), pack_state()):
         with pytest.raises(MessageError, match="ZeroDivisionError") as info:
             decode(data)

@@ -51,6 +51,7 @@ DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 to (a raw 640×480 RGB-D frame is about 2.2 MB)."""
 
 _LOG = logging.getLogger("teletwin.link")
+_BYTES_LIKE = (bytes, bytearray, memoryview)
 
 _CLASSES: dict[str, type[Any]] = {cls.kind: cls for cls in (CameraImage, RgbdFrame, Event)}
 """The kinds that travel as msgpack maps."""
@@ -107,6 +108,8 @@ def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Messag
             never crash the receiver (DESIGN §10).
     """
     try:
+        if type(data) is bytes and 0 < len(data) <= max_bytes and data[0] in FIXED_TAGS:
+            return decode_fixed(data)  # a state or a command, every tick: the short way
         return _decode(data, max_bytes)
     except MessageError:
         raise
@@ -117,7 +120,7 @@ def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Messag
 
 
 def _decode(data: bytes, max_bytes: int) -> Message:
-    if not isinstance(data, bytes | bytearray | memoryview):
+    if not isinstance(data, _BYTES_LIKE):
         raise MessageError(f"decode: expected bytes, got {type(data).__name__}", reason="not_bytes")
     if len(data) > max_bytes:
         raise MessageError(

@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
+from collections.abc import Sequence
 from types import MappingProxyType
 from typing import Any
 
@@ -55,10 +57,14 @@ _COMMAND = struct.Struct("<BBBQQ11d")
 _STATE_HEAD = struct.Struct("<BBBBIQQ")
 _STATE_FLOATS = 18  # doubles before the joints
 _STATE_FIXED_BYTES = _STATE_HEAD.size + 8 * _STATE_FLOATS
+_STATE_POSE_OFFSET = _STATE_HEAD.size + 8 * 2
+_COMMAND_POSE_OFFSET = 3 + 8 * 2 + 8 * 2
 _HOLDING, _HAS_EXEC_SEQ, _HAS_EXEC_T = 1, 2, 4
 _MAX_JOINTS = 255
 _INT_LIMIT = 2**63  # seq and ids, as the messages' own rule
 _QUATERNION_NORM_TOL = 1e-6
+_UNIT_TO_ROUNDING = 8 * sys.float_info.epsilon
+"""A norm this close to 1 is what dividing by the norm gives (within a few ulp)."""
 _MODES = ("move", "hold")
 _FLOAT64 = np.dtype("<f8")
 
@@ -139,14 +145,15 @@ def _decode_command(data: bytes) -> Command:
     _, _, mode, seq, session_id, *floats = _COMMAND.unpack(data)
     if not math.isfinite(sum(floats)):  # one NaN or inf makes the sum so: find which
         _check_finite(Command, floats, _COMMAND_SPANS)
-    t_s, expires_s, w, x, y, z, px, py, pz, gripper_m, force_n = floats
+    t_s, expires_s, w, x, y, z, _, _, _, gripper_m, force_n = floats
     if mode >= len(_MODES):
         raise _bad(Command, "mode", f"code {mode} is not one of 0 (move), 1 (hold)")
     _check_integer(Command, "seq", seq)
     _check_integer(Command, "session_id", session_id)
     if expires_s < t_s:
         raise _bad(Command, "expires_s", f"must be >= {t_s!r}, got {expires_s!r}")
-    pose = _pose(Command, "T_world_ee_target", w, x, y, z, px, py, pz)
+    wxyz_xyz = np.frombuffer(data, _FLOAT64, 7, _COMMAND_POSE_OFFSET)
+    pose = _pose(Command, "T_world_ee_target", wxyz_xyz, w, x, y, z)
     if gripper_m < 0.0:
         raise _bad(Command, "gripper_target_m", f"must be >= 0.0, got {gripper_m!r}")
     if force_n < 0.0:
@@ -177,11 +184,12 @@ def _decode_state(data: bytes) -> SiteState:
     expected = _STATE_HEAD.size + 8 * n_floats + task_len
     if len(data) != expected:
         raise _bad_size(SiteState, len(data), expected)
-    block = np.frombuffer(data, _FLOAT64, n_floats, _STATE_HEAD.size)  # read-only view
-    floats = block.tolist()
+    # The numbers as Python floats for the checks, and as one read-only NumPy view of the
+    # received bytes, whose slices are the arrays: few NumPy calls, each dear on a cold core.
+    floats = struct.unpack_from(f"<{n_floats}d", data, _STATE_HEAD.size)
     if not math.isfinite(sum(floats)):
         _check_finite(SiteState, floats, _state_spans(n))
-    t_s, exec_t_s, w, x, y, z, px, py, pz, opening_m = floats[:10]
+    t_s, exec_t_s, w, x, y, z, _, _, _, opening_m = floats[:10]
     if flags & ~(_HOLDING | _HAS_EXEC_SEQ | _HAS_EXEC_T):
         raise _bad(SiteState, "flags", f"has unknown bits set: {flags:#04x}; valid: 0x00-0x07")
     _check_integer(SiteState, "seq", seq)
@@ -191,7 +199,8 @@ def _decode_state(data: bytes) -> SiteState:
         raise _bad(SiteState, "executed_command_seq", "must be 0 when flagged absent")
     if not flags & _HAS_EXEC_T and exec_t_s != 0.0:
         raise _bad(SiteState, "executed_command_t_s", "must be 0.0 when flagged absent")
-    pose = _pose(SiteState, "T_world_ee", w, x, y, z, px, py, pz)
+    block = np.frombuffer(data, _FLOAT64, n_floats, _STATE_HEAD.size)
+    pose = _pose(SiteState, "T_world_ee", block[2:9], w, x, y, z)
     if opening_m < 0.0:
         raise _bad(SiteState, "gripper_opening_m", f"must be >= 0.0, got {opening_m!r}")
     end = _STATE_FLOATS + n
@@ -257,7 +266,9 @@ def _state_spans(n: int) -> tuple[tuple[str, int, int], ...]:
     )
 
 
-def _check_finite(cls: type, floats: list[float], spans: tuple[tuple[str, int, int], ...]) -> None:
+def _check_finite(
+    cls: type, floats: Sequence[float], spans: tuple[tuple[str, int, int], ...]
+) -> None:
     """Name the first field with a NaN or inf; return if none (the sum overflowed)."""
     for name, start, stop in spans:
         if not all(map(math.isfinite, floats[start:stop])):
@@ -279,16 +290,25 @@ def _check_integer(cls: type, name: str, value: int) -> None:
         raise _bad(cls, name, f"must be an integer in [0, 2**63), got {value!r}")
 
 
-def _pose(cls: type, name: str, *wxyz_xyz: float) -> SE3:
+def _pose(
+    cls: type, name: str, wxyz_xyz: np.ndarray, w: float, x: float, y: float, z: float
+) -> SE3:
+    """The pose whose ``wxyz_xyz`` (a read-only view of the received bytes) is already known
+    to be finite; ``w, x, y, z``: its quaternion as Python floats."""
     # A sender sends unit quaternions; anything far off is corruption, not rounding.
-    w, x, y, z = wxyz_xyz[:4]
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if abs(norm - 1.0) > _QUATERNION_NORM_TOL:
         raise _bad(cls, name, f"quaternion norm is {norm!r}; must be 1 within 1e-06")
-    try:
-        return SE3(np.array(wxyz_xyz))
-    except GeometryError as exc:
-        raise _bad(cls, name, f"is not a valid pose: {exc}") from exc
+    if abs(norm - 1.0) > _UNIT_TO_ROUNDING:
+        try:  # SE3 normalises it, as it would any pose given to it
+            return SE3(wxyz_xyz)
+        except GeometryError as exc:
+            raise _bad(cls, name, f"is not a valid pose: {exc}") from exc
+    # What a sender's SE3 sent: unit to rounding already, kept as sent (a read-only view of
+    # the bytes), what SE3's own normalising would give to within an ulp or two.
+    pose = object.__new__(SE3)
+    pose.__dict__["wxyz_xyz"] = wxyz_xyz
+    return pose
 
 
 def _assemble(cls: type[Any], **values: Any) -> Any:
