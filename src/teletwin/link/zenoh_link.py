@@ -34,6 +34,7 @@ import re
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -235,17 +236,25 @@ class ZenohEndpoint:
         self.reassembler = Reassembler(clock)
         self._reassembly_lock = threading.Lock()
         self._subscribers = [
-            session.declare_subscriber(key, self._on_sample) for key in keys.incoming(role)
+            session.declare_subscriber(key, self._on_sample_of(key)) for key in keys.incoming(role)
         ]
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Zenoh's thread: stamp and queue only; decoding happens in the caller's receive().
-        item = (self._clock.now_s(), str(sample.key_expr), sample.payload.to_bytes())
-        with self._lock:
-            if len(self._pending) >= self._max_pending:
-                self._pending.popleft()
-                self.overflowed += 1
-            self._pending.append(item)
+    def _on_sample_of(self, key: str) -> Callable[[zenoh.Sample], None]:
+        """The callback for ``key``: Zenoh's thread only stamps and queues (decoding happens
+        in the caller's receive()), with as little Python as it can, for it waits for the
+        GIL. A key without wildcards is known without asking the sample."""
+        now_s, lock, pending = self._clock.now_s, self._lock, self._pending
+        exact = "*" not in key
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            item = (now_s(), key if exact else str(sample.key_expr), sample.payload.to_bytes())
+            with lock:
+                if len(pending) >= self._max_pending:
+                    pending.popleft()
+                    self.overflowed += 1
+                pending.append(item)
+
+        return on_sample
 
     def send(self, msg: Message | bytes) -> None:
         """Encode (unless already bytes) and publish on the message's key.
@@ -258,7 +267,14 @@ class ZenohEndpoint:
                 command, a master nothing but commands), or Zenoh refuses the put.
         """
         key, channel = self.route(msg)
-        self.put(key, channel, msg if isinstance(msg, bytes) else encode(msg))
+        data = msg if isinstance(msg, bytes) else encode(msg)
+        if channel in ("image", "rgbd"):
+            self._bulk.submit(key, channel, data)
+            return
+        try:  # a state or a command, every tick: the put without further calls
+            self._publisher(key, channel).put(data)
+        except zenoh.ZError as exc:
+            raise LinkError(f"zenoh {self.role}: put on {key!r} failed: {exc}") from exc
 
     def put(self, key: str, channel: Channel, data: bytes) -> None:
         """Publish encoded ``data`` on ``key`` with ``channel``'s QoS (see :meth:`route`).
@@ -329,7 +345,7 @@ class ZenohEndpoint:
         """
         with self._lock:
             batch = list(self._pending)
-            self._pending.clear()
+            self._pending.clear()  # the same deque: the callbacks hold it
         return batch
 
     def peers(self) -> int:
