@@ -85,3 +85,15 @@ def test_scores_costs_and_refit_are_the_numpy_formulas(weight: float) -> None:
     refit = model.refit(params[0], idx)
     assert refit is not None
     assert np.allclose(refit, refine_plane(pts[idx]).params, rtol=0, atol=1e-12)
+
+
+def test_the_scores_acos_is_within_one_ulp_of_the_c_librarys() -> None:
+    from teletwin.perception._compiled import acos01
+
+    rng = np.random.default_rng(4)
+    x = np.concatenate([rng.uniform(0.0, 1.0, 20_000), 1.0 - rng.uniform(0.0, 1e-6, 5_000)])
+    got = np.array([acos01(v) for v in x])
+    want = np.arccos(x)
+    assert np.max(np.abs(got - want) / np.spacing(want)) <= 1.0
+    assert acos01(0.0) == np.pi / 2 and acos01(1.0) == 0.0 and acos01(1.0 + 1e-15) == 0.0
+    assert np.isnan(acos01(np.nan))

@@ -82,6 +82,7 @@ def integral_image_normals(
     rows, cols = cloud.rows, cloud.cols  # int32, as the kernels take them
     pts = np.ascontiguousarray(cloud.points, dtype=np.float64)
     from teletwin.perception._compiled import (  # compiled on first use
+        column_means,
         depth_change_distance,
         depth_image,
         window_normals,
@@ -105,7 +106,7 @@ def integral_image_normals(
     ring = np.empty((int(smoothing_px) + 4, w + 1, 10))  # the integral images' rows in use
     done = window_normals(
         h, w, rows, cols, order, dist, float(smoothing_px), int(smoothing_px), which_b, pts,
-        pts.mean(axis=0), origin, ring, out, cov6, ok, status,
+        column_means(pts), origin, ring, out, cov6, ok, status,
     )  # fmt: skip
     assert done == 0, "the ring of integral-image rows is shorter than a window"
     flat = np.flatnonzero(status == 0)
