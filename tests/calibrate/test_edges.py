@@ -7,6 +7,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from collections.abc import Collection, Mapping, Sequence
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -14,11 +15,15 @@ import pytest
 
 from teletwin.calibrate import EdgeOptions, calibrate_edges, simulate_clicks
 from teletwin.calibrate.edges import (
+    _boxes,
     _CameraMounts,
+    _compiled_pass,
     _EdgeTerm,
+    _match,
     _Matched,
     _Projector,
     _Rig,
+    _sample,
     _solve_pass,
     _stack_levels,
     correlation_inflation,
@@ -459,35 +464,43 @@ def test_compiled_projection_is_posed_points(world: World) -> None:
         assert np.abs(tip - tip_ref).max() < 1e-9
 
 
-def test_compiled_marquardt_takes_the_python_lms_steps(world: World) -> None:
-    # The pass's compiled LM (no clicks, no camera mounts) against levenberg_marquardt on
-    # the same residuals (point-to-line, Tukey-like weights, the design data's prior):
-    # the same steps, so the same estimate, iterations, evaluations and stop, both for a
-    # pass's two steps and run to convergence.
+def test_the_compiled_pass_is_the_python_pass(world: World, images) -> None:
+    # A pass without clicks or camera mounts is one compiled call (match, residuals, Tukey
+    # weights, the LM's steps); with clicks it is _match, _EdgeTerm, tukey_weights and
+    # levenberg_marquardt. Both on the same samples and images, from the design data, at
+    # each pyramid level, for a pass's two LM steps and run to convergence: the same
+    # matches, weights and steps, so the same estimate, iterations, evaluations and stop.
     scene = world.scene
     names = list(LEVER_POSE)
-    rng = np.random.default_rng(5)
-    n = 80
-    rig = _Rig.of(scene, names, ["left", "right"], {"lever"})
-    posed = _Projector(
-        rig, rng.uniform(-0.1, 0.1, (n, 3)), np.zeros(n, dtype=np.intp), np.arange(n) % 2
-    )
-    x0 = np.array([scene.value(nm) for nm in names])
-    x_true = x0 + np.array([0.01, -0.02, 0.005, 0.03])
-    uv, _ = posed.evaluate(x_true, jacobian=False)
-    normal = rng.normal(size=(n, 2))
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    found = uv + rng.normal(0.0, 0.5, n)[:, None] * normal
-    term = _EdgeTerm(posed, _Matched(np.arange(n), found, normal, np.arange(n) // 8, 0.5, n),
-                     _CameraMounts(scene, names))  # fmt: skip
-    sw = rng.uniform(0.2, 1.0, n)
+    cameras = list(STEREO)
+    opts = EdgeOptions()
+    frames_of = {"lever": "lever"}
+    occluders = [g for g in scene.geoms() if g.object != "lever"]
+    rig = _Rig.of(scene, names, cameras, {"lever"})
+    x = np.array([scene.value(nm) for nm in names])
     prior = np.array([scene.parameters[nm].sigma for nm in names])
-    for iterations in (2, 100):
-        ref = _solve_pass(term, None, x0, sw, x0, prior, iterations)
-        got = term.marquardt(x0, sw, x0, prior, max_iterations=iterations)
-        np.testing.assert_allclose(got.x, ref.x, rtol=0, atol=1e-12)
-        assert (got.iterations, got.evaluations, got.reason, got.converged) == (
-            ref.iterations, ref.evaluations, ref.reason, ref.converged,
-        )  # fmt: skip
-        assert got.cost == pytest.approx(ref.cost, rel=1e-9)
-    assert ref.converged and np.abs(ref.x - x_true).max() < 2e-3  # (the 100-step run)
+    mounts = _CameraMounts(scene, names)
+    levels = len(opts.search_px)
+    for level in range(levels):
+        s = _sample(scene, rig, x, names, cameras, level, {"lever"}, frames_of,
+                    visible_edge_samples, opts, occluders, True)  # fmt: skip
+        stack = _stack_levels(images, _boxes(s, images, levels), levels,
+                              blur_sigma_px=opts.blur_sigma_px, pad_px=8)[level]  # fmt: skip
+        for iterations in (2, 100):
+            o = replace(opts, lm_iterations=iterations)
+            term, w, scale, got = _compiled_pass(s, x, stack, level, o, x, prior, mounts, None)
+            matched = _match(s, x, None, stack, level, o)
+            ref_term = _EdgeTerm(s.posed, matched, mounts)
+            w_ref, scale_ref = tukey_weights(ref_term.residuals(x), floor=0.1)
+            ref = _solve_pass(ref_term, None, x, np.sqrt(w_ref), x, prior, iterations)
+            assert len(matched.rows) > 30
+            np.testing.assert_array_equal(term.m.rows, matched.rows)
+            np.testing.assert_allclose(term.m.found, matched.found, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-9)
+            assert scale == pytest.approx(scale_ref, rel=1e-12)
+            np.testing.assert_allclose(got.x, ref.x, rtol=0, atol=1e-11)
+            assert (got.iterations, got.evaluations, got.reason, got.converged) == (
+                ref.iterations, ref.evaluations, ref.reason, ref.converged,
+            )  # fmt: skip
+            assert got.cost == pytest.approx(ref.cost, rel=1e-9)
+            np.testing.assert_allclose(term.jacobian(x), ref_term.jacobian(x), atol=1e-9)

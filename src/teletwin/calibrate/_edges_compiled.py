@@ -195,6 +195,31 @@ def search(grey, pixel, normal, group, n_groups, search_px, min_gradient, offset
         offset[i] = (b - search_px) + min(max(delta, -0.5), 0.5)
 
 
+@njit
+def match(grey, pixel, tip, sampled, origin, cam, scale, group, n_groups, search_px,
+          min_gradient, found, normal, ok):  # fmt: skip
+    # _match's search (edges.py): each sample's image normal from the projection of a point
+    # 1 mm along its edge (``tip``), turned to the side of the normal it was sampled with;
+    # its place in the level's stack of images ((pixel + ½) / scale − ½ + origin[cam]);
+    # search; the edge found, full-resolution px. Writes found (M, 2), normal (M, 2), ok.
+    m = pixel.shape[0]
+    at = np.empty((m, 2))
+    for i in range(m):
+        t0, t1 = tip[i, 0] - pixel[i, 0], tip[i, 1] - pixel[i, 1]
+        norm = max(math.sqrt(t0 * t0 + t1 * t1), 1e-12)
+        n0, n1 = -t1 / norm, t0 / norm
+        if n0 * sampled[i, 0] + n1 * sampled[i, 1] < 0.0:
+            n0, n1 = -n0, -n1
+        normal[i, 0], normal[i, 1] = n0, n1
+        at[i, 0] = (pixel[i, 0] + 0.5) / scale - 0.5 + origin[cam[i], 0]
+        at[i, 1] = (pixel[i, 1] + 0.5) / scale - 0.5 + origin[cam[i], 1]
+    offset = np.empty(m)
+    search(grey, at, normal, group, n_groups, search_px, min_gradient, offset, ok)
+    for i in range(m):
+        found[i, 0] = pixel[i, 0] + offset[i] * scale * normal[i, 0]
+        found[i, 1] = pixel[i, 1] + offset[i] * scale * normal[i, 1]
+
+
 # Why marquardt stopped, as calibrate.lm.levenberg_marquardt's reasons (see edges.py).
 ITERATION_LIMIT, STEP_BELOW_XTOL, COST_BELOW_FTOL, AT_MINIMUM, NO_STEP, NOT_FINITE = range(6)
 
@@ -301,3 +326,49 @@ def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, f
         if status != ITERATION_LIMIT:
             break
     return x, cost, r, it, evals, status
+
+
+@njit
+def edge_pass(grey, origin, scale, group, n_groups, search_px, min_gradient, local, tip,
+              sampled, frame, cam, nominal, columns, Rc, tc, intr, dist, pixel, sigma_px,
+              floor, tukey_c, mad_to_sigma, x, x_prior, prior, h, max_iterations, xtol,
+              ftol):  # fmt: skip
+    # One match-and-solve pass of calibrate_edges (edges.py) at x, the samples' pixels
+    # there given: match (the search along the normals), the point-to-line residuals of
+    # the samples that found an edge and their Jacobian, Tukey weights with the MAD scale
+    # (≥ floor), then marquardt on them. Returns (rows that found an edge, their found
+    # pixels, normals, residuals and Jacobian at x, weights, the robust scale, and
+    # marquardt's x, cost, residuals, iterations, evaluations, stop).
+    m, n = local.shape[0], x.shape[0]
+    poses = nominal.copy()
+    for f in range(poses.shape[0]):
+        for k in range(6):
+            if columns[f, k] >= 0:
+                poses[f, k] = x[columns[f, k]]
+    tip_px = np.empty((m, 2))
+    project(tip, frame, cam, poses, columns, Rc, tc, intr, dist, n, False, tip_px,
+            np.zeros((0, 2, n)))  # fmt: skip
+    found, normal, ok = np.empty((m, 2)), np.empty((m, 2)), np.empty(m, dtype=np.bool_)
+    match(grey, pixel, tip_px, sampled, origin, cam, scale, group, n_groups, search_px,
+          min_gradient, found, normal, ok)  # fmt: skip
+    rows = np.flatnonzero(ok)
+    k = rows.size
+    loc, fr, ca = local[rows], frame[rows], cam[rows]
+    fo, no = found[rows], normal[rows]
+    inv_sigma = 1.0 / sigma_px
+    r_now, J_now = np.empty(k), np.zeros((k, n))
+    along_normals(loc, fr, ca, poses, columns, Rc, tc, intr, dist, n, no, fo, inv_sigma, r_now,
+                  J_now)  # fmt: skip
+    robust = floor
+    if k > 0:
+        robust = max(floor, mad_to_sigma * np.median(np.abs(r_now)))
+    w = np.zeros(k)
+    for i in range(k):
+        u = r_now[i] / (tukey_c * robust)
+        if abs(u) < 1.0:
+            w[i] = (1.0 - u * u) ** 2
+    z, cost, r, it, evals, status = marquardt(
+        loc, fr, ca, nominal, columns, Rc, tc, intr, dist, no, fo, inv_sigma, np.sqrt(w),
+        x_prior, prior, x, h, prior, max_iterations, xtol, ftol,
+    )  # fmt: skip
+    return rows, fo, no, r_now, J_now, w, robust, z, cost, r, it, evals, status

@@ -81,6 +81,7 @@ EDGE_SIGMA_PX = 0.5
 # 0.18-0.46 when a 4.5 cm error across the line of sight locked the lever onto other edges.
 MIN_SUPPORT = 0.55
 _TUKEY_C = 4.685  # 95 % efficiency at the normal
+_SCALE_FLOOR = 0.1  # the Tukey scale's floor, in units of the samples' sigma
 _MAD_TO_SIGMA = 1.4826
 _FD_STEP = 1e-7  # forward-difference step for camera-mount parameters, m or rad
 _TANGENT_STEP_M = 1e-3  # a sample's image tangent: the projection of 1 mm along its edge
@@ -633,32 +634,28 @@ def _match(
     stack: tuple[npt.NDArray[np.float32], FloatArray],
     level: int,
     options: EdgeOptions,
-    projected: tuple[FloatArray, FloatArray | None] | None = None,
-) -> tuple[_Matched, FloatArray, FloatArray]:
-    """Search the images along the level's samples as they project at ``x``; also the
-    (M, 2) pixels and (M, 2, n) ∂pixel/∂x of all samples there (``projected``: those two
-    already evaluated at x)."""
+    pixel: FloatArray | None = None,
+) -> _Matched:
+    """Search the images along the level's samples as they project at ``x`` (``pixel``:
+    their (M, 2) pixels there, already evaluated): normals from the projection of a point
+    1 mm along each edge, then :func:`search_along_normals` (one compiled loop)."""
+    from teletwin.calibrate._edges_compiled import match  # compiled on first use
+
     scale = 2.0**level
     m = s.local.shape[0]
-    pixel, J = projected or s.posed.evaluate(x, jacobian=True, cams=cams_x)
-    assert J is not None
+    if pixel is None:
+        pixel, _ = s.posed.evaluate(x, jacobian=False, cams=cams_x)
     tip, _ = s.posed.evaluate(x, jacobian=False, local=s.tip, cams=cams_x)
-    tangent = tip - pixel
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-    normal *= np.where(np.einsum("ij,ij->i", normal, s.normal) < 0, -1.0, 1.0)[:, None]
     grey, origin = stack
-    at = (pixel + 0.5) / scale - 0.5 + origin[s.cam_index]  # in the level's stack
-    offset, ok = search_along_normals(
-        grey, at, normal, s.group, search_px=options.search_px[len(options.search_px) - 1 - level],
-        min_gradient=options.min_gradient,
-    )  # fmt: skip
+    found, normal, ok = np.empty((m, 2)), np.empty((m, 2)), np.empty(m, dtype=np.bool_)
+    match(grey, pixel, tip, s.normal, np.ascontiguousarray(origin, dtype=np.float64),
+          s.cam_index, scale, s.group, int(s.group.max(initial=-1)) + 1,
+          int(options.search_px[len(options.search_px) - 1 - level]),
+          float(options.min_gradient), found, normal, ok)  # fmt: skip
     idx = np.flatnonzero(ok)
-    matched = _Matched(
-        idx, pixel[idx] + (offset[idx] * scale)[:, None] * normal[idx], normal[idx],
-        s.cluster[idx], EDGE_SIGMA_PX * scale, m,
+    return _Matched(
+        idx, found[idx], normal[idx], s.cluster[idx], EDGE_SIGMA_PX * scale, m
     )  # fmt: skip
-    return matched, pixel, J
 
 
 class _CameraMounts:
@@ -703,9 +700,6 @@ class _EdgeTerm:
     forward differences for camera-mount parameters (``camera.<name>.*``). Both come from
     one evaluation, kept for the x it was made at (LM asks for the Jacobian where it
     has just evaluated the residuals).
-
-    ``at`` = (x, pixels, ∂pixels/∂x) of all of ``posed``'s points, already evaluated at one
-    x (the match's): residuals and Jacobian there cost nothing more.
     """
 
     def __init__(
@@ -716,17 +710,13 @@ class _EdgeTerm:
         *,
         at: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> None:
+        """``at``: (x, residuals, Jacobian) already evaluated there."""
         self.m = m
         self.mounts = mounts
         self._matched = posed.rows(m.rows)
         self._normal = np.ascontiguousarray(m.normal, dtype=np.float64)
         self._found = np.ascontiguousarray(m.found, dtype=np.float64)
-        self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
-        if at is not None:
-            x, uv, J = at
-            r = np.einsum("ij,ij->i", uv[m.rows] - m.found, m.normal) / m.sigma_px
-            Jr = np.einsum("mi,min->mn", m.normal, J[m.rows]) / m.sigma_px
-            self._last = (x.copy(), r, Jr)
+        self._last = None if at is None else (at[0].copy(), at[1], at[2])
 
     def _along(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         return self._matched.along(x, self._normal, self._found, self.m.sigma_px, self.mounts.at(x))
@@ -740,32 +730,6 @@ class _EdgeTerm:
 
     def residuals(self, x: FloatArray) -> FloatArray:
         return self._both(x)[0]
-
-    def marquardt(
-        self,
-        x: FloatArray,
-        sw: FloatArray,
-        x_prior: FloatArray,
-        prior: FloatArray,
-        *,
-        max_iterations: int,
-    ) -> LMResult:
-        """:func:`~teletwin.calibrate.lm.levenberg_marquardt` on ``[sw · r(z); (z −
-        x_prior) / prior]`` from x, each step at most ``prior``, compiled (object poses
-        only): the same iteration, without its numpy calls and the residual function's,
-        which cost more than the arithmetic of a pass (~300 residuals, 4 parameters)."""
-        from teletwin.calibrate import _edges_compiled as compiled  # compiled on first use
-
-        p = self._matched
-        rig = p.rig
-        z, cost, r, it, evals, status = compiled.marquardt(
-            p.local, p.frame, p.cam, rig.poses, rig.columns, rig.Rc, rig.tc, rig.intr,
-            rig.dist, self._normal, self._found, 1.0 / self.m.sigma_px,
-            np.ascontiguousarray(sw, dtype=np.float64), x_prior, prior, x,
-            np.full(x.size, 1e-7), prior, max_iterations, 1e-8, 1e-10,
-        )  # fmt: skip
-        reason, converged = _LM_REASONS[status]
-        return LMResult(z, cost, r, it, evals, converged, reason)
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         r0, J = self._both(x)
@@ -804,6 +768,43 @@ def _sigma_of(
     s = float(np.sqrt(np.sum(w * r**2) / dof)) if dof > 0 else np.inf
     k = correlation_inflation(r, w, term.m.cluster)
     return analyse(J * np.sqrt(w / k)[:, None], names, sigma_prior, residual_scale=s).sigma
+
+
+def _compiled_pass(
+    s: _Samples,
+    x: FloatArray,
+    stack: tuple[npt.NDArray[np.float32], FloatArray],
+    level: int,
+    options: EdgeOptions,
+    x_prior: FloatArray,
+    prior: FloatArray,
+    mounts: _CameraMounts,
+    pixel: FloatArray | None,
+) -> tuple[_EdgeTerm, FloatArray, float, LMResult]:
+    """One pass as :func:`_match`, :class:`_EdgeTerm`, :func:`tukey_weights` and
+    :meth:`_EdgeTerm.marquardt` would make it (object poses only, no clicks), in one
+    compiled call: the term, the Tukey weights and scale, and the LM's result."""
+    from teletwin.calibrate._edges_compiled import edge_pass  # compiled on first use
+
+    p = s.posed
+    rig = p.rig
+    if pixel is None:
+        pixel, _ = p.evaluate(x, jacobian=False)
+    scale = 2.0**level
+    grey, origin = stack
+    rows, found, normal, r_now, J_now, w, robust, z, cost, r, it, evals, status = edge_pass(
+        grey, np.ascontiguousarray(origin, dtype=np.float64), scale, s.group,
+        int(s.group.max(initial=-1)) + 1,
+        int(options.search_px[len(options.search_px) - 1 - level]), float(options.min_gradient),
+        p.local, s.tip, s.normal, p.frame, p.cam, rig.poses, rig.columns, rig.Rc, rig.tc,
+        rig.intr, rig.dist, pixel, EDGE_SIGMA_PX * scale, _SCALE_FLOOR, _TUKEY_C,
+        _MAD_TO_SIGMA, x, x_prior, prior, np.full(x.size, 1e-7), options.lm_iterations,
+        1e-8, 1e-10,
+    )  # fmt: skip
+    matched = _Matched(rows, found, normal, s.cluster[rows], EDGE_SIGMA_PX * scale, len(p.local))
+    term = _EdgeTerm(p, matched, mounts, at=(x, r_now, J_now))
+    reason, converged = _LM_REASONS[status]
+    return term, w, float(robust), LMResult(z, cost, r, it, evals, converged, reason)
 
 
 def _solve_pass(
@@ -944,35 +945,33 @@ def calibrate_edges(
                 samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of,
                                   sampler, opts, occluders, rigid)  # fmt: skip
                 drawn_at, redraw = x.copy(), False
-            projected = samples.posed.evaluate(x, jacobian=True, cams=cams_x)
+            pixel_x, _ = samples.posed.evaluate(x, jacobian=False, cams=cams_x)
             if not np.array_equal(x, drawn_at) and (
-                np.max(np.abs(projected[0] - samples.pixel), initial=0.0)
-                > opts.resample_px * 2.0**level
+                np.max(np.abs(pixel_x - samples.pixel), initial=0.0) > opts.resample_px * 2.0**level
             ):
                 # The visible edges are found and sampled again only when the model has
                 # moved in the image since they were (visibility changes slowly).
                 samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of,
                                   sampler, opts, occluders, rigid)  # fmt: skip
-                drawn_at, projected = x.copy(), None
-            matched, uv, J_uv = _match(samples, x, cams_x, stacks[level], level, opts, projected)
-            if matched.found.shape[0] == 0 and clicks is None:
+                drawn_at, pixel_x = x.copy(), None
+            # The design data's prior joins the search (a MAP estimate): at a coarse level a
+            # few wrong matches cannot throw the pose metres or radians off. It does not
+            # enter the reported covariance, which is the images' alone.
+            prior = sigma_prior * (coarse_prior if level > 0 else 1.0)
+            if clicks is None and not camera_mounts.columns:
+                term, w, robust_scale, res = _compiled_pass(
+                    samples, x, stacks[level], level, opts, x0, prior, camera_mounts, pixel_x
+                )
+            else:
+                matched = _match(samples, x, cams_x, stacks[level], level, opts, pixel_x)
+                term = _EdgeTerm(samples.posed, matched, camera_mounts)
+                w, robust_scale = tukey_weights(term.residuals(x), floor=_SCALE_FLOOR)
+                res = _solve_pass(term, clicks, x, np.sqrt(w), x0, prior, opts.lm_iterations)
+            if term.m.found.shape[0] == 0 and clicks is None:
                 raise CalibrationError(
                     f"edges: no edge of {sorted(objects)} found in the images at pyramid "
                     f"level {level}; is the model near its place in the images?"
                 )
-            term = _EdgeTerm(samples.posed, matched, camera_mounts, at=(x.copy(), uv, J_uv))
-            r_now = term.residuals(x)
-            w, robust_scale = tukey_weights(r_now, floor=0.1)
-            sw = np.sqrt(w)
-            prior = sigma_prior * (coarse_prior if level > 0 else 1.0)
-
-            # The design data's prior joins the search (a MAP estimate): at a coarse level a
-            # few wrong matches cannot throw the pose metres or radians off. It does not
-            # enter the reported covariance, which is the images' alone.
-            if clicks is None and not camera_mounts.columns:
-                res = term.marquardt(x, sw, x0, prior, max_iterations=opts.lm_iterations)
-            else:
-                res = _solve_pass(term, clicks, x, sw, x0, prior, opts.lm_iterations)
             evals += res.evaluations
             # A pass's few LM steps need not converge on its matches; the passes do.
             inner_ok = res.converged or res.reason == "iteration limit"
@@ -1003,7 +1002,7 @@ def calibrate_edges(
     assert term is not None
     # Final statistics at the finest level's last match, weights from the final residuals.
     r_fin = term.residuals(x)
-    w, robust_scale = tukey_weights(r_fin, floor=0.1)
+    w, robust_scale = tukey_weights(r_fin, floor=_SCALE_FLOOR)
     J = term.jacobian(x)
     r_all, J_all, w_all, cl = r_fin, J, w, term.m.cluster
     if clicks is not None:
