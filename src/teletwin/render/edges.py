@@ -90,21 +90,18 @@ def _solids(
     order = {o: m for m, o in enumerate(moves)}
     R_move = np.array([R for R, _ in moves.values()]).reshape(-1, 3, 3)
     t_move = np.array([t for _, t in moves.values()]).reshape(-1, 3)
-    tested = [g for g in geoms if g.shape in _KIND or g.shape == "mesh"]
-    pose = np.array([g.T_world_geom.wxyz_xyz for g in tested]).reshape(-1, 7)
-    move = np.array([order.get(g.object, -1) for g in tested], dtype=np.intp)
+    tested = [(g, _KIND.get(g.shape, -1)) for g in geoms if g.shape in _KIND or g.shape == "mesh"]
+    pose = np.array([g.T_world_geom.wxyz_xyz for g, _ in tested]).reshape(-1, 7)
+    move = np.array([order.get(g.object, -1) for g, _ in tested], dtype=np.intp)
+    kind = np.array([k for _, k in tested], dtype=np.intp)
+    size = np.array([g.size for g, _ in tested], dtype=np.float64).reshape(-1, 3)
     R, t = solid_frames(pose, move, R_move, t_move)
-    prim = np.array([g.shape != "mesh" for g in tested], dtype=bool)
-    meshes = tuple((g, R[k], t[k]) for k, g in enumerate(tested) if not prim[k])
-    size = np.array([g.size for g in tested], dtype=np.float64).reshape(-1, 3)[prim]
+    prim = kind >= 0
     # A bound of each solid about its centre (the cylinder's generously).
     norm = np.linalg.norm(size, axis=1)
-    box = np.array([g.shape == "box" for g in tested if g.shape != "mesh"], dtype=bool)
-    return _Solids(
-        np.array([_KIND[g.shape] for g in tested if g.shape != "mesh"], dtype=np.intp),
-        np.ascontiguousarray(R[prim]), np.ascontiguousarray(t[prim]), size,
-        np.where(box, 0.5 * norm, norm), meshes,
-    )  # fmt: skip
+    radius = np.where(kind == _KIND["box"], 0.5 * norm, norm)
+    meshes = tuple((g, R[i], t[i]) for i, (g, k) in enumerate(tested) if k < 0)
+    return _Solids(kind[prim], R[prim], t[prim], size[prim], radius[prim], meshes)
 
 
 def _hidden(solids: _Solids, c_world: FloatArray, p_world: FloatArray) -> npt.NDArray[np.bool_]:
@@ -150,6 +147,13 @@ def _facing(edges: Sequence[Edge], c: FloatArray) -> list[tuple[str, FloatArray,
         towards = np.einsum("ij,ij->i", normals, c - 0.5 * (a + b)[owner]) > 0.0
         sees |= np.bincount(owner[towards], minlength=len(edges)) > 0
     return [(e.object, e.a_world, e.b_world) for e, s in zip(edges, sees, strict=True) if s]
+
+
+def _no_samples(camera: str) -> EdgeSamples:
+    return EdgeSamples(
+        camera, (), np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 2)),
+        np.zeros((0, 2)), np.zeros((0, 3)),
+    )  # fmt: skip
 
 
 def _origin_world(scene: Scene, obj: str) -> FloatArray:
@@ -216,12 +220,8 @@ def visible_edge_samples(
     c_in = {o: (c_world - moves[o][1]) @ moves[o][0] if o in moves else c_world for o in wanted}
     facing = [s for o in wanted for s in _facing(scene.expand(o).edges, c_in[o])]
     segments = facing + [s for o in wanted for s in silhouettes(scene.expand(o).geoms, c_in[o])]
-    empty = EdgeSamples(
-        camera.name, (), np.zeros(0, dtype=np.intp), np.zeros((0, 3)), np.zeros((0, 2)),
-        np.zeros((0, 2)), np.zeros((0, 3)),
-    )  # fmt: skip
     if not segments:
-        return empty
+        return _no_samples(camera.name)
     from teletwin.render._edges_compiled import sample_segments  # compiled on first use
 
     index = {o: i for i, o in enumerate(wanted)}
@@ -247,7 +247,7 @@ def visible_edge_samples(
         float(spacing_px), float(end_margin_px),
     )  # fmt: skip
     if kept.size == 0:
-        return empty
+        return _no_samples(camera.name)
     names_kept = [seg_obj[i] for i in kept]
     ab = b[kept] - a[kept]
     direction = ab / np.linalg.norm(ab, axis=1, keepdims=True)
@@ -257,7 +257,7 @@ def visible_edge_samples(
     idx = np.flatnonzero(keep)
     return EdgeSamples(
         camera=camera.name,
-        objects=tuple(names_kept[i] for i in k[idx]),
+        objects=tuple(map(names_kept.__getitem__, k[idx].tolist())),
         edge=k[idx],
         p_world=p[idx],
         pixel=pixel[idx],
