@@ -125,16 +125,19 @@ def project(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, jacobian, 
 
 @njit
 def along_normals(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, normal, found,
-                  inv_sigma, r, Jr):  # fmt: skip
-    # Point-to-line residuals r (M,) = normal · (π(x) − found) · inv_sigma and their
-    # Jacobian Jr (M, n) (left untouched in non-pose columns), π as in project.
+                  inv_sigma, r, Jr, jacobian=True):  # fmt: skip
+    # Point-to-line residuals r (M,) = normal · (π(x) − found) · inv_sigma and, if
+    # jacobian, their Jacobian Jr (M, n) (left untouched in non-pose columns), π as in
+    # project.
     m = local.shape[0]
     uv = np.empty((m, 2))
-    J = np.zeros((m, 2, n))
-    project(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, True, uv, J)
+    J = np.zeros((m if jacobian else 0, 2, n))
+    project(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, jacobian, uv, J)
     for i in range(m):
         n0, n1 = normal[i, 0], normal[i, 1]
         r[i] = (n0 * (uv[i, 0] - found[i, 0]) + n1 * (uv[i, 1] - found[i, 1])) * inv_sigma
+        if not jacobian:
+            continue
         for j in range(n):
             Jr[i, j] = (n0 * J[i, 0, j] + n1 * J[i, 1, j]) * inv_sigma
 
@@ -155,6 +158,16 @@ def _bilinear(img, x, y):
 
 
 @njit
+def _bilinear_inside(img, x, y):
+    # _bilinear where (x, y) and its right and lower neighbours are inside the image.
+    x0, y0 = int(x), int(y)
+    fx, fy = x - x0, y - y0
+    top = img[y0, x0] * (1.0 - fx) + img[y0, x0 + 1] * fx
+    bottom = img[y0 + 1, x0] * (1.0 - fx) + img[y0 + 1, x0 + 1] * fx
+    return top * (1.0 - fy) + bottom * fy
+
+
+@njit
 def search(grey, pixel, normal, group, n_groups, search_px, min_gradient, offset, ok):
     # The moving-edges search of search_along_normals (see there), one sample at a time:
     # the profile along the normal (mean of three lines 1 px apart along the edge), its
@@ -166,13 +179,17 @@ def search(grey, pixel, normal, group, n_groups, search_px, min_gradient, offset
     g = np.empty((n, width))
     profile = np.empty(width + 2)
     vote = np.zeros(n_groups)
+    h, w = grey.shape
+    reach = search_px + 2.5  # |k n ± t| ≤ search_px + 1 + 1, and a margin
     for i in range(n):
         px, py, nx, ny = pixel[i, 0], pixel[i, 1], normal[i, 0], normal[i, 1]
+        inside = reach <= px <= w - 2 - reach and reach <= py <= h - 2 - reach
         for kk in range(width + 2):
             k = kk - search_px - 1.0
             s = 0.0
             for tau in (-1.0, 0.0, 1.0):
-                s += _bilinear(grey, px + k * nx - tau * ny, py + k * ny + tau * nx)
+                u, v = px + k * nx - tau * ny, py + k * ny + tau * nx
+                s += _bilinear_inside(grey, u, v) if inside else _bilinear(grey, u, v)
             profile[kk] = s / 3.0
         best, strongest = -1.0, 0.0
         for j in range(width):
@@ -237,9 +254,9 @@ def _prior_residuals(local, frame, cam, nominal, columns, Rc, tc, intr, dist, no
             if columns[f, k] >= 0:
                 poses[f, k] = z[columns[f, k]]
     re = np.empty(m)
-    Je = np.zeros((m, n))
+    Je = np.zeros((m if jacobian else 0, n))
     along_normals(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, normal, found,
-                  inv_sigma, re, Je)  # fmt: skip
+                  inv_sigma, re, Je, jacobian)  # fmt: skip
     for i in range(m):
         r[i] = re[i] * sw[i]
     for j in range(n):
