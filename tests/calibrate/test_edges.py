@@ -23,6 +23,7 @@ from teletwin.calibrate.edges import (
     _Matched,
     _Projector,
     _Rig,
+    _runs,
     _sample,
     _solve_pass,
     _stack_levels,
@@ -504,3 +505,10 @@ def test_the_compiled_pass_is_the_python_pass(world: World, images) -> None:
             )  # fmt: skip
             assert got.cost == pytest.approx(ref.cost, rel=1e-9)
             np.testing.assert_allclose(term.jacobian(x), ref_term.jacobian(x), atol=1e-9)
+
+
+def test_runs_number_consecutive_equal_values() -> None:
+    # The samples' edge and stretch ids: equal values are consecutive (one edge's samples
+    # follow each other), not necessarily sorted.
+    np.testing.assert_array_equal(_runs(np.array([3, 3, 7, 7, 7, 2, 9])), [0, 0, 1, 1, 1, 2, 3])
+    assert _runs(np.zeros(0, dtype=np.intp)).size == 0

@@ -547,6 +547,14 @@ def _frame_values(scene: Scene, names: Sequence[str], x: FloatArray, frame: str)
     return values
 
 
+def _runs(a: npt.NDArray[np.intp]) -> npt.NDArray[np.intp]:
+    """(N,) for a sequence whose equal values are consecutive, each element's run: 0 for
+    the first run, 1 for the next … (``np.unique``'s inverse when ``a`` is sorted)."""
+    out = np.zeros(a.shape[0], dtype=np.intp)
+    np.cumsum(a[1:] != a[:-1], out=out[1:])
+    return out
+
+
 def _sample(
     scene: Scene,
     rig: _Rig,
@@ -610,7 +618,7 @@ def _sample(
         direction.append(d_local)
         normal.append(samples.normal)
         pixel.append(samples.pixel)
-        _, inv = np.unique(samples.edge, return_inverse=True)
+        inv = _runs(samples.edge)  # the sampler's edges are consecutive
         cluster.append(next_id + inv)
         group.append((next_id + inv) * 10_000 + np.arange(n) // options.chunk)
         next_id += int(inv.max()) + 1
@@ -622,7 +630,7 @@ def _sample(
     p_all, c_all = np.vstack(local), np.concatenate(cam_index)
     return _Samples(
         p_all, p_all + _TANGENT_STEP_M * np.vstack(direction), np.vstack(normal),
-        np.concatenate(cluster), np.unique(np.concatenate(group), return_inverse=True)[1],
+        np.concatenate(cluster), _runs(np.concatenate(group)),
         c_all, _Projector(rig, p_all, np.concatenate(frames), c_all), np.vstack(pixel),
     )  # fmt: skip
 
