@@ -222,6 +222,11 @@ def _row(parts: list[dict[str, Any]]) -> dict[str, Any]:
     if not np.array_equal(arrival, ready):  # raw: one stamp, nothing to decode
         row["to_arrival"] = _quantiles_us(arrival)  # the endpoint's stamp, before decoding
         row["decode"] = _quantiles_us(ready - arrival)  # ready − arrival (ZenohEndpoint)
+    # Per round, in the order run: how much of a tail is the machine's moment, not the link.
+    row["p99_us_per_round"] = [
+        round(float(np.percentile(p["ready_s"], 99) * 1e6), 1) if len(p["ready_s"]) else None
+        for p in parts
+    ]
     row["send_call_p50_us"] = round(float(np.percentile(calls, 50) * 1e6), 1)
     row["send_call_p99_us"] = round(float(np.percentile(calls, 99) * 1e6), 1)
     return row
@@ -298,9 +303,15 @@ def bench_latency(
         raw = rows["raw_zenoh"][flow]
         for name in configs[1:]:
             ours = rows[name][flow]
+            # Round k of each config ran one after the other, under about the same load.
+            per_round = [
+                round(a / b, 2) if a is not None and b else None
+                for a, b in zip(ours["p99_us_per_round"], raw["p99_us_per_round"], strict=True)
+            ]
             ratios[f"{name}/{flow}"] = {
                 "p50_ratio": round(ours["p50_us"] / raw["p50_us"], 2),
                 "p99_ratio": round(ours["p99_us"] / raw["p99_us"], 2),
+                "p99_ratio_per_round": per_round,
                 "goal_met": bool(
                     ours["p99_us"] <= GOAL_P99_RATIO * raw["p99_us"]
                     and ours["p99_us"] <= GOAL_P99_MS * 1e3

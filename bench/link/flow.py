@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import threading
 import time
@@ -196,6 +197,7 @@ def run(args: argparse.Namespace) -> None:
         side.wait_peer()
         print("connected", flush=True)
         time.sleep(SETTLE_S)
+        cpu_start = os.times()
         t0 = time.monotonic()
         end_send = t0 + args.warmup_s + args.measure_s
         end = end_send + args.tail_s
@@ -219,9 +221,14 @@ def run(args: argparse.Namespace) -> None:
                     next_tick = now + TICK_S
             time.sleep(max(0.0, min(next_tick, next_send) - time.monotonic()))
         side.poll(rec)
+        t_end = time.monotonic()
+        cpu_end = os.times()
         stats = side.stats()
     finally:
         side.close()
+    # This process's CPU time (every thread: Zenoh's too) over the run, per wall second.
+    cpu_s = (cpu_end.user + cpu_end.system) - (cpu_start.user + cpu_start.system)
+    stats["cpu_per_wall_s"] = round(cpu_s / (t_end - t0), 4)
     np.savez(
         args.out,
         sent_seq=np.asarray(rec.sent_seq, dtype=np.int64),
