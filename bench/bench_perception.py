@@ -252,6 +252,7 @@ PLANE = {"threshold_m": 0.03, "weight": 0.1}
 CYLINDER = {"threshold_m": 0.05, "weight": 0.1, "radius_m": (0.0, 0.1)}
 PIPELINE_SEEDS = range(5)
 PCL_DRAWS = 5  # PCL cylinder RANSACs on shuffled clouds, beside its own order
+_TUKEY_C = 4.685  # our refinement's biweight constant (perception.cylinder)
 LARGE_N = 5_000_000
 
 
@@ -539,6 +540,34 @@ def _geometric_lsq(pts: npt.NDArray, start: npt.NDArray) -> npt.NDArray:
     return x
 
 
+def _costs(pts: npt.NDArray, nrm: npt.NDArray, pcl_inl: npt.NDArray, cyls: dict) -> dict:
+    """Each cylinder under each side's objective: PCL's Σ (d² − r²)² and plain Σ (d − r)² on
+    PCL's inliers, and ours — Tukey's biweight ρ at 4.685 σ (σ = 1.4826·MAD of our cylinder's
+    distances) summed over our inliers (our weighted score under 5 cm on PCL's cloud)."""
+    from teletwin.perception.cylinder import CylinderModel
+
+    def dist(m: npt.NDArray, q: npt.NDArray) -> npt.NDArray:
+        u = m[3:6] / np.linalg.norm(m[3:6])
+        v = q - m[:3]
+        return np.linalg.norm(v - np.outer(v @ u, u), axis=1)
+
+    ours = np.asarray(cyls["ours"], dtype=np.float64)
+    score = CylinderModel(pts, nrm, normal_weight=CYLINDER["weight"]).residuals(ours[None], None)
+    our_inl = pts[score[0] < CYLINDER["threshold_m"]]
+    c = _TUKEY_C * 1.4826 * float(np.median(np.abs(dist(ours, our_inl) - ours[6])))
+    out: dict[str, Any] = {"our_inliers": len(our_inl), "tukey_c_mm": c * 1e3}
+    for name, m in cyls.items():
+        m = np.asarray(m, dtype=np.float64)
+        d_pcl, d_ours = dist(m, pts[pcl_inl]), dist(m, our_inl)
+        q = np.minimum(np.abs(d_ours - m[6]) / c, 1.0)
+        out[name] = {
+            "pcl_objective_on_pcl_inliers": float(np.sum((d_pcl**2 - m[6] ** 2) ** 2)),
+            "sum_squared_distance_on_pcl_inliers": float(np.sum((d_pcl - m[6]) ** 2)),
+            "our_tukey_cost_on_our_inliers": float(np.sum(c * c / 6 * (1 - (1 - q * q) ** 3))),
+        }
+    return out
+
+
 def _pcl_stage(exe: Path, *args: str) -> dict[str, Any]:
     r = subprocess.run([str(exe), *args], capture_output=True, text=True, check=True, timeout=600)
     return json.loads(r.stdout)
@@ -563,7 +592,8 @@ def _cylinder_check(
     start, its float refinement against the same objective converged in double, plain least
     squares of d − r, and our refinement; and a cylinder of known radius (the geometric fit's)
     sampled where PCL's inliers are, with their noise σ (1.4826·MAD), and again with their
-    points beyond 3σ left as far off as they were, refined by PCL's code and by ours.
+    points beyond 3σ left as far off as they were, refined by PCL's code and by ours; and
+    each cylinder's cost under each side's objective (:func:`_costs`).
     """
     from teletwin.perception.cylinder import refine_cylinder
     from teletwin.perception.fit import fit_cylinder
@@ -612,6 +642,9 @@ def _cylinder_check(
         "geometric_least_squares_radius_mm": float(geo[6] * 1e3),
         "our_refinement_radius_mm": float(refine_cylinder(pts[inl], start).params[6] * 1e3),
     }
+    out["costs"] = _costs(
+        pts, nrm, inl, {"pcl": pcl, "ours": ours, "geometric_least_squares": geo.tolist()}
+    )
     # A cylinder of known radius seen where PCL's inliers are: axial and angular positions
     # kept, the radial distance replaced by truth + noise (and the far points kept as they are).
     u = geo[3:6]
