@@ -454,6 +454,7 @@ def main(seeds: int = SEEDS) -> dict[str, Any]:
     visp_trials: list[tuple[Scene, dict[str, Any]]] = []
     truths: list[Scene] = []
     designs: list[Scene] = []
+    first_call: dict[str, Any] = {}
     for seed in range(-2, seeds):  # two warm-up trials, not recorded
         key = abs(seed) + 10_000 if seed < 0 else seed
         world = _truth(base, key)
@@ -463,6 +464,10 @@ def main(seeds: int = SEEDS) -> dict[str, Any]:
         mo = _ours(nominal, truth, images, ("left",))
         design = _design(truth, nominal, key)
         cv = _ours(design, truth, images, STEREO)
+        if seed == -2:
+            # The process's first calibration: numba compiles the edge loops (or loads
+            # them from its on-disk cache), not counted in the medians.
+            first_call = {"cpu_s": s["cpu_s"], "wall_s": s["wall_s"]}
         if seed < 0:
             continue
         stereo.append(s)
@@ -489,6 +494,12 @@ def main(seeds: int = SEEDS) -> dict[str, Any]:
             f"{platform.python_version()}",
         },
         "edges_stereo": _summary(stereo),
+        "edges_stereo_first_call": first_call
+        | {
+            "note": "the process's first stereo calibration (a warm-up, not in the medians): "
+            "numba compiles the compiled loops of calibrate/render edges on first use, or "
+            "loads them from its cache (cache=True, __pycache__)"
+        },
         "edges_mono": _summary(mono),
         "sigma_check_stereo": _sigma_check([r for r in stereo if r["trusted"]]),
         "sigma_check_mono": _sigma_check([r for r in mono if r["trusted"]]),
