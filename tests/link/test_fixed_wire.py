@@ -270,10 +270,10 @@ def test_a_state_with_more_joints_than_the_layout_carries_is_refused_at_encode()
 def test_an_unforeseen_failure_in_a_fixed_layout_check_is_a_message_error(monkeypatch):
     import teletwin.link.fixed_wire as fixed_wire
 
-    def broken(cls, **values):
+    def broken(*args):
         raise ZeroDivisionError("a bug in the decoder")
 
-    monkeypatch.setattr(fixed_wire, "_assemble", broken)
+    monkeypatch.setattr(fixed_wire, "_pose", broken)
     for data in (pack_command(), pack_state()):
         with pytest.raises(MessageError, match="ZeroDivisionError") as info:
             decode(data)

@@ -172,7 +172,9 @@ def _decode_command(data: bytes) -> Command:
 
 
 def _decode_state(data: bytes) -> SiteState:
-    _check_version(data, SiteState)
+    # (Written flat, few calls: this runs at 1 kHz on a core gone cold in the loop's sleep.)
+    if len(data) < 2 or data[1] != SiteState.version:
+        _check_version(data, SiteState)
     if len(data) < _STATE_FIXED_BYTES:
         raise MessageError(
             f"decode: site_state of {len(data)} bytes is truncated; at least "
@@ -192,7 +194,8 @@ def _decode_state(data: bytes) -> SiteState:
     t_s, exec_t_s, w, x, y, z, _, _, _, opening_m = floats[:10]
     if flags & ~(_HOLDING | _HAS_EXEC_SEQ | _HAS_EXEC_T):
         raise _bad(SiteState, "flags", f"has unknown bits set: {flags:#04x}; valid: 0x00-0x07")
-    _check_integer(SiteState, "seq", seq)
+    if seq >= _INT_LIMIT:
+        _check_integer(SiteState, "seq", seq)
     if flags & _HAS_EXEC_SEQ:
         _check_integer(SiteState, "executed_command_seq", exec_seq)
     elif exec_seq != 0:
@@ -204,8 +207,8 @@ def _decode_state(data: bytes) -> SiteState:
     if opening_m < 0.0:
         raise _bad(SiteState, "gripper_opening_m", f"must be >= 0.0, got {opening_m!r}")
     end = _STATE_FLOATS + n
-    return _assemble(
-        SiteState,
+    msg = object.__new__(SiteState)  # every field checked above, as in _assemble
+    msg.__dict__.update(
         seq=seq,
         t_s=t_s,
         q_rad=block[_STATE_FLOATS:end],
@@ -219,6 +222,7 @@ def _decode_state(data: bytes) -> SiteState:
         executed_command_t_s=exec_t_s if flags & _HAS_EXEC_T else None,
         holding=bool(flags & _HOLDING),
     )
+    return msg
 
 
 def _task_state(data: bytes, offset: int) -> MappingProxyType[str, Any]:
