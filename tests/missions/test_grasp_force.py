@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 
 from teletwin.errors import MissionError
-from teletwin.missions.grasp_force import GraspForce, footprint_extent_m, turns_in_grip
+from teletwin.missions.grasp_force import (
+    GraspForce,
+    felt_width_m,
+    footprint_extent_m,
+    turns_in_grip,
+)
 
 C = np.array([0.55, 0.05, 0.46])
 Y = np.array([0.0, 1.0, 0.0])
@@ -151,3 +156,44 @@ def test_a_sheet_turns_in_the_grip_a_thicker_slice_does_not() -> None:
         turned_width_m=0.006, **PAD,
     )  # fmt: skip
     assert tap.force_n(*_pads(0.050), 0.0) == pytest.approx(6.0, abs=0.02)
+
+
+def test_the_felt_width_is_the_opening_plus_each_pads_depth_in_the_object() -> None:
+    # pads 61.4 mm apart, each pushing 1 N into a 3000 N/m contact: 1/3 mm into each side
+    assert felt_width_m(0.0614, 1.0, 3000.0) == pytest.approx(0.0614 + 2 / 3000, abs=1e-12)
+    assert felt_width_m(0.0, 0.0, 3000.0) == 0.0
+    with pytest.raises(MissionError, match="object_stiffness_n_per_m > 0"):
+        felt_width_m(0.05, 1.0, 0.0)
+    with pytest.raises(MissionError, match="opening_m ≥ 0"):
+        felt_width_m(float("nan"), 1.0, 3000.0)
+
+
+def test_a_felt_width_replaces_the_seen_one_and_the_commanded_cap_holds() -> None:
+    # the seen half of a 60 mm neck, mirrored: 60 mm; the gripper felt 64 mm
+    tap = _tap(_seen_cylinder(0.030))
+    pads = _pads(0.0577)  # 1 N each on 60 mm: 1200 N/m · 1.15 mm ≈ 1.4 N, capped at 1 N
+    assert tap.force_n(*pads, 0.0, cap_n=1.0) == pytest.approx(1.0)
+    tap.feel(0.064)
+    assert tap.felt_width_m == 0.064
+    # both models push the pads past the 1 N cap: the update changes nothing felt
+    f = [tap.force_n(*pads, 1e-3 * k, cap_n=1.0) for k in range(1, 5)]
+    assert f == pytest.approx([1.0] * 4)
+    assert tap.updates_in_contact == 1 and tap.max_model_rate_n_per_s == 0.0
+    # under the full cap: 1200 N/m · (64 − 50) / 2 mm = 8.4 N, not the seen 6 N
+    assert tap.force_n(*_pads(0.050), 0.01) == pytest.approx(8.4, abs=1e-6)
+    # a later mesh does not undo what the gripper measured
+    tap.update(_seen_cylinder(0.029))
+    assert tap.force_n(*_pads(0.050), 0.02) == pytest.approx(8.4, abs=1e-6)
+    with pytest.raises(MissionError, match="width_m must be > 0"):
+        tap.feel(0.0)
+
+
+def test_a_felt_width_under_the_grip_moves_the_force_at_the_bound() -> None:
+    tap = _tap(_seen_cylinder(0.030))
+    pads = _pads(0.050)
+    assert tap.force_n(*pads, 0.0) == pytest.approx(6.0, abs=0.02)
+    tap.feel(0.065)  # 2.5 mm wider each side: 6 N → 9 N at 10 N/s
+    f = np.array([tap.force_n(*pads, 1e-3 * k) for k in range(1, 601)])
+    assert np.abs(np.diff(np.r_[6.0, f])).max() / 1e-3 <= 10.0 * (1 + 1e-6)
+    assert f[-1] == pytest.approx(9.0, abs=1e-6)
+    assert tap.max_model_rate_n_per_s == pytest.approx(10.0, rel=1e-6)

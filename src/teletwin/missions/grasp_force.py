@@ -20,9 +20,18 @@ being the commanded opening; through the pad servo in series with the object's c
 stiffness it feels ``F = min(K_series δ, F_cap)`` (Zhu eq. 8 with compliant pads, capped by
 the gripper's force limit, as the site's servo is).
 
-A model update (:meth:`GraspForce.update`) under the hand moves the force to the new value
-at a bounded rate (:func:`teletwin.master.blend_alpha`, 10 N/s by default, the bound of
-:class:`teletwin.master.BlendedTsdfContact`); the largest model-induced rate is recorded.
+**Felt width.** The far face is unseen, so the mesh gives a non-round slice's width only as
+a lower bound; the gripper measures it once it closes. Closed on the object with a known
+per-finger force F below the commanded opening (the pads' servo saturated at its cap), the
+fingers stop at the measured opening O with each pad ``F / K`` into the object, so its width
+between the pads is ``W = O + 2 F / K`` (:func:`felt_width_m`; K the object's contact
+stiffness the twin assumes). :meth:`GraspForce.feel` makes that the model's width: the measured
+robot state, not the site's ground truth.
+
+A model update (:meth:`GraspForce.update`, :meth:`GraspForce.feel`) under the hand moves the
+force to the new value at a bounded rate (:func:`teletwin.master.blend_alpha`, 10 N/s by
+default, the bound of :class:`teletwin.master.BlendedTsdfContact`); the largest
+model-induced rate is recorded.
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ import numpy.typing as npt
 from teletwin.errors import MissionError
 from teletwin.master import DEFAULT_MAX_RATE_N_PER_S, blend_alpha
 
-__all__ = ["GraspForce", "footprint_extent_m", "turns_in_grip"]
+__all__ = ["GraspForce", "felt_width_m", "footprint_extent_m", "turns_in_grip"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -50,6 +59,29 @@ def turns_in_grip(narrowest_m: float, width_m: float) -> bool:
     upright seen obliquely: 2–4 mm of 10–30 mm), not a body as thick one way as the other
     (a bottle's neck seen as an arc: 5–6 mm of 8–11 mm)."""
     return narrowest_m < _SHEET_SHARE * width_m
+
+
+def felt_width_m(opening_m: float, force_n: float, object_stiffness_n_per_m: float) -> float:
+    """The object's width between the pads, m: ``W = O + 2 F / K`` for pads measured ``O``
+    apart while each pushes with ``F`` into a contact of stiffness ``K`` (Zhu eq. 8: each pad
+    is ``F / K`` into the surface).
+
+    Raises:
+        MissionError: a negative or non-finite opening or force, or a non-positive stiffness.
+    """
+    if not (
+        math.isfinite(opening_m)
+        and opening_m >= 0
+        and math.isfinite(force_n)
+        and force_n >= 0
+        and math.isfinite(object_stiffness_n_per_m)
+        and object_stiffness_n_per_m > 0
+    ):
+        raise MissionError(
+            "felt_width_m: need opening_m ≥ 0, force_n ≥ 0 and object_stiffness_n_per_m > 0; "
+            f"got {opening_m}, {force_n}, {object_stiffness_n_per_m}"
+        )
+    return opening_m + 2.0 * force_n / object_stiffness_n_per_m
 
 
 def footprint_extent_m(
@@ -134,6 +166,7 @@ class GraspForce:
         self.max_rate_n_per_s = float(max_rate_n_per_s)
         self._turned = None if revolved or turned_width_m is None else float(turned_width_m)
         self.extent_m = self._extent(vertices_world_m)
+        self.felt_width_m: float | None = None
         self._old: list[tuple[tuple[float, float] | None, float]] = []  # extents, weights
         self._alpha = 1.0
         self.t_s: list[float] = []
@@ -153,17 +186,35 @@ class GraspForce:
         t = self._turned
         return seen if t is None else (-0.5 * t, 0.5 * t)
 
-    def _model_force(self, extent: tuple[float, float] | None, gap_m: float) -> float:
+    def _model_force(self, extent: tuple[float, float] | None, gap_m: float, cap_n: float) -> float:
         if extent is None:
             return 0.0
         depth = max(0.0, (extent[1] - extent[0]) - gap_m) / 2
-        return min(self.k * depth, self.cap_n)
+        return min(self.k * depth, cap_n)
 
     def update(self, vertices_world_m: npt.ArrayLike) -> None:
         """A new model of the object (a refined mesh); the force moves to it at the bound.
 
-        An update during a blend starts from the mix rendered at that moment.
+        An update during a blend starts from the mix rendered at that moment. A felt width
+        (:meth:`feel`) stays: the gripper measured what the mesh only bounds.
         """
+        if self.felt_width_m is not None:
+            return
+        self._replace(self._extent(vertices_world_m))
+
+    def feel(self, width_m: float) -> None:
+        """The object's width between the pads as the gripper measured it
+        (:func:`felt_width_m`) replaces the mesh's; the force moves to it at the bound.
+
+        Raises:
+            MissionError: a non-positive or non-finite width.
+        """
+        if not (math.isfinite(width_m) and width_m > 0):
+            raise MissionError(f"GraspForce.feel: width_m must be > 0, got {width_m}")
+        self.felt_width_m = float(width_m)
+        self._replace((-0.5 * width_m, 0.5 * width_m))
+
+    def _replace(self, extent: tuple[float, float] | None) -> None:
         if self._grip_offset is not None:
             self.updates_in_contact += 1
         if self._alpha >= 1.0:
@@ -171,11 +222,15 @@ class GraspForce:
         else:
             a = self._alpha
             self._old = [(e, w * (1 - a)) for e, w in self._old] + [(self.extent_m, a)]
-        self.extent_m = self._extent(vertices_world_m)
+        self.extent_m = extent
         self._alpha = 0.0
 
-    def force_n(self, p_plus: FloatArray, p_minus: FloatArray, t_s: float) -> float:
-        """Per-finger force for pads at ``p_plus`` (the +y finger) and ``p_minus`` at ``t_s``, N.
+    def force_n(
+        self, p_plus: FloatArray, p_minus: FloatArray, t_s: float, *, cap_n: float | None = None
+    ) -> float:
+        """Per-finger force for pads at ``p_plus`` (the +y finger) and ``p_minus`` at ``t_s``, N,
+        capped at ``cap_n`` (the commanded grip force: the pads' servo pushes no harder) and at
+        the gripper's limit.
 
         Once the pads grip (> 0.5 N), the object follows the hand, as Zhu's grasped ball
         does (case 4): it keeps its offset from the pads' midpoint until they let go.
@@ -187,12 +242,13 @@ class GraspForce:
         gap = float((p_plus - p_minus) @ self.y)
         dt = 0.0 if self._last_t_s is None else max(0.0, t_s - self._last_t_s)
         self._last_t_s = t_s
+        cap = self.cap_n if cap_n is None else min(self.cap_n, max(0.0, cap_n))
         if float(np.linalg.norm(r - (r @ self.y) * self.y)) > _OFF_OBJECT_M:
             f = 0.0
         else:
-            f = self._model_force(self.extent_m, gap)
+            f = self._model_force(self.extent_m, gap, cap)
             if self._alpha < 1.0:
-                f_old = sum(w * self._model_force(e, gap) for e, w in self._old)
+                f_old = sum(w * self._model_force(e, gap, cap) for e, w in self._old)
                 alpha = blend_alpha(self._alpha, abs(f - f_old), dt, self.max_rate_n_per_s)
                 if dt > 0:
                     rate = abs(f - f_old) * (alpha - self._alpha) / dt
@@ -211,6 +267,6 @@ class GraspForce:
         if not self.on or est is None or cmd is None:
             return
         p1, p2 = st.finger_points(est.position_m, cmd.gripper_target_m, math.pi / 2)
-        f = self.force_n(p1, p2, session.now_s)
+        f = self.force_n(p1, p2, session.now_s, cap_n=cmd.gripper_force_n)
         self.t_s.append(session.now_s)
         self.finger_n.append(np.array([f, f]))
