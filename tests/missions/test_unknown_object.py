@@ -11,9 +11,11 @@ from teletwin.geometry import SE3, SO3
 from teletwin.master import detect_changes
 from teletwin.missions import MissionSettings, get_mission, mission_names
 from teletwin.missions.unknown_object import (
+    feel_gap_m,
     grasp_geometry,
     object_region,
     reconstruction_error_mm,
+    unknown_feel_plan,
     unknown_grasp_plan,
 )
 from teletwin.perception import sample_surface
@@ -59,17 +61,24 @@ def test_the_reconstruction_error_is_the_distance_to_the_true_surface() -> None:
     assert 0.05 < up["mean_mm"] <= 1.0 + 1e-6 and up["max_mm"] <= 1.0 + 1e-6
 
 
-def test_a_bottle_is_grasped_by_its_neck_on_its_axis() -> None:
+def test_a_bottle_is_grasped_by_its_neck_on_its_axis_above_its_shoulder() -> None:
     v, name, truth = _true_surface(1)
     assert name == "bottle"
     g = grasp_geometry(v, truth, support_z_m=0.40)  # type: ignore[arg-type]
     axis = truth.T_world_object(name).translation()  # type: ignore[attr-defined]
     recipe = truth.objects[name].mesh.recipe  # type: ignore[attr-defined]
-    assert g.circle
+    assert g.circle and not g.vessel
     assert np.linalg.norm(g.centre_world_m[:2] - axis[:2]) < 0.002
-    # within 3.5 cm of the top, where the neck is: its diameter, not the body's
-    assert g.centre_world_m[2] == pytest.approx(0.40 + recipe["height"] - 0.035, abs=0.002)
+    # its neck's diameter, not the body's
     assert g.width_m == pytest.approx(2 * recipe["neck_radius"], abs=0.002)
+    # 3.5 cm below the top the fingertips (2.5 cm lower) would be on the shoulder: the pads
+    # go up until their lower edges are on the neck (within 3 mm above where it starts),
+    # the palm clearing the top by more than before
+    neck_z = 0.40 + recipe["body_height"] + recipe["shoulder_height"]
+    tips_z = g.centre_world_m[2] - truth.robot.finger_tip_m  # type: ignore[attr-defined]
+    assert 0.40 + recipe["height"] - 0.035 - truth.robot.finger_tip_m < neck_z  # type: ignore[attr-defined]
+    assert neck_z <= tips_z <= neck_z + 0.003
+    assert g.centre_world_m[2] > 0.40 + recipe["height"] - 0.035
 
 
 def test_a_bracket_is_grasped_by_its_upright_at_a_reachable_height() -> None:
@@ -179,6 +188,33 @@ def test_a_bracket_along_the_closing_axis_is_held_by_its_ends() -> None:
     assert squeeze == pytest.approx(g.width_m - 2 * (6 / 3000 + 6 / 2000) - 0.01, abs=1e-9)
 
 
+def test_a_round_body_is_felt_gently_then_squeezed_from_the_felt_width() -> None:
+    # a 64 mm mug's rim: the twin saw 64 mm; K_series 1200 N/m (3000 in series with 2000)
+    v, twin = _mug_on_the_table(np.pi / 2, radius=0.032, height=0.09)
+    g = grasp_geometry(v, twin, support_z_m=0.40)  # type: ignore[arg-type]
+    gap = feel_gap_m(twin, g)  # type: ignore[arg-type]
+    # 1 N takes 2 · 1/1200 m of overlap, and 5 mm more: both pads reach their 1 N cap
+    assert gap == pytest.approx(g.width_m - 2 / 1200 - 0.005, abs=1e-12)
+    start = (np.array([0.3, 0.0, 0.6]), np.pi / 2, 0.05)
+    feel = unknown_feel_plan(twin, g, start=start, gap_m=gap)  # type: ignore[arg-type]
+    assert [w.label for w in feel.waypoints] == ["approach object", "descend", "feel object"]
+    assert feel.waypoints[-1].gripper_m == gap and feel.waypoints[-1].grip_force_n == 1.0
+    # the gripper felt 66 mm (the far side wider than the seen one mirrored)
+    at = (g.centre_world_m, np.pi / 2, gap)
+    plan = unknown_grasp_plan(twin, g, start=at, felt_width_m=0.066)  # type: ignore[arg-type]
+    wps = {w.label: w for w in plan.waypoints}
+    assert "approach object" not in wps and "descend" not in wps  # the hand is there
+    # take up: where the site's servo (2000 N/m) holds 1 N uncapped on the felt width,
+    # so raising the cap moves nothing; then 6 N through 3000 and 2000 N/m per side
+    take_up = wps["take up"].gripper_m
+    assert take_up == pytest.approx(0.066 - 2 * (1 / 3000 + 1 / 2000), abs=1e-12)
+    opening = 0.066 - 2 * 1.0 / 3000  # the site's pads 1/3 mm into the mug at 1 N
+    assert 2000 * (opening - take_up) / 2 == pytest.approx(1.0, abs=1e-9)
+    assert wps["take up"].grip_force_n == 1.0
+    assert wps["grasp object"].gripper_m == pytest.approx(0.066 - 0.010, abs=1e-12)
+    assert wps["grasp object"].grip_force_n == pytest.approx(15.0)
+
+
 def test_the_object_region_is_the_unmodelled_object_on_the_table() -> None:
     world = unknown_object_world(0)
     twin = world.scene
@@ -208,6 +244,29 @@ def test_a_bottle_is_reconstructed_the_moved_box_noticed_and_the_bottle_lifted()
     assert mv["detected_in_frame"] == 1
     assert mv["pose_error_mm"] <= 2.0 and mv["pose_error_deg"] <= 1.0
     assert r["lift_mm"] >= 50.0 and r["held_s"] >= 2.0 and r["success"]
+    # held by its neck above the shoulder, felt before the squeeze: the gripper's width is
+    # the neck's (±1 mm), and the virtual force follows the site's within 5 % of 20 N
+    recipe = m.world(1).unmodelled["bottle"].mesh.recipe  # type: ignore[union-attr]
+    assert r["felt"]["at_cap"]
+    assert r["felt"]["width_m"] == pytest.approx(2 * recipe["neck_radius"], abs=0.001)
+    assert r["force"]["error_max_pct_fs"] <= 5.0
+
+
+@pytest.mark.slow
+def test_a_mug_whose_hidden_side_is_wider_is_felt_and_its_force_follows_the_site() -> None:
+    # seed 3: the mesh's rim, mirrored, is 59 mm across the pads; the far side (unseen, with
+    # the handle's root) makes it 63 mm. Squeezed from the seen width the twin felt 6.4 N
+    # where the site measured 8.5 N (10.9 % F.S.).
+    m = get_mission("unknown-object")
+    r = m.run(m.world(3), MissionSettings(seed=3))
+    assert r["object"] == "mug" and r["success"]
+    felt = r["felt"]
+    assert felt["at_cap"] and felt["force_n"] == 1.0
+    assert felt["width_m"] - r["grasp"]["width_mm"] / 1000 >= 0.003  # wider than seen
+    assert r["force"]["error_max_pct_fs"] <= 5.0
+    # the felt width is a model update under the hand; at the 1 N cap nothing moves
+    mu = r["force"]["model_update"]
+    assert mu["updates_in_contact"] == 1 and mu["max_rate_n_per_s"] <= mu["bound_n_per_s"]
 
 
 @pytest.mark.slow
@@ -224,8 +283,11 @@ def test_a_mug_by_its_rim_and_a_turned_bracket_by_its_sheet_are_lifted(
     g = r["grasp"]
     if shape == "mug":  # the pads' lower edges 12 mm below the rim, the TCP above it
         assert g["vessel"] and g["centre_world_m"][2] == pytest.approx(g["top_z_m"] + 0.013)
-    else:  # squeezed to the sheet (≤ 5 mm seen of its 5.1 mm)
+    else:  # squeezed to the sheet (≤ 5 mm seen of its 5.1 mm), felt at 2.5 N once turned
         assert g["narrowest_mm"] <= 5.5 < g["width_mm"]
+        assert r["felt"]["force_n"] == 2.5
+        assert r["felt"]["width_m"] == pytest.approx(0.0051, abs=0.001)
+    assert r["force"]["error_max_pct_fs"] <= 5.0
     assert r["peak_finger_force_n"] <= 20.0
     assert r["lift_mm"] >= 50.0 and r["held_s"] >= 2.0 and r["success"]
 

@@ -18,14 +18,27 @@
    revolved mug and bottle) or on the slice's centroid (the bracket's upright), along the
    gripper's closing axis (the arm has no wrist roll: the object's yaw decides what lies
    in the fingers' way). A round body open at the top (a mug) is held by the top 12 mm of
-   its wall, above any handle; a non-round slice is squeezed to its narrowest extent and
-   lifted further by as much as the object may sink turning to hang below the grasp. The
-   virtual grasp force comes from the twin's mesh inside the pads' footprints
-   (:class:`teletwin.missions.grasp_force.GraspForce`): the object's width
-   there (mirrored through the axis for a round slice) less the commanded opening, halved,
-   through the pad servo in series with the object's contact stiffness, capped at the
-   gripper's limit.
-4. The site follows τ later. Success is judged from the site's ground truth: the object
+   its wall, above any handle; one closed at the top (a bottle) by its neck, the pads'
+   lower edges above where its shoulder widens (a sloping face takes the squeeze at a
+   slant); a non-round slice is squeezed to its narrowest extent and lifted further by as
+   much as the object may sink turning to hang below the grasp. The virtual grasp force
+   comes from the twin's mesh inside the pads' footprints
+   (:class:`teletwin.missions.grasp_force.GraspForce`): the object's width there (mirrored
+   through the axis for a round slice) less the commanded opening, halved, through the pad
+   servo in series with the object's contact stiffness, capped at the commanded grip force.
+4. The mesh knows only the side the sensor saw, so before squeezing the hand *feels* the
+   width: the pads close gently (1 N per finger, :func:`feel_gap_m`) and hold until the
+   site's measured state from after they stopped has come back (2τ̂); the measured finger
+   opening plus each pad's depth at 1 N is the object's width between the pads
+   (:func:`teletwin.missions.grasp_force.felt_width_m`), which replaces the mesh's in the
+   force model (at the bounded rate; at 1 N both are at the cap, so nothing moves). Then
+   the servos are taken up to where they hold 1 N uncapped, the cap raised, and the object
+   squeezed to 6 N from the felt width. A sheet that turns in the pads (a bracket's upright
+   across the closing axis) turns only under a firm grip — 1 N leaves it on its diagonal —
+   so it is felt, and held, at 2.5 N (:data:`_SHEET_GRIP_N`): the pads close to 0 and both
+   the twin's and the site's are at that cap while it turns to its thickness (which the
+   sensor, seeing one face, only bounds from below); the felt width then takes over.
+5. The site follows τ later. Success is judged from the site's ground truth: the object
    lifted ≥ 5 cm and held 2 s, contact forces within their limits. The twin's mesh is
    compared with the true mesh (the referee's) for ``reconstruction.mean_mm`` / ``p95_mm``.
 """
@@ -56,7 +69,7 @@ from teletwin.master import (
     repose_object,
 )
 from teletwin.missions.common import AnySession, MissionSettings, park_plan, run_in_session
-from teletwin.missions.grasp_force import GraspForce, turns_in_grip
+from teletwin.missions.grasp_force import GraspForce, felt_width_m, turns_in_grip
 from teletwin.missions.metrics import unknown_object_final
 from teletwin.missions.recording import finish_run, publish
 from teletwin.missions.registry import get_mission
@@ -68,6 +81,7 @@ from teletwin.sim import PAD_HALF_WIDTH_M, TCP_FROM_PALM_M
 __all__ = [
     "GraspForce",
     "GraspGeometry",
+    "feel_gap_m",
     "grasp_force_figure",
     "grasp_geometry",
     "mesh_vs_truth_figure",
@@ -76,6 +90,7 @@ __all__ = [
     "residual_figure",
     "residual_maps",
     "run_unknown_object",
+    "unknown_feel_plan",
     "unknown_grasp_plan",
 ]
 
@@ -107,9 +122,25 @@ _PAD_THICK_M = 0.012  # a pad's thickness along the closing axis (the gripper's 
 _RIM_BAND_M = 0.012  # a vessel is held by the top 12 mm of its wall (see grasp_geometry)
 _PROTRUDE_M = 0.003  # a slice point this far outside the fitted circle is not the round body
 _CLEAR_M = 0.003  # the fingertips this far above a protrusion in the pads' way
+_WIDER_M = 0.001  # a layer of a round body this much wider than its slice: a shoulder
+_SHOULDER_CLEAR_M = 0.003  # the fingertips this far above the top of a shoulder's layer
+_MIN_HOLD_M = 0.010  # of a bottle's neck left between the fingertips and its top
 _TURN_RAD = math.radians(30.0)  # a slice turned farther from the closing axis turns in the pads
 _LIFT_PLAN_M = 0.065  # 5 cm judged, plus the arm's sag under the load
 _SETTLE_AFTER_GRASP_S = 1.0
+_FEEL_FORCE_N = 1.0  # per finger, while the gripper measures the width (see feel_gap_m)
+_SHEET_GRIP_N = 2.5
+"""A sheet that turns in the pads (a bracket's upright) is felt and held at this force per
+finger: it turns only under a firm grip (1 N leaves it on its diagonal), and below the
+3.1 N at which a 5.1 mm sheet between closed pads (1200 N/m · 5.1 mm / 2) leaves the cap,
+so both the twin's pads (on the seen diagonal, ≥ 4.2 mm of overlap) and the site's (on the
+sheet, turned or not) are at the cap while it turns: its unseen thickness is not needed
+until the felt width brings it. 2 × 0.8 × 2.5 N = 4 N of friction hold a 0.15 kg bracket."""
+_FEEL_MARGIN_M = 0.005  # the feel closes this far inside the seen width
+_FEEL_SETTLE_S = 0.5  # at the site, after the feel's last command, before its opening counts
+_FEEL_STEADY_S = 0.5  # … and the opening within _FEEL_STILL_M over this long (a sheet turning
+_FEEL_STILL_M = 0.0002  # in the pads takes ≈ 1.5 s to come to rest)
+_SATURATED_M = 0.0005  # a servo this much past its cap's deflection is at its cap
 
 
 # ----------------------------------------------------------------------- perception
@@ -351,6 +382,22 @@ def grasp_geometry(
                     " below the rim; need ≥ 4 mm of rim above it to hold"
                 )
             centre = np.array([c[0], c[1], tip_z + robot.finger_tip_m])
+        else:
+            # Closed at the top (a bottle held by its neck): the pads' lower edges above where
+            # the body widens below the slice (a shoulder), so that they meet the straight
+            # part squarely, not a sloping face; kept where it leaves ≥ 1 cm of it to hold.
+            for _ in range(2):  # the slice's circle again where the pads now are
+                tip_z = max(z - robot.finger_tip_m, _widens_below_m(v, c, r, z) + _SHOULDER_CLEAR_M)
+                if tip_z > top - _MIN_HOLD_M or tip_z + robot.finger_tip_m <= z:
+                    break
+                z = tip_z + robot.finger_tip_m
+                up = v[np.abs(v[:, 2] - z) < 0.008]
+                if len(up) >= 10:
+                    c2, r2, rms2 = _robust_circle(up[:, :2])
+                    if 0.008 <= r2 <= 0.05 and rms2 <= 0.002:
+                        c, r = c2, r2
+                centre = np.array([c[0], c[1], z])
+                width = narrowest = 2 * r
     else:
         s = (xy - c) @ y[:2]
         width = float(s.max() - s.min())
@@ -374,6 +421,22 @@ def _open_at_top(v: FloatArray, c: FloatArray, r: float, top: float) -> bool:
     inside lies deep below its rim)."""
     near = v[v[:, 2] > top - 0.004]
     return int((np.linalg.norm(near[:, :2] - c, axis=1) < 0.5 * r).sum()) < 5
+
+
+def _widens_below_m(v: FloatArray, c: FloatArray, r: float, z_m: float) -> float:
+    """The highest height below ``z_m`` at which the round body (c, r) is wider than its
+    slice: the top of the highest 1 mm layer (≥ 5 points) whose median distance from the
+    axis exceeds r by ``_WIDER_M``, m (−inf if none)."""
+    below = v[v[:, 2] < z_m]
+    if not len(below):
+        return -math.inf
+    radial = np.linalg.norm(below[:, :2] - c, axis=1)
+    layer = np.floor((z_m - below[:, 2]) / 0.001).astype(np.int64)
+    for k in range(int(layer.max()) + 1):
+        sel = layer == k
+        if int(sel.sum()) >= 5 and float(np.median(radial[sel])) > r + _WIDER_M:
+            return z_m - 0.001 * k
+    return -math.inf
 
 
 def _protrusion_top_m(
@@ -405,29 +468,88 @@ def _wp(label: str, p: FloatArray, g: float, dt: float, f: float = 10.0) -> Wayp
     return Waypoint(label, (float(p[0]), float(p[1]), float(p[2])), math.pi / 2, g, dt, f)
 
 
+def feel_gap_m(
+    scene: Scene,
+    grasp: GraspGeometry,
+    *,
+    force_n: float = _FEEL_FORCE_N,
+    stiffness_n_per_m: float = _OBJECT_STIFFNESS_N_PER_M,
+) -> float:
+    """The opening the pads close to when feeling the object's width, m: the width the twin
+    saw (a round slice's diameter, a non-round one's ``narrowest_m``, a lower bound of what
+    the pads will meet) less twice the depth ``force_n`` takes through the pad servo in
+    series with the object, less 5 mm, at least 0 — so that both the twin's pads and the
+    site's close on the object until their servos hold ``force_n``."""
+    kf = scene.robot.finger_stiffness_n_per_m
+    k_series = stiffness_n_per_m * kf / (stiffness_n_per_m + kf)
+    seen = grasp.width_m if grasp.circle else grasp.narrowest_m
+    return max(0.0, seen - 2 * force_n / k_series - _FEEL_MARGIN_M)
+
+
+def unknown_feel_plan(
+    scene: Scene,
+    grasp: GraspGeometry,
+    *,
+    start: tuple[FloatArray, float, float],
+    gap_m: float,
+    force_n: float = _FEEL_FORCE_N,
+) -> Plan:
+    """From above: open fully, descend to the grasp point, close to ``gap_m`` (below the
+    object's width: :func:`feel_gap_m`) with at most ``force_n`` per finger, and stay there
+    (the plan's last target holds) while the gripper's measured opening travels back."""
+    robot = scene.robot
+    opening = 0.95 * robot.gripper_max_opening_m
+    c = grasp.centre_world_m
+    above = np.array([c[0], c[1], max(grasp.top_z_m + 0.06, c[2] + 0.10)])
+    p0 = start[0]
+    d = float(np.linalg.norm(above - p0))
+    wps = (
+        _wp("approach object", above, opening, max(1.5, 1.875 * d / 0.12)),
+        _wp("descend", c, opening, 1.8),
+        _wp("feel object", c, gap_m, 1.0, force_n),
+    )
+    return Plan((float(p0[0]), float(p0[1]), float(p0[2])), start[1], start[2], wps)
+
+
 def unknown_grasp_plan(
     scene: Scene,
     grasp: GraspGeometry,
     *,
     start: tuple[FloatArray, float, float],
+    felt_width_m: float | None = None,
+    felt_force_n: float = _FEEL_FORCE_N,
     grip_force_n: float = _GRIP_FORCE_N,
     stiffness_n_per_m: float = _OBJECT_STIFFNESS_N_PER_M,
     lift_m: float = _LIFT_PLAN_M,
     hold_s: float = 4.0,
 ) -> Plan:
-    """From above: open fully, descend to the grasp point, squeeze with ``grip_force_n``
-    per finger (the pads' servo in series with the object's stiffness, as
-    :func:`teletwin.master.grip_opening_m`; a slice that is not round to its narrowest
-    extent and 1 cm further, its far face being unseen: the gripper's force cap stops it),
-    lift ``lift_m`` and the grasp's ``hang_drop_m`` (as slowly as 6.5 cm in 1.5 s), hold."""
+    """Squeeze with ``grip_force_n`` per finger (the pads' servo in series with the object's
+    stiffness, as :func:`teletwin.master.grip_opening_m`), lift ``lift_m`` and the grasp's
+    ``hang_drop_m`` (as slowly as 6.5 cm in 1.5 s), hold.
+
+    With ``felt_width_m`` (the width the gripper measured, :func:`felt_width_m`, while each
+    finger held ``felt_force_n``) the hand is at the grasp point already: it first opens to
+    where its servos hold ``felt_force_n`` uncapped (nothing moves), then raises the cap and
+    squeezes from that width — the force rises smoothly instead of stepping with the cap.
+    Without it the plan first comes
+    from above (open fully, descend) and squeezes from the width the twin saw: a round
+    slice's diameter, or a non-round one's narrowest extent less 1 cm more, its far face
+    being unseen (the gripper's force cap stops it)."""
     robot = scene.robot
     opening = 0.95 * robot.gripper_max_opening_m
-    squeeze = max(
-        0.0,
-        (grasp.width_m if grasp.circle else grasp.narrowest_m)
-        - 2 * (grip_force_n / stiffness_n_per_m + grip_force_n / robot.finger_stiffness_n_per_m)
-        - (0.0 if grasp.circle else _UNSEEN_MARGIN_M),
-    )
+    per_side = grip_force_n / stiffness_n_per_m + grip_force_n / robot.finger_stiffness_n_per_m
+    if felt_width_m is not None:
+        squeeze = max(0.0, felt_width_m - 2 * per_side)
+        k_felt = felt_force_n / stiffness_n_per_m + felt_force_n / robot.finger_stiffness_n_per_m
+        take_up = max(squeeze, felt_width_m - 2 * k_felt)
+    else:
+        take_up = math.nan
+        squeeze = max(
+            0.0,
+            (grasp.width_m if grasp.circle else grasp.narrowest_m)
+            - 2 * per_side
+            - (0.0 if grasp.circle else _UNSEEN_MARGIN_M),
+        )
     c = grasp.centre_world_m
     above = np.array([c[0], c[1], max(grasp.top_z_m + 0.06, c[2] + 0.10)])
     rise = lift_m + grasp.hang_drop_m
@@ -435,9 +557,16 @@ def unknown_grasp_plan(
     p0 = start[0]
     d = float(np.linalg.norm(above - p0))
     cap = 2.5 * grip_force_n
+    come = (
+        (_wp("take up", grasp.centre_world_m, take_up, 0.5, felt_force_n),)
+        if felt_width_m is not None
+        else (
+            _wp("approach object", above, opening, max(1.5, 1.875 * d / 0.12)),
+            _wp("descend", c, opening, 1.8),
+        )
+    )
     wps = (
-        _wp("approach object", above, opening, max(1.5, 1.875 * d / 0.12)),
-        _wp("descend", c, opening, 1.8),
+        *come,
         _wp("grasp object", c, squeeze, 1.0, cap),
         _wp("settle grasp", c, squeeze, 1.5, cap),
         _wp("lift object", lifted, squeeze, 1.5 * rise / _LIFT_PLAN_M, cap),
@@ -616,28 +745,55 @@ def _unknown_object(
         metrics.update({"success": False, "failure": f"no grasp: {exc}"})
         return metrics
     metrics["grasp"] = grasp.to_json()
-    plan = unknown_grasp_plan(session.twin.scene, grasp, start=session.current_target())
+    scene = session.twin.scene
+    sheet = turns_in_grip(grasp.narrowest_m, grasp.width_m)
     tap = GraspForce(
         mesh.vertices_world_m,
         grasp.centre_world_m,
-        closing_axis_world(session.twin.scene.robot, grasp.centre_world_m),
+        closing_axis_world(scene.robot, grasp.centre_world_m),
         revolved=grasp.circle,
-        stiffness_n_per_m=_series_stiffness(session.twin.scene),
+        stiffness_n_per_m=_series_stiffness(scene),
         force_cap_n=2.5 * _GRIP_FORCE_N,
         pad_half_width_m=PAD_HALF_WIDTH_M,
-        pad_below_m=session.twin.scene.robot.finger_tip_m,
+        pad_below_m=scene.robot.finger_tip_m,
         pad_above_m=TCP_FROM_PALM_M,
-        turned_width_m=grasp.narrowest_m
-        if turns_in_grip(grasp.narrowest_m, grasp.width_m)
-        else None,  # a sheet turns to its narrowest extent in the pads
-    )
+    )  # a sheet's seen footprint (its diagonal, before it turns) until the gripper feels it
     taps = getattr(session, "taps", None)
     if taps is not None:
         taps.append(tap)
-    note("grasping and lifting the twin's object; the site follows τ later")
     t_plan = session.now_s
-    t_grasp_wp = t_plan + sum(w.duration_s for w in plan.waypoints[:2])
     tap.on = True
+    # A sheet is felt, and held, at its grip force (see _SHEET_GRIP_N); a body gently.
+    feel_n = _SHEET_GRIP_N if sheet else _FEEL_FORCE_N
+    note("closing gently on the twin's object: the gripper measures its width")
+    gap = feel_gap_m(scene, grasp, force_n=feel_n)
+    feel = unknown_feel_plan(
+        scene, grasp, start=session.current_target(), gap_m=gap, force_n=feel_n
+    )
+    t_grasp_wp = t_plan + sum(w.duration_s for w in feel.waypoints[:2])
+    session.perform(feel)
+    felt = _feel_width(
+        session,
+        t_plan + feel.duration_s,
+        gap,
+        feel_n,
+        timeout_s=feel.duration_s + wait_s + _FEEL_SETTLE_S + 3.0,
+    )
+    metrics["felt"] = felt
+    width = felt.get("width_m") if felt is not None else None
+    if felt is not None and width is not None:
+        tap.feel(width)
+        note(f"the gripper felt the object {1000 * width:.1f} mm wide; the twin takes it")
+        publish(session, "/twin/changes", {"event": "object width felt", **felt})
+    note("grasping and lifting the twin's object; the site follows τ later")
+    plan = unknown_grasp_plan(
+        scene,
+        grasp,
+        start=session.current_target(),
+        felt_width_m=width,
+        felt_force_n=feel_n,
+        grip_force_n=_SHEET_GRIP_N if sheet else _GRIP_FORCE_N,
+    )
     op = session.perform(plan)
     session.run_for(plan.duration_s + delay + 0.5)
 
@@ -678,6 +834,59 @@ def _unknown_object(
         if true_name is not None:
             mesh_vs_truth_figure(mesh.vertices_world_m, truth, true_name, out / "mesh_vs_truth.png")
     return metrics
+
+
+def _feel_width(
+    session: AnySession, t_still_s: float, gap_m: float, force_n: float, *, timeout_s: float
+) -> dict[str, Any] | None:
+    """The object's width from the gripper's measured opening once the feel has settled.
+
+    The feel's command is constant from master time ``t_still_s``; the site carries it out τ̂
+    later, and its first state at least ``_FEEL_SETTLE_S`` after that (executing that
+    command) whose opening has moved by no more than ``_FEEL_STILL_M`` over the
+    ``_FEEL_STEADY_S`` before it is what counts (a sheet may still be turning). The
+    opening ``O`` it reports is the object's width less the pads' depth in it
+    when the pads' servos hold ``force_n`` — which they do when ``O`` is more than their
+    deflection at the cap beyond the commanded ``gap_m``; otherwise the fingers stopped on
+    nothing (or on less than the cap) and no width is learnt (``width_m`` None).
+
+    Returns:
+        None when no such state arrived within ``timeout_s``, else the opening, whether the
+        servos were at their cap, and ``width_m``.
+    """
+    st = session.station
+    tau = st.tau_s or session.config.delay_s
+    seen: list[tuple[float, float]] = []  # (state time, opening) since the feel held still
+
+    def settled() -> bool:
+        s, t = st.state, st.state_master_t_s
+        if s is None or t is None or s.executed_command_t_s is None:
+            return False
+        if s.executed_command_t_s < t_still_s or t < t_still_s + tau:
+            return False
+        if not seen or t > seen[-1][0]:
+            seen.append((t, float(s.gripper_opening_m)))
+        recent = [o for ts, o in seen if ts >= t - _FEEL_STEADY_S]
+        return (
+            t >= t_still_s + tau + _FEEL_SETTLE_S
+            and seen[0][0] <= t - _FEEL_STEADY_S
+            and max(recent) - min(recent) <= _FEEL_STILL_M
+        )
+
+    if not session.run_until(settled, timeout_s=timeout_s) or st.state is None:
+        return None
+    opening = float(st.state.gripper_opening_m)
+    robot = session.twin.scene.robot
+    at_cap = opening - gap_m >= 2 * force_n / robot.finger_stiffness_n_per_m + _SATURATED_M
+    width = felt_width_m(opening, force_n, _OBJECT_STIFFNESS_N_PER_M) if at_cap else None
+    return {
+        "opening_mm": 1000 * opening,
+        "gap_mm": 1000 * gap_m,
+        "force_n": force_n,
+        "at_cap": at_cap,
+        "width_m": width,
+        "t_s": st.state_master_t_s,
+    }
 
 
 def _series_stiffness(scene: Scene) -> float:
