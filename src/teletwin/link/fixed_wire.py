@@ -27,7 +27,10 @@ layouts apart. :func:`decode_fixed` makes every check the message's constructor 
 as for a map, a quaternion norm within 1e-6 of 1), each raising a
 :class:`~teletwin.errors.MessageError` that names the field; a length other than the one the
 header declares is ``bad_size`` (truncated or with bytes appended). Then it assembles the
-message from the checked values without running the checks a second time.
+message from the checked values without running the checks a second time. A pose whose
+quaternion is unit to rounding (what a sender's :class:`~teletwin.geometry.SE3` sends) is
+kept as sent, a read-only view like the arrays; one off by more (up to 1e-6) is normalised
+by ``SE3``.
 """
 
 from __future__ import annotations

@@ -4,7 +4,9 @@ Every message is a frozen dataclass with a ``kind`` tag and a ``version`` (class
 a sequence number ``seq`` (per sender and kind, increasing) and the time ``t_s`` it was
 produced on the sender's clock. Construction validates every field (shapes, dtypes, finite
 numbers) and freezes arrays read-only, so a message that exists is a valid message; the wire
-encoding lives in :mod:`teletwin.link.codec`.
+encoding lives in :mod:`teletwin.link.codec`. (States and commands decoded from their fixed
+layout, :mod:`teletwin.link.fixed_wire`, are assembled without running these checks again:
+that decoder makes the same ones, and its tests hold it to these constructors' verdicts.)
 """
 
 from __future__ import annotations
