@@ -198,10 +198,12 @@ def test_five_minutes_at_the_consoles_rates_hold_no_growing_buffer(tmp_path):
             rss[ms] = _rss_bytes()
     rec.close()
     assert rec.stopped is None
-    # ≈ 1.2 × 10⁸ payload bytes went through; the writer never held more than a chunk of them
-    # (plus the message that filled it: an image or a log batch, < 64 kB).
+    # ≈ 1.2 × 10⁸ payload bytes went through; the recorder's queue (about a chunk at most)
+    # and the writer's open chunk (zstd's worker compresses it when it closes) never held
+    # more than two chunks of them (plus the message that filled one: an image or a log
+    # batch, < 64 kB).
     assert logged > 100e6
-    assert unwritten_max <= chunk + 64_000, unwritten_max
+    assert unwritten_max <= 2 * chunk + 64_000, unwritten_max
     # from minute 1 to minute 5 about 98 MB of payload were written; memory grew < 16 MB
     assert rss[5 * 60_000 - 10] - rss[60_000] < 16e6, rss
     with open(path, "rb") as f:

@@ -256,3 +256,48 @@ def test_rows_caught_up_before_a_trim_are_all_recorded(tmp_path):
     assert len(t) == 1800 and np.all(np.diff(t) > 0)  # one row a tick, none twice
     np.testing.assert_allclose(t, 1e-3 * np.arange(1, 1801), atol=1e-9)  # each tick's
     assert len(run.master["t_s"]) == 5  # what the session itself still holds
+
+
+def test_the_tape_only_queues_a_thread_of_the_recorder_builds(tmp_path):
+    # From the tape's first step the recorder builds and writes on its own thread (named
+    # after the file); close ends it, and the file holds the 100 Hz channel's messages.
+    import threading
+
+    session = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.1))
+    tape = record_session("space-ball", session, MissionSettings(out_dir=tmp_path, record=True))
+    assert tape is not None
+    name = f"teletwin-record {tmp_path / 'session.mcap'}"
+    assert not [t for t in threading.enumerate() if t.name == name]  # not before the loop
+    session.run_for(0.5)
+    assert [t.name for t in threading.enumerate() if t.name == name] == [name]
+    tape.close()
+    session.close()
+    assert not [t for t in threading.enumerate() if t.name == name]
+    counts = {t: n for t, (_s, n) in _topics(tmp_path / "session.mcap").items()}
+    assert 51 <= counts["/tf"] <= 52  # 0.5 s at 100 Hz, and the twin's objects once
+
+
+def test_a_series_batch_is_packed_a_column_a_stage(taped):
+    # The batch of master-log rows is built in stages (the recorder's thread lets the GIL
+    # go between them): one a column, the JSON text what json.dumps gives, exact.
+    import json
+
+    from teletwin.missions.recording import _master_log_rows, _unpack
+
+    _path, session, _extra = taped
+    log = session.station.log
+    t = log.t_s
+    gen = _master_log_rows(log, t[99], t[349])  # rows 100..349
+    stages = 0
+    try:
+        while True:
+            next(gen)
+            stages += 1
+    except StopIteration as done:
+        text = done.value
+    assert stages == len(vars(log)) == 9
+    got = json.loads(text)
+    assert list(got) == list(vars(log))
+    for k, rows in vars(log).items():
+        np.testing.assert_array_equal(_unpack(got[k]), np.asarray(rows[100:350], dtype=float))
+    assert text == json.dumps(got).encode()  # as json.dumps writes it

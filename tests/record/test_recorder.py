@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -205,7 +206,7 @@ def test_a_message_is_built_when_the_queue_is_written(tmp_path):
     rec.close()
 
 
-def test_the_queue_is_written_once_it_holds_max_pending_messages_or_a_chunk(tmp_path):
+def test_the_queue_is_written_once_it_holds_max_pending_messages_or_half_a_chunk(tmp_path):
     path = tmp_path / "s.mcap"
     rec = Recorder.open(path, wall=SimClock(), max_pending=10, chunk_size_bytes=64 * 1024)
     for k in range(9):
@@ -213,10 +214,10 @@ def test_the_queue_is_written_once_it_holds_max_pending_messages_or_a_chunk(tmp_
     assert rec.counts == {}
     rec.json("/x", 0.009, {"k": 9}, schema="X")  # the 10th
     assert rec.counts == {"/x": 10}
-    image = bytes(40_000)
+    image = bytes(20_000)
     rec.camera_image(0.01, "left", image, fmt="jpeg")
     assert rec.counts == {"/x": 10}
-    rec.camera_image(0.02, "left", image, fmt="jpeg")  # 80 kB queued > a 64 kB chunk
+    rec.camera_image(0.02, "left", image, fmt="jpeg")  # 40 kB queued > half a 64 kB chunk
     assert rec.counts == {"/x": 10, "/site/camera/left/image": 2}
     rec.close()
     assert _topics(path) == {
@@ -241,6 +242,156 @@ def test_a_live_view_gets_the_queue_every_tenth_of_a_second(tmp_path):
         assert rec.counts == {"/x": 3}  # to the writer, so to the live view
     finally:
         rec.close()
+
+
+def test_a_message_built_in_stages_is_written_whole_and_in_its_place(tmp_path):
+    # json_from's make may be a generator: one part of the work a stage; the message is
+    # written once it returns (a mapping or its JSON text), between the messages queued
+    # before and after it.
+    path = tmp_path / "s.mcap"
+    parts: list[int] = []
+
+    def staged(n: int):
+        for i in range(n):
+            parts.append(i)
+            yield
+        return {"parts": n}
+
+    def staged_text():
+        yield
+        return b'{"text": true}'
+
+    with Recorder.open(path, wall=SimClock()) as rec:
+        rec.json("/x", 0.0, {"k": 0}, schema="X")
+        rec.json_from("/big", 0.001, lambda: staged(3), schema="Big")
+        rec.json("/x", 0.002, {"k": 1}, schema="X")
+        rec.json_from("/big", 0.003, staged_text, schema="Big")
+        assert parts == []  # nothing built at the calls
+    assert parts == [0, 1, 2]
+    assert _linear(path) == [
+        ("/x", b'{"k": 0}'),
+        ("/big", b'{"parts": 3}'),
+        ("/x", b'{"k": 1}'),
+        ("/big", b'{"text": true}'),
+    ]
+
+
+def _until(cond, timeout_s: float = 30.0) -> bool:
+    """Poll ``cond`` until it holds (True) or ``timeout_s`` of wall time passed (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+def test_in_background_the_calls_only_queue_and_the_recorders_thread_writes(tmp_path):
+    # After build_in_background the calls build nothing: every message is built on the
+    # recorder's own thread, in the order of the calls, none lost at close.
+    path = tmp_path / "s.mcap"
+    built_on: dict[int, int] = {}  # k → the thread that built it
+
+    def make(k: int):
+        built_on[k] = threading.get_ident()
+        yield
+        return {"k": k}
+
+    rec = Recorder.open(path, wall=SimClock())
+    rec.build_in_background()
+    rec.build_in_background()  # once is enough; again does nothing
+    names = [t.name for t in threading.enumerate() if t.name == f"teletwin-record {path}"]
+    assert names == [f"teletwin-record {path}"]
+    for k in range(300):
+        rec.json_from("/x", 0.001 * k, lambda k=k: make(k), schema="X")
+    assert _until(lambda: rec.counts.get("/x", 0) == 300)  # written without a call
+    for k in range(300, 600):  # and these still queued at close: written by close
+        rec.json_from("/x", 0.001 * k, lambda k=k: make(k), schema="X")
+    rec.close()
+    main = threading.get_ident()
+    assert sorted(built_on) == list(range(600))
+    assert all(built_on[k] != main for k in range(300))
+    assert not [t for t in threading.enumerate() if t.name == f"teletwin-record {path}"]
+    import json
+
+    assert [json.loads(d)["k"] for _t, d in _linear(path)] == list(range(600))
+    assert _topics(path) == {"/x": ("teletwin.X", 600)}
+
+
+class _SteppingClock:
+    """A wall clock that advances ``step_s`` each time it is read."""
+
+    def __init__(self, step_s: float) -> None:
+        self.t_s, self.step_s = 0.0, step_s
+
+    def now_s(self) -> float:
+        self.t_s += self.step_s
+        return self.t_s
+
+
+def test_in_background_the_thread_builds_for_its_budget_then_lets_the_gil_go(tmp_path, monkeypatch):
+    # On a clock that advances 10 µs a read, the thread builds 4 messages (HOLD_S, 40 µs)
+    # and then sleeps (the GIL released) before the next ones; all 40 are written, in order.
+    import teletwin.record.recorder as recorder_module
+
+    events: list[str] = []
+    real_sleep = time.sleep
+
+    class _Time:
+        @staticmethod
+        def sleep(s: float) -> None:
+            events.append("sleep")
+            real_sleep(s)
+
+    monkeypatch.setattr(recorder_module, "time", _Time)
+    assert recorder_module.HOLD_S == 40e-6
+    path = tmp_path / "s.mcap"
+    rec = Recorder.open(path, wall=_SteppingClock(10e-6))
+    for k in range(40):
+        rec.json_from("/x", 0.001 * k, lambda k=k: events.append("build") or {"k": k}, schema="X")
+    rec.build_in_background()
+    assert _until(lambda: rec.counts.get("/x", 0) == 40)
+    rec.close()
+    runs = [len(r.split()) for r in " ".join(events).split("sleep") if r.strip()]
+    assert sum(runs) == 40
+    assert max(runs) <= 5 and runs.count(4) >= 8  # 4 a hold (5 if the sum rounds below)
+    import json
+
+    assert [json.loads(d)["k"] for _t, d in _linear(path)] == list(range(40))
+
+
+def test_in_background_the_thread_flushes_every_period_of_the_wall_clock(tmp_path):
+    # The loop makes no call at all after queueing: the thread writes the messages and,
+    # once the flush period of the injected wall clock is up, the chunk to the file.
+    wall = SimClock()
+    path = tmp_path / "s.mcap"
+    rec = Recorder.open(path, wall=wall, flush_period_s=0.5)
+    rec.build_in_background()
+    for k in range(20):
+        rec.json("/x", 0.01 * k, {"k": k}, schema="X")
+    assert _until(lambda: rec.counts.get("/x", 0) == 20)
+    time.sleep(0.2)  # several of the thread's wake-ups: the period is not up
+    assert _linear(path) == []
+    wall.advance(0.5)
+    assert _until(lambda: len(_linear(path)) == 20)  # flushed by the thread alone
+    rec.close()
+    assert _topics(path) == {"/x": ("teletwin.X", 20)}
+
+
+def test_in_background_a_full_disk_stops_recording_with_one_message(caplog):
+    wall = SimClock()
+    with caplog.at_level(logging.WARNING):
+        rec = Recorder(_FullDisk(3000), where="full.mcap", wall=wall, flush_period_s=0.1)  # type: ignore[arg-type]
+        rec.build_in_background()
+        for k in range(400):
+            wall.advance(0.01)
+            rec.json("/x", 0.01 * k, {"k": k, "pad": "x" * 50}, schema="X")
+        assert _until(lambda: not rec.active)
+        rec.event(5.0, "after")  # the caller goes on
+        rec.close()
+    assert rec.stopped is not None and "No space left on device" in rec.stopped
+    (msg,) = _errors(caplog)
+    assert "full.mcap" in msg.getMessage()
 
 
 def test_a_message_that_cannot_be_encoded_is_left_out_with_one_message(tmp_path, caplog):
@@ -349,8 +500,10 @@ def test_a_full_disk_stops_recording_with_one_message_and_the_caller_goes_on(roo
 _CHILD = r"""
 import os, sys, time
 from teletwin.record import Recorder
-path, side = sys.argv[1], sys.argv[2]
+path, side, background = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 rec = Recorder.open(path)  # the default flush period, with its queue
+if background:
+    rec.build_in_background()
 fd = os.open(side, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
 k = 0
 while True:
@@ -375,10 +528,12 @@ def _side(path: Path) -> list[tuple[int, float]]:
 
 
 @pytest.mark.parametrize("run_s", [1.3, 2.2, 3.7])
-def test_kill_9_loses_at_most_the_last_second(tmp_path, run_s):
+@pytest.mark.parametrize("background", [False, True], ids=["calls", "thread"])
+def test_kill_9_loses_at_most_the_last_second(tmp_path, run_s, background):
+    # Written by the calls themselves, or by the recorder's thread (build_in_background).
     path, side = tmp_path / "s.mcap", tmp_path / "side.txt"
     proc = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(path), str(side)],
+        [sys.executable, "-c", _CHILD, str(path), str(side), "1" if background else "0"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )

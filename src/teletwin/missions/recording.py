@@ -18,12 +18,15 @@ step). At default rates it records
   and the end-of-run snapshot its final section reads (``/mission/end``, see
   :mod:`teletwin.missions.metrics`).
 
-On the 1 kHz step the tap only hands values over (the recorder builds and writes its queue
-a few times a second, see :mod:`teletwin.record.recorder`): tf, force, command and state
-together on one step of each 10 ms, the link statistics, ``/eval/tf`` and the two series'
-row spans on others — never on the step on which the station took a site state in, its
+On the 1 kHz step the tap only hands values over: tf, force, command and state together on
+one step of each 10 ms, the link statistics, ``/eval/tf`` and the two series' row spans on
+others — never on the step on which the station took a site state in or sent a command, its
 heaviest (they wait one step). Together on one step is cheaper than spread over three: the
 second and third find the recorder's code and data warm (``bench/README.md``, recording).
+From its first step on, the recorder builds and writes the messages on a thread of its own
+(:meth:`~teletwin.record.Recorder.build_in_background`), a stage at a time, mostly while
+the loop lets the GIL go (the site's physics, the sleep until the next tick), the series'
+batches a column a stage: no step of the loop pays for the queue.
 :func:`load_run` reads a recording back into the values the final metrics are computed
 from, as far as the file goes.
 """
@@ -37,7 +40,7 @@ import functools
 import json
 import logging
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Generator, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -72,15 +75,27 @@ _LOG = logging.getLogger("teletwin.missions")
 SESSION_FILE = "session.mcap"
 
 
-def _pack(rows: list[Any]) -> dict[str, Any]:
-    """Rows of a series → float64 bytes (base64) and shape: exact, NaN included."""
-    a = np.asarray(rows, dtype=np.float64)
-    return {"shape": list(a.shape), "f64": base64.b64encode(a.tobytes()).decode("ascii")}
-
-
 def _unpack(d: Mapping[str, Any]) -> FloatArray:
     a = np.frombuffer(base64.b64decode(d["f64"]), dtype=np.float64)
     return a.reshape(d["shape"])
+
+
+def _packed_json(name: str, rows: list[Any]) -> str:
+    """``"name": {"shape": [...], "f64": "..."}`` as ``json.dumps`` writes it: the rows of a
+    series as float64 bytes (base64) and their shape, exact, NaN included. Base64 needs no
+    escaping: the text is joined, not scanned."""
+    a = np.asarray(rows, dtype=np.float64)
+    f64 = base64.b64encode(a.tobytes()).decode("ascii")
+    return f'{json.dumps(name)}: {{"shape": {json.dumps(list(a.shape))}, "f64": "{f64}"}}'
+
+
+def _packed_columns(columns: Iterator[tuple[str, list[Any]]]) -> Generator[None, None, bytes]:
+    """The JSON text of the packed columns, one column a stage (yield between them)."""
+    parts = []
+    for name, rows in columns:
+        parts.append(_packed_json(name, rows))
+        yield
+    return ("{" + ", ".join(parts) + "}").encode()
 
 
 def _rows(t_s: list[float], t_from_s: float, t_to_s: float) -> slice:
@@ -92,25 +107,30 @@ def _batch_bytes(t_s: list[float], t_from_s: float, columns: int) -> int:
     return 256 + 32 * columns * (len(t_s) - bisect.bisect_right(t_s, t_from_s))
 
 
-def _master_log_rows(log: Any, t_from_s: float, t_to_s: float) -> dict[str, Any]:
-    """The master log's rows logged in (t_from_s, t_to_s], packed per column."""
+def _master_log_rows(log: Any, t_from_s: float, t_to_s: float) -> Generator[None, None, bytes]:
+    """The master log's rows logged in (t_from_s, t_to_s], packed per column (JSON text),
+    a column a stage: the rows are found when the first stage runs."""
     rows = _rows(log.t_s, t_from_s, t_to_s)
-    return {k: _pack(v[rows]) for k, v in vars(log).items()}
+    columns = list(vars(log).items())
+    return (yield from _packed_columns((k, v[rows]) for k, v in columns))
 
 
-def _truth_rows(truth: Any, t_from_s: float, t_to_s: float) -> dict[str, Any]:
-    """The ground truth's rows logged in (t_from_s, t_to_s], packed per column."""
+def _truth_columns(truth: Any, rows: slice) -> Iterator[tuple[str, list[Any]]]:
+    objects = list(truth.objects.items())  # as they are at the first stage
+    yield "t_s", truth.t_s[rows]
+    yield "tcp_m", truth.tcp_m[rows]
+    yield "finger_n", truth.finger_n[rows]
+    yield "wrist_force_n", truth.wrist_force_n[rows]
+    yield "lever_angle_rad", truth.lever_angle_rad[rows]
+    for name, obj_rows in objects:
+        yield f"object.{name}", obj_rows[rows]
+
+
+def _truth_rows(truth: Any, t_from_s: float, t_to_s: float) -> Generator[None, None, bytes]:
+    """The ground truth's rows logged in (t_from_s, t_to_s], packed per column (JSON text),
+    a column a stage."""
     rows = _rows(truth.t_s, t_from_s, t_to_s)
-    cols = {
-        "t_s": _pack(truth.t_s[rows]),
-        "tcp_m": _pack(truth.tcp_m[rows]),
-        "finger_n": _pack(truth.finger_n[rows]),
-        "wrist_force_n": _pack(truth.wrist_force_n[rows]),
-        "lever_angle_rad": _pack(truth.lever_angle_rad[rows]),
-    }
-    for name, obj_rows in truth.objects.items():
-        cols[f"object.{name}"] = _pack(obj_rows[rows])
-    return cols
+    return (yield from _packed_columns(_truth_columns(truth, rows)))
 
 
 def _exact(value: Any) -> dict[str, str]:
@@ -161,6 +181,7 @@ class SessionRecording:
         self._soonest = 0.0  # the earliest of self._next: a step before it checks none
         self._seen: tuple[object, object] = (None, None)  # the station's state, command
         self._waited = False  # the last step's channels waited (it was a busy one)
+        self._looping = False  # called from a loop's step yet
         self._log_t = -math.inf  # time of the last master-log row recorded
         self._truth_t = -math.inf  # and of the last ground-truth row
         self._events_i = 0
@@ -184,6 +205,9 @@ class SessionRecording:
         rec = self.recorder
         if not rec.active:
             return
+        if not self._looping:  # the loop runs: the messages are built off its thread
+            self._looping = True
+            rec.build_in_background()
         now = session.now_s
         if session.twin.scene is not self._scene:
             self._twin(session, now)

@@ -16,6 +16,10 @@ site server talks through, so every message is recorded as the server sent or re
   holds), and a ``/events`` line (foxglove.Log) whenever a count grows or a master goes;
 - the simulator's ground truth on ``/eval/truth`` (the ``eval/truth`` sample the site
   publishes for a referee) and ``/eval/tf`` at 20 Hz — apart, on ``/eval/...`` only.
+
+From the first tick on, the recorder builds and writes the messages on a thread of its own
+(:meth:`~teletwin.record.Recorder.build_in_background`), mostly while the site loop sleeps
+until its next tick: the loop only queues them.
 """
 
 from __future__ import annotations
@@ -87,6 +91,7 @@ class SiteTape:
         self._next_eval_tf_s = -math.inf
         self._truth_stamp = -math.inf
         self._masters: set[str] = set()
+        self._looping = False  # ticked yet
 
     @property
     def stopped(self) -> str | None:
@@ -169,6 +174,9 @@ class SiteTape:
         rec = self.recorder
         if not rec.active:
             return
+        if not self._looping:  # the loop runs: the messages are built off its thread
+            self._looping = True
+            rec.build_in_background()
         now = self._now()
         if now >= self._next_guard_s:
             self._next_guard_s = now + 1.0 / _GUARD_HZ

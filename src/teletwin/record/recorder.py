@@ -9,13 +9,17 @@ SIGKILL loses at most the messages of the last period (≤ 1 s) — the kernel k
 written; the file only lacks its summary, which the ``mcap`` library's linear reader does
 without (see :mod:`teletwin.record.reader`).
 
-Cheap calls, rare work. A call hands its values over (references: frozen results, fresh
-arrays) and returns; the message is built (Foxglove's message objects, JSON text) and written
-only when the queue is written — with each flush, or once it holds ``max_pending`` messages
-or about ``chunk_size_bytes``. A 1 kHz loop that records at 100 Hz so pays
-a few µs on the steps that record and the building and writing of a few hundred messages on
-a few steps a second (``bench/README.md``, section recording). Messages are written in the
-order of the calls, with the log times the calls gave. What is handed over must not be
+Cheap calls, the work off the caller's thread. A call hands its values over (references:
+frozen results, fresh arrays) and returns; the message is built (Foxglove's message objects,
+JSON text) and written later, in the order of the calls, with the log times the calls gave.
+A real-time loop has :meth:`Recorder.build_in_background` do that on a thread of the
+recorder's own, a stage at a time with the GIL released between stages, and the flush too
+(the chunk compressed by zstd's worker, GIL released): the loop's steps then only queue, and
+never pay for the queue's building or the chunk's compression (``bench/README.md``, section
+recording). A message whose build is long comes in stages: :meth:`Recorder.json_from`'s
+``make`` may be a generator that yields between parts of its work. Without the thread the
+queue is built and written whole with each flush, or once it holds ``max_pending`` messages
+or about half of ``chunk_size_bytes``, on the caller's thread. What is handed over must not be
 changed afterwards (the queue reads it later): frozen messages and poses, fresh arrays; a
 mapping given to :meth:`Recorder.json` is encoded at once unless the caller says ``defer``.
 
@@ -37,7 +41,11 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Callable, Mapping, Sequence
+import threading
+import time
+import types
+from collections import deque
+from collections.abc import Callable, Generator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
@@ -78,6 +86,21 @@ PROFILE = "teletwin"
 # While a live view is served, the queue is written at least this often (s), so that the
 # Foxglove app sees each message within it; the chunks are still flushed at flush_period_s.
 LIVE_PERIOD_S = 0.1
+# Recorder.build_in_background's thread builds stages for HOLD_S (s) at most (the stage
+# that passes it is finished; a stage takes ≈ 10–40 µs), then sleeps YIELD_S (s, the GIL
+# released); it waits for a message when none is queued, WAKE_S (s) at most (the next
+# flush). A 1 kHz loop taped at the default rates queues ≈ 0.45 messages a step.
+HOLD_S = 40e-6
+YIELD_S = 50e-6
+WAKE_S = 0.05
+# With the thread, a call that queues a message leaves the flush to it unless the flush is
+# this late (s): kill -9 still loses < 1 s if the thread falls behind.
+PACED_GRACE_S = 0.05
+# The thread's flush first writes the messages queued at least this long ago (s), so that
+# none waits in the queue past the next flush if it falls behind.
+STALE_S = 0.05
+# How long close() waits for the thread to end (s): a stage or a flush takes ms.
+THREAD_WAIT_S = 10.0
 Level = Literal["debug", "info", "warning", "error"]
 _LEVELS = {
     "debug": LogLevel.Debug,
@@ -199,8 +222,18 @@ def _json_size(data: Mapping[str, Any]) -> int:
     return n
 
 
-def _made_json_bytes(make: Callable[[], Mapping[str, Any]]) -> bytes:
-    return _json_bytes(make())
+# What json_from's make returns: the mapping or its JSON text, or a generator of stages that
+# returns one of them.
+Made = Mapping[str, Any] | bytes
+Make = Callable[[], Made | Generator[None, None, Made]]
+
+
+def _made_json_bytes(make: Make) -> Generator[None, None, bytes]:
+    """The JSON text of ``make()``, in ``make``'s stages when it is a generator."""
+    data = make()
+    if isinstance(data, Generator):
+        data = yield from data
+    return data if isinstance(data, bytes) else _json_bytes(data)
 
 
 def _site_state_bytes(state: SiteState) -> bytes:
@@ -274,8 +307,10 @@ def _tf_message(t_s: float, T: Mapping[str, SE3], p: Mapping[str, npt.ArrayLike]
     return frame_transforms(t_s, T, p_parent_child=p)
 
 
-# A queued message: topic, log time s, the function that builds the message, its arguments.
-_Pending = tuple[str, float, Callable[..., Any], tuple[Any, ...]]
+# A queued message: topic, log time s, the function that builds the message (or returns a
+# generator of its stages that returns it), its arguments, about its size in bytes, the
+# wall time it was queued at (s).
+_Pending = tuple[str, float, Callable[..., Any], tuple[Any, ...], int, float]
 
 
 class Recorder:
@@ -292,7 +327,7 @@ class Recorder:
         chunk_size_bytes: a chunk is written out once it holds this much (uncompressed).
         metadata: ``teletwin`` metadata record written at the start (strings).
         max_pending: the queue is written once it holds this many messages, or about
-            ``chunk_size_bytes`` (between flushes): what it holds is so bounded.
+            half of ``chunk_size_bytes`` (between flushes): what it holds is so bounded.
 
     Attributes:
         stopped: why recording stopped early (an I/O error), else None.
@@ -329,10 +364,22 @@ class Recorder:
         self._server: Any = None
         self.live_port: int | None = None
         self.counts: dict[str, int] = {}
-        self._pending: list[_Pending] = []
+        self._pending: deque[_Pending] = deque()
+        self._staged: Generator[None, None, Any] | None = None  # the head's build, begun
         self._pending_bytes = 0
+        self._late_s = 0.0  # how late the flush may be at a call: PACED_GRACE_S once paced
         self._max_pending = max_pending
-        self._max_pending_bytes = int(chunk_size_bytes)
+        # half a chunk: the queue and the writer's open chunk hold < 2 chunks together
+        self._max_pending_bytes = max(1, int(chunk_size_bytes) // 2)
+        # build_in_background: the thread, and the lock every use of the writer holds.
+        self._thread: threading.Thread | None = None
+        self._closing = False
+        self._lock = threading.RLock()
+        self._wake = threading.Event()  # a message was queued while none was
+        # The thread flushes at half a chunk too: a chunk closed by a log() call would be
+        # compressed while that call holds the GIL.
+        self._logged_bytes = 0  # about what was logged since the last flush
+        self._flush_bytes = max(1, int(chunk_size_bytes) // 2)
         if file is None:
             return
         self._file = _GuardedFile(file)
@@ -341,7 +388,9 @@ class Recorder:
             compression=MCAPCompression.Zstd if compression == "zstd" else MCAPCompression.Lz4,
             profile=PROFILE,
             chunk_size=int(chunk_size_bytes),
-            compression_threads=0,  # no helper threads beside a 1 kHz loop
+            # zstd's own worker compresses a chunk when it is closed, with the GIL
+            # released, not the log() calls (build_in_background: on the thread).
+            compression_threads=1,
         )
         try:
             self._writer = foxglove.open_mcap(
@@ -397,9 +446,10 @@ class Recorder:
         if not (isinstance(port, int) and 0 <= port <= 65535):
             raise RecordError(f"the Foxglove port must be 0 to 65535, got {port!r}")
         try:
-            self._server = foxglove.start_server(
-                name="teletwin", host="127.0.0.1", port=port, context=self._context
-            )
+            with self._lock:
+                self._server = foxglove.start_server(
+                    name="teletwin", host="127.0.0.1", port=port, context=self._context
+                )
         except RuntimeError as exc:
             raise RecordError(f"cannot serve the live view on 127.0.0.1:{port}: {exc}") from exc
         self.live_port = int(self._server.port)
@@ -415,16 +465,87 @@ class Recorder:
     def drain(self) -> None:
         """Build and write every queued message now (the open chunk stays open): before
         the values they were handed over from change (a log whose head is trimmed)."""
-        if self._live and self._pending:
-            self._write_pending()
+        with self._lock:
+            if self._live and self._pending:
+                self._write_pending()
+
+    def build_in_background(self) -> None:
+        """From now on build and write the queued messages, and flush the file, on a thread
+        of the recorder's own: for a real-time loop, whose calls then only queue.
+
+        The thread builds stages of messages for ``HOLD_S`` (40 µs) and sleeps ``YIELD_S``
+        (the GIL released), so that the loop's thread, when it wants the GIL back, waits
+        for about that at most; it mostly works while the loop does not need the GIL (a
+        sleep until its next tick, MuJoCo's step). It flushes every ``flush_period_s`` and
+        at half a chunk; the flush compresses the chunk in zstd's own worker with the GIL
+        released. Messages queued ``STALE_S`` ago or more are written before each flush
+        (kill -9 still loses < 1 s). A call that queues a message writes the queue itself
+        only when the thread falls far behind (``max_pending`` messages, about half a
+        chunk, or the flush ``PACED_GRACE_S`` late). Calling it again does nothing;
+        :meth:`close` ends the thread.
+        """
+        if not self._live or self._thread is not None:
+            return
+        self._late_s = PACED_GRACE_S
+        self._thread = threading.Thread(
+            target=self._run_background, name=f"teletwin-record {self.where}", daemon=True
+        )
+        self._thread.start()
+
+    def _run_background(self) -> None:
+        wall, pending, lock, wake = self._wall, self._pending, self._lock, self._wake
+        while not self._closing:
+            if not pending:
+                wake.wait(WAKE_S)  # a message queued, or the next flush
+                wake.clear()
+            with lock:
+                if not self._live:
+                    return
+                start_s = wall.now_s()
+                while pending and self._live:
+                    self._build_stage()
+                    if wall.now_s() - start_s >= HOLD_S:
+                        break
+                now = wall.now_s()
+                if self._server is not None:
+                    self._next_write_s = now + LIVE_PERIOD_S
+                if now >= self._next_flush_s or self._logged_bytes >= self._flush_bytes:
+                    stale_s = now - STALE_S
+                    while pending and pending[0][5] <= stale_s and self._live:
+                        self._build_stage()
+                    self._next_flush_s = now + self._period_s  # first: a call sees it
+                    self._flush_writer()
+            time.sleep(YIELD_S)
+
+    def _end_background(self) -> bool:
+        """End the background thread (it finishes its stage or flush first); True when it
+        ended within ``THREAD_WAIT_S``."""
+        thread, self._thread = self._thread, None
+        if thread is None or thread is threading.current_thread():
+            return True
+        self._closing = True
+        self._wake.set()
+        thread.join(THREAD_WAIT_S)
+        if thread.is_alive():
+            _LOG.error(
+                "recording to %s stopped: its thread did not end within %.0f s", self.where,
+                THREAD_WAIT_S,
+            )  # fmt: skip
+            return False
+        return True
 
     def flush(self) -> None:
         """Write the queued messages and the open chunk out now."""
-        if not self._live:
-            return
-        self._write_pending()
-        if not self._live:
-            return
+        with self._lock:
+            if not self._live:
+                return
+            self._write_pending()
+            if self._live:
+                self._flush_writer()
+                self._next_flush_s = self._wall.now_s() + self._period_s
+
+    def _flush_writer(self) -> None:
+        self._logged_bytes = 0
         try:
             self._writer.flush()
         except _WRITER_ERRORS as exc:
@@ -432,28 +553,31 @@ class Recorder:
             return
         if self._file.error is not None:
             self._stop(self._file.error)
-            return
-        self._next_flush_s = self._wall.now_s() + self._period_s
 
     def close(self) -> None:
         """Finish the file (summary, footer) and close it; later calls record nothing."""
-        self._stop_server()
-        if not self._live:
+        if not self._end_background():  # its file hangs: leave the writer to it
+            self._live = False
+            self.stopped = self.stopped or "RecordError: the recorder's thread did not end"
             return
-        self._write_pending()
-        if not self._live:
-            return
-        try:
-            self._writer.close()
-            self._file.raw.close()
-        except _WRITER_ERRORS as exc:
-            self._stop(self._file.error or _reraise_interrupts(exc))
-            return
-        if self._file.error is not None:
-            self._stop(self._file.error)
-            return
-        self._live = False
-        self._channels.clear()
+        with self._lock:
+            self._stop_server()
+            if not self._live:
+                return
+            self._write_pending()
+            if not self._live:
+                return
+            try:
+                self._writer.close()
+                self._file.raw.close()
+            except _WRITER_ERRORS as exc:
+                self._stop(self._file.error or _reraise_interrupts(exc))
+                return
+            if self._file.error is not None:
+                self._stop(self._file.error)
+                return
+            self._live = False
+            self._channels.clear()
 
     def __enter__(self) -> Recorder:
         return self
@@ -464,8 +588,13 @@ class Recorder:
     def _stop(self, exc: BaseException) -> None:
         """Stop recording after an I/O error: one message, the file closed as far as it goes."""
         was_live, self._live = self._live, False
+        self._closing = True
         self._channels.clear()
         self._pending.clear()
+        self._pending_bytes = 0
+        staged, self._staged = self._staged, None
+        if staged is not None:
+            staged.close()
         if self.stopped is None:
             self.stopped = f"{type(exc).__name__}: {exc}"
             _LOG.error(
@@ -500,49 +629,77 @@ class Recorder:
         if not 0.0 <= t_s < math.inf:
             raise RecordError(f"a recorded time must be finite and >= 0 s, got {t_s!r} ({topic})")
         if topic not in self._channels:  # at once: a live view advertises it now
-            if kind is None:
-                ch = foxglove.Channel(topic, schema=_schema(schema), context=self._context)
-            else:
-                ch = kind(topic, context=self._context)
-            self._channels[topic] = ch
-        self._pending.append((topic, t_s, build, args))
-        self._pending_bytes += nbytes
+            with self._lock:  # the writer may take the channel in (not during a flush)
+                if not self._live:
+                    return
+                if kind is None:
+                    ch = foxglove.Channel(topic, schema=_schema(schema), context=self._context)
+                else:
+                    ch = kind(topic, context=self._context)
+                self._channels[topic] = ch
         now = self._wall.now_s()
-        if now >= self._next_flush_s:
+        if not self._pending and self._thread is not None:
+            self._wake.set()
+        self._pending.append((topic, t_s, build, args, nbytes, now))
+        self._pending_bytes += nbytes
+        late = self._late_s
+        if now >= self._next_flush_s + late:
             self.flush()
         elif (
             len(self._pending) >= self._max_pending
             or self._pending_bytes >= self._max_pending_bytes
-            or now >= self._next_write_s
+            or now >= self._next_write_s + late
         ):
-            self._write_pending()
+            with self._lock:
+                self._write_pending()
 
     def _write_pending(self) -> None:
-        """Build the queued messages and hand them to the writer, in the order queued."""
-        pending, self._pending = self._pending, []
+        """Build the queued messages and hand them to the writer, in the order queued (the
+        caller holds the lock)."""
         if self._server is not None:
             self._next_write_s = self._wall.now_s() + LIVE_PERIOD_S
-        self._pending_bytes = 0
-        channels, counts = self._channels, self.counts
-        for topic, t_s, build, args in pending:
-            try:
+        while self._pending and self._live:
+            self._build_stage()
+
+    def _build_stage(self) -> None:
+        """One stage of building the oldest queued message, and the message written when it
+        was its last (the caller holds the lock)."""
+        topic, t_s, build, args, nbytes, _queued_s = self._pending[0]
+        msg: Any = None
+        try:
+            if self._staged is None:
                 msg = build(*args)
-            except Exception as exc:  # a bad value handed over: that message only, loudly
-                _LOG.error(
-                    "recording to %s: the message on %s at %.3f s is left out: %s",
-                    self.where, topic, t_s, exc,
-                )  # fmt: skip
-                continue
-            ch = channels[topic]
-            try:
-                ch.log(msg, log_time=round(t_s * 1e9))
-            except _WRITER_ERRORS as exc:
-                self._stop(self._file.error or _reraise_interrupts(exc))
-                return
-            if self._file.error is not None:  # a chunk write inside log() failed
-                self._stop(self._file.error)
-                return
-            counts[topic] = counts.get(topic, 0) + 1
+                if isinstance(msg, types.GeneratorType):  # a build in stages: begun
+                    self._staged = msg
+            if self._staged is not None:
+                try:
+                    next(self._staged)
+                    return
+                except StopIteration as done:
+                    msg = done.value
+        except Exception as exc:  # a bad value handed over: that message only, loudly
+            self._unqueue(nbytes)
+            _LOG.error(
+                "recording to %s: the message on %s at %.3f s is left out: %s",
+                self.where, topic, t_s, exc,
+            )  # fmt: skip
+            return
+        self._unqueue(nbytes)
+        try:
+            self._channels[topic].log(msg, log_time=round(t_s * 1e9))
+        except _WRITER_ERRORS as exc:
+            self._stop(self._file.error or _reraise_interrupts(exc))
+            return
+        if self._file.error is not None:  # a chunk write inside log() failed
+            self._stop(self._file.error)
+            return
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self._logged_bytes += nbytes
+
+    def _unqueue(self, nbytes: int) -> None:
+        self._pending.popleft()
+        self._staged = None
+        self._pending_bytes -= nbytes
 
     def json(
         self,
@@ -572,14 +729,16 @@ class Recorder:
         self,
         topic: str,
         t_s: float,
-        make: Callable[[], Mapping[str, Any]],
+        make: Make,
         *,
         schema: str,
         nbytes: int = 256,
     ) -> None:
-        """The JSON of ``make()`` on ``topic`` at ``t_s``: ``make`` is called when the queue
-        is written (within a flush period, or at :meth:`drain`), so that the work of
-        building a large message is not done now. ``nbytes``: about its size."""
+        """The JSON of ``make()`` on ``topic`` at ``t_s``: ``make`` is called when the
+        message is built (within a flush period, or at :meth:`drain`), so that the work of
+        building a large message is not done now. It returns the mapping or its JSON text
+        (bytes), or is a generator that yields between parts of that work and returns one
+        of them: the background thread does one part a stage. ``nbytes``: about its size."""
         if self._live:
             self._put(topic, t_s, None, schema, _made_json_bytes, (make,), nbytes)
 
