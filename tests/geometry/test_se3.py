@@ -90,3 +90,18 @@ def test_values_are_read_only_and_validated() -> None:
         SO3(np.array([1e300, 1e300, 0.0, 0.0]))
     with pytest.raises(GeometryError, match="reflection"):
         SO3.from_matrix(np.diag([1.0, 1.0, -1.0]))
+
+
+def test_a_checked_unit_pose_is_kept_as_given_and_anything_else_refused() -> None:
+    v = SE3(np.array([0.5, 0.5, -0.5, 0.5, 0.1, -0.2, 0.3])).wxyz_xyz  # read-only, unit
+    pose = SE3.from_checked_unit(v)
+    assert pose.wxyz_xyz is v  # not copied, not normalised again
+    np.testing.assert_allclose(
+        (pose @ pose.inverse()).wxyz_xyz, SE3.identity().wxyz_xyz, atol=1e-15
+    )
+    writable = v.copy()
+    for bad in (writable, v[:6], v.astype(np.float32), v.tolist()):
+        if isinstance(bad, np.ndarray) and bad is not writable:
+            bad.flags.writeable = False
+        with pytest.raises(GeometryError, match="read-only \\(7,\\) float64"):
+            SE3.from_checked_unit(bad)  # type: ignore[arg-type]

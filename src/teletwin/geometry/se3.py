@@ -49,6 +49,31 @@ class SE3:
 
     # ----------------------------------------------------------------- constructors
     @staticmethod
+    def from_checked_unit(wxyz_xyz: FloatArray) -> SE3:
+        """One pose from a read-only (7,) float64 array the caller has checked: finite, its
+        quaternion unit to rounding (within a few ulps, as an ``SE3`` holds it). Kept
+        as given — not copied, not normalised again — for a decoder on a 1 kHz path that
+        has made those checks on the bytes (:mod:`teletwin.link.fixed_wire`); anything
+        else goes through ``SE3(...)``.
+
+        Raises:
+            GeometryError: not a read-only (7,) float64 array (the values are not checked).
+        """
+        if (
+            not isinstance(wxyz_xyz, np.ndarray)
+            or wxyz_xyz.shape != (7,)
+            or wxyz_xyz.dtype != np.float64
+            or wxyz_xyz.flags.writeable
+        ):
+            raise GeometryError(
+                "SE3.from_checked_unit needs a read-only (7,) float64 array; use SE3(...) "
+                "for any other pose"
+            )
+        pose = object.__new__(SE3)
+        object.__setattr__(pose, "wxyz_xyz", wxyz_xyz)
+        return pose
+
+    @staticmethod
     def identity(batch_shape: tuple[int, ...] = ()) -> SE3:
         return SE3.from_rotation_and_translation(
             SO3.identity(batch_shape), np.zeros((*batch_shape, 3))

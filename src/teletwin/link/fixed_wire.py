@@ -313,9 +313,7 @@ def _pose(
             raise _bad(cls, name, f"is not a valid pose: {exc}") from exc
     # What a sender's SE3 sent: unit to rounding already, kept as sent (a read-only view of
     # the bytes), what SE3's own normalising would give to within an ulp or two.
-    pose = object.__new__(SE3)
-    pose.__dict__["wxyz_xyz"] = wxyz_xyz
-    return pose
+    return SE3.from_checked_unit(wxyz_xyz)
 
 
 def _assemble(cls: type[Any], **values: Any) -> Any:
