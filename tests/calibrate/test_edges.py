@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -82,9 +83,9 @@ def _errors(nominal: Scene, truth: Scene, estimate: dict[str, float], cams: Sequ
 def test_stereo_edges_recover_the_design_error(world: World, images) -> None:
     res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=visible_edge_samples)
     e = _errors(world.scene, world.true_scene(), res.estimate, STEREO)
-    # Measured 0.80 mm along, 0.02 mm across, 0.03° (the design error: 46 mm, 3°); the
-    # bounds leave 2x for the noise draw.
-    assert e.along_m < 2.0e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
+    # Measured 0.19 mm along, 0.03 mm across, 0.01° (the design error: 46 mm, 3°; 0.80 mm
+    # along without the limb offsets); the bounds leave 2x for the noise draw.
+    assert e.along_m < 0.5e-3 and e.across_m < 0.3e-3 and abs(np.degrees(e.yaw_rad)) < 0.15
     assert res.converged and res.trusted, res.problems
     assert res.rms_px_before > 3.0 and res.rms_px_after < 0.5
     # σ covers the error it reports on (within 3 sigma), and is not absurdly loose (< 5 mm).
@@ -512,3 +513,25 @@ def test_runs_number_consecutive_equal_values() -> None:
     # follow each other), not necessarily sorted.
     np.testing.assert_array_equal(_runs(np.array([3, 3, 7, 7, 7, 2, 9])), [0, 0, 1, 1, 1, 2, 3])
     assert _runs(np.zeros(0, dtype=np.intp)).size == 0
+
+
+def test_two_cameras_estimate_the_limbs_outward_offset(world: World, images) -> None:
+    # The rendered handle's limbs lie outside the model's cylinder in the image (shading
+    # darkens a limb, which moves the gradient's peak outward): at the estimate the left
+    # camera found them 0.25 px out, the right 0.16 px, the box's edges 0.02 px in (bench
+    # seeds 0-11). With two cameras each camera's limb offset is estimated with the pose
+    # (EdgeOptions.limb_offset_px); without it the pose took up the wider handle as a
+    # nearer lever (measured 0.80 mm along here; with the offsets, +0.21 and +0.16 px,
+    # 0.19 mm).
+    res = calibrate_edges(world.scene, images, LEVER_POSE, sampler=visible_edge_samples)
+    fixed = calibrate_edges(
+        world.scene, images, LEVER_POSE, sampler=visible_edge_samples,
+        options=EdgeOptions(limb_offset_px=0.0),
+    )  # fmt: skip
+    truth = world.true_scene()
+    e, e_fixed = (_errors(world.scene, truth, r.estimate, STEREO) for r in (res, fixed))
+    offsets = [float(v) for v in re.findall(r"(?:left|right) ([+-][0-9.]+) px", res.solver)]
+    assert len(offsets) == 2 and all(0.05 < v < 0.5 for v in offsets), res.solver
+    assert "limb offsets" not in fixed.solver
+    assert res.trusted and fixed.trusted
+    assert e.along_m < 0.5 * e_fixed.along_m

@@ -242,8 +242,22 @@ ITERATION_LIMIT, STEP_BELOW_XTOL, COST_BELOW_FTOL, AT_MINIMUM, NO_STEP, NOT_FINI
 
 
 @njit
+def _limb_terms(limb, cam, n_pose, z, inv_sigma, r, J, jacobian):
+    # The limb offsets z[n_pose + c] (px along the normal, one per camera; none when z has
+    # n_pose entries): r_i += limb_i z[n_pose + cam_i] / σ, J[i, n_pose + cam_i] = limb_i / σ.
+    if z.shape[0] == n_pose:
+        return
+    for i in range(r.shape[0]):
+        if limb[i] != 0.0:
+            r[i] += limb[i] * z[n_pose + cam[i]] * inv_sigma
+            if jacobian:
+                J[i, n_pose + cam[i]] = limb[i] * inv_sigma
+
+
+@njit
 def _prior_residuals(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, found,
-                     inv_sigma, sw, x_prior, prior, z, jacobian, r, J):  # fmt: skip
+                     inv_sigma, limb, n_pose, sw, x_prior, prior, z, jacobian, r,
+                     J):  # fmt: skip
     # r = [sw · along-normal residuals at z ; (z − x_prior) / prior] and, if jacobian, its
     # Jacobian J = [sw · ∂/∂z ; diag(1 / prior)] (the edge term of a pass with the design
     # data's prior, edges.py).
@@ -255,8 +269,9 @@ def _prior_residuals(local, frame, cam, nominal, columns, Rc, tc, intr, dist, no
                 poses[f, k] = z[columns[f, k]]
     re = np.empty(m)
     Je = np.zeros((m if jacobian else 0, n))
-    along_normals(local, frame, cam, poses, columns, Rc, tc, intr, dist, n, normal, found,
+    along_normals(local, frame, cam, poses, columns, Rc, tc, intr, dist, n_pose, normal, found,
                   inv_sigma, re, Je, jacobian)  # fmt: skip
+    _limb_terms(limb, cam, n_pose, z, inv_sigma, re, Je, jacobian)
     for i in range(m):
         r[i] = re[i] * sw[i]
     for j in range(n):
@@ -272,8 +287,8 @@ def _prior_residuals(local, frame, cam, nominal, columns, Rc, tc, intr, dist, no
 
 @njit
 def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, found,
-              inv_sigma, sw, x_prior, prior, x_start, h, max_step, max_iterations, xtol,
-              ftol):  # fmt: skip
+              inv_sigma, limb, n_pose, sw, x_prior, prior, x_start, h, max_step,
+              max_iterations, xtol, ftol):  # fmt: skip
     # calibrate.lm.levenberg_marquardt (linear loss, the Jacobian given, the step bounded
     # by max_step), step for step, on _prior_residuals: returns (x, cost, residuals,
     # iterations, evaluations, why it stopped).
@@ -283,7 +298,7 @@ def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, f
     J = np.empty((m, n))
     r_new = np.empty(m)
     args = (local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, found, inv_sigma,
-            sw, x_prior, prior)  # fmt: skip
+            limb, n_pose, sw, x_prior, prior)  # fmt: skip
     _prior_residuals(*args, x, False, r, J)
     evals = 1
     if not np.all(np.isfinite(r)):
@@ -347,9 +362,9 @@ def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, f
 
 @njit
 def edge_pass(grey, origin, scale, group, n_groups, search_px, min_gradient, local, tip,
-              sampled, frame, cam, nominal, columns, Rc, tc, intr, dist, pixel, sigma_px,
-              floor, tukey_c, mad_to_sigma, x, x_prior, prior, h, max_iterations, xtol,
-              ftol):  # fmt: skip
+              sampled, frame, cam, nominal, columns, Rc, tc, intr, dist, limb, n_pose, pixel,
+              sigma_px, floor, tukey_c, mad_to_sigma, x, x_prior, prior, h, max_iterations,
+              xtol, ftol):  # fmt: skip
     # One match-and-solve pass of calibrate_edges (edges.py) at x, the samples' pixels
     # there given: match (the search along the normals), the point-to-line residuals of
     # the samples that found an edge and their Jacobian, Tukey weights with the MAD scale
@@ -370,12 +385,13 @@ def edge_pass(grey, origin, scale, group, n_groups, search_px, min_gradient, loc
           min_gradient, found, normal, ok)  # fmt: skip
     rows = np.flatnonzero(ok)
     k = rows.size
-    loc, fr, ca = local[rows], frame[rows], cam[rows]
+    loc, fr, ca, li = local[rows], frame[rows], cam[rows], limb[rows]
     fo, no = found[rows], normal[rows]
     inv_sigma = 1.0 / sigma_px
     r_now, J_now = np.empty(k), np.zeros((k, n))
-    along_normals(loc, fr, ca, poses, columns, Rc, tc, intr, dist, n, no, fo, inv_sigma, r_now,
-                  J_now)  # fmt: skip
+    along_normals(loc, fr, ca, poses, columns, Rc, tc, intr, dist, n_pose, no, fo, inv_sigma,
+                  r_now, J_now)  # fmt: skip
+    _limb_terms(li, ca, n_pose, x, inv_sigma, r_now, J_now, True)
     robust = floor
     if k > 0:
         robust = max(floor, mad_to_sigma * np.median(np.abs(r_now)))
@@ -385,7 +401,7 @@ def edge_pass(grey, origin, scale, group, n_groups, search_px, min_gradient, loc
         if abs(u) < 1.0:
             w[i] = (1.0 - u * u) ** 2
     z, cost, r, it, evals, status = marquardt(
-        loc, fr, ca, nominal, columns, Rc, tc, intr, dist, no, fo, inv_sigma, np.sqrt(w),
-        x_prior, prior, x, h, prior, max_iterations, xtol, ftol,
+        loc, fr, ca, nominal, columns, Rc, tc, intr, dist, no, fo, inv_sigma, li, n_pose,
+        np.sqrt(w), x_prior, prior, x, h, prior, max_iterations, xtol, ftol,
     )  # fmt: skip
     return rows, fo, no, r_now, J_now, w, robust, z, cost, r, it, evals, status

@@ -19,16 +19,27 @@ passes before) need not be one of the model's edges. Coarse to fine: an image py
 the part of each image around the model), the search range shrinking with the level, so
 the design data's few-centimetre error is inside the basin of the coarsest level.
 
+A cylinder's limbs are not where the model draws them: shading darkens a limb, which moves
+the image gradient's peak outward (on the bench's rendered handle 0.2-0.25 px in the left
+camera, 0.16 px in the right; the box's edges 0.02 px). Taken up by the pose, that reads as
+a wider, nearer handle (0.8 mm along the line of sight). When two or more cameras see the
+model and only poses are estimated, each camera's limb offset — px outward of the model's
+limb, the same for all of that camera's limb samples — is estimated with the pose, a
+nuisance parameter with a 1 px prior (``EdgeOptions.limb_offset_px``): the cameras' views
+of the handle's centre line fix its distance, so its apparent width need not. One camera
+alone does not estimate it (there the width is much of what fixes the distance).
+
 σ of the estimate is ``s² (JᵀWJ)⁻¹`` from the final residuals, with each edge sample's
 weight divided by the variance inflation of the residuals' correlation along its edge
-(samples along one edge share the blur and the rendering of that edge).
+(samples along one edge share the blur and the rendering of that edge), marginal over the
+limb offsets.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Collection, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -151,6 +162,10 @@ class EdgeOptions:
         blur_sigma_px: Gaussian blur of the full-resolution image before the search.
         coarse_rotation_prior: the rotations' prior sigma at coarse levels, as a fraction
             of the design data's.
+        limb_offset_px: prior sigma of each camera's limb offset — how far outward of the
+            model's cylinder limbs the image's edges lie (shading darkens a limb, which moves
+            the gradient's peak), estimated with the poses when two or more cameras see the
+            model and nothing else is estimated with them; 0: not estimated.
     """
 
     search_px: tuple[int, ...] = (5, 3)
@@ -164,6 +179,7 @@ class EdgeOptions:
     coarse_move_tol: float = 3e-3
     blur_sigma_px: float = 0.5
     coarse_rotation_prior: float = 0.25
+    limb_offset_px: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.search_px or min(self.search_px) < 1:
@@ -500,6 +516,7 @@ class _Samples:
     cam_index: npt.NDArray[np.intp]  # (M,) the sample's camera, in the images' order
     posed: _Projector  # the M samples
     pixel: FloatArray  # (M, 2) where they projected when sampled, full-resolution px
+    limb: FloatArray  # (M,) on a cylinder's limb: +1 (-1) its normal points out (in); else 0
 
 
 def _frame_pose(values: Mapping[str, float]) -> tuple[FloatArray, FloatArray]:
@@ -547,6 +564,50 @@ def _frame_values(scene: Scene, names: Sequence[str], x: FloatArray, frame: str)
     return values
 
 
+_Cylinder = tuple[int, FloatArray, FloatArray, float, float]  # frame, R, t, radius, half
+
+
+def _cylinders(scene: Scene, rig: _Rig, objects: Collection[str]) -> list[_Cylinder]:
+    """The objects' cylinders in their frame objects' frames (nominal scene): the rig's frame
+    index, R and t of the cylinder's frame there, radius and half length."""
+    out: list[_Cylinder] = []
+    for o in sorted(objects):
+        frame = _frame_of(scene, o)
+        if frame not in rig.frames:
+            continue
+        R0, t0 = _frame_pose(scene.frame_values(frame))
+        for g in scene.expand(o).geoms:
+            if g.shape == "cylinder":
+                R = R0.T @ g.T_world_geom.rotation().as_matrix()
+                t = R0.T @ (g.T_world_geom.translation() - t0)
+                out.append((rig.frames.index(frame), R, t, g.size[0], 0.5 * g.size[2]))
+    return out
+
+
+def _limb_sides(
+    cylinders: Sequence[_Cylinder], posed: _Projector, normal: FloatArray, x: FloatArray
+) -> FloatArray:
+    """(M,) for samples on a cylinder's side (a limb): +1 when the sample's normal points
+    away from the cylinder's axis in the image, −1 towards it; 0 for other samples."""
+    out = np.zeros(posed.local.shape[0])
+    if not cylinders:
+        return out
+    axis_points = posed.local.copy()
+    for f, R, t, radius, half in cylinders:
+        rows = np.flatnonzero(posed.frame == f)
+        q = (posed.local[rows] - t) @ R
+        on = (np.abs(np.hypot(q[:, 0], q[:, 1]) - radius) < 1e-6) & (np.abs(q[:, 2]) <= half + 1e-9)
+        out[rows[on]] = 1.0
+        axis_points[rows[on]] = t + np.outer(q[on, 2], R[:, 2])
+    limb = np.flatnonzero(out)
+    if limb.size:
+        uv, _ = posed.evaluate(x, jacobian=False)
+        uv_axis, _ = posed.evaluate(x, jacobian=False, local=axis_points)
+        side = np.einsum("ij,ij->i", uv[limb] - uv_axis[limb], normal[limb])
+        out[limb] = np.where(side >= 0, 1.0, -1.0)
+    return out
+
+
 def _runs(a: npt.NDArray[np.intp]) -> npt.NDArray[np.intp]:
     """(N,) for a sequence whose equal values are consecutive, each element's run: 0 for
     the first run, 1 for the next … (``np.unique``'s inverse when ``a`` is sorted)."""
@@ -568,10 +629,11 @@ def _sample(
     options: EdgeOptions,
     occluders: Sequence[Geom],
     rigid: bool,
+    cylinders: Sequence[_Cylinder] = (),
 ) -> _Samples:
     """The level's samples drawn at x. ``rigid``: x holds object poses and camera mounts
     only, so the sampler gets ``scene`` and the objects' motions from it (its expansion is
-    reused) instead of a new scene at x."""
+    reused) instead of a new scene at x. ``cylinders``: whose limbs to mark (_limb_sides)."""
     scale = 2.0**level
     frames, local, direction, normal, cluster, group, pixel, cam_index = ([] for _ in range(8))
     next_id = 0
@@ -626,12 +688,14 @@ def _sample(
         none = np.zeros(0, dtype=np.intp)
         return _Samples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 2)), none, none,
                         none, _Projector(rig, np.zeros((0, 3)), none, none),
-                        np.zeros((0, 2)))  # fmt: skip
-    p_all, c_all = np.vstack(local), np.concatenate(cam_index)
+                        np.zeros((0, 2)), np.zeros(0))  # fmt: skip
+    p_all, c_all, f_all = np.vstack(local), np.concatenate(cam_index), np.concatenate(frames)
+    posed = _Projector(rig, p_all, f_all, c_all)
+    normals = np.vstack(normal)
     return _Samples(
-        p_all, p_all + _TANGENT_STEP_M * np.vstack(direction), np.vstack(normal),
+        p_all, p_all + _TANGENT_STEP_M * np.vstack(direction), normals,
         np.concatenate(cluster), _runs(np.concatenate(group)),
-        c_all, _Projector(rig, p_all, np.concatenate(frames), c_all), np.vstack(pixel),
+        c_all, posed, np.vstack(pixel), _limb_sides(cylinders, posed, normals, x),
     )  # fmt: skip
 
 
@@ -717,17 +781,29 @@ class _EdgeTerm:
         mounts: _CameraMounts,
         *,
         at: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+        limb: FloatArray | None = None,
     ) -> None:
-        """``at``: (x, residuals, Jacobian) already evaluated there."""
+        """``at``: (x, residuals, Jacobian) already evaluated there. ``limb``: the samples'
+        limb sides (:class:`_Samples`); x then may end with one limb offset per camera
+        (px outward), after the n parameters."""
         self.m = m
         self.mounts = mounts
         self._matched = posed.rows(m.rows)
         self._normal = np.ascontiguousarray(m.normal, dtype=np.float64)
         self._found = np.ascontiguousarray(m.found, dtype=np.float64)
         self._last = None if at is None else (at[0].copy(), at[1], at[2])
+        self.limb = np.zeros(len(m.rows)) if limb is None else limb[m.rows]
 
     def _along(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return self._matched.along(x, self._normal, self._found, self.m.sigma_px, self.mounts.at(x))
+        r, J = self._matched.along(x, self._normal, self._found, self.m.sigma_px, self.mounts.at(x))
+        n = self._matched.n
+        if x.size == n:
+            return r, J
+        # the limb offsets: the edge of a limb sample is expected limb × offset further out
+        cams = len(self._matched.rig.cameras)
+        D = np.zeros((r.size, cams))
+        D[np.arange(r.size), self._matched.cam] = self.limb / self.m.sigma_px
+        return r + D @ x[n:], np.hstack([J, D])
 
     def _both(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         if self._last is not None and np.array_equal(x, self._last[0]):
@@ -768,14 +844,37 @@ def correlation_inflation(r: FloatArray, w: FloatArray, cluster: npt.NDArray[np.
 
 
 def _sigma_of(
-    term: _EdgeTerm, x: FloatArray, w: FloatArray, names: Sequence[str], sigma_prior: FloatArray
+    term: _EdgeTerm,
+    x: FloatArray,
+    offsets: FloatArray,
+    w: FloatArray,
+    names: Sequence[str],
+    sigma_prior: FloatArray,
+    offset_prior_px: float,
 ) -> FloatArray:
     """The edges' sigma of the estimate at x (as reported, see the module text)."""
-    r, J = term.residuals(x), term.jacobian(x)
-    dof = float(w.sum()) - len(names)
+    r, J = term.residuals(np.concatenate([x, offsets])), term.jacobian(np.concatenate([x, offsets]))
+    J_in, names_all, prior_all = _with_offsets(
+        J * np.sqrt(w / correlation_inflation(r, w, term.m.cluster))[:, None], names,
+        sigma_prior, offsets.size, offset_prior_px,
+    )  # fmt: skip
+    dof = float(w.sum()) - len(names_all)
     s = float(np.sqrt(np.sum(w * r**2) / dof)) if dof > 0 else np.inf
-    k = correlation_inflation(r, w, term.m.cluster)
-    return analyse(J * np.sqrt(w / k)[:, None], names, sigma_prior, residual_scale=s).sigma
+    return analyse(J_in, names_all, prior_all, residual_scale=s).sigma[: len(names)]
+
+
+def _with_offsets(
+    J: FloatArray, names: Sequence[str], sigma_prior: FloatArray, c: int, prior_px: float
+) -> tuple[FloatArray, list[str], FloatArray]:
+    """The whitened Jacobian with the limb offsets' prior rows (they are nuisance: their
+    prior joins the reported covariance, which is the pose's, marginal over them)."""
+    if c == 0:
+        return J, list(names), sigma_prior
+    n = len(names)
+    rows = np.zeros((c, n + c))
+    rows[:, n:] = np.eye(c) / prior_px
+    names_all = [*names, *(f"limb offset {k}" for k in range(c))]
+    return np.vstack([J, rows]), names_all, np.concatenate([sigma_prior, np.full(c, prior_px)])
 
 
 def _compiled_pass(
@@ -797,7 +896,7 @@ def _compiled_pass(
     p = s.posed
     rig = p.rig
     if pixel is None:
-        pixel, _ = p.evaluate(x, jacobian=False)
+        pixel, _ = p.evaluate(x[: rig.n], jacobian=False)
     scale = 2.0**level
     grey, origin = stack
     rows, found, normal, r_now, J_now, w, robust, z, cost, r, it, evals, status = edge_pass(
@@ -805,12 +904,12 @@ def _compiled_pass(
         int(s.group.max(initial=-1)) + 1,
         int(options.search_px[len(options.search_px) - 1 - level]), float(options.min_gradient),
         p.local, s.tip, s.normal, p.frame, p.cam, rig.poses, rig.columns, rig.Rc, rig.tc,
-        rig.intr, rig.dist, pixel, EDGE_SIGMA_PX * scale, _SCALE_FLOOR, _TUKEY_C,
+        rig.intr, rig.dist, s.limb, rig.n, pixel, EDGE_SIGMA_PX * scale, _SCALE_FLOOR, _TUKEY_C,
         _MAD_TO_SIGMA, x, x_prior, prior, np.full(x.size, 1e-7), options.lm_iterations,
         1e-8, 1e-10,
     )  # fmt: skip
     matched = _Matched(rows, found, normal, s.cluster[rows], EDGE_SIGMA_PX * scale, len(p.local))
-    term = _EdgeTerm(p, matched, mounts, at=(x, r_now, J_now))
+    term = _EdgeTerm(p, matched, mounts, at=(x, r_now, J_now), limb=s.limb)
     reason, converged = _LM_REASONS[status]
     return term, w, float(robust), LMResult(z, cost, r, it, evals, converged, reason)
 
@@ -933,13 +1032,22 @@ def calibrate_edges(
     cameras = list(images)
     rig = _Rig.of(scene, names, cameras, set(frames_of.values()))
     stacks: list[tuple[npt.NDArray[np.float32], FloatArray]] = []
+    # Each camera's limb offset (px outward, EdgeOptions.limb_offset_px), after x's
+    # parameters in the compiled passes; none unless two cameras see the model.
+    offsets = np.zeros(0)
+    limbs = opts.limb_offset_px > 0 and clicks is None and not camera_mounts.columns
+    cylinders = _cylinders(scene, rig, objects) if limbs and len(images) >= 2 else []
     for level in range(levels - 1, -1, -1):
         converged_level = False
         samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of, sampler, opts,
-                          occluders, rigid)  # fmt: skip
+                          occluders, rigid, cylinders)  # fmt: skip
         if not stacks:
             if options is None and np.unique(samples.cam_index).size == 1:
                 opts = ONE_CAMERA_OPTIONS
+            if np.unique(samples.cam_index).size >= 2 and np.any(samples.limb):
+                offsets = np.zeros(len(cameras))
+            else:
+                cylinders = []
             stacks = _stack_levels(
                 images, _boxes(samples, images, levels), levels,
                 blur_sigma_px=opts.blur_sigma_px, pad_px=max(opts.search_px) + 3,
@@ -951,7 +1059,7 @@ def calibrate_edges(
             cams_x = camera_mounts.at(x)
             if redraw or (opts.resample_px <= 0 and not np.array_equal(x, drawn_at)):
                 samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of,
-                                  sampler, opts, occluders, rigid)  # fmt: skip
+                                  sampler, opts, occluders, rigid, cylinders)  # fmt: skip
                 drawn_at, redraw = x.copy(), False
             pixel_x, _ = samples.posed.evaluate(x, jacobian=False, cams=cams_x)
             if not np.array_equal(x, drawn_at) and (
@@ -960,16 +1068,22 @@ def calibrate_edges(
                 # The visible edges are found and sampled again only when the model has
                 # moved in the image since they were (visibility changes slowly).
                 samples = _sample(scene, rig, x, names, cameras, level, objects, frames_of,
-                                  sampler, opts, occluders, rigid)  # fmt: skip
+                                  sampler, opts, occluders, rigid, cylinders)  # fmt: skip
                 drawn_at, pixel_x = x.copy(), None
             # The design data's prior joins the search (a MAP estimate): at a coarse level a
             # few wrong matches cannot throw the pose metres or radians off. It does not
             # enter the reported covariance, which is the images' alone.
             prior = sigma_prior * (coarse_prior if level > 0 else 1.0)
             if clicks is None and not camera_mounts.columns:
+                c = offsets.size
                 term, w, robust_scale, res = _compiled_pass(
-                    samples, x, stacks[level], level, opts, x0, prior, camera_mounts, pixel_x
-                )
+                    samples, np.concatenate([x, offsets]), stacks[level], level, opts,
+                    np.concatenate([x0, np.zeros(c)]),
+                    np.concatenate([prior, np.full(c, opts.limb_offset_px)]), camera_mounts,
+                    pixel_x,
+                )  # fmt: skip
+                offsets = res.x[x.size :]
+                res = replace(res, x=res.x[: x.size])
             else:
                 matched = _match(samples, x, cams_x, stacks[level], level, opts, pixel_x)
                 term = _EdgeTerm(samples.posed, matched, camera_mounts)
@@ -988,7 +1102,8 @@ def calibrate_edges(
                 # The check pass on edges drawn at the estimate: it may move the estimate
                 # by less than its own sigma (the noise of drawing other samples), no more.
                 checking = False
-                if np.all(np.abs(res.x - x) < _sigma_of(term, x, w, names, sigma_prior)):
+                sigma = _sigma_of(term, x, offsets, w, names, sigma_prior, opts.limb_offset_px)
+                if np.all(np.abs(res.x - x) < sigma):
                     x = res.x
                     converged_level = True
                     break
@@ -1009,9 +1124,10 @@ def calibrate_edges(
                 break
     assert term is not None
     # Final statistics at the finest level's last match, weights from the final residuals.
-    r_fin = term.residuals(x)
+    x_all = np.concatenate([x, offsets])
+    r_fin = term.residuals(x_all)
     w, robust_scale = tukey_weights(r_fin, floor=_SCALE_FLOOR)
-    J = term.jacobian(x)
+    J = term.jacobian(x_all)
     r_all, J_all, w_all, cl = r_fin, J, w, term.m.cluster
     if clicks is not None:
         rc, Jc = clicks.whitened_and_jacobian(x)
@@ -1019,21 +1135,26 @@ def calibrate_edges(
         J_all = np.vstack([J_all, Jc])
         w_all = np.concatenate([w_all, np.ones(rc.size)])
         cl = np.concatenate([cl, cl.max(initial=-1) + 1 + np.arange(rc.size) // 2])
-    dof = float(w_all.sum()) - len(names)
+    dof = float(w_all.sum()) - len(names) - offsets.size
     s = float(np.sqrt(np.sum(w_all * r_all**2) / dof)) if dof > 0 else np.inf
     # s² (JᵀWJ)⁻¹ with s from the final residuals, inflated for their correlation along
     # each edge (the edge samples only: clicked points are independent).
     k = correlation_inflation(r_fin, w, term.m.cluster)
     J_in = np.vstack([J * np.sqrt(w / k)[:, None], J_all[len(r_fin) :]])
-    cov = analyse(J_in, names, sigma_prior, residual_scale=s)
+    J_in, names_all, prior_all = _with_offsets(
+        J_in, names, sigma_prior, offsets.size, opts.limb_offset_px
+    )
+    cov = analyse(J_in, names_all, prior_all, residual_scale=s)
+    n = len(names)
+    cov_sigma, cov_matrix = cov.sigma[:n], cov.matrix[:n, :n]
     inlier = w > 0
     px_after = np.abs(r_fin) * term.m.sigma_px
-    px_before = np.abs(term.residuals(x0)) * term.m.sigma_px
+    px_before = np.abs(term.residuals(np.concatenate([x0, 0 * offsets]))) * term.m.sigma_px
     params = tuple(
         _judge(
             ParameterEstimate(
                 name=n, unit=scene.parameters[n].unit, nominal=float(x0[j]),
-                estimate=float(x[j]), sigma=float(cov.sigma[j]),
+                estimate=float(x[j]), sigma=float(cov_sigma[j]),
                 prior_sigma=float(sigma_prior[j]),
             )
         )
@@ -1059,6 +1180,10 @@ def calibrate_edges(
         f"{robust_scale * term.m.sigma_px:.2f} px); {100 * support:.0f} % of the model's "
         f"{term.m.searched} visible edge samples found their edge"
     )
+    if offsets.size:
+        solver += "; limb offsets " + ", ".join(
+            f"{c} {v:+.2f} px" for c, v in zip(cameras, offsets.tolist(), strict=True)
+        )
     if support < MIN_SUPPORT:
         # Locked onto other edges: most of the model finds nothing where it is drawn.
         converged_level = False
@@ -1073,7 +1198,7 @@ def calibrate_edges(
         unobservable=cov.unobservable,
         converged=bool(converged_level and inner_ok),
         residual_scale=s,
-        covariance=cov.matrix,
+        covariance=cov_matrix,
         starts=(StartOutcome(tuple(x0.tolist()), cost, bool(converged_level), passes),),
         evaluations=evals,
         solver=solver,
