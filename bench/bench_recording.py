@@ -8,8 +8,10 @@ how fast a replay rebuilds the report.
   of the taps, the recording's when taped, less the referee's truth sample between them;
   timed alike on both), in wall time and in this thread's CPU time (what other processes
   do not add to), and the whole ``Session.step`` (site physics, link, master, tap). p50 /
-  p90 / p99 / p99.9 of each, and the ratio on / off. Goal: master p99 on ≤ 1.1 × off. Then
-  the tap's own CPU time per step in a taped session alone: how many steps it works on.
+  p90 / p99 / p99.9 / max of each, and the ratio on / off. Goal: master p99 on ≤ 1.1 × off,
+  and no periodic stall: the taped max in the untaped max's range. Then the tap's own CPU
+  time per step in a taped session alone (the loop's thread), and the CPU time of the
+  recorder's thread, which builds and writes the messages (``Recorder.build_in_background``).
 * size — each mission run as the demo runs it (seed 0, its default delay), recorded; the
   file's size per minute of session (simulated time) and per minute of wall time.
 * console — a console session per mission (``ConsoleSession`` on an injected wall clock,
@@ -29,6 +31,7 @@ import json
 import os
 import platform
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -147,16 +150,10 @@ def bench_tap() -> dict[str, Any]:
     """The tap's own work per step (CPU time of this thread), one taped session alone."""
     with tempfile.TemporaryDirectory() as tmp:
         session = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.1))
-        rec = Recorder.open(Path(tmp) / "tap.mcap")
+        path = Path(tmp) / "tap.mcap"
+        rec = Recorder.open(path)
         tape = SessionRecording(rec, mission="space-ball", settings={"bench": True})
-        cpu, ns, drains = time.thread_time_ns, [], [0]
-        flush = rec.flush
-
-        def counted_flush() -> None:
-            drains[0] += 1
-            flush()
-
-        rec.flush = counted_flush  # type: ignore[method-assign]
+        cpu, ns = time.thread_time_ns, []
 
         def timed(s: Session) -> None:
             c0 = cpu()
@@ -165,8 +162,13 @@ def bench_tap() -> dict[str, Any]:
 
         session.taps.append(timed)
         session.perform(ball_grasp_plan(session.twin.scene, start=session.current_target()))
+        t0 = time.perf_counter()
         for _ in range(STEPS // 2 + WARMUP):
             session.step()
+        wall_s = time.perf_counter() - t0
+        (thread,) = [t for t in threading.enumerate() if t.name == f"teletwin-record {path}"]
+        assert thread.ident is not None
+        thread_cpu_s = time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
         tape.close()
         session.close()
     us = np.asarray(ns[WARMUP:]) / 1e3
@@ -175,8 +177,11 @@ def bench_tap() -> dict[str, Any]:
         "steps": int(us.size),
         "steps_over_10us": round(float(np.mean(us > 10.0)), 4),
         "steps_over_100us": round(float(np.mean(us > 100.0)), 4),
-        "flushes": drains[0],
         "cpu_ms_per_session_s": round(float(us.sum() / 1e3 / (us.size * 1e-3)), 2),
+        "recorder_thread_cpu_ms_per_session_s": round(
+            thread_cpu_s * 1e3 / ((STEPS // 2 + WARMUP) * 1e-3), 2
+        ),
+        "session_s_per_wall_s": round((STEPS // 2 + WARMUP) * 1e-3 / wall_s, 2),
     }
 
 
