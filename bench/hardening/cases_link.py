@@ -1,13 +1,16 @@
 """Attacks on the link decoder and on the loops behind it (issue 10 §1).
 
-Inputs are built here from msgpack alone (hand-written wire maps of every message kind, so
-they do not depend on the tree under test), seeded and deterministic:
+Inputs are built here from msgpack and struct alone (hand-written wire maps of every message
+kind, and the fixed layout of commands and states, so they do not depend on the tree under
+test), seeded and deterministic:
 
 - byte mutations (flips, inserts, deletes, truncations, appends) of a valid encoding of
   every message kind;
 - random msgpack structures, and maps with a valid ``kind`` but random fields;
 - a wrong value in every field of every kind (wrong type, NaN/inf, out of range);
 - array triples with hostile dtypes and shapes (element counts that overflow int64);
+- the fixed layout (issue 11): valid commands and states, their byte mutations, a NaN or
+  inf in every double, wrong values, versions, modes, flags, task states and sizes;
 - two loop cases: the site and the master receiving a shape-overflow message.
 
 Each input is decoded by :func:`teletwin.link.codec.decode` and by a ``Decoder`` in a worker
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import subprocess
 import sys
 from collections.abc import Mapping
@@ -298,6 +302,80 @@ def _random_inputs(rng: np.random.Generator, wires: dict[str, dict[str, Any]]) -
     return out
 
 
+# --------------------------------------------------------------------------- fixed layout
+# Since issue 11 a command and a site state travel in a fixed binary layout (the layout
+# written down in teletwin.link.fixed_wire's docstring, packed here by hand with struct):
+# tag, version, then numbers at fixed offsets. A tree before it reads these as msgpack.
+_COMMAND_FIXED = "<BBBQQ11d"  # tag "C", version 2, mode, seq, session_id, 11 doubles
+_STATE_HEAD = "<BBBBIQQ"  # tag "S", version 1, flags, n, task bytes, seq, executed seq
+_STATE_DOUBLES = 18  # t_s, executed t_s, pose (7), opening, fingers (2), wrench (6)
+
+
+def _fixed_command(
+    *, tag: int = 0x43, version: int = 2, mode: int = 0, seq: int = 3, doubles=None
+) -> bytes:
+    d = doubles or [1.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.45, 0.0, 0.6, 0.02, 10.0]
+    return struct.pack(_COMMAND_FIXED, tag, version, mode, seq, 7, *d)
+
+
+def _fixed_state(
+    *, version: int = 1, flags: int = 6, n: int = 4, task: bytes | None = None, doubles=None
+) -> bytes:
+    t = _pack({"lever.angle_rad": 0.1, "fan.on": False}) if task is None else task
+    d = doubles or [0.5, 0.4, 1.0, 0, 0, 0, 0.45, 0.0, 0.6, 0.04, 1.0, 1.5, *range(6)]
+    q = [0.1, 0.2, 0.3, 0.4][:n] + [0.0] * max(0, n - 4)
+    qd = [0.0] * n
+    head = struct.pack(_STATE_HEAD, 0x53, version, flags, n, len(t), 7, 2)
+    return head + struct.pack(f"<{_STATE_DOUBLES + 2 * n}d", *d, *q, *qd) + t
+
+
+def _fixed_inputs(rng: np.random.Generator) -> list[Input]:
+    """Valid fixed-layout messages, their mutations, and a wrong value in every slot."""
+    good = {"command_fixed": _fixed_command(), "site_state_fixed": _fixed_state()}
+    out: list[Input] = [(f"valid {k}", v, "any") for k, v in good.items()]
+    for label, data in good.items():
+        out += _mutations(rng, label, data)
+    bad_doubles = [float("nan"), float("inf"), float("-inf")]
+    cmd = [1.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.45, 0.0, 0.6, 0.02, 10.0]
+    for i in range(len(cmd)):
+        for j, v in enumerate(bad_doubles):
+            d = list(cmd)
+            d[i] = v
+            out.append((f"fixed command double {i} #{j}", _fixed_command(doubles=d), "error"))
+    for i, (slot, v) in enumerate(
+        [(0, 3.0), (2, 0.0), (2, 2.0), (9, -0.01), (10, -1.0)]  # expiry before t; |q| 0, 2
+    ):  # fmt: skip
+        d = list(cmd)
+        d[slot] = v
+        out.append((f"fixed command value #{i}", _fixed_command(doubles=d), "error"))
+    for i, kw in enumerate(
+        [{"version": 1}, {"version": 3}, {"version": 255}, {"mode": 2}, {"mode": 255},
+         {"seq": 2**63}, {"seq": 2**64 - 1}]
+    ):  # fmt: skip
+        out.append((f"fixed command header #{i}", _fixed_command(**kw), "error"))
+    st = [0.5, 0.4, 1.0, 0, 0, 0, 0.45, 0.0, 0.6, 0.04, 1.0, 1.5, *range(6)]
+    for i in range(len(st)):
+        for j, v in enumerate(bad_doubles):
+            d = [float(x) for x in st]
+            d[i] = v
+            out.append((f"fixed state double {i} #{j}", _fixed_state(doubles=d), "error"))
+    for i, kw in enumerate(
+        [{"version": 0}, {"version": 2}, {"flags": 8}, {"flags": 255}, {"flags": 0},
+         {"task": b"\x91\x01"}, {"task": b"\xc1"}, {"task": _pack({"a": float("nan")})},
+         {"task": _pack({"a": [1]})}, {"task": b""}]
+    ):  # fmt: skip  # flags 0: executed seq / t flagged absent but not 0
+        out.append((f"fixed state header #{i}", _fixed_state(**kw), "error"))
+    for i, (n, cut) in enumerate([(4, 1), (4, 8), (0, 0), (255, 0), (4, -1)]):
+        data = _fixed_state(n=n)
+        if cut > 0:
+            data = data[:-cut]
+        elif cut < 0:
+            data = data + b"\x00"
+        expect = "any" if cut == 0 else "error"
+        out.append((f"fixed state size #{i}", data, expect))
+    return out
+
+
 def inputs() -> list[Input]:
     """Every decoder attack, deterministic."""
     rng = np.random.default_rng(SEED)
@@ -307,6 +385,7 @@ def inputs() -> list[Input]:
         out += _mutations(rng, label, _pack(wire))
     out += _random_inputs(rng, wires)
     out += _field_inputs(wires)
+    out += _fixed_inputs(np.random.default_rng(SEED + 11))  # its own stream: the rest unchanged
     return out
 
 
