@@ -336,3 +336,23 @@ def test_reading_a_result_that_is_not_one_says_so() -> None:
     data["parameters"]["lever.yaw"]["status"] = "fine"
     with pytest.raises(CalibrationError, match="not 'fine'"):
         CalibrationResult.from_json(data)
+
+
+def test_the_compiled_pose_path_gives_the_python_paths_result(monkeypatch) -> None:
+    # A pose-only calibrate runs its starts and polish compiled; with the compiled path
+    # switched off (pose_problem → None) the Python loop must give the same result.
+    from teletwin.calibrate.model import MeasurementModel
+
+    w, corr = _clicks(1.0, seed=4)
+    points = list(corr.points)
+    p = points[2]
+    points[2] = Correspondence(p.camera, p.feature, (p.pixel[0] + 35.0, p.pixel[1]), p.sigma_px)
+    fast = calibrate(w.scene, points, POSE, starts=6, rng=np.random.default_rng(1))
+    monkeypatch.setattr(MeasurementModel, "pose_problem", lambda self: None)
+    slow = calibrate(w.scene, points, POSE, starts=6, rng=np.random.default_rng(1))
+    assert fast.outliers == slow.outliers == (2,)
+    for name in POSE:
+        assert fast.estimate[name] == pytest.approx(slow.estimate[name], abs=1e-9), name
+        assert fast.sigma[name] == pytest.approx(slow.sigma[name], rel=1e-6), name
+    assert [s.iterations for s in fast.starts] == [s.iterations for s in slow.starts]
+    assert fast.converged and slow.converged

@@ -6,19 +6,30 @@ by the Marquardt method, the Jacobian from finite differences of the drawing pro
 (:meth:`MeasurementModel.jacobian`: analytic for poses, one vectorised call). With
 ``loss="cauchy"`` each residual *pair* (one clicked point, u and v) is reweighted by the
 Cauchy influence of its normalised norm (IRLS), so a gross mis-click pulls the estimate
-little.
+little. :func:`levenberg_marquardt_poses` is the same method, compiled, on a pose-only point
+problem (:meth:`MeasurementModel.pose_problem`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["LMResult", "Loss", "levenberg_marquardt", "numerical_jacobian", "robust_weights"]
+if TYPE_CHECKING:
+    from teletwin.calibrate.model import PoseProblem
+
+__all__ = [
+    "LMResult",
+    "Loss",
+    "levenberg_marquardt",
+    "levenberg_marquardt_poses",
+    "numerical_jacobian",
+    "robust_weights",
+]
 
 FloatArray = npt.NDArray[np.float64]
 Loss = Literal["linear", "cauchy"]
@@ -189,3 +200,50 @@ def levenberg_marquardt(
         if converged:
             break
     return LMResult(x, cost, r, it, evals, converged, reason)
+
+
+_REASONS = (
+    ("residuals not finite at the start", False),
+    ("iteration limit", False),
+    ("step below xtol", True),
+    ("cost decrease below ftol", True),
+    ("no step lowers the cost (at a minimum)", True),
+    ("no step lowers the cost", False),
+)
+
+
+def levenberg_marquardt_poses(
+    problem: PoseProblem,
+    x0: npt.ArrayLike,
+    *,
+    step: npt.ArrayLike,
+    loss: Loss = "linear",
+    robust_scale: float = 3.0,
+    max_step: npt.ArrayLike | None = None,
+    max_iterations: int = 100,
+    xtol: float = 1e-8,
+    ftol: float = 1e-10,
+) -> LMResult:
+    """:func:`levenberg_marquardt` on ``problem``'s whitened residuals with their analytic
+    Jacobian, compiled (numba): the same steps, weights and stopping rules (estimates agree
+    with the Python loop's to rounding), without its numpy calls on tiny arrays.
+
+    Args:
+        problem: the points and poses (:meth:`MeasurementModel.pose_problem`).
+        x0, step, loss, robust_scale, max_step, max_iterations, xtol, ftol: as
+            :func:`levenberg_marquardt`.
+    """
+    from teletwin.calibrate._lm_compiled import marquardt  # compiled on first use
+
+    x_start = np.array(x0, dtype=np.float64).reshape(-1)
+    h = np.asarray(step, dtype=np.float64).reshape(-1)
+    bounded = max_step is not None
+    bound = np.asarray(max_step if bounded else np.ones_like(x_start), dtype=np.float64)
+    p = problem
+    x, cost, r, it, evals, status = marquardt(
+        p.local, p.frame, p.cam, p.nominal, p.columns, p.Rc, p.tc, p.intr, p.dist, p.y,
+        p.sigma_px, x_start, h, loss == "cauchy", float(robust_scale), bounded,
+        bound.reshape(-1), int(max_iterations), float(xtol), float(ftol),
+    )  # fmt: skip
+    reason, converged = _REASONS[status]
+    return LMResult(x, float(cost), r, int(it), int(evals), converged, reason)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +33,7 @@ from teletwin.scene import Scene, closest_names, expand_object, mount_values_to_
 
 __all__ = [
     "MeasurementModel",
+    "PoseProblem",
     "PosedPoints",
     "camera_transforms",
     "projection_jacobian",
@@ -256,6 +257,44 @@ def _refuse_one_pixel(points: Sequence[Correspondence]) -> None:
                 f"features all lie within 1 px of [{centre[0]:.1f}, {centre[1]:.1f}]; click "
                 "each feature where it appears in that camera's image"
             )
+
+
+@dataclass(frozen=True)
+class PoseProblem:
+    """A pose-only point problem as arrays, for a compiled solver (see
+    :meth:`MeasurementModel.pose_problem`): point k is ``local[k]`` (metres, in the frame of
+    frame object ``frame[k]``) seen by camera ``cam[k]``, clicked at ``y[k]`` (px) with
+    ``sigma_px[k]``.
+
+    Attributes:
+        nominal: (F, 6) the frame objects' nominal x y z roll pitch yaw.
+        columns: (F, 6) int, where each pose slot is in x (−1: not estimated).
+        Rc: (C, 3, 3) and ``tc`` (C, 3): the cameras' ``T_camera_world``.
+        intr: (C, 4) fx fy cx cy; ``dist`` (C, 5) k1 k2 p1 p2 k3.
+    """
+
+    local: FloatArray
+    frame: npt.NDArray[np.intp]
+    cam: npt.NDArray[np.intp]
+    nominal: FloatArray
+    columns: npt.NDArray[np.intp]
+    Rc: FloatArray
+    tc: FloatArray
+    intr: FloatArray
+    dist: FloatArray
+    y: FloatArray
+    sigma_px: FloatArray
+
+    def rows(self, keep: npt.NDArray[np.bool_]) -> PoseProblem:
+        """The points where ``keep`` (M,) is true only."""
+        return replace(
+            self,
+            local=np.ascontiguousarray(self.local[keep]),
+            frame=np.ascontiguousarray(self.frame[keep]),
+            cam=np.ascontiguousarray(self.cam[keep]),
+            y=np.ascontiguousarray(self.y[keep]),
+            sigma_px=np.ascontiguousarray(self.sigma_px[keep]),
+        )
 
 
 @dataclass
@@ -540,6 +579,38 @@ class MeasurementModel:
     def _behind(self, x: FloatArray) -> list[int]:
         z = self.camera_points(x)[:, 2]
         return [int(i) for i in np.flatnonzero(~(z > 1e-3))]
+
+    def pose_problem(self) -> PoseProblem | None:
+        """The problem as arrays when no parameter is a shape or a camera mount (only pose
+        slots of frame objects; those of objects no point lies on have zero columns):
+        :meth:`whitened` and :meth:`jacobian` are then :class:`PoseProblem`'s residuals and
+        their Jacobian. None otherwise."""
+        if self._shape_varies or self._mount_columns or self._numeric_columns.size:
+            return None
+        frames = sorted({term.frame for term in self._terms})
+        cams = sorted({p.camera for p in self.points})
+        frame = np.empty(len(self.points), dtype=np.intp)
+        nominal = np.zeros((len(frames), 6))
+        columns = np.full((len(frames), 6), -1, dtype=np.intp)
+        for term in self._terms:
+            f = frames.index(term.frame)
+            frame[term.point_index] = f
+            nominal[f] = term.pose_nominal
+            columns[f, term.pose_slots] = term.pose_index
+        intr = [self._intr[c] for c in cams]
+        return PoseProblem(
+            local=np.ascontiguousarray(self._local_points(self.x0)),
+            frame=frame,
+            cam=np.array([cams.index(p.camera) for p in self.points], dtype=np.intp),
+            nominal=nominal,
+            columns=columns,
+            Rc=np.array([self._cams[c][0] for c in cams]).reshape(-1, 3, 3),
+            tc=np.array([self._cams[c][1] for c in cams]).reshape(-1, 3),
+            intr=np.array([[i.fx, i.fy, i.cx, i.cy] for i in intr]).reshape(-1, 4),
+            dist=np.array([i.distortion for i in intr], dtype=np.float64).reshape(-1, 5),
+            y=np.ascontiguousarray(self.y),
+            sigma_px=np.ascontiguousarray(self.sigma_px),
+        )
 
     def values(self, x: npt.ArrayLike) -> Mapping[str, float]:
         return dict(zip(self.names, np.asarray(x, dtype=np.float64).tolist(), strict=True))

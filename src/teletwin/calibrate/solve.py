@@ -28,7 +28,12 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.calibrate.correspondences import Correspondence
-from teletwin.calibrate.lm import LMResult, levenberg_marquardt, numerical_jacobian
+from teletwin.calibrate.lm import (
+    LMResult,
+    levenberg_marquardt,
+    levenberg_marquardt_poses,
+    numerical_jacobian,
+)
 from teletwin.calibrate.model import MeasurementModel
 from teletwin.calibrate.observability import Covariance, Unobservable, analyse
 from teletwin.errors import CalibrationError
@@ -352,16 +357,24 @@ def calibrate(
     runs: list[LMResult] = []
     outcomes = []
     evals = 0
+    # Pose-only (the common case): the same LM compiled, ~25 × faster per start.
+    problem = model.pose_problem()
+    max_step = _MAX_STEP_PRIOR_SIGMA * model.sigma_prior
     for x0 in inits:
-        res = levenberg_marquardt(
-            model.whitened,
-            x0,
-            step=step,
-            loss=loss,
-            robust_scale=3.0,
-            jacobian=model.jacobian,
-            max_step=_MAX_STEP_PRIOR_SIGMA * model.sigma_prior,
-        )
+        if problem is not None:
+            res = levenberg_marquardt_poses(
+                problem, x0, step=step, loss=loss, robust_scale=3.0, max_step=max_step
+            )
+        else:
+            res = levenberg_marquardt(
+                model.whitened,
+                x0,
+                step=step,
+                loss=loss,
+                robust_scale=3.0,
+                jacobian=model.jacobian,
+                max_step=max_step,
+            )
         runs.append(res)
         evals += res.evaluations
         outcomes.append(StartOutcome(tuple(x0.tolist()), res.cost, res.converged, res.iterations))
@@ -386,7 +399,10 @@ def calibrate(
     def jac(x: FloatArray) -> FloatArray:
         return model.jacobian(x)[mask]
 
-    final = levenberg_marquardt(fun, best.x, step=step, loss="linear", jacobian=jac)
+    if problem is not None:
+        final = levenberg_marquardt_poses(problem.rows(inlier), best.x, step=step, loss="linear")
+    else:
+        final = levenberg_marquardt(fun, best.x, step=step, loss="linear", jacobian=jac)
     evals += final.evaluations
     x, converged, solver = final.x, bool(final.converged and best.converged), final.reason
     cov, s, evals_cov = _covariance(fun, x, model, jac)
