@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -187,6 +187,11 @@ class PosedPoints:
                 [(c, rows[cams_arr[rows] == c]) for c in sorted(set(cams_arr[rows].tolist()))]
             )
 
+    @property
+    def local(self) -> FloatArray:
+        """(M, 3) the points in their frame objects' frames."""
+        return self._local
+
     def evaluate(
         self,
         x: FloatArray,
@@ -287,14 +292,10 @@ class PoseProblem:
 
     def rows(self, keep: npt.NDArray[np.bool_]) -> PoseProblem:
         """The points where ``keep`` (M,) is true only."""
-        return replace(
-            self,
-            local=np.ascontiguousarray(self.local[keep]),
-            frame=np.ascontiguousarray(self.frame[keep]),
-            cam=np.ascontiguousarray(self.cam[keep]),
-            y=np.ascontiguousarray(self.y[keep]),
-            sigma_px=np.ascontiguousarray(self.sigma_px[keep]),
-        )
+        return PoseProblem(
+            self.local[keep], self.frame[keep], self.cam[keep], self.nominal, self.columns,
+            self.Rc, self.tc, self.intr, self.dist, self.y[keep], self.sigma_px[keep],
+        )  # fmt: skip
 
 
 @dataclass
@@ -599,7 +600,7 @@ class MeasurementModel:
             columns[f, term.pose_slots] = term.pose_index
         intr = [self._intr[c] for c in cams]
         return PoseProblem(
-            local=np.ascontiguousarray(self._local_points(self.x0)),
+            local=np.ascontiguousarray(self._posed.local),
             frame=frame,
             cam=np.array([cams.index(p.camera) for p in self.points], dtype=np.intp),
             nominal=nominal,
