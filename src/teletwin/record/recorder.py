@@ -88,11 +88,12 @@ PROFILE = "teletwin"
 LIVE_PERIOD_S = 0.1
 # Recorder.build_in_background's thread builds stages for HOLD_S (s) at most (the stage
 # that passes it is finished; a stage takes ≈ 10–40 µs), then sleeps YIELD_S (s, the GIL
-# released); it waits for a message when none is queued, WAKE_S (s) at most (the next
-# flush). A 1 kHz loop taped at the default rates queues ≈ 0.45 messages a step.
+# released), IDLE_S when nothing is queued. It polls rather than being woken by the calls:
+# measured, waking it at each message put costs the loop more (bench recording). A 1 kHz
+# loop taped at the default rates queues ≈ 0.45 messages a step.
 HOLD_S = 40e-6
 YIELD_S = 50e-6
-WAKE_S = 0.05
+IDLE_S = 1e-3
 # With the thread, a call that queues a message leaves the flush to it unless the flush is
 # this late (s): kill -9 still loses < 1 s if the thread falls behind.
 PACED_GRACE_S = 0.05
@@ -375,7 +376,6 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._closing = False
         self._lock = threading.RLock()
-        self._wake = threading.Event()  # a message was queued while none was
         # The thread flushes at half a chunk too: a chunk closed by a log() call would be
         # compressed while that call holds the GIL.
         self._logged_bytes = 0  # about what was logged since the last flush
@@ -474,15 +474,15 @@ class Recorder:
         of the recorder's own: for a real-time loop, whose calls then only queue.
 
         The thread builds stages of messages for ``HOLD_S`` (40 µs) and sleeps ``YIELD_S``
-        (the GIL released), so that the loop's thread, when it wants the GIL back, waits
-        for about that at most; it mostly works while the loop does not need the GIL (a
-        sleep until its next tick, MuJoCo's step). It flushes every ``flush_period_s`` and
-        at half a chunk; the flush compresses the chunk in zstd's own worker with the GIL
-        released. Messages queued ``STALE_S`` ago or more are written before each flush
-        (kill -9 still loses < 1 s). A call that queues a message writes the queue itself
-        only when the thread falls far behind (``max_pending`` messages, about half a
-        chunk, or the flush ``PACED_GRACE_S`` late). Calling it again does nothing;
-        :meth:`close` ends the thread.
+        (the GIL released; ``IDLE_S``, 1 ms, with nothing queued), so that the loop's
+        thread, when it wants the GIL back, waits for about that at most; it mostly works
+        while the loop does not need the GIL (a sleep until its next tick, MuJoCo's step).
+        It flushes every ``flush_period_s`` and at half a chunk; the flush compresses the
+        chunk in zstd's own worker with the GIL released. Messages queued ``STALE_S`` ago
+        or more are written before each flush (kill -9 still loses < 1 s). A call that
+        queues a message writes the queue itself only when the thread falls far behind
+        (``max_pending`` messages, about half a chunk, or the flush ``PACED_GRACE_S``
+        late). Calling it again does nothing; :meth:`close` ends the thread.
         """
         if not self._live or self._thread is not None:
             return
@@ -493,11 +493,8 @@ class Recorder:
         self._thread.start()
 
     def _run_background(self) -> None:
-        wall, pending, lock, wake = self._wall, self._pending, self._lock, self._wake
+        wall, pending, lock = self._wall, self._pending, self._lock
         while not self._closing:
-            if not pending:
-                wake.wait(WAKE_S)  # a message queued, or the next flush
-                wake.clear()
             with lock:
                 if not self._live:
                     return
@@ -515,7 +512,7 @@ class Recorder:
                         self._build_stage()
                     self._next_flush_s = now + self._period_s  # first: a call sees it
                     self._flush_writer()
-            time.sleep(YIELD_S)
+            time.sleep(YIELD_S if pending else IDLE_S)
 
     def _end_background(self) -> bool:
         """End the background thread (it finishes its stage or flush first); True when it
@@ -524,7 +521,6 @@ class Recorder:
         if thread is None or thread is threading.current_thread():
             return True
         self._closing = True
-        self._wake.set()
         thread.join(THREAD_WAIT_S)
         if thread.is_alive():
             _LOG.error(
@@ -638,8 +634,6 @@ class Recorder:
                     ch = kind(topic, context=self._context)
                 self._channels[topic] = ch
         now = self._wall.now_s()
-        if not self._pending and self._thread is not None:
-            self._wake.set()
         self._pending.append((topic, t_s, build, args, nbytes, now))
         self._pending_bytes += nbytes
         late = self._late_s
