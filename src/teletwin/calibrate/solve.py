@@ -66,8 +66,9 @@ _MAX_STEP_PRIOR_SIGMA = 100.0
 # s² = E / (m − n) ~ χ²(m − n) / (m − n) when the stated pixel sigma is right; s > 3 has
 # probability < 1e-6 for m − n ≥ 4: the model does not fit the clicks, or sigma_px is wrong.
 MAX_RESIDUAL_SCALE = 3.0
-# Each start is one robust LM run (≈ 15 ms for a 4-parameter lever); 100 starts from the
-# prior find a basin holding 5 % of its mass with probability 1 − 0.95¹⁰⁰ > 99 %.
+# Each start is one robust LM run (a 4-parameter lever: ≈ 0.05 ms compiled when only poses are
+# estimated, ≈ 1 ms in Python with shapes or camera mounts); 100 starts from the prior find a
+# basin holding 5 % of its mass with probability 1 − 0.95¹⁰⁰ > 99 %.
 MAX_STARTS = 100
 
 Status = Literal["ok", "outside_prior", "undetermined"]
