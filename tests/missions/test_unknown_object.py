@@ -72,12 +72,12 @@ def test_a_bottle_is_grasped_by_its_neck_on_its_axis_above_its_shoulder() -> Non
     # its neck's diameter, not the body's
     assert g.width_m == pytest.approx(2 * recipe["neck_radius"], abs=0.002)
     # 3.5 cm below the top the fingertips (2.5 cm lower) would be on the shoulder: the pads
-    # go up until their lower edges are on the neck (within 3 mm above where it starts),
+    # go up until their lower edges are on the neck (within 5 mm above where it starts),
     # the palm clearing the top by more than before
     neck_z = 0.40 + recipe["body_height"] + recipe["shoulder_height"]
     tips_z = g.centre_world_m[2] - truth.robot.finger_tip_m  # type: ignore[attr-defined]
     assert 0.40 + recipe["height"] - 0.035 - truth.robot.finger_tip_m < neck_z  # type: ignore[attr-defined]
-    assert neck_z <= tips_z <= neck_z + 0.003
+    assert neck_z <= tips_z <= neck_z + 0.005
     assert g.centre_world_m[2] > 0.40 + recipe["height"] - 0.035
 
 
@@ -164,8 +164,14 @@ def test_a_bracket_is_squeezed_to_its_sheet_and_lifted_by_how_far_it_may_hang() 
     start = (np.array([0.3, 0.0, 0.6]), np.pi / 2, 0.05)
     plan = unknown_grasp_plan(truth, g, start=start)  # type: ignore[arg-type]
     wps = {w.label: w for w in plan.waypoints}
-    assert wps["grasp object"].gripper_m == 0.0  # 5–8 mm sheet: closed to the force cap
-    assert wps["grasp object"].grip_force_n == pytest.approx(15.0)
+    # closed, held by the 2.5 N cap (it may turn on when lifted: the pads follow it)
+    assert wps["grasp object"].gripper_m == 0.0 and wps["hold object"].gripper_m == 0.0
+    assert wps["grasp object"].grip_force_n == pytest.approx(2.5)
+    # felt (6 mm): the same closed grip, from where the feel left the hand
+    at = (g.centre_world_m, np.pi / 2, 0.0)
+    felt = unknown_grasp_plan(truth, g, start=at, felt_width_m=0.006, felt_force_n=2.5)  # type: ignore[arg-type]
+    assert felt.waypoints[0].label == "grasp object"
+    assert all(w.gripper_m == 0.0 and w.grip_force_n == 2.5 for w in felt.waypoints)
     rise = wps["lift object"].p_world[2] - wps["grasp object"].p_world[2]
     assert rise == pytest.approx(0.065 + g.hang_drop_m, abs=1e-9)
     assert wps["lift object"].duration_s == pytest.approx(1.5 * rise / 0.065)

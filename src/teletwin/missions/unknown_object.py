@@ -123,7 +123,8 @@ _RIM_BAND_M = 0.012  # a vessel is held by the top 12 mm of its wall (see grasp_
 _PROTRUDE_M = 0.003  # a slice point this far outside the fitted circle is not the round body
 _CLEAR_M = 0.003  # the fingertips this far above a protrusion in the pads' way
 _WIDER_M = 0.001  # a layer of a round body this much wider than its slice: a shoulder
-_SHOULDER_CLEAR_M = 0.003  # the fingertips this far above the top of a shoulder's layer
+_SHOULDER_CLEAR_M = 0.005  # the fingertips this far above the top of a shoulder's layer (the
+# 3 mm voxels round the shoulder's edge: its widening shows up to 2 mm below where it starts)
 _MIN_HOLD_M = 0.010  # of a bottle's neck left between the fingertips and its top
 _TURN_RAD = math.radians(30.0)  # a slice turned farther from the closing axis turns in the pads
 _LIFT_PLAN_M = 0.065  # 5 cm judged, plus the arm's sag under the load
@@ -518,32 +519,41 @@ def unknown_grasp_plan(
     start: tuple[FloatArray, float, float],
     felt_width_m: float | None = None,
     felt_force_n: float = _FEEL_FORCE_N,
-    grip_force_n: float = _GRIP_FORCE_N,
+    grip_force_n: float | None = None,
     stiffness_n_per_m: float = _OBJECT_STIFFNESS_N_PER_M,
     lift_m: float = _LIFT_PLAN_M,
     hold_s: float = 4.0,
 ) -> Plan:
     """Squeeze with ``grip_force_n`` per finger (the pads' servo in series with the object's
-    stiffness, as :func:`teletwin.master.grip_opening_m`), lift ``lift_m`` and the grasp's
-    ``hang_drop_m`` (as slowly as 6.5 cm in 1.5 s), hold.
+    stiffness, as :func:`teletwin.master.grip_opening_m`; default 6 N), lift ``lift_m`` and
+    the grasp's ``hang_drop_m`` (as slowly as 6.5 cm in 1.5 s), hold.
 
     With ``felt_width_m`` (the width the gripper measured, :func:`felt_width_m`, while each
     finger held ``felt_force_n``) the hand is at the grasp point already: it first opens to
     where its servos hold ``felt_force_n`` uncapped (nothing moves), then raises the cap and
     squeezes from that width — the force rises smoothly instead of stepping with the cap.
-    Without it the plan first comes
-    from above (open fully, descend) and squeezes from the width the twin saw: a round
-    slice's diameter, or a non-round one's narrowest extent less 1 cm more, its far face
-    being unseen (the gripper's force cap stops it)."""
+    Without it the plan first comes from above (open fully, descend) and squeezes from the
+    width the twin saw: a round slice's diameter, or a non-round one's narrowest extent less
+    1 cm more, its far face being unseen (the gripper's force cap stops it).
+
+    A sheet that turns in the pads (:func:`teletwin.missions.grasp_force.turns_in_grip`) is
+    held closed at its grip force (default :data:`_SHEET_GRIP_N`) as the cap, felt or not:
+    a sheet that stopped turning part way may turn on when lifted, and closed pads follow it
+    where a position short of closed would let it drop."""
     robot = scene.robot
     opening = 0.95 * robot.gripper_max_opening_m
-    per_side = grip_force_n / stiffness_n_per_m + grip_force_n / robot.finger_stiffness_n_per_m
-    if felt_width_m is not None:
+    sheet = not grasp.circle and turns_in_grip(grasp.narrowest_m, grasp.width_m)
+    grip = grip_force_n if grip_force_n is not None else _SHEET_GRIP_N if sheet else _GRIP_FORCE_N
+    per_side = grip / stiffness_n_per_m + grip / robot.finger_stiffness_n_per_m
+    cap = grip if sheet else 2.5 * grip
+    take_up = math.nan
+    if sheet:
+        squeeze = 0.0
+    elif felt_width_m is not None:
         squeeze = max(0.0, felt_width_m - 2 * per_side)
         k_felt = felt_force_n / stiffness_n_per_m + felt_force_n / robot.finger_stiffness_n_per_m
         take_up = max(squeeze, felt_width_m - 2 * k_felt)
     else:
-        take_up = math.nan
         squeeze = max(
             0.0,
             (grasp.width_m if grasp.circle else grasp.narrowest_m)
@@ -556,15 +566,15 @@ def unknown_grasp_plan(
     lifted = c + np.array([0.0, 0.0, rise])
     p0 = start[0]
     d = float(np.linalg.norm(above - p0))
-    cap = 2.5 * grip_force_n
-    come = (
-        (_wp("take up", grasp.centre_world_m, take_up, 0.5, felt_force_n),)
-        if felt_width_m is not None
-        else (
+    if felt_width_m is None:
+        come = (
             _wp("approach object", above, opening, max(1.5, 1.875 * d / 0.12)),
             _wp("descend", c, opening, 1.8),
         )
-    )
+    elif sheet:
+        come = ()  # already closed at the cap
+    else:
+        come = (_wp("take up", grasp.centre_world_m, take_up, 0.5, felt_force_n),)
     wps = (
         *come,
         _wp("grasp object", c, squeeze, 1.0, cap),
@@ -792,7 +802,6 @@ def _unknown_object(
         start=session.current_target(),
         felt_width_m=width,
         felt_force_n=feel_n,
-        grip_force_n=_SHEET_GRIP_N if sheet else _GRIP_FORCE_N,
     )
     op = session.perform(plan)
     session.run_for(plan.duration_s + delay + 0.5)
