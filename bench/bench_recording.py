@@ -48,6 +48,8 @@ RESULTS = Path(__file__).parent / "results" / "recording.json"
 BLOCK = 100
 STEPS = 12_000  # per session: 12 s of session time
 WARMUP = 1_000
+PACED_BLOCK = 1_000  # paced: 1 s a block, so that one side's recorder thread hardly reaches
+# into the other's block
 
 
 def _timed_session(path: Path | None) -> Session:
@@ -143,6 +145,51 @@ def bench_step() -> dict[str, Any]:
     for part in keys:
         out[part] = _on_off(times["on"][part], times["off"][part])
     out["tap"] = bench_tap()
+    return out
+
+
+def bench_step_paced() -> dict[str, Any]:
+    """The step part as a real-time loop runs it: each step due 1 ms after the last on the
+    wall clock, the loop sleeping until then (as ``RemoteSession``, the served site and the
+    console do), so the recorder's thread works in the sleeps. Blocks of ``PACED_BLOCK``
+    steps alternate between the two sessions; per step the master's part as in
+    :func:`bench_step` and the wake's lateness (the step's start − when it was due)."""
+    keys = ("master", "master_cpu", "late")
+    times = {side: {k: [] for k in keys} for side in ("on", "off")}
+    load_before = os.getloadavg()
+    period_ns = 1_000_000
+    with tempfile.TemporaryDirectory() as tmp:
+        on, off = _timed_session(Path(tmp) / "on.mcap"), _timed_session(None)
+        for s in (on, off):
+            s.perform(ball_grasp_plan(s.twin.scene, start=s.current_target()))
+        due = time.perf_counter_ns() + period_ns
+        for k in range(0, STEPS + WARMUP, PACED_BLOCK):
+            for s, side in ((on, "on"), (off, "off")):
+                last = s._bench_last  # type: ignore[attr-defined]
+                got = times[side]
+                for j in range(PACED_BLOCK):
+                    lag_s = (due - time.perf_counter_ns()) / 1e9
+                    if lag_s > 0:
+                        time.sleep(lag_s)
+                    t0 = time.perf_counter_ns()
+                    s.step()
+                    if k + j >= WARMUP:
+                        got["late"].append(t0 - due)
+                        got["master"].append(last["master"])
+                        got["master_cpu"].append(last["master_cpu"])
+                    due = max(due + period_ns, time.perf_counter_ns())  # no catching up
+        on._bench_tape.close()  # type: ignore[attr-defined]
+        for s in (on, off):
+            s.close()
+    load_after = os.getloadavg()
+    out: dict[str, Any] = {
+        "steps": STEPS,
+        "block": PACED_BLOCK,
+        "period_s": period_ns / 1e9,
+        "load_average_1min": [round(load_before[0], 2), round(load_after[0], 2)],
+    }
+    for part in keys:
+        out[part] = _on_off(times["on"][part], times["off"][part])
     return out
 
 
@@ -250,9 +297,16 @@ def bench_console() -> dict[str, Any]:
     return out
 
 
-def main(parts: tuple[str, ...] = ("step", "missions", "console")) -> dict[str, Any]:
+def main(
+    parts: tuple[str, ...] = ("step", "step_paced", "missions", "console"),
+) -> dict[str, Any]:
     """Run ``parts`` (all by default); parts not run keep their previous results."""
-    runs = {"step": bench_step, "missions": bench_missions, "console": bench_console}
+    runs = {
+        "step": bench_step,
+        "step_paced": bench_step_paced,
+        "missions": bench_missions,
+        "console": bench_console,
+    }
     res: dict[str, Any] = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     res["machine"] = f"{platform.machine()} {platform.python_version()}"
     for part in parts:
@@ -266,4 +320,4 @@ def main(parts: tuple[str, ...] = ("step", "missions", "console")) -> dict[str, 
 if __name__ == "__main__":
     import sys
 
-    main(tuple(sys.argv[1:]) or ("step", "missions", "console"))
+    main(tuple(sys.argv[1:]) or ("step", "step_paced", "missions", "console"))
