@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -86,3 +87,25 @@ def served_site() -> Iterator[Callable[..., ServedSite]]:
     yield start
     for site in started:
         site.kill()
+
+
+@pytest.fixture(scope="session")
+def lever_calibration():
+    """A trusted calibration of the smoke-lever's lever (position and yaw) from simulated
+    clicks in both cameras, and those clicks: (CalibrationResult, list of Correspondence)."""
+    from teletwin.calibrate import calibrate, simulate_clicks
+    from teletwin.scene import load_world
+
+    w = load_world("smoke-lever")
+    corr = simulate_clicks(
+        w.true_scene(),
+        cameras=["left", "right"],
+        features="lever.*",
+        sigma_px=0.5,
+        click_sigma_px=0.5,
+        rng=np.random.default_rng(0),
+    )
+    pose = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
+    result = calibrate(w.scene, corr.points, pose, rng=np.random.default_rng(0))
+    assert result.trusted
+    return result, list(corr.points)

@@ -13,13 +13,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from teletwin.calibrate import calibrate, simulate_clicks
 from teletwin.clock import SimClock
 from teletwin.console.recording import recording_path
 from teletwin.console.session import ConsoleConfig, ConsoleSession
 from teletwin.geometry import SE3
 from teletwin.record import Recorder
-from teletwin.scene import load_world
 
 
 def _summary(path: Path) -> dict[str, tuple[str, int]]:
@@ -38,14 +36,14 @@ def _messages(path: Path, topic: str) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory) -> tuple[Path, ConsoleSession]:
+def recorded(tmp_path_factory, lever_calibration) -> tuple[Path, ConsoleSession]:
     """3.5 s of a smoke-lever console (the wall clock injected), a target moved at 0.5 s."""
     path = tmp_path_factory.mktemp("console") / "c.mcap"
     wall = SimClock(100.0)
     config = ConsoleConfig(mission="smoke-lever", delay_s=0.2, site_lag_s=0.0, record_path=path)
     cs = ConsoleSession(config, wall=wall)
     cs.start(threaded=False)
-    result, clicks = _calibration()
+    result, clicks = lever_calibration
     for k in range(700):
         wall.advance(0.005)
         cs.advance()
@@ -60,27 +58,12 @@ def recorded(tmp_path_factory) -> tuple[Path, ConsoleSession]:
     return path, cs
 
 
-def _calibration():
-    """A calibration of the smoke-lever's lever from simulated clicks in both cameras."""
-    w = load_world("smoke-lever")
-    corr = simulate_clicks(
-        w.true_scene(),
-        cameras=["left", "right"],
-        features="lever.*",
-        sigma_px=0.5,
-        click_sigma_px=0.5,
-        rng=np.random.default_rng(0),
-    )
-    pose = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
-    result = calibrate(w.scene, corr.points, pose, rng=np.random.default_rng(0))
-    assert result.trusted
-    return result, list(corr.points)
-
-
-def test_each_estimate_is_recorded_in_full_on_calibration_and_again_when_applied(recorded):
+def test_each_estimate_is_recorded_in_full_on_calibration_and_again_when_applied(
+    recorded, lever_calibration
+):
     path, _cs = recorded
     assert _summary(path)["/calibration"] == ("teletwin.Calibration", 2)
-    result, clicks = _calibration()
+    result, clicks = lever_calibration
     made, applied = _messages(path, "/calibration")
     assert (made["applied"], applied["applied"]) == (False, True)
     assert made["result"] == applied["result"] == json.loads(json.dumps(result.to_json()))

@@ -10,14 +10,12 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from teletwin.calibrate import calibrate, simulate_clicks
 from teletwin.camera import Intrinsics
 from teletwin.clock import SimClock
 from teletwin.console.replay import ReplaySession
 from teletwin.console.session import ConsoleConfig, ConsoleSession, ConsoleSnapshot
 from teletwin.errors import ConsoleError
 from teletwin.perception import BallEstimate, depth_to_cloud
-from teletwin.scene import load_world
 
 APPLY_AT_STEP = 1200
 SCAN_AT_STEP = 100
@@ -357,20 +355,12 @@ def test_the_force_limit_the_live_console_judged_against_is_replayed(tmp_path):
     replay.stop()
 
 
-def test_the_calibration_panel_shows_the_estimate_recorded_by_the_playhead(tmp_path):
+def test_the_calibration_panel_shows_the_estimate_recorded_by_the_playhead(
+    tmp_path, lever_calibration
+):
     from teletwin.console.app import ConsoleApp
 
-    w = load_world("smoke-lever")
-    corr = simulate_clicks(
-        w.true_scene(),
-        cameras=["left", "right"],
-        features="lever.*",
-        sigma_px=0.5,
-        click_sigma_px=0.5,
-        rng=np.random.default_rng(0),
-    )
-    pose = ("lever.position.x", "lever.position.y", "lever.position.z", "lever.yaw")
-    result = calibrate(w.scene, corr.points, pose, rng=np.random.default_rng(0))
+    result, clicks = lever_calibration
     path = tmp_path / "c.mcap"
     wall = SimClock(100.0)
     config = ConsoleConfig(mission="smoke-lever", delay_s=0.1, site_lag_s=0.0, record_path=path)
@@ -381,11 +371,11 @@ def test_the_calibration_panel_shows_the_estimate_recorded_by_the_playhead(tmp_p
         wall.advance(0.005)
         cs.advance()
         if k == 100:
-            cs.record_calibration(result, corr.points, applied=False)
+            cs.record_calibration(result, clicks, applied=False)
             made_s = cs.session.now_s
         if k == 200:
             cs.apply_calibration(result)
-            cs.record_calibration(result, corr.points, applied=True)
+            cs.record_calibration(result, clicks, applied=True)
             applied_s = cs.session.now_s
     cs.stop()
     replay = ReplaySession(path, wall=SimClock(0.0))
