@@ -237,8 +237,21 @@ def match(grey, pixel, tip, sampled, origin, cam, scale, group, n_groups, search
         found[i, 1] = pixel[i, 1] + offset[i] * scale * normal[i, 1]
 
 
-# Why marquardt stopped, as calibrate.lm.levenberg_marquardt's reasons (see edges.py).
+# Why a compiled Marquardt loop (here and in _lm_compiled) stopped; calibrate.lm's
+# COMPILED_STOPS words them as levenberg_marquardt does.
 ITERATION_LIMIT, STEP_BELOW_XTOL, COST_BELOW_FTOL, AT_MINIMUM, NO_STEP, NOT_FINITE = range(6)
+
+
+@njit
+def stop_without_step(A, diag, g, cost):
+    # No damping lowered the cost: a minimum when even the undamped Gauss–Newton step
+    # predicts no decrease (levenberg_marquardt's test).
+    try:
+        gn = np.linalg.solve(A + 1e-12 * np.diag(diag), -g)
+        predicted = float(-(g @ gn))
+    except Exception:
+        predicted = np.inf
+    return AT_MINIMUM if predicted <= 1e-8 * max(cost, 1.0) else NO_STEP
 
 
 @njit
@@ -347,13 +360,7 @@ def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, normal, f
             lam *= nu
             nu *= 2.0
         if not improved:
-            # A minimum when even the undamped Gauss–Newton step predicts no decrease.
-            try:
-                gn = np.linalg.solve(A + 1e-12 * np.diag(diag), -g)
-                predicted = float(-(g @ gn))
-            except Exception:
-                predicted = np.inf
-            status = AT_MINIMUM if predicted <= 1e-8 * max(cost, 1.0) else NO_STEP
+            status = stop_without_step(A, diag, g, cost)
             break
         if status != ITERATION_LIMIT:
             break

@@ -16,12 +16,18 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from teletwin.calibrate._edges_compiled import project
+from teletwin.calibrate._edges_compiled import (
+    COST_BELOW_FTOL,
+    ITERATION_LIMIT,
+    NOT_FINITE,
+    STEP_BELOW_XTOL,
+    project,
+    stop_without_step,
+)
 
 njit = numba.njit(cache=True, nogil=True)
 
 # Why marquardt stopped (teletwin.calibrate.lm turns these into words).
-NOT_FINITE, ITERATION_LIMIT, STEP_BELOW_XTOL, COST_BELOW_FTOL, AT_MINIMUM, NO_STEP = range(6)
 
 
 @njit
@@ -140,13 +146,7 @@ def marquardt(local, frame, cam, nominal, columns, Rc, tc, intr, dist, y, sigma_
             lam *= nu
             nu *= 2.0
         if not improved:
-            # A minimum when even the undamped Gauss–Newton step predicts no decrease.
-            try:
-                gn = np.linalg.solve(A + 1e-12 * np.diag(diag), -g)
-                predicted = float(-(g @ gn))
-            except Exception:
-                predicted = np.inf
-            status = AT_MINIMUM if predicted <= 1e-8 * max(cost, 1.0) else NO_STEP
+            status = stop_without_step(A, diag, g, cost)
             break
         if status != ITERATION_LIMIT:
             break

@@ -46,7 +46,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teletwin.calibrate.correspondences import Correspondence
-from teletwin.calibrate.lm import LMResult, levenberg_marquardt
+from teletwin.calibrate.lm import COMPILED_STOPS, LMResult, levenberg_marquardt
 from teletwin.calibrate.model import (
     MeasurementModel,
     camera_transforms,
@@ -755,17 +755,6 @@ class _CameraMounts:
         return out
 
 
-# compiled.marquardt's stops as levenberg_marquardt words them, and whether converged.
-_LM_REASONS = (
-    ("iteration limit", False),
-    ("step below xtol", True),
-    ("cost decrease below ftol", True),
-    ("no step lowers the cost (at a minimum)", True),
-    ("no step lowers the cost", False),
-    ("residuals not finite at the start", False),
-)
-
-
 class _EdgeTerm:
     """Whitened point-to-line residuals ``nᵀ (π(x) − u_found) / σ`` of matched samples and
     their Jacobian: analytic for object poses (the projection Jacobian along the normal),
@@ -910,7 +899,7 @@ def _compiled_pass(
     )  # fmt: skip
     matched = _Matched(rows, found, normal, s.cluster[rows], EDGE_SIGMA_PX * scale, len(p.local))
     term = _EdgeTerm(p, matched, mounts, at=(x, r_now, J_now), limb=s.limb)
-    reason, converged = _LM_REASONS[status]
+    reason, converged = COMPILED_STOPS[status]
     return term, w, float(robust), LMResult(z, cost, r, it, evals, converged, reason)
 
 

@@ -202,13 +202,15 @@ def levenberg_marquardt(
     return LMResult(x, cost, r, it, evals, converged, reason)
 
 
-_REASONS = (
-    ("residuals not finite at the start", False),
+# The compiled Marquardt loops' stops (_edges_compiled's codes, in order) as
+# levenberg_marquardt words them, and whether that is converged.
+COMPILED_STOPS = (
     ("iteration limit", False),
     ("step below xtol", True),
     ("cost decrease below ftol", True),
     ("no step lowers the cost (at a minimum)", True),
     ("no step lowers the cost", False),
+    ("residuals not finite at the start", False),
 )
 
 
@@ -245,5 +247,5 @@ def levenberg_marquardt_poses(
         p.sigma_px, x_start, h, loss == "cauchy", float(robust_scale), bounded,
         bound.reshape(-1), int(max_iterations), float(xtol), float(ftol),
     )  # fmt: skip
-    reason, converged = _REASONS[status]
+    reason, converged = COMPILED_STOPS[status]
     return LMResult(x, float(cost), r, int(it), int(evals), converged, reason)
