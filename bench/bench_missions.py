@@ -8,7 +8,12 @@
   virtual vs measured grasp force error in % of the finger sensor's full scale once contact
   has settled (rule in ``teletwin.missions.space_ball.force_comparison``), the phantom's
   position error during free motion, the ball's radius and centre errors;
-* ``teletwin demo`` (both missions, figures, report) wall time on this machine.
+* ``teletwin demo`` (both missions, figures, report) wall time on this machine;
+* unknown-object (issue 14), 20 seeded worlds (``seed % 3``: mug, bottle, bracket) with live
+  updating and 20 with ``--no-update``: success rate, the virtual vs measured grasp force
+  error (max over the settled grasp, % of the finger sensor's 20 N) by object kind, the
+  width the gripper felt, the reconstruction and the moved box's pose error. Alone:
+  ``python -m bench.bench_missions unknown-object`` → ``results/missions_unknown_object.json``.
 
 The master's 1 kHz step timing is ``bench_master``. Seeds change the sensor noise, the link
 jitter, the operator's clicks and mis-clicks; the worlds are the built-in defaults.
@@ -19,20 +24,24 @@ from __future__ import annotations
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from teletwin.missions import get_mission, summarise_trials
 from teletwin.missions.common import MissionSettings
+from teletwin.missions.metrics import json_default
 from teletwin.scene import load_world
 
 __all__ = ["main"]
 
 RESULTS = Path(__file__).parent / "results" / "missions.json"
+UNKNOWN_RESULTS = Path(__file__).parent / "results" / "missions_unknown_object.json"
 
 
 def _runs(name: str, settings: MissionSettings, seeds: range) -> list[dict[str, Any]]:
@@ -52,6 +61,79 @@ def _runs(name: str, settings: MissionSettings, seeds: range) -> list[dict[str, 
         out.append({k: v for k, v in m.items() if k not in ("link", "perception")})
         print(f"  {name} seed {seed}: {'ok' if m.get('success') else 'FAILED'}", flush=True)
     return out
+
+
+def _unknown_runs(settings: MissionSettings, seeds: range) -> list[dict[str, Any]]:
+    mission = get_mission("unknown-object")
+    out = []
+    for seed in seeds:
+        m = mission.run(mission.world(seed), replace(settings, seed=seed))
+        m["seed"] = seed
+        out.append({k: v for k, v in m.items() if k not in ("link", "perception")})
+        f = m.get("force", {}).get("error_max_pct_fs", float("nan"))
+        ok = "ok" if m.get("success") else "FAILED"
+        kind = m.get("object")
+        print(f"  unknown-object seed {seed} ({kind}): {ok}, force {f:.1f} % F.S.", flush=True)
+    return out
+
+
+def _by_kind(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Force error (max over the settled grasp, % F.S.) per object kind: median, max, seeds."""
+    kinds: dict[str, list[tuple[int, float]]] = {}
+    for r in runs:
+        e = r.get("force", {}).get("error_max_pct_fs")
+        if isinstance(e, int | float):
+            kinds.setdefault(str(r.get("object")), []).append((int(r["seed"]), float(e)))
+    out = {}
+    for kind, vals in kinds.items():
+        errs = [e for _, e in vals]
+        out[kind] = {
+            "median_pct_fs": statistics.median(errs),
+            "max_pct_fs": max(errs),
+            "per_seed_pct_fs": dict(vals),
+        }
+    return out
+
+
+def unknown_object_main(seeds: int = 20) -> dict[str, Any]:
+    """Issue 14's mission over ``seeds`` seeded worlds, with and without live updating."""
+    rng = range(seeds)
+    groups = {
+        "unknown-object": _unknown_runs(MissionSettings(), rng),
+        "unknown-object --no-update": _unknown_runs(MissionSettings(live_update=False), rng),
+    }
+    summary = {k: summarise_trials("unknown-object", v) for k, v in groups.items()}
+    live = groups["unknown-object"]
+    result = {
+        "inputs": {
+            "worlds": "unknown_object_world(seed), seeds 0..N-1 (seed % 3: mug, bottle, bracket)",
+            "seeds": seeds,
+            "delay_s": 3.0,
+            "force_full_scale_n": 20.0,
+            "settling_rule": "from 1 s after the twin's grasp force first exceeds 0.5 N to the "
+            "end of the hold; measured at site time t + tau (space_ball.force_comparison)",
+            "machine": platform.platform(),
+        },
+        "summary": summary,
+        "force_by_kind": {k: _by_kind(v) for k, v in groups.items()},
+        "felt_width_mm": {
+            str(r["seed"]): (r.get("felt") or {}).get("width_m") and 1000 * r["felt"]["width_m"]
+            for r in live
+        },
+        "goals": {
+            "unknown-object success >= 95 %": summary["unknown-object"]["success_rate"] >= 0.95,
+            "force error <= 5 % F.S. (every seed)": all(
+                r.get("force", {}).get("error_max_pct_fs", 99) <= 5.0 for r in live
+            ),
+        },
+        "runs": groups,
+    }
+    UNKNOWN_RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    UNKNOWN_RESULTS.write_text(json.dumps(result, indent=2, default=json_default) + "\n")
+    for k, s in summary.items():
+        print(f"{k:<30} success {100 * s['success_rate']:5.1f} %  failed seeds {s['failed_seeds']}")
+    print(json.dumps(result["force_by_kind"], indent=2))
+    return result
 
 
 def _demo_wall_s() -> float:
@@ -122,8 +204,12 @@ def main(seeds: int = 20) -> dict[str, Any]:
     for k, s in summary.items():
         print(f"{k:<30} success {100 * s['success_rate']:5.1f} %  failed seeds {s['failed_seeds']}")
     print(json.dumps(result["goals"], indent=2))
+    unknown_object_main(seeds)
     return result
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["unknown-object"]:
+        unknown_object_main()
+    else:
+        main()
