@@ -226,11 +226,11 @@ class CalibrationPanel:
 
     def _show(self, result: CalibrationResult, *, clicks: tuple[Correspondence, ...]) -> None:
         self._clicks = clicks
-        self._record(result, clicks, False)
         self.result_md.content = result_markdown(result)
         self.next_md.content = next_best_markdown(self.workflow.next_best)
         self.apply_button.disabled = False
         self.apply_anyway_button.disabled = result.trusted
+        self._record(result, clicks, False)  # shown first: a recording that fails says so
 
     def show_recorded(self, recorded: tuple[float, CalibrationResult, bool] | None) -> None:
         """A replay: the estimate the recording holds at the playhead (its time, the
