@@ -49,6 +49,7 @@ from teletwin.calibrate.correspondences import Correspondence
 from teletwin.calibrate.lm import COMPILED_STOPS, LMResult, levenberg_marquardt
 from teletwin.calibrate.model import (
     MeasurementModel,
+    camera_arrays,
     camera_transforms,
     rpy_matrix_and_derivatives,
 )
@@ -399,15 +400,11 @@ class _Rig:
     ) -> _Rig:
         index = {n: i for i, n in enumerate(names)}
         frame_names = tuple(sorted(frames))
-        transforms = camera_transforms(scene, cameras)
-        intr = [scene.cameras[c].intrinsics for c in cameras]
+        intrinsics = {c: scene.cameras[c].intrinsics for c in cameras}
         fv = [scene.frame_values(f) for f in frame_names]
         return _Rig(
             tuple(cameras),
-            np.array([transforms[c][0] for c in cameras]).reshape(-1, 3, 3),
-            np.array([transforms[c][1] for c in cameras]).reshape(-1, 3),
-            np.array([[i.fx, i.fy, i.cx, i.cy] for i in intr]).reshape(-1, 4),
-            np.array([i.distortion for i in intr], dtype=np.float64).reshape(-1, 5),
+            *camera_arrays(cameras, intrinsics, camera_transforms(scene, cameras)),
             frame_names,
             np.array([[v.get(k, 0.0) for k in _POSE] for v in fv]).reshape(-1, 6),
             np.array(

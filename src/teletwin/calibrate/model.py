@@ -35,6 +35,7 @@ __all__ = [
     "MeasurementModel",
     "PoseProblem",
     "PosedPoints",
+    "camera_arrays",
     "camera_transforms",
     "projection_jacobian",
     "rpy_matrix_and_derivatives",
@@ -140,6 +141,23 @@ def camera_transforms(
         R = T.rotation().as_matrix()
         out[c] = (R.T, -(R.T @ T.translation()))
     return out
+
+
+def camera_arrays(
+    cameras: Sequence[str],
+    intrinsics: Mapping[str, Intrinsics],
+    transforms: Mapping[str, tuple[FloatArray, FloatArray]],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``cameras``' ``T_camera_world`` and intrinsics as the compiled projection takes them
+    (``calibrate._edges_compiled.project``): R (C, 3, 3), t (C, 3), fx fy cx cy (C, 4) and
+    k1 k2 p1 p2 k3 (C, 5), in the order of ``cameras``."""
+    intr = [intrinsics[c] for c in cameras]
+    return (
+        np.array([transforms[c][0] for c in cameras], dtype=np.float64).reshape(-1, 3, 3),
+        np.array([transforms[c][1] for c in cameras], dtype=np.float64).reshape(-1, 3),
+        np.array([[i.fx, i.fy, i.cx, i.cy] for i in intr], dtype=np.float64).reshape(-1, 4),
+        np.array([i.distortion for i in intr], dtype=np.float64).reshape(-1, 5),
+    )
 
 
 class PosedPoints:
@@ -598,17 +616,17 @@ class MeasurementModel:
             frame[term.point_index] = f
             nominal[f] = term.pose_nominal
             columns[f, term.pose_slots] = term.pose_index
-        intr = [self._intr[c] for c in cams]
+        Rc, tc, intr, dist = camera_arrays(cams, self._intr, self._cams)
         return PoseProblem(
             local=np.ascontiguousarray(self._posed.local),
             frame=frame,
             cam=np.array([cams.index(p.camera) for p in self.points], dtype=np.intp),
             nominal=nominal,
             columns=columns,
-            Rc=np.array([self._cams[c][0] for c in cams]).reshape(-1, 3, 3),
-            tc=np.array([self._cams[c][1] for c in cams]).reshape(-1, 3),
-            intr=np.array([[i.fx, i.fy, i.cx, i.cy] for i in intr]).reshape(-1, 4),
-            dist=np.array([i.distortion for i in intr], dtype=np.float64).reshape(-1, 5),
+            Rc=Rc,
+            tc=tc,
+            intr=intr,
+            dist=dist,
             y=np.ascontiguousarray(self.y),
             sigma_px=np.ascontiguousarray(self.sigma_px),
         )
