@@ -251,7 +251,9 @@ SMOOTHING_PX, DEPTH_CHANGE = 10.0, 0.02
 PLANE = {"threshold_m": 0.03, "weight": 0.1}
 CYLINDER = {"threshold_m": 0.05, "weight": 0.1, "radius_m": (0.0, 0.1)}
 PIPELINE_SEEDS = range(5)
-PCL_DRAWS = 5  # PCL cylinder RANSACs on shuffled clouds, beside its own order
+# PCL cylinder RANSACs on shuffled clouds, beside its own order; ours runs as many seeds there.
+PCL_DRAWS = 30
+RADIUS_AGREEMENT_MM = 0.5  # the issue's tolerance on the cylinder radius
 _TUKEY_C = 4.685  # our refinement's biweight constant (perception.cylinder)
 LARGE_N = 5_000_000
 
@@ -579,6 +581,33 @@ def _load_stage(prefix: Path) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray]:
     return rest[:, :3], rest[:, 3:], np.fromfile(f"{prefix}.inliers", np.int32)
 
 
+def _self_agreement(pcl_mm: list[float], ours_mm: list[float]) -> dict[str, Any]:
+    """How often each side agrees with itself within the issue's radius tolerance.
+
+    PCL's first draw is the tutorial's own order (the number the goal compares with); the
+    others are the same cloud shuffled. Ours are seeds on the same cloud, compared with their
+    median. Draws more than 5 mm from their side's median are counted apart (10× the tolerance).
+    """
+    p, o = np.asarray(pcl_mm), np.asarray(ours_mm)
+    tol = RADIUS_AGREEMENT_MM
+    p_med, o_med = float(np.median(p)), float(np.median(o))
+    return {
+        "tolerance_mm": tol,
+        "pcl_draws": len(p),
+        "pcl_own_order_mm": float(p[0]),
+        "pcl_median_mm": p_med,
+        "pcl_range_mm": [float(p.min()), float(p.max())],
+        "pcl_shuffles_within_tol_of_own_order": int(np.sum(np.abs(p[1:] - p[0]) <= tol)),
+        "pcl_draws_within_tol_of_median": int(np.sum(np.abs(p - p_med) <= tol)),
+        "ours_seeds": len(o),
+        "ours_median_mm": o_med,
+        "ours_range_mm": [float(o.min()), float(o.max())],
+        "ours_seeds_within_tol_of_median": int(np.sum(np.abs(o - o_med) <= tol)),
+        "ours_seeds_over_5mm_from_median": int(np.sum(np.abs(o - o_med) > 5.0)),
+        "pcl_draws_over_5mm_from_median": int(np.sum(np.abs(p - p_med) > 5.0)),
+    }
+
+
 def _cylinder_check(
     stages: Path, path: Path, pcl_m: str, rest: tuple[npt.NDArray, npt.NDArray], ours: list
 ) -> dict[str, Any]:
@@ -623,8 +652,11 @@ def _cylinder_check(
             normal_distance_weight=CYLINDER["weight"],
         ).radius_m
         * 1e3
-        for seed in PIPELINE_SEEDS
+        for seed in range(PCL_DRAWS + 1)
     ]
+    out["self_agreement"] = _self_agreement(
+        out["pcl_radius_mm_over_draws"], out["ours_radius_mm_on_pcl_rest_over_seeds"]
+    )
     start = np.array(draws[0]["ransac"], dtype=np.float64)
     ref = _pcl_stage(
         stages,
@@ -902,6 +934,7 @@ def main_captures(parts: tuple[str, ...] = ("normals", "tutorial", "large")) -> 
             "plane": PLANE,
             "cylinder": {**CYLINDER, "radius_m": list(CYLINDER["radius_m"])},
             "seeds": [PIPELINE_SEEDS.start, PIPELINE_SEEDS.stop - 1],
+            "pcl_cylinder_draws": PCL_DRAWS + 1,
             "large_points": LARGE_N,
             "load_average_at_start": list(os.getloadavg()),
         }
