@@ -585,8 +585,8 @@ def _self_agreement(pcl_mm: list[float], ours_mm: list[float]) -> dict[str, Any]
     """How often each side agrees with itself within the issue's radius tolerance.
 
     PCL's first draw is the tutorial's own order (the number the goal compares with); the
-    others are the same cloud shuffled. Ours are seeds on the same cloud, compared with their
-    median. Draws more than 5 mm from their side's median are counted apart (10× the tolerance).
+    others are the same cloud shuffled. Ours are seeds on the same cloud, compared with seed 0
+    (as PCL's with its own order) and with their median. Draws more than 5 mm from their side's median are counted apart (10× the tolerance).
     """
     p, o = np.asarray(pcl_mm), np.asarray(ours_mm)
     tol = RADIUS_AGREEMENT_MM
@@ -603,6 +603,7 @@ def _self_agreement(pcl_mm: list[float], ours_mm: list[float]) -> dict[str, Any]
         "ours_median_mm": o_med,
         "ours_range_mm": [float(o.min()), float(o.max())],
         "ours_seeds_within_tol_of_median": int(np.sum(np.abs(o - o_med) <= tol)),
+        "ours_seeds_within_tol_of_seed_0": int(np.sum(np.abs(o[1:] - o[0]) <= tol)),
         "ours_seeds_over_5mm_from_median": int(np.sum(np.abs(o - o_med) > 5.0)),
         "pcl_draws_over_5mm_from_median": int(np.sum(np.abs(p - p_med) > 5.0)),
     }
