@@ -14,6 +14,7 @@ from teletwin.link import (
     Event,
     parse_commander,
 )
+from teletwin.link.control import AnnouncedCommander, commander_tag
 
 
 def _req(sid: int, name: str, epoch: int) -> Event:
@@ -79,13 +80,32 @@ def test_the_announcement_parses_back_and_a_bad_one_is_none() -> None:
     assert view is not None and view.commander is None and view.site_epoch == a.site_epoch
     a.handle(_req(2**62 + 3, "ann", a.site_epoch))
     view = parse_commander(a.announcement(seq=4, t_s=2.0))
-    assert view is not None and view.commander == Commander(2**62 + 3, "ann")
+    tag = commander_tag(2**62 + 3, a.site_epoch)
+    assert view is not None and view.commander == AnnouncedCommander(tag, "ann")
     assert view.commands(2**62 + 3) and not view.commands(NO_SESSION) and view.t_s == 2.0
-    bad = Event(
-        seq=0,
-        t_s=0.0,
-        name=CONTROL_COMMANDER,
-        data={"session_id": 1.5, "name": "x", "site_epoch": 1},
-    )
-    assert parse_commander(bad) is None
+    assert not view.commands(2**62 + 2) and not view.commands(tag)
+    for data in (
+        {"commander_tag": 1.5, "name": "x", "site_epoch": 1},
+        {"session_id": 1, "name": "x", "site_epoch": 1},  # the old field: not a commander
+    ):
+        bad = Event(seq=0, t_s=0.0, name=CONTROL_COMMANDER, data=data)
+        assert parse_commander(bad) is None
+
+
+def test_the_announcement_does_not_give_the_commanders_session_away() -> None:
+    # Every master hears the announcement; the session id is what lets a command, a release
+    # or a smoke request act as the commander's, so it must not be in it.
+    a = ControlArbiter(site_epoch=12345)
+    sid = 2**62 + 3
+    assert a.handle(_req(sid, "ann", 12345))
+    data = a.announcement(seq=0, t_s=0.0).data
+    assert sid not in data.values() and "session_id" not in data
+    tag = commander_tag(sid, 12345)
+    assert data["commander_tag"] == tag and 0 <= tag < 2**63
+    # keyed with the epoch: the same session has another tag on a site process after this one
+    assert commander_tag(sid, 12346) != tag and commander_tag(sid + 1, 12345) != tag
+    # the tag is no session id: a command or a release stamped with it is not the commander's
+    assert not a.allows(_cmd(tag))
+    rel = Event(seq=1, t_s=0.0, name=CONTROL_RELEASE, data={"session_id": tag})
+    assert a.handle(rel) is False and a.commander == Commander(sid, "ann")
     assert parse_commander(Event(seq=0, t_s=0.0, name="other")) is None

@@ -453,3 +453,52 @@ def test_a_request_for_an_old_epoch_is_refused_and_a_departed_commander_frees_th
     assert s.server.state().holding  # at once, not after the watchdog
     s.run_for(0.2)
     assert st.control.commander is None and not st.commanding
+
+
+def _heard_integers(s: Session) -> list[int]:
+    """Every integer in the site's ``control.commander`` announcement, as any master hears it."""
+    assert s.server.arbiter is not None
+    ann = s.server.arbiter.announcement(seq=0, t_s=s.now_s)
+    return sorted(
+        v for v in ann.data.values() if isinstance(v, int) and not isinstance(v, bool) and v >= 0
+    )
+
+
+def test_a_second_master_cannot_command_or_release_with_what_the_site_announces() -> None:
+    # Every master hears who commands; a second authenticated master (allowed to put on the
+    # command keys, not granted control) must learn nothing from it that makes the site take
+    # its commands or its release as the commander's.
+    from teletwin.link import CONTROL_RELEASE, Event
+
+    s = _explicit_session()
+    st = s.station
+    home = s.world.scene.robot.home_tcp_world()
+    p_a, p_b = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
+    s.run_for(0.2)
+    assert st.request_control("ann")
+    s.run_for(0.2)
+    _command_for(s, st, p_a, 1.0)
+    heard = _heard_integers(s)
+    assert len(heard) >= 2  # the commander's identity and the epoch
+    arbiter = s.server.arbiter
+    assert arbiter is not None
+    changes = arbiter.changes
+    for k, sid in enumerate(heard):
+        s.link.master.send(
+            Event(seq=500 + k, t_s=s.now_s, name=CONTROL_RELEASE, data={"session_id": sid})
+        )
+    s.run_for(0.1)
+    assert arbiter.changes == changes and st.control is not None
+    assert st.control.commands(st.session_id)
+    assert arbiter.refused["not_commander_release"] == len(heard)
+    not_commander = s.server.rejected["not_commander"]
+    for _ in range(50):
+        ex = s.server.state().executed_command_seq  # in every state the site publishes
+        assert ex is not None
+        for sid in heard:
+            s.link.master.send(replace(_command(s, ex + 20, p_b), session_id=sid))
+        _command_for(s, st, p_a, 0.01)
+    s.run_for(0.2)
+    assert s.server.rejected["not_commander"] - not_commander == 50 * len(heard)
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_a) < 0.005

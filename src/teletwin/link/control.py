@@ -14,13 +14,19 @@ when it changes and once a second. A master asks with ``control.request`` and gi
   before it restarted) is refused, and so are the commands of any session the new site did
   not grant: nothing queued before a site's loss runs on the site that replaced it;
 - only the commander's commands reach the site's guard; the others are dropped and counted
-  as ``not_commander``.
+  as ``not_commander``;
+- the announcement never names the commander's session id, only a digest of it keyed with
+  the epoch (:func:`commander_tag`): every master hears it, and a session id is all that
+  tells the commander's commands and release from another's, so a master that heard it
+  could command and release in the commander's name. A master compares the digest of its
+  own session (:meth:`ControlView.commands`).
 
 Pure logic on times passed in, like :class:`~teletwin.link.guard.CommandGuard`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import secrets
 from collections import Counter
 from dataclasses import dataclass
@@ -33,9 +39,11 @@ __all__ = [
     "CONTROL_RELEASE",
     "CONTROL_REQUEST",
     "NO_SESSION",
+    "AnnouncedCommander",
     "Commander",
     "ControlArbiter",
     "ControlView",
+    "commander_tag",
     "parse_commander",
 ]
 
@@ -44,17 +52,40 @@ CONTROL_REQUEST = "control.request"
 CONTROL_RELEASE = "control.release"
 """Master → site: ``{session_id}`` — this session stops commanding."""
 CONTROL_COMMANDER = "control.commander"
-"""Site → masters: ``{session_id, name, site_epoch, clock_synced}`` — who commands
-(``NO_SESSION``: none), and whether the site has estimated the commander's clock yet (before
-it has, it cannot tell a fresh command from an expired one and drops them)."""
+"""Site → masters: ``{commander_tag, name, site_epoch, clock_synced}`` — who commands
+(:func:`commander_tag` of its session; ``NO_SESSION``: none), and whether the site has
+estimated the commander's clock yet (before it has, it cannot tell a fresh command from an
+expired one and drops them)."""
 NO_SESSION = -1
+
+
+def commander_tag(session_id: int, site_epoch: int) -> int:
+    """What the site announces for the commander's session: a digest in [0, 2**63).
+
+    BLAKE2b of the session id keyed with the site's epoch: equal for equal inputs, and it
+    does not give the session id back (finding one that matches is a search of 2**63), so
+    hearing it does not let another master send in the commander's name. Keyed with the
+    epoch, the tag of one session differs from one site process to the next.
+    """
+    key = (int(site_epoch) % 2**64).to_bytes(8, "big")
+    msg = (int(session_id) % 2**64).to_bytes(8, "big")
+    digest = hashlib.blake2b(msg, digest_size=8, key=key).digest()
+    return int.from_bytes(digest, "big") >> 1
 
 
 @dataclass(frozen=True)
 class Commander:
-    """The master that commands the site: its session id and its name (its user)."""
+    """The master that commands the site (the site's record): its session id and its name."""
 
     session_id: int
+    name: str
+
+
+@dataclass(frozen=True)
+class AnnouncedCommander:
+    """The commander as masters hear it: :func:`commander_tag` of its session, and its name."""
+
+    tag: int
     name: str
 
 
@@ -63,30 +94,31 @@ class ControlView:
     """What a master knows from the site's newest ``control.commander`` event.
 
     Attributes:
-        commander: who commands, or None.
+        commander: who commands (its tag and name), or None.
         site_epoch: the announcing site's epoch.
         t_s: the event's site time, seconds.
         clock_synced: the site has an estimate of the commander's clock.
     """
 
-    commander: Commander | None
+    commander: AnnouncedCommander | None
     site_epoch: int
     t_s: float
     clock_synced: bool = False
 
     def commands(self, session_id: int) -> bool:
-        """True if ``session_id`` is the commander."""
-        return self.commander is not None and self.commander.session_id == session_id
+        """True if ``session_id`` is the commander (its tag is the one announced)."""
+        c = self.commander
+        return c is not None and c.tag == commander_tag(session_id, self.site_epoch)
 
 
 def parse_commander(ev: Event) -> ControlView | None:
     """The :class:`ControlView` of a ``control.commander`` event, None if malformed."""
     if ev.name != CONTROL_COMMANDER:
         return None
-    sid, name, epoch = (ev.data.get(k) for k in ("session_id", "name", "site_epoch"))
-    if not (_is_int(sid) and _is_int(epoch) and isinstance(name, str)):
+    tag, name, epoch = (ev.data.get(k) for k in ("commander_tag", "name", "site_epoch"))
+    if not (_is_int(tag) and _is_int(epoch) and isinstance(name, str)):
         return None
-    commander = None if sid == NO_SESSION else Commander(int(sid), name)
+    commander = None if tag == NO_SESSION else AnnouncedCommander(int(tag), name)
     return ControlView(commander, int(epoch), ev.t_s, ev.data.get("clock_synced") is True)
 
 
@@ -157,7 +189,9 @@ class ControlArbiter:
             t_s=t_s,
             name=CONTROL_COMMANDER,
             data={
-                "session_id": NO_SESSION if c is None else c.session_id,
+                "commander_tag": NO_SESSION
+                if c is None
+                else commander_tag(c.session_id, self.site_epoch),
                 "name": "" if c is None else c.name,
                 "site_epoch": self.site_epoch,
                 "clock_synced": clock_synced,
