@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import importlib.util
 import signal
 import sys
 import threading
@@ -34,6 +35,8 @@ __all__ = ["register", "run"]
 
 _delay = bounded(float, expected="seconds", name="delay", low=0.0, high=30.0, unit=" s")
 _port = bounded(int, expected="a port number", name="port (0: any free port)", low=0, high=65535)
+# What `pip install -e '.[console]'` adds (pyproject.toml), imported by the console only.
+_CONSOLE_EXTRA = ("viser", "websockets")
 _pixel_ratio = bounded(float, expected="a ratio", name="pixel ratio", low=0.1, high=4.0)
 
 
@@ -157,21 +160,34 @@ def _config(args: argparse.Namespace) -> ConsoleConfig:
     )
 
 
+def _require_console_extra() -> None:
+    """Refuse at once when the console extra is missing (``make demo`` installs none),
+    before a session process starts and a recording is opened: ``ConsoleApp`` imports
+    viser only when it is built, so importing it does not tell.
+
+    Raises:
+        ConsoleError: viser or websockets cannot be imported; says how to install them.
+    """
+    missing = [name for name in _CONSOLE_EXTRA if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ConsoleError(
+            f"the console needs {' and '.join(missing)} (the console extra), not installed in "
+            f"{sys.prefix}; install it with `make console` from the repository root (or "
+            "`pip install -e '.[console]'` there)"
+        )
+
+
 def run(args: argparse.Namespace, *, ready: threading.Event | None = None) -> int:
     """Start the console; block until Ctrl-C (or ``ready``'s owner sets ``args.stop``)."""
+    _require_console_extra()
     from teletwin.console import (
+        ConsoleApp,
         SessionProcess,
         bind_warning,
         check_port_free,
         read_token_file,
     )
 
-    try:
-        from teletwin.console import ConsoleApp
-    except ImportError as exc:  # viser is the console extra
-        raise ConsoleError(
-            f"the console needs viser ({exc}); install it with: pip install 'teletwin[console]'"
-        ) from exc
     token_file = getattr(args, "token_file", None)
     token = read_token_file(token_file) if token_file is not None else None
     replay = getattr(args, "replay", None)
