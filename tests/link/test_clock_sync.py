@@ -442,6 +442,20 @@ def test_the_responder_stamps_receive_and_send_on_its_clock_and_never_raises():
     assert (responder.echoed, responder.rejected) == (1, 3)
 
 
+def test_a_masters_echo_names_its_session_and_crosses_the_codec():
+    # The site takes only its commander's echoes (missions.site_server); a site's echo has
+    # no session.
+    responder = TimeResponder(SimClock(10.0))
+    req = time_request(seq=0, t0_s=3.0)
+    echo = responder.respond(req, received_s=10.0, session_id=2**63 - 1)
+    assert echo is not None
+    back = decode(encode(echo))
+    assert isinstance(back, Event) and back.data["session_id"] == 2**63 - 1
+    assert parse_time_echo(back) == (3.0, 10.0, 10.0)
+    plain = responder.respond(req, received_s=10.0)
+    assert plain is not None and "session_id" not in plain.data
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [

@@ -269,7 +269,13 @@ def test_clocks_five_seconds_apart_are_estimated_and_commands_flow(sites, offset
         # Every command reached the site and none was taken for expired or from the future
         # (the site compares their stamps with its estimate of the master's clock).
         dropped = {k: v for k, v in m.site_info.items() if k.startswith("dropped.") and v}
-        rejected = sum(v for k, v in m.site_info.items() if k.startswith("rejected."))
+        # (the site also refuses the time echo this master may send before it hears that
+        # it commands: no command, not counted here)
+        rejected = sum(
+            v
+            for k, v in m.site_info.items()
+            if k.startswith("rejected.") and k != "rejected.echo_not_from_commander"
+        )
         assert dropped == {}
         assert m.site_info["commands_accepted"] + rejected == last.seq + 1
         assert rejected <= 2

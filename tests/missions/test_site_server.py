@@ -502,3 +502,46 @@ def test_a_second_master_cannot_command_or_release_with_what_the_site_announces(
     assert s.server.rejected["not_commander"] - not_commander == 50 * len(heard)
     tcp = s.site.observe().T_world_tcp.translation()
     assert np.linalg.norm(tcp - p_a) < 0.005
+
+
+def test_only_the_commanders_echoes_set_the_sites_estimate_of_its_clock() -> None:
+    # The site's time.request goes to every master. A second master (allowed to put, not
+    # granted) that answers it must not move the site's estimate of the master's clock, which
+    # decides expiry: claiming the master reads 10 s less made every command of the real
+    # commander "future" (the arm held); a claim under the 0.5 s lead would have let commands
+    # run up to that long after they expired.
+    from teletwin.link import TIME_REQUEST
+    from teletwin.link.clock_sync import time_echo
+    from teletwin.missions import SiteServerConfig
+
+    s = Session(
+        load_world("smoke-lever"),
+        seed=0,
+        config=SessionConfig(delay_s=0.05, site_clock_offset_s=5.0, clock_sync_rate_hz=2.0),
+        server=SiteServerConfig(watchdog_s=0.5, explicit_control=True),
+    )
+    st = s.station
+    home = s.world.scene.robot.home_tcp_world()
+    s.run_for(0.2)
+    assert st.request_control("ann")
+    s.run_for(0.2)
+    _command_for(s, st, home, 1.5)  # the site has compared clocks with ann's (2 Hz)
+    est = s.server.sync.estimate
+    assert est is not None and abs(est.offset_s - 5.0) < 1e-6  # site − master
+    site_now = s.server.clock.now_s
+    refused = s.server.rejected["echo_not_from_commander"]
+    before = s.server.guard.stats()
+    for k in range(6):
+        req = s.server.sync.request(seq=900 + k, now_s=site_now())  # what every master hears
+        assert req.name == TIME_REQUEST
+        t_forged = float(req.data["t0_s"]) - 5.0 - 10.0
+        s.link.master.send(time_echo(req, seq=k, t1_s=t_forged, t2_s=t_forged))
+        _command_for(s, st, home, 0.2)  # ann commands at 100 Hz meanwhile
+    assert abs(s.server.guard.master_time_s(site_now()) - s.now_s) < 1e-6
+    assert s.server.rejected["echo_not_from_commander"] - refused == 6
+    est = s.server.sync.estimate
+    assert est is not None and est.samples >= 3  # ann's own echoes kept coming
+    after = s.server.guard.stats()
+    assert after.dropped == before.dropped  # nothing of ann's became future or expired
+    assert after.accepted - before.accepted >= 115  # of 120 sent, the last in flight
+    assert not s.server.state().holding

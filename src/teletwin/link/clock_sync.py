@@ -71,7 +71,8 @@ __all__ = [
 TIME_REQUEST = "time.request"
 """Event name of a request; ``data = {"t0_s": t0}``, requester clock."""
 TIME_ECHO = "time.echo"
-"""Event name of an echo; ``data = {"t0_s": t0, "t1_s": t1, "t2_s": t2}``."""
+"""Event name of an echo; ``data = {"t0_s": t0, "t1_s": t1, "t2_s": t2}``, and a master's
+``"session_id"`` (the site takes only its commander's)."""
 
 SampleReject = Literal[
     "malformed", "unmatched", "non_finite", "receive_before_send", "negative_round_trip"
@@ -179,8 +180,13 @@ def time_request(*, seq: int, t0_s: float) -> Event:
     return Event(seq=seq, t_s=t0_s, name=TIME_REQUEST, data={"t0_s": float(t0_s)})
 
 
-def time_echo(request: Event, *, seq: int, t1_s: float, t2_s: float) -> Event:
+def time_echo(
+    request: Event, *, seq: int, t1_s: float, t2_s: float, session_id: int | None = None
+) -> Event:
     """The echo of ``request``, received at ``t1_s`` and sent at ``t2_s`` (responder clock).
+
+    ``session_id``: the answering master's session, so that the site takes the echoes of
+    the master it obeys only (``data["session_id"]``; omitted when None, as a site answers).
 
     Raises:
         LinkError: if ``request`` is not a ``time.request`` with a finite ``data["t0_s"]``,
@@ -191,7 +197,9 @@ def time_echo(request: Event, *, seq: int, t1_s: float, t2_s: float) -> Event:
     t0 = _field(request, "t0_s")
     if not (math.isfinite(t1_s) and math.isfinite(t2_s) and t2_s >= t1_s):
         raise LinkError(f"time_echo: t1_s={t1_s!r}, t2_s={t2_s!r} must be finite, t2_s >= t1_s")
-    data = {"t0_s": t0, "t1_s": float(t1_s), "t2_s": float(t2_s)}
+    data: dict[str, float | int] = {"t0_s": t0, "t1_s": float(t1_s), "t2_s": float(t2_s)}
+    if session_id is not None:
+        data["session_id"] = int(session_id)
     return Event(seq=seq, t_s=float(t2_s), name=TIME_ECHO, data=data)
 
 
@@ -442,10 +450,21 @@ class TimeResponder:
         self.echoed = 0
         self.rejected = 0
 
-    def respond(self, request: Event, received_s: float) -> Event | None:
-        """The echo of a request that arrived at ``received_s`` (this clock), or None."""
+    def respond(
+        self, request: Event, received_s: float, *, session_id: int | None = None
+    ) -> Event | None:
+        """The echo of a request that arrived at ``received_s`` (this clock), or None.
+
+        A master passes its ``session_id``: the site uses only its commander's echoes.
+        """
         try:
-            echo = time_echo(request, seq=self.echoed, t1_s=received_s, t2_s=self.clock.now_s())
+            echo = time_echo(
+                request,
+                seq=self.echoed,
+                t1_s=received_s,
+                t2_s=self.clock.now_s(),
+                session_id=session_id,
+            )
         except LinkError:
             self.rejected += 1
             return None

@@ -420,7 +420,9 @@ class MasterStation:
             if msg.name == TIME_REQUEST:
                 if not self.commanding:
                     return  # the site estimates its commander's clock, not an observer's
-                echo = self.time_responder.respond(msg, received_s=rec.arrival_s)
+                echo = self.time_responder.respond(
+                    msg, received_s=rec.arrival_s, session_id=self.session_id
+                )
                 if echo is not None:
                     self.endpoint.send(echo)
             elif msg.name == CONTROL_COMMANDER:

@@ -214,6 +214,15 @@ class SiteServer:
             else:
                 self.endpoint.send(echo)
         elif ev.name == TIME_ECHO:
+            c = None if self.arbiter is None else self.arbiter.commander
+            sid = ev.data.get("session_id")
+            if self.arbiter is not None and (
+                c is None or type(sid) is not int or sid != c.session_id
+            ):
+                # every master hears the site's time.request; only the commander's answer
+                # may set the site's estimate of its clock (which decides expiry)
+                self.rejected["echo_not_from_commander"] += 1
+                return
             first = self.sync.estimate is None
             self.sync.take_echo(ev, min(arrival_s, now_s))  # a bad one: sync.rejected
             if first and self.sync.estimate is not None:
