@@ -60,3 +60,21 @@ def test_perceive_refuses_files_that_are_not_frames(tmp_path, capsys, make, mess
     assert run([str(path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err
+
+
+@pytest.mark.parametrize(
+    "content", [b'{"points": []}\n', b"\x80\x04K\x01.", b"PK"], ids=["json", "pickle", "short"]
+)
+def test_perceive_names_a_file_that_is_no_numpy_file_without_pickle_advice(
+    tmp_path, capsys, content
+) -> None:
+    # Before: np.load took the README's out/corr.json for a pickle and the one line said
+    # "If you trust the file you can load it unsafely using the `allow_pickle=` keyword".
+    path = tmp_path / "corr.json"
+    path.write_bytes(content)
+    assert run([str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"teletwin: error: {path}: cannot read as .npz: it is neither a zip archive "
+        "(np.savez) nor a .npy array; valid: np.savez(path, rgb=…, depth=…, K=…)"
+    )

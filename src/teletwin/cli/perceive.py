@@ -64,6 +64,13 @@ def load_frame(path: str | Path) -> tuple[np.ndarray, np.ndarray, Intrinsics, SE
     valid = "valid: np.savez(path, rgb=…, depth=…, K=…)"
     if p.is_file() and p.stat().st_size == 0:
         raise PerceptionError(f"{p}: is empty (0 bytes); {valid}")
+    head = _head(p) if p.is_file() else b""
+    if head and not head.startswith(_NUMPY_MAGIC):
+        # np.load takes anything else for a pickle and advises loading it unsafely.
+        raise PerceptionError(
+            f"{p}: cannot read as .npz: it is neither a zip archive (np.savez) nor a .npy "
+            f"array; {valid}"
+        )
     try:
         loaded = np.load(p, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -101,6 +108,20 @@ def load_frame(path: str | Path) -> tuple[np.ndarray, np.ndarray, Intrinsics, SE
             )
         T = SE3.from_matrix(np.asarray(M, dtype=np.float64))
     return rgb, depth.astype(np.float32), intr, T
+
+
+# How np.load tells its files apart: a zip archive (np.savez; PK\5\6 is an empty one) or
+# a .npy array; it reads anything else as a pickle.
+_NUMPY_MAGIC = (b"PK\x03\x04", b"PK\x05\x06", b"\x93NUMPY")
+
+
+def _head(path: Path) -> bytes:
+    """The first bytes of ``path`` (b"" if it cannot be read: np.load then says why)."""
+    try:
+        with path.open("rb") as f:
+            return f.read(6)
+    except OSError:
+        return b""
 
 
 def _is_real(a: np.ndarray) -> bool:
