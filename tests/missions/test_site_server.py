@@ -545,3 +545,49 @@ def test_only_the_commanders_echoes_set_the_sites_estimate_of_its_clock() -> Non
     assert after.dropped == before.dropped  # nothing of ann's became future or expired
     assert after.accepted - before.accepted >= 115  # of 120 sent, the last in flight
     assert not s.server.state().holding
+
+
+def test_a_site_that_compares_clocks_takes_no_command_before_it_has_compared_them() -> None:
+    # The master's clock reads 0.4 s more than the site's. Until the site has an estimate of
+    # its commander's clock it reads the command stamps as site times, so a command that
+    # expired 0.1 s ago looks alive for 0.3 s more (and its stamp, under the 0.5 s lead, is
+    # not "future"): the announcement says the site drops commands until then, and it must.
+    from teletwin.missions import SiteServerConfig
+
+    s = Session(
+        load_world("smoke-lever"),
+        seed=0,
+        config=SessionConfig(delay_s=0.05, site_clock_offset_s=-0.4, clock_sync_rate_hz=2.0),
+        server=SiteServerConfig(watchdog_s=0.5, explicit_control=True),
+    )
+    st = s.station
+    home = s.world.scene.robot.home_tcp_world()
+    T = tcp_pose(s.world.scene.robot, home + np.array([0.0, 0.06, 0.0]), np.pi / 2)
+    s.run_for(0.2)
+    arbiter = s.server.arbiter
+    assert arbiter is not None and st.request_control("ann")
+    for _ in range(200):  # until the site grants (the request takes 0.05 s)
+        if arbiter.commander is not None:
+            break
+        s.step()
+    assert arbiter.commander is not None and s.server.sync.estimate is None
+
+    def expired(seq: int) -> Command:
+        now = s.now_s  # the master's clock
+        return Command(
+            seq=seq, t_s=now - 0.3, expires_s=now - 0.1, T_world_ee_target=T,
+            gripper_target_m=0.05, session_id=st.session_id,
+        )  # fmt: skip
+
+    s.link.master.send(expired(5))
+    s.run_for(0.06)  # it has landed; the site's first time request is not answered yet
+    assert s.server.guard.stats().accepted == 0 and s.site.stats.accepted == 1  # the hold
+    assert s.server.rejected["clock_not_compared"] == 1
+    s.run_for(1.0)  # the clocks are compared now
+    est = s.server.sync.estimate
+    assert est is not None and abs(est.offset_s + 0.4) < 1e-6
+    s.link.master.send(expired(6))
+    s.run_for(0.1)
+    assert s.server.guard.stats().dropped["expired"] == 1
+    _command_for(s, st, home, 1.0)  # and the commander's own commands flow
+    assert s.server.guard.stats().accepted >= 95 and not s.server.state().holding

@@ -21,7 +21,10 @@ only the commander its :class:`~teletwin.link.control.ControlArbiter` granted re
 guard, announces who commands (``control.commander``, with this process's epoch) when it
 changes and once a second, holds the arm at every change, and starts its clock estimate
 afresh for the new commander's clock (a station answers the site's ``time.request`` only
-while it commands).
+while it commands). It takes only the commander's echoes (they carry its session id, which
+the announcement does not give away) and, while it compares clocks itself, no command of
+the commander before the first echo (``clock_not_compared``): until then it would read the
+command's stamps as site times.
 """
 
 from __future__ import annotations
@@ -130,6 +133,8 @@ class SiteServer:
                 f"SiteServerConfig.clock_sync_rate_hz={rate!r} must be a number >= 0"
             )
         self.sync = ClockSync(role="site")
+        # with its own estimate of a commander's clock, the site takes no command before it
+        self._sync_decides = master_offset_s is None and rate > 0.0
         self.time_responder = TimeResponder(clock)
         self._next_sync_s = -math.inf
         self.guard = CommandGuard(
@@ -172,6 +177,10 @@ class SiteServer:
         # the command (its seq, t_s and the watchdog).
         if self.arbiter is not None and not self.arbiter.allows(cmd):
             self.rejected["not_commander"] += 1
+            return
+        if self.arbiter is not None and self._sync_decides and self.sync.estimate is None:
+            # its stamps would be read as site times: an expired command could look alive
+            self.rejected["clock_not_compared"] += 1
             return
         reason = self.guard.check(cmd, now_s)
         if reason is not None:
@@ -264,6 +273,7 @@ class SiteServer:
         self._executed = None
         self.sync = ClockSync(role="site")  # the new commander's clock, estimated afresh
         self._next_announce_s = -math.inf
+        self._next_sync_s = -math.inf  # ask it now: no command is taken until it answers
         c = None if self.arbiter is None else self.arbiter.commander
         _LOG.info("site: commander is now %s", "nobody" if c is None else repr(c.name))
 
@@ -276,11 +286,8 @@ class SiteServer:
                 self._handle(rec.message, now, rec.arrival_s)
             except Exception as exc:  # a loop never dies from one message (DESIGN §10)
                 self._handler_error(rec.message, exc)
-        rate = self.config.clock_sync_rate_hz
-        if rate > 0.0 and now >= self._next_sync_s:
-            self._next_sync_s = now + 1.0 / rate
-            self.endpoint.send(self.sync.request(seq=self._next_seq("event"), now_s=now))
         if self.arbiter is not None and now >= self._next_announce_s:
+            # before the time request: a new commander learns that it commands, then answers
             self._next_announce_s = now + 1.0 / self.config.control_announce_hz
             self.endpoint.send(
                 self.arbiter.announcement(
@@ -289,6 +296,10 @@ class SiteServer:
                     clock_synced=self.sync.estimate is not None,
                 )
             )
+        rate = self.config.clock_sync_rate_hz
+        if rate > 0.0 and now >= self._next_sync_s:
+            self._next_sync_s = now + 1.0 / rate
+            self.endpoint.send(self.sync.request(seq=self._next_seq("event"), now_s=now))
         if self.guard.should_hold(now) and not self._holding:
             self.site.apply(ArmCommand(stamp_s=now, hold=True))
             self._holding = True
