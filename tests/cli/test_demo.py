@@ -120,15 +120,28 @@ def test_quiet_progress_prints_nothing() -> None:
     assert out.getvalue() == ""
 
 
-def test_markers_calibration_on_the_default_world_is_refused_in_one_line(tmp_path, capsys) -> None:
-    # smoke-lever's built-in world has no fiducial markers; the one that has them is named.
+def test_markers_calibration_runs_smoke_lever_on_its_world_with_markers(
+    tmp_path, capsys, monkeypatch
+) -> None:
+    # The choice is usable from the command line: the run gets the world with markers (the
+    # mission itself is stopped at its start; tests/missions and the bench run it whole).
+    from teletwin.errors import MissionError
+    from teletwin.missions.registry import Mission
+
+    seen: list[tuple[str, str]] = []
+
+    def stop(self, world, settings, *, step=None):
+        seen.append((world.source, settings.calibration))
+        raise MissionError("stopped by the test")
+
+    monkeypatch.setattr(Mission, "run", stop)
     code = main(["demo", "--mission", "smoke-lever", "--calibration", "markers",
                  "--out", str(tmp_path / "run")])  # fmt: skip
     assert code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("teletwin: error: --calibration markers:")
-    assert "'smoke-lever-markers'" in err[0]
-    assert not (tmp_path / "run" / "metrics.json").exists()  # refused before any run
+    assert len(seen) == 1 and seen[0][0].endswith("smoke-lever-markers.yaml")
+    assert seen[0][1] == "markers"
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == "teletwin: error: stopped by the test"
 
 
 def test_the_calibration_choice_is_checked() -> None:

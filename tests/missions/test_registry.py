@@ -108,3 +108,17 @@ def test_the_default_demo_runs_the_missions_that_succeed_on_every_seed() -> None
     assert default_mission_names() == ("smoke-lever", "space-ball")
     assert set(default_mission_names()) < set(mission_names())
     assert "unknown-object" in mission_names()  # run with --mission unknown-object or all
+
+
+def test_a_run_calibrated_by_markers_uses_the_same_site_with_markers_on_it() -> None:
+    lever = get_mission("smoke-lever")
+    plain, marked = lever.world(0), lever.world(0, markers=True)
+    assert not plain.scene.markers()
+    assert len(marked.scene.markers()) == 3
+    assert marked.source.endswith("smoke-lever-markers.yaml")
+    assert sorted(marked.scene.objects) == sorted(plain.scene.objects)
+
+
+def test_markers_on_a_mission_without_a_marked_world_say_what_to_use() -> None:
+    with pytest.raises(MissionError, match="space-ball has no world with fiducial markers"):
+        get_mission("space-ball").world(0, markers=True)

@@ -154,15 +154,6 @@ def _demo(args: argparse.Namespace) -> int:
         record=not args.no_record,
         foxglove_port=args.foxglove,
     )
-    if settings.calibrate and settings.calibration == "markers" and "smoke-lever" in names:
-        from teletwin.scene import load_world
-
-        if not load_world("smoke-lever").scene.markers():
-            raise MissionError(
-                "--calibration markers: smoke-lever's world has no fiducial markers (the "
-                "built-in world 'smoke-lever-markers' has them, for run_smoke_lever in "
-                "Python); use --calibration edges or clicks"
-            )
     if args.site is not None:
         if len(names) != 1:
             raise MissionError(
@@ -250,8 +241,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         choices=["clicks", "edges", "markers"],
         default="edges",
         help="smoke-lever: find the lever in the last clear frames by the operator's clicks, "
-        "the model's edges, or fiducial markers (the world smoke-lever-markers has them; "
-        "default: edges)",
+        "the model's edges, or fiducial markers (markers runs on the built-in world "
+        "smoke-lever-markers, the same site with markers on it; default: edges)",
     )
     d.add_argument(
         "--no-calibration",

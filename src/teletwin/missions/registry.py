@@ -94,6 +94,8 @@ class Mission:
             None: every seed runs on the built-in world of its name.
         in_default_run: ``teletwin demo`` (and ``make demo``) runs it without ``--mission``;
             a mission that does not yet succeed on every seed is run only when asked for.
+        markers_world: the built-in world of the same site with fiducial markers on it, for a
+            run calibrated by markers (None: the mission has none).
     """
 
     name: MissionName
@@ -104,12 +106,28 @@ class Mission:
     figures: tuple[tuple[str, str], ...]
     seeded_world: str | None = None
     in_default_run: bool = True
+    markers_world: str | None = None
 
-    def world(self, seed: int) -> World:
-        """The world a run with ``seed`` uses (a seeded variant, or the built-in world)."""
+    def world(self, seed: int, *, markers: bool = False) -> World:
+        """The world a run with ``seed`` uses (a seeded variant, or the built-in world).
+
+        Args:
+            seed: the run's seed.
+            markers: the run calibrates by fiducial markers: the world with them on it.
+
+        Raises:
+            MissionError: markers asked for and the mission has no world with markers.
+        """
+        from teletwin.scene import load_world
+
+        if markers:
+            if self.markers_world is None:
+                raise MissionError(
+                    f"{self.name} has no world with fiducial markers; calibrate by the "
+                    "model's edges or by clicks instead"
+                )
+            return load_world(self.markers_world)
         if self.seeded_world is None:
-            from teletwin.scene import load_world
-
             return load_world(self.name)
         module, func = self.seeded_world.split(":")
         return getattr(importlib.import_module(module), func)(seed)
@@ -129,12 +147,13 @@ class Mission:
 
 _SMOKE_LEVER = Mission(
     name="smoke-lever",
-    summary="calibrate the lever from clicked points, then shut it and start the fan "
-    "through the twin in thick smoke (Oyama et al.)",
+    summary="calibrate the lever in the last clear frames (by the model's edges unless told "
+    "otherwise), then shut it and start the fan through the twin in thick smoke (Oyama et al.)",
     # 90 ms: what the simulated arm shows on smooth paths (SessionConfig.site_lag_s).
     defaults=MissionDefaults(delay_s=0.1, site_lag_s=0.09, smoke_beta_per_m=THICK_SMOKE_BETA_PER_M),
     judge=SuccessRule(lever_shut_rad=math.radians(45.0), fan_on=True),
     runner="teletwin.missions.smoke_lever:run_smoke_lever",
+    markers_world="smoke-lever-markers",
     figures=(
         (
             "overlay_before.png",

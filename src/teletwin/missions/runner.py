@@ -213,7 +213,9 @@ def run_missions(
             say(f"{name} (seed {seed}{', with figures' if fig_dir else ''})")
             run_settings = replace(settings, seed=seed, out_dir=fig_dir)
             mission = get_mission(name)
-            m = mission.run(mission.world(seed), run_settings, step=lambda t: say(f"  {t}"))
+            markers = settings.calibrate and settings.calibration == "markers"
+            world = mission.world(seed, markers=markers and mission.markers_world is not None)
+            m = mission.run(world, run_settings, step=lambda t: say(f"  {t}"))
             m["seed"] = seed
             runs.append(m)
         entry: dict[str, Any] = dict(runs[0])
