@@ -26,8 +26,13 @@ def test_xyz_errors_and_unknown_formats(tmp_path) -> None:
         read_cloud(tmp_path / "a.xyz")
     with pytest.raises(CloudFileError, match=r"unknown cloud format '\.las'"):
         read_cloud(tmp_path / "a.las")
-    with pytest.raises(CloudFileError, match="cannot read"):
+    with pytest.raises(CloudFileError, match="cannot read") as info:
         read_cloud(tmp_path / "missing.pcd")
+    # A missing file is named with its folder: the folder may be what is wrong.
+    assert str(info.value).startswith(f"{tmp_path / 'missing.pcd'}: cannot read: ")
+    with pytest.raises(CloudFileError) as info:
+        read_cloud(tmp_path / "no" / "such.npy")
+    assert str(info.value).startswith(f"{tmp_path / 'no' / 'such.npy'}: cannot read: ")
 
 
 def test_empty_and_wrong_kind_files(tmp_path) -> None:

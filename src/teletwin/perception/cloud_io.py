@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from teletwin.errors import CloudFileError
 from teletwin.perception.cloud_file import CloudFile, err
 from teletwin.perception.pcd import read_pcd
 from teletwin.perception.ply import read_ply
@@ -68,12 +69,18 @@ def _read_xyz(path: Path, data: bytes) -> CloudFile:
     return CloudFile(pts, width=len(pts))
 
 
+def _unreadable(path: Path, exc: OSError) -> CloudFileError:
+    """A file that cannot be opened: named by the path as given (its folder may be the
+    mistake), not by its name alone as the errors inside a file are."""
+    return CloudFileError(f"{path}: cannot read: {exc.strerror or exc}")
+
+
 def _read_npy(path: Path) -> CloudFile:
     try:
         a = np.load(path, allow_pickle=False, mmap_mode=None)
     except (ValueError, EOFError, OSError) as exc:
         if isinstance(exc, OSError) and not path.is_file():
-            raise err(path, None, f"cannot read: {exc.strerror or exc}") from exc
+            raise _unreadable(path, exc) from exc
         raise err(
             path, None, f"not a .npy array file ({exc}); valid: np.save of an (N, 3) array"
         ) from exc
@@ -105,7 +112,7 @@ def read_cloud(path: str | Path, *, fmt: Format | None = None) -> CloudFile:
     try:
         data = p.read_bytes()
     except OSError as exc:
-        raise err(p, None, f"cannot read: {exc.strerror or exc}") from exc
+        raise _unreadable(p, exc) from exc
     if not data:
         raise err(p, None, f"is empty (0 bytes); valid: a {kind.upper()} file")
     if kind == "pcd":
