@@ -266,6 +266,19 @@ def test_old_session_commands_still_in_flight_are_never_executed_after_the_switc
     assert guard.should_hold(5.0)  # the watchdog holds; nothing old took over
 
 
+def test_a_released_session_is_heard_again_only_when_readmitted():
+    guard = CommandGuard(watchdog_s=0.5)
+    assert guard.accept(cmd(10, 1.0, session_id=OLD), now_s=1.0) is None
+    guard.release()  # a hand-over (the commander released)
+    assert guard.accept(cmd(11, 1.1, session_id=OLD), now_s=1.1) == "old_session"
+    assert guard.should_hold(1.1) and guard.stats().watchdog_trips == 0
+    guard.readmit(OLD)  # granted again: compared afresh
+    assert guard.accept(cmd(12, 1.2, session_id=OLD), now_s=1.2) is None
+    assert guard.session_id == OLD and not guard.should_hold(1.2)
+    guard.readmit(NEW)  # a session never left: nothing changes
+    assert guard.accept(cmd(0, 1.3, session_id=NEW), now_s=1.3) == "foreign_session"
+
+
 def test_a_second_master_cannot_hijack_a_live_session():
     guard = CommandGuard(watchdog_s=0.5)
     t = 0.0

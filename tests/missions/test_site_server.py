@@ -550,8 +550,9 @@ def test_only_the_commanders_echoes_set_the_sites_estimate_of_its_clock() -> Non
 def test_a_site_that_compares_clocks_takes_no_command_before_it_has_compared_them() -> None:
     # The master's clock reads 0.4 s more than the site's. Until the site has an estimate of
     # its commander's clock it reads the command stamps as site times, so a command that
-    # expired 0.1 s ago looks alive for 0.3 s more (and its stamp, under the 0.5 s lead, is
-    # not "future"): the announcement says the site drops commands until then, and it must.
+    # expired 50 ms before it arrived looks alive for 0.35 s more (and its stamp, under the
+    # 0.5 s lead, is not "future"): the announcement says the site drops commands until
+    # then, and it must.
     from teletwin.missions import SiteServerConfig
 
     s = Session(
@@ -565,6 +566,7 @@ def test_a_site_that_compares_clocks_takes_no_command_before_it_has_compared_the
     T = tcp_pose(s.world.scene.robot, home + np.array([0.0, 0.06, 0.0]), np.pi / 2)
     s.run_for(0.2)
     arbiter = s.server.arbiter
+    asked_s = s.now_s  # the request's stamp
     assert arbiter is not None and st.request_control("ann")
     for _ in range(200):  # until the site grants (the request takes 0.05 s)
         if arbiter.commander is not None:
@@ -572,22 +574,52 @@ def test_a_site_that_compares_clocks_takes_no_command_before_it_has_compared_the
         s.step()
     assert arbiter.commander is not None and s.server.sync.estimate is None
 
-    def expired(seq: int) -> Command:
-        now = s.now_s  # the master's clock
+    def expired(seq: int, t_s: float) -> Command:  # 1 ms to live, master clock
         return Command(
-            seq=seq, t_s=now - 0.3, expires_s=now - 0.1, T_world_ee_target=T,
+            seq=seq, t_s=t_s, expires_s=t_s + 0.001, T_world_ee_target=T,
             gripper_target_m=0.05, session_id=st.session_id,
         )  # fmt: skip
 
-    s.link.master.send(expired(5))
+    s.link.master.send(expired(5, asked_s + 0.001))
     s.run_for(0.06)  # it has landed; the site's first time request is not answered yet
     assert s.server.guard.stats().accepted == 0 and s.site.stats.accepted == 1  # the hold
     assert s.server.rejected["clock_not_compared"] == 1
     s.run_for(1.0)  # the clocks are compared now
     est = s.server.sync.estimate
     assert est is not None and abs(est.offset_s + 0.4) < 1e-6
-    s.link.master.send(expired(6))
+    s.link.master.send(expired(6, s.now_s - 0.05))
     s.run_for(0.1)
     assert s.server.guard.stats().dropped["expired"] == 1
     _command_for(s, st, home, 1.0)  # and the commander's own commands flow
     assert s.server.guard.stats().accepted >= 95 and not s.server.state().holding
+
+
+def test_a_commander_that_released_and_asks_again_commands_but_nothing_from_before() -> None:
+    # A console releases control, then takes it again with the same session: the site grants
+    # it and says so, so its commands must move the arm (they were all dropped as
+    # old_session: "you command" and the arm never moved). A command it stamped before it
+    # asked again (one still in flight) must not run after the grant.
+    s = _explicit_session()
+    st = s.station
+    home = s.world.scene.robot.home_tcp_world()
+    p_a, p_b = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
+    s.run_for(0.2)
+    assert st.request_control("ann")
+    s.run_for(0.2)
+    _command_for(s, st, p_a, 1.0)
+    st.release_control()
+    s.run_for(0.2)
+    assert st.control is not None and st.control.commander is None
+    early = replace(_command(s, 100_000, p_b, ttl_s=5.0), session_id=st.session_id)
+    s.run_for(0.1)
+    assert st.request_control("ann")
+    s.run_for(0.2)
+    assert st.commanding
+    s.link.master.send(early)  # stamped before the request: it arrives after the grant
+    s.run_for(0.2)
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_a) < 0.005 and s.server.state().holding
+    assert s.server.rejected["before_request"] == 1
+    _command_for(s, st, p_b, 1.5)
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - p_b) < 0.005 and not s.server.state().holding

@@ -28,8 +28,9 @@ stamps it on every command; its seq restarts from 0 and its clock may differ, so
 
 This cannot tell a restarted master from a second one once the first has lapsed: whoever
 commands after a lapse takes over. A site served to several masters arbitrates first
-(:mod:`teletwin.link.control`: only the granted commander's commands reach this guard) and
-:meth:`CommandGuard.release` s the old session at a hand-over.
+(:mod:`teletwin.link.control`: only the granted commander's commands reach this guard),
+:meth:`CommandGuard.release` s the old session at a hand-over, and
+:meth:`CommandGuard.readmit` s a session the arbiter grants again after it released.
 
 Clock note: ``t_s`` and ``expires_s`` are on the master's clock. The guard compares them with
 its estimate of the master's clock, ``now_s + master_offset_s`` (site time plus the
@@ -249,6 +250,17 @@ class CommandGuard:
         self._current = None
         self._accepted_at_s = -math.inf
         self._tripped = True
+
+    def readmit(self, session_id: int) -> None:
+        """Hear a session this guard has left again (its seq and ``t_s`` compared afresh).
+
+        For an explicit grant (:mod:`teletwin.link.control`): a commander that released, or
+        went away, and asked again is granted by the arbiter, and its commands must then be
+        taken, not dropped as ``old_session``. The caller drops what the session sent before
+        it asked (the site server compares stamps with its request's): nothing from before
+        the grant may run.
+        """
+        self._left_sessions.discard(session_id)
 
     @property
     def current(self) -> Command | None:

@@ -21,10 +21,12 @@ only the commander its :class:`~teletwin.link.control.ControlArbiter` granted re
 guard, announces who commands (``control.commander``, with this process's epoch) when it
 changes and once a second, holds the arm at every change, and starts its clock estimate
 afresh for the new commander's clock (a station answers the site's ``time.request`` only
-while it commands). It takes only the commander's echoes (they carry its session id, which
-the announcement does not give away) and, while it compares clocks itself, no command of
-the commander before the first echo (``clock_not_compared``): until then it would read the
-command's stamps as site times.
+while it commands). A commander's commands count from its ``control.request`` on: one
+stamped before it is dropped (``before_request``), so a commander that released and asks
+again gets the arm, and nothing it sent before. It takes only the commander's echoes (they
+carry its session id, which the announcement does not give away) and, while it compares
+clocks itself, no command of the commander before the first echo (``clock_not_compared``):
+until then it would read the command's stamps as site times.
 """
 
 from __future__ import annotations
@@ -157,6 +159,7 @@ class SiteServer:
             ControlArbiter(site_epoch=site_epoch) if self.config.explicit_control else None
         )
         self._next_announce_s = -math.inf
+        self._granted_t_s = -math.inf  # the commander's request, its clock
 
     def _next_seq(self, kind: str) -> int:
         self._seq[kind] += 1
@@ -177,6 +180,10 @@ class SiteServer:
         # the command (its seq, t_s and the watchdog).
         if self.arbiter is not None and not self.arbiter.allows(cmd):
             self.rejected["not_commander"] += 1
+            return
+        if self.arbiter is not None and cmd.t_s < self._granted_t_s:
+            # stamped before its grant's request (in flight since it last commanded)
+            self.rejected["before_request"] += 1
             return
         if self.arbiter is not None and self._sync_decides and self.sync.estimate is None:
             # its stamps would be read as site times: an expired command could look alive
@@ -212,6 +219,10 @@ class SiteServer:
                 return
             if self.arbiter.handle(ev):
                 self._commander_changed(now_s)
+                c = self.arbiter.commander
+                if c is not None:  # granted: its commands count from this request on
+                    self._granted_t_s = ev.t_s
+                    self.guard.readmit(c.session_id)
             else:
                 self._next_announce_s = -math.inf  # tell the asker at once what stands
         elif ev.name == TIME_REQUEST:
