@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -110,6 +111,37 @@ def test_each_side_sees_the_other_come_and_go() -> None:
         assert st.last_change_s is not None and st.last_change_s <= clock.now_s()
         with pytest.raises(LinkError, match=r"a master still absent after 0\.2 s"):
             site.wait(alive=True, timeout_s=0.2)
+        site.close()
+
+
+def test_another_master_cannot_fake_the_commanders_departure_with_a_token_of_its_name() -> None:
+    # The site frees its commander when the token alive/master/<name> goes. A second master
+    # may declare tokens on alive/master/* (the ACL allows it); declaring one under the
+    # commander's name and withdrawing it must not make the commander look gone: Zenoh
+    # withdraws a key only when its last token goes.
+    port = free_port()
+    keys = SiteKeys("p2")
+    clock = WallClock()
+    with open_zenoh_session(build_zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as s_site:
+        site = Presence(s_site, keys, role="site", clock=clock)
+        ann_session, bo_session = master_session(port), master_session(port)
+        Presence(ann_session, keys, role="master", clock=clock, name="ann")
+        Presence(bo_session, keys, role="master", clock=clock, name="ann")  # the fake
+        Presence(bo_session, keys, role="master", clock=clock, name="bo")
+        ann, bo = keys.alive_master("ann"), keys.alive_master("bo")
+        deadline = time.monotonic() + 20.0
+        while site.state().present != (ann, bo) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert site.state().present == (ann, bo)
+        bo_session.close()  # both of bo's tokens go together
+        deadline = time.monotonic() + 10.0
+        while bo in site.state().present and time.monotonic() < deadline:
+            time.sleep(0.01)
+        st = site.state()
+        assert st.present == (ann,) and st.lost == 1
+        ann_session.close()
+        st = site.wait(alive=False, timeout_s=10.0)
+        assert st.lost == 2
         site.close()
 
 
