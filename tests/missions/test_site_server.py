@@ -623,3 +623,32 @@ def test_a_commander_that_released_and_asks_again_commands_but_nothing_from_befo
     _command_for(s, st, p_b, 1.5)
     tcp = s.site.observe().T_world_tcp.translation()
     assert np.linalg.norm(tcp - p_b) < 0.005 and not s.server.state().holding
+
+
+def test_a_flood_of_valid_commands_moves_the_arm_no_faster_than_the_speed_limit() -> None:
+    # Ten commands a millisecond (10 kHz, ten times the master's rate), each valid and in
+    # order, for a target 0.2 m away: every one is taken (the newest wins), and the arm's
+    # anchor still moves at the site's speed limit (0.3 m/s), so the TCP cannot jump.
+    s = _session()
+    s.run_for(0.2)
+    home = s.world.scene.robot.home_tcp_world()
+    target = home + np.array([0.0, 0.2, 0.0])
+    from teletwin.sim import GuardLimits
+
+    limit_m_s = GuardLimits().max_speed_m_s  # the site's (Session builds it with the defaults)
+    assert limit_m_s == 0.3
+    seq = 0
+    start = s.site.observe().T_world_tcp.translation()
+    for k in range(2000):
+        if k < 1000:
+            for _ in range(10):
+                s.link.master.send(_command(s, seq, target))
+                seq += 1
+        s.step()
+        if k == 349:  # 0.3 s after the first ones landed (delay 0.05 s)
+            moved = np.linalg.norm(s.site.observe().T_world_tcp.translation() - start)
+            assert moved <= limit_m_s * 0.3 + 0.005
+    g = s.server.guard.stats()
+    assert g.accepted == 10_000 and g.dropped_total == 0
+    tcp = s.site.observe().T_world_tcp.translation()
+    assert np.linalg.norm(tcp - target) < 0.005  # got there, at the limit's pace
