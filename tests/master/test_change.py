@@ -12,8 +12,15 @@ import pytest
 
 from teletwin.camera import Camera, Intrinsics, add_kinect_noise, look_at, sigma_z_total_m
 from teletwin.errors import MasterError
-from teletwin.master.change import ChangeOptions, compare_depth, detect_changes
+from teletwin.master.change import (
+    Capsule,
+    ChangeOptions,
+    compare_depth,
+    detect_changes,
+    robot_capsules,
+)
 from teletwin.render import Mesh, render_depth
+from teletwin.scene import forward_kinematics, load_world
 
 K = Intrinsics(580.0, 580.0, 319.5, 239.5, 640, 480)
 CAMERA = Camera("kinect", K, look_at([0.55, -0.45, 0.55], [0.0, 0.0, 0.03]))  # 0.9 m away
@@ -126,3 +133,57 @@ def test_moves_of_three_centimetres_are_found_in_every_seed() -> None:
         world = [TABLE, _box("crate", to, (0.10, 0.08, 0.08)), BLOCK]
         report = detect_changes(_frame(world, seed), TWIN, CAMERA)
         assert [(f.kind, f.object) for f in report.findings] == [("moved", "crate")], seed
+
+
+# The twin's meshes leave out the floor and the arm; the site's frame shows both.
+SMALL_TABLE = _box("table", (0.0, 0.0, -0.01), (0.4, 0.4, 0.02))
+FLOOR_Z_M = -0.6
+FLOOR = _box("floor", (0.0, 0.0, FLOOR_Z_M - 0.05), (8.0, 8.0, 0.1))
+COLUMN = _box("column", (-0.15, -0.15, 0.15), (0.08, 0.08, 0.3))  # an arm's upright link
+
+
+def test_the_floor_is_unmodelled_until_the_twin_is_given_it() -> None:
+    twin = [SMALL_TABLE, CRATE]
+    frame = _frame([*twin, FLOOR], 4)
+    without = detect_changes(frame, twin, CAMERA)
+    assert without.of_kind("unmodelled")  # the floor around the small table
+    assert all(abs(f.position_world_m[2] - FLOOR_Z_M) < 0.02 for f in without.findings)
+    report = detect_changes(frame, twin, CAMERA, floor_z_m=FLOOR_Z_M)
+    assert report.findings == ()
+    # The floor is compared, not skipped: it is most of the image.
+    assert report.compared.sum() > 150_000
+    # A newcomer on the floor is still found.
+    crate2 = _box("bottle", (-0.4, -0.1, FLOOR_Z_M + 0.05), (0.05, 0.05, 0.10))
+    found = detect_changes(_frame([*twin, FLOOR, crate2], 5), twin, CAMERA, floor_z_m=FLOOR_Z_M)
+    assert [f.kind for f in found.findings] == ["unmodelled"]
+    np.testing.assert_allclose(found.findings[0].position_world_m, (-0.4, -0.1, -0.55), atol=0.04)
+
+
+def test_readings_on_the_arm_are_not_compared() -> None:
+    frame = _frame([*TWIN, COLUMN], 6)
+    without = detect_changes(frame, TWIN, CAMERA).findings
+    assert without and all(f.kind == "unmodelled" for f in without)
+    for f in without:  # the column's visible parts (the block splits its silhouette)
+        assert np.all(np.abs(f.position_world_m - [-0.15, -0.15, 0.15]) <= [0.05, 0.05, 0.16])
+    arm = (Capsule((-0.15, -0.15, 0.0), (-0.15, -0.15, 0.3), 0.08),)
+    report = detect_changes(frame, TWIN, CAMERA, robot=arm)
+    assert report.findings == ()
+    # Only readings inside the capsule are left out: the crate behind it is still compared.
+    assert report.compared[render_depth([CRATE], CAMERA).depth_m > 0].mean() > 0.8
+
+
+def test_the_arms_capsules_run_along_its_links() -> None:
+    spec = load_world("unknown-object").scene.robot
+    q = np.array([0.3, 0.4, 0.9, -0.2])
+    caps = robot_capsules(spec, q)
+    frames = forward_kinematics(spec, q).as_matrix()[:, :3, 3]
+    assert len(caps) == 4
+    np.testing.assert_allclose(caps[0].a_world_m, spec.base_matrix[:3, 3])
+    for c, a, b in zip(caps[1:], frames[1:4], frames[2:5], strict=True):
+        np.testing.assert_allclose(c.a_world_m, a)
+        np.testing.assert_allclose(c.b_world_m, b)
+    # Points on each link's axis are inside; a point 0.3 m off the forearm is not.
+    mid = 0.5 * (frames[2] + frames[3])
+    assert caps[2].contains(mid[None])[0]
+    off = mid + np.array([0.0, 0.0, 0.3])
+    assert not any(c.contains(off[None])[0] for c in caps)

@@ -1,11 +1,13 @@
 """The master side: phantom robot, virtual interaction force, hand-controller interface."""
 
 from teletwin.master.change import (
+    Capsule,
     ChangeFinding,
     ChangeOptions,
     ChangeReport,
     compare_depth,
     detect_changes,
+    robot_capsules,
 )
 from teletwin.master.contact import (
     Box,
@@ -51,6 +53,7 @@ __all__ = [
     "BallContact",
     "BlendedTsdfContact",
     "Box",
+    "Capsule",
     "ChangeFinding",
     "ChangeOptions",
     "ChangeReport",
@@ -85,6 +88,7 @@ __all__ = [
     "penalty_force_n",
     "rehearse",
     "repose_object",
+    "robot_capsules",
     "saturate",
     "tsdf_penalty",
 ]

@@ -10,7 +10,11 @@ and disparity quantisation (Nguyen et al. 2012; :func:`teletwin.camera.sigma_z_t
 
 Pixels within ``edge_px`` of a depth discontinuity of the twin's image are not compared (a
 sub-pixel calibration error there is a metre of residual), nor pixels without a reading.
-Where the twin has no surface at all, any reading is *closer*.
+Where the twin has no surface at all, any reading is *closer*. Two things the twin's meshes
+leave out can be given so that they are not reported as unmodelled: the site's floor (a
+horizontal plane, rendered into the twin's depth where no mesh is) and the arm at its
+measured joints (readings within its links' capsules, :func:`robot_capsules`, are not
+compared).
 
 Findings, from the connected components (8-neighbour) of those masks:
 
@@ -35,13 +39,76 @@ from scipy import ndimage
 from teletwin.camera import Camera, sigma_z_total_m
 from teletwin.errors import MasterError
 from teletwin.render import DepthRender, Mesh, render_depth
+from teletwin.scene import RobotSpec, forward_kinematics
 
-__all__ = ["ChangeFinding", "ChangeOptions", "ChangeReport", "compare_depth", "detect_changes"]
+__all__ = [
+    "Capsule",
+    "ChangeFinding",
+    "ChangeOptions",
+    "ChangeReport",
+    "compare_depth",
+    "detect_changes",
+    "robot_capsules",
+]
 
 FloatArray = npt.NDArray[np.float64]
 ChangeKind = Literal["moved", "missing", "unmodelled"]
 
 _EDGE_JUMP_FRACTION = 0.04  # a neighbour this much nearer/farther (of the depth) is an edge
+# Radii of the arm's capsules from its mount up (pedestal, upper arm, forearm, hand + gripper):
+# the simulated arm's geoms (0.09, 0.04, 0.033, 0.028 m; the gripper 0.06 wide with open
+# fingers) plus 3 cm for the Kinect's noise and the delayed joints of a still arm.
+_ROBOT_RADII_M = (0.12, 0.07, 0.065, 0.10)
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """Points within ``radius_m`` of the segment from ``a_world_m`` to ``b_world_m``."""
+
+    a_world_m: tuple[float, float, float]
+    b_world_m: tuple[float, float, float]
+    radius_m: float
+
+    def contains(self, p_world_m: FloatArray) -> npt.NDArray[np.bool_]:
+        """(N,) which of the (N, 3) points lie inside."""
+        a, b = np.asarray(self.a_world_m), np.asarray(self.b_world_m)
+        ab = b - a
+        t = np.clip(((p_world_m - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+        d = p_world_m - (a + t[:, None] * ab)
+        return np.einsum("ij,ij->i", d, d) <= self.radius_m**2
+
+
+def robot_capsules(spec: RobotSpec, q_rad: npt.ArrayLike) -> tuple[Capsule, ...]:
+    """The arm at joints ``q_rad`` as capsules along its links, for :func:`compare_depth`.
+
+    From the mount (the pedestal's foot) to the shoulder, shoulder to elbow, elbow to wrist
+    and wrist to the TCP, each as wide as that link of the arm with room for the gripper,
+    the sensor's noise and a few mm of lag in the delayed joints.
+    """
+    frames = forward_kinematics(spec, q_rad).as_matrix()[:, :3, 3]
+    mount = spec.base_matrix[:3, 3]
+    ends = [mount, frames[1], frames[2], frames[3], frames[4]]
+
+    def xyz(p: FloatArray) -> tuple[float, float, float]:
+        return float(p[0]), float(p[1]), float(p[2])
+
+    return tuple(
+        Capsule(xyz(a), xyz(b), r)
+        for a, b, r in zip(ends[:-1], ends[1:], _ROBOT_RADII_M, strict=True)
+    )
+
+
+def _floor_depth(camera: Camera, floor_z_m: float) -> FloatArray:
+    """(H, W) camera-z depth of the plane z = floor_z_m along each pixel's ray; 0 = not seen."""
+    h, w = camera.intrinsics.height, camera.intrinsics.width
+    vv, uu = np.mgrid[0:h, 0:w]
+    pixels = np.stack([uu, vv], axis=-1).astype(np.float64)
+    rays_world = camera.T_world_camera.rotation().apply(camera.intrinsics.rays(pixels))
+    origin_z = float(camera.T_world_camera.translation()[2])
+    dz = rays_world[..., 2]  # the rays have camera z = 1, so t along them is camera z
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (floor_z_m - origin_z) / dz
+    return np.where(np.isfinite(t) & (t > 0), t, 0.0)
 
 
 @dataclass(frozen=True)
@@ -170,6 +237,8 @@ def compare_depth(
     camera: Camera,
     *,
     options: ChangeOptions | None = None,
+    floor_z_m: float | None = None,
+    robot: Sequence[Capsule] = (),
 ) -> ChangeReport:
     """Compare a measured depth frame with the twin's rendered depth from the same camera.
 
@@ -178,6 +247,10 @@ def compare_depth(
         twin: the twin's depth from ``camera`` (:func:`teletwin.render.render_depth`).
         camera: the calibrated depth camera (its pose places findings in the world).
         options: thresholds.
+        floor_z_m: the site's floor, the plane z = floor_z_m of the world, seen where no
+            mesh of the twin is (None: the twin has no floor).
+        robot: the arm (:func:`robot_capsules` at its measured joints); readings inside
+            are not compared.
 
     Raises:
         MasterError: the frame and the render differ in size, or the frame has NaN.
@@ -192,9 +265,18 @@ def compare_depth(
         )
     if not np.all(np.isfinite(d)):
         raise MasterError("compare_depth: the measured depth has NaN/inf; invalid must be 0")
+    if floor_z_m is not None:
+        e = np.where(e > 0, e, _floor_depth(camera, floor_z_m))
     has_reading = d > 0
     has_model = e > 0
     compared = has_reading & ~_depth_edges(e, opt.edge_px)
+    if robot:
+        vr, ur = np.nonzero(compared)
+        p = camera.back_project(np.stack([ur, vr], axis=1).astype(np.float64), d[vr, ur])
+        inside = np.zeros(len(p), dtype=bool)
+        for c in robot:
+            inside |= c.contains(p)
+        compared[vr[inside], ur[inside]] = False
     sigma = np.sqrt(sigma_z_total_m(np.where(has_model, e, d)) ** 2 + opt.sigma_model_m**2)
     residual = np.where(compared & has_model, d - e, 0.0)
     z = np.where(compared & has_model, residual / sigma, 0.0)
@@ -264,6 +346,15 @@ def detect_changes(
     camera: Camera,
     *,
     options: ChangeOptions | None = None,
+    floor_z_m: float | None = None,
+    robot: Sequence[Capsule] = (),
 ) -> ChangeReport:
     """Render the twin's ``meshes`` from ``camera`` and :func:`compare_depth` the frame with it."""
-    return compare_depth(measured_depth_m, render_depth(meshes, camera), camera, options=options)
+    return compare_depth(
+        measured_depth_m,
+        render_depth(meshes, camera),
+        camera,
+        options=options,
+        floor_z_m=floor_z_m,
+        robot=robot,
+    )

@@ -62,11 +62,13 @@ from teletwin.errors import TeletwinError
 from teletwin.geometry import SE3
 from teletwin.link import RgbdFrame
 from teletwin.master import (
+    Capsule,
     ChangeReport,
     Plan,
     Waypoint,
     detect_changes,
     repose_object,
+    robot_capsules,
 )
 from teletwin.missions.common import AnySession, MissionSettings, park_plan, run_in_session
 from teletwin.missions.grasp_force import GraspForce, felt_width_m, turns_in_grip
@@ -205,6 +207,15 @@ def _region_box(
     hi = np.percentile(pts, 99, axis=0) + _MARGIN_M
     lo[2] = support_z + 0.003  # the table's own surface stays out of the object's volume
     return lo, hi
+
+
+def _surroundings(session: AnySession) -> tuple[float, tuple[Capsule, ...]]:
+    """What the twin's meshes leave out, for change detection: the floor, the plane the arm's
+    pedestal stands on, and the arm at its last measured joints (still: it is parked)."""
+    robot = session.twin.scene.robot
+    st = session.station.state
+    arm = robot_capsules(robot, st.q_rad) if st is not None else ()
+    return float(robot.base_matrix[2, 3]), arm
 
 
 def _intrinsics(frame: RgbdFrame) -> Intrinsics:
@@ -653,7 +664,8 @@ def _unknown_object(
     intr = _intrinsics(frames[0])
     depths = [np.asarray(fr.depth_m(), dtype=np.float64) for fr in frames]
     twin_meshes = scene_meshes(session.twin.scene)
-    first = detect_changes(depths[0], twin_meshes, camera)
+    floor_z_m, arm = _surroundings(session)
+    first = detect_changes(depths[0], twin_meshes, camera, floor_z_m=floor_z_m, robot=arm)
     metrics["changes_first_frame"] = [str(f) for f in first.findings]
     region = object_region(first, depths[0], camera, session.twin.scene)
     if region is None:
@@ -704,7 +716,10 @@ def _unknown_object(
         if nxt:
             fr4 = nxt[0]
             d4 = np.asarray(fr4.depth_m(), dtype=np.float64)
-            report4 = detect_changes(d4, scene_meshes(session.twin.scene), camera)
+            floor_z_m, arm = _surroundings(session)
+            report4 = detect_changes(
+                d4, scene_meshes(session.twin.scene), camera, floor_z_m=floor_z_m, robot=arm
+            )
             found = [f for f in report4.of_kind("moved") if f.object == MOVED_OBJECT]
             moved["detected_in_frame"] = 1 if found else None
             moved["findings"] = [str(f) for f in report4.findings]
