@@ -16,7 +16,7 @@ import pytest
 
 from teletwin.cli.main import main
 from teletwin.errors import RecordError
-from teletwin.missions import MissionSettings, replay_run, run_missions
+from teletwin.missions import replay_run
 
 pytestmark = pytest.mark.slow
 
@@ -26,10 +26,10 @@ def _text(metrics: dict) -> str:
 
 
 @pytest.fixture(scope="module")
-def live(tmp_path_factory) -> tuple[Path, dict]:
-    out = tmp_path_factory.mktemp("live")
-    run_missions(["smoke-lever", "space-ball"], MissionSettings(seed=0, record=True), out_dir=out)
-    return out, json.loads((out / "metrics.json").read_text())
+def live(recorded_run) -> tuple[Path, dict]:
+    # run_missions(["smoke-lever", "space-ball"], seed 0, recorded): test_smoke_lever and
+    # test_space_ball judge the same run
+    return recorded_run(["smoke-lever", "space-ball"], 0)
 
 
 @pytest.mark.parametrize("name", ["smoke-lever", "space-ball"])
@@ -62,11 +62,10 @@ def test_the_replayed_metrics_equal_the_live_ones(live, tmp_path, name):
 
 
 @pytest.fixture(scope="module")
-def live_unknown(tmp_path_factory) -> tuple[Path, dict]:
-    # Not in the default demo (seed 0 does not lift its mug): its metrics must replay anyway.
-    out = tmp_path_factory.mktemp("live_unknown")
-    run_missions(["unknown-object"], MissionSettings(seed=0, record=True), out_dir=out)
-    return out, json.loads((out / "metrics.json").read_text())
+def live_unknown(recorded_run) -> tuple[Path, dict]:
+    # Not in the default demo; run_missions(["unknown-object"], seed 0, recorded), the run
+    # test_unknown_object judges for seed 0
+    return recorded_run(["unknown-object"], 0)
 
 
 def test_unknown_objects_replayed_metrics_equal_the_live_ones(live_unknown, tmp_path):

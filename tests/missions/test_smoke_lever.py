@@ -14,9 +14,11 @@ pytestmark = pytest.mark.slow  # each run is a whole mission: ~20 s here
 
 
 @pytest.fixture(scope="module")
-def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
-    out = tmp_path_factory.mktemp("smoke-lever")
-    return run_smoke_lever(load_world("smoke-lever"), MissionSettings(seed=0, out_dir=out)), out
+def calibrated(recorded_run) -> tuple[dict, Path]:
+    # The mission on seed 0 with its figures, as `teletwin demo` runs it (run_missions,
+    # recorded): the run test_replay replays, made once for both.
+    out, metrics = recorded_run(["smoke-lever", "space-ball"], 0)
+    return metrics["smoke-lever"], out / "smoke-lever"
 
 
 def test_the_lever_is_pulled_and_the_fan_switched_on_through_the_twin(calibrated) -> None:

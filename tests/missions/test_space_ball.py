@@ -11,9 +11,11 @@ from teletwin.scene import load_world
 
 
 @pytest.fixture(scope="module")
-def streamed(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
-    out = tmp_path_factory.mktemp("space-ball")
-    return run_space_ball(load_world("space-ball"), MissionSettings(seed=0, out_dir=out)), out
+def streamed(recorded_run) -> tuple[dict, Path]:
+    # The mission on seed 0 with its figures, as `teletwin demo` runs it (run_missions,
+    # recorded): the run test_replay replays, made once for both.
+    out, metrics = recorded_run(["smoke-lever", "space-ball"], 0)
+    return metrics["space-ball"], out / "space-ball"
 
 
 @pytest.mark.slow

@@ -281,10 +281,13 @@ def test_a_mug_whose_hidden_side_is_wider_is_felt_and_its_force_follows_the_site
     [(0, "mug"), (11, "bracket")],  # the handle hidden behind the mug; the sheet turned 46°
 )
 def test_a_mug_by_its_rim_and_a_turned_bracket_by_its_sheet_are_lifted(
-    seed: int, shape: str
+    recorded_run, seed: int, shape: str
 ) -> None:
     m = get_mission("unknown-object")
-    r = m.run(m.world(seed), MissionSettings(seed=seed))
+    if seed == 0:  # the recorded run test_replay replays (run_missions), made once for both
+        r = recorded_run(["unknown-object"], 0)[1]["unknown-object"]
+    else:
+        r = m.run(m.world(seed), MissionSettings(seed=seed))
     assert r["object"] == shape
     g = r["grasp"]
     if shape == "mug":  # the pads' lower edges 12 mm below the rim, the TCP above it
