@@ -594,11 +594,13 @@ def test_a_site_that_compares_clocks_takes_no_command_before_it_has_compared_the
     assert s.server.guard.stats().accepted >= 95 and not s.server.state().holding
 
 
-def test_a_commander_that_released_and_asks_again_commands_but_nothing_from_before() -> None:
-    # A console releases control, then takes it again with the same session: the site grants
-    # it and says so, so its commands must move the arm (they were all dropped as
-    # old_session: "you command" and the arm never moved). A command it stamped before it
-    # asked again (one still in flight) must not run after the grant.
+@pytest.mark.parametrize("how", ["released", "declared_gone"])
+def test_a_commander_that_released_and_asks_again_commands_but_nothing_from_before(how) -> None:
+    # A console releases control (or the site declared it gone: its token went), then takes
+    # it again with the same session: the site grants it and says so, so its commands must
+    # move the arm (they were all dropped as old_session: "you command" and the arm never
+    # moved). A command it stamped before it asked again (one still in flight) must not run
+    # after the grant, nor any it sends before it asks.
     s = _explicit_session()
     st = s.station
     home = s.world.scene.robot.home_tcp_world()
@@ -607,11 +609,17 @@ def test_a_commander_that_released_and_asks_again_commands_but_nothing_from_befo
     assert st.request_control("ann")
     s.run_for(0.2)
     _command_for(s, st, p_a, 1.0)
-    st.release_control()
+    if how == "released":
+        st.release_control()
+    else:
+        s.server.master_gone("ann")
     s.run_for(0.2)
     assert st.control is not None and st.control.commander is None
     early = replace(_command(s, 100_000, p_b, ttl_s=5.0), session_id=st.session_id)
+    refused = s.server.rejected["not_commander"]
+    s.link.master.send(replace(early, seq=99_999))  # before it asks: not the commander
     s.run_for(0.1)
+    assert s.server.state().holding and s.server.rejected["not_commander"] == refused + 1
     assert st.request_control("ann")
     s.run_for(0.2)
     assert st.commanding
