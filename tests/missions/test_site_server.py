@@ -8,9 +8,10 @@ import pytest
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
+from teletwin.errors import MissionError
 from teletwin.geometry import SO3
 from teletwin.link.messages import Command
-from teletwin.missions import Session, SessionConfig
+from teletwin.missions import Session, SessionConfig, SiteServerConfig
 from teletwin.scene import load_world
 from teletwin.scene.tcp import tcp_pose
 
@@ -660,3 +661,44 @@ def test_a_flood_of_valid_commands_moves_the_arm_no_faster_than_the_speed_limit(
     assert g.accepted == 10_000 and g.dropped_total == 0
     tcp = s.site.observe().T_world_tcp.translation()
     assert np.linalg.norm(tcp - target) < 0.005  # got there, at the limit's pace
+
+
+def test_an_rgbd_request_to_a_site_without_the_sensor_is_refused_not_fatal() -> None:
+    # smoke-lever's site has stereo cameras only; rendering the frame raised out of the
+    # server's tick, which ended a served site's loop.
+    s = _session()
+    s.station.request("request.rgbd")
+    s.run_for(0.2)
+    assert s.server.rejected["rgbd_unavailable"] == 1
+    before = s.station.state.seq  # type: ignore[union-attr]
+    s.run_for(0.1)
+    assert s.station.state.seq > before  # type: ignore[union-attr]  # still reporting
+
+
+def test_requests_every_tick_get_frames_at_the_request_rate_not_every_tick() -> None:
+    # A master (any with the right to put) asking for an RGB-D frame and a camera image every
+    # 1 ms tick must not make the site render 1,000 frames a second; every request is still
+    # answered, by the next frame at ≤ 30 per second.
+    s = Session(load_world("space-ball"), seed=0, config=SessionConfig(delay_s=0.05))
+    s.run_for(0.1)
+    sent: list[str] = []
+    real_send = s.server.endpoint.send
+
+    def spy(msg):
+        sent.append(type(msg).__name__)
+        return real_send(msg)
+
+    s.server.endpoint.send = spy  # type: ignore[method-assign]
+    t0 = s.now_s
+    while s.now_s < t0 + 0.5:
+        s.station.request("request.rgbd")
+        s.station.request("request.image", camera="left")
+        s.run_for(0.001)
+    s.station.request("request.rgbd")
+    s.run_for(0.2)  # the last request is answered at its slot
+    n_rgbd, n_img = sent.count("RgbdFrame"), sent.count("CameraImage")
+    # 0.5 s of requests + the 50 ms link at 30 per second: 15–17 of each, not 500.
+    assert 14 <= n_rgbd <= 18 and 14 <= n_img <= 18, (n_rgbd, n_img)
+    assert s.server.state().holding is not None  # the loop kept publishing its state
+    with pytest.raises(MissionError, match="request_render_hz"):
+        SiteServerConfig(request_render_hz=0.0)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from teletwin.clock import Clock
-from teletwin.errors import MissionError
+from teletwin.errors import MissionError, TeletwinError
 from teletwin.link import (
     CONTROL_RELEASE,
     CONTROL_REQUEST,
@@ -81,6 +81,11 @@ class SiteServerConfig:
             served to several masters); False follows the first master's session.
         control_announce_hz: ``control.commander`` events per second with
             ``explicit_control``, besides one at every change.
+        request_render_hz: frames rendered on request per second, per camera and for the
+            RGB-D sensor, > 0. A request sooner than that is served at the next slot (all
+            requests in between get that one frame), so a master asking every tick cannot
+            make the site render every tick and slow its loop; streamed cameras are not
+            limited by it.
     """
 
     state_rate_hz: float = 100.0
@@ -91,6 +96,14 @@ class SiteServerConfig:
     clock_sync_rate_hz: float = 2.0
     explicit_control: bool = False
     control_announce_hz: float = 1.0
+    request_render_hz: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.request_render_hz) and self.request_render_hz > 0):
+            raise MissionError(
+                f"SiteServerConfig.request_render_hz must be a rate > 0 per second, got "
+                f"{self.request_render_hz}"
+            )
 
 
 class SiteServer:
@@ -154,6 +167,7 @@ class SiteServer:
         self._executed: Command | None = None
         self._pending_images: list[str] = []
         self._pending_rgbd = False
+        self._next_render_s: dict[str | None, float] = {}  # a camera's or (None) the RGB-D's
         self.last_observation: Observation | None = None
         self.arbiter = (
             ControlArbiter(site_epoch=site_epoch) if self.config.explicit_control else None
@@ -327,15 +341,32 @@ class SiteServer:
         if now >= self._next_state_s:
             self._next_state_s = now + 1.0 / self.config.state_rate_hz
             self.endpoint.send(self.state())
+        streamed: tuple[str, ...] = ()
         if self.config.image_rate_hz > 0 and now >= self._next_image_s:
             self._next_image_s = now + 1.0 / self.config.image_rate_hz
-            self._pending_images.extend(self.config.stream_cameras)
-        for cam in dict.fromkeys(self._pending_images):
-            self.endpoint.send(self.image(cam))
-        self._pending_images.clear()
-        if self._pending_rgbd:
+            streamed = self.config.stream_cameras
+        waiting: list[str] = []
+        for cam in dict.fromkeys([*streamed, *self._pending_images]):
+            if cam in streamed or self._render_due(cam, now):
+                self.endpoint.send(self.image(cam))
+            else:
+                waiting.append(cam)
+        self._pending_images = waiting
+        if self._pending_rgbd and self._render_due(None, now):
             self._pending_rgbd = False
-            self.endpoint.send(self.rgbd())
+            try:
+                frame = self.rgbd()
+            except TeletwinError:  # a site without an RGB-D sensor: refuse it, do not die
+                self.rejected["rgbd_unavailable"] += 1
+            else:
+                self.endpoint.send(frame)
+
+    def _render_due(self, sensor: str | None, now_s: float) -> bool:
+        """Whether a requested frame of ``sensor`` may be rendered now (and book the slot)."""
+        if now_s < self._next_render_s.get(sensor, -math.inf):
+            return False
+        self._next_render_s[sensor] = now_s + 1.0 / self.config.request_render_hz
+        return True
 
     # ----------------------------------------------------------------- reports
     def state(self) -> SiteState:
