@@ -216,12 +216,14 @@ ep = listen_site([f"{proto}/127.0.0.1:{port}"], site_id=site_id, clock=WallClock
 print("ready", flush=True)
 deadline = time.monotonic() + 30.0
 seq = 0
+seqs = set()
 done = False
 while not done and time.monotonic() < deadline:
     for rec in ep.receive():
         cmd = rec.message
         if not isinstance(cmd, Command):
             continue
+        seqs.add(cmd.seq)
         ep.send(SiteState(seq=seq, t_s=time.monotonic(), q_rad=np.zeros(7),
                           qd_rad_per_s=np.zeros(7), T_world_ee=SE3.identity(),
                           gripper_opening_m=0.04, finger_force_n=np.zeros(2),
@@ -230,7 +232,8 @@ while not done and time.monotonic() < deadline:
         seq += 1
         done = cmd.mode == "hold"
     time.sleep(0.005)
-print(f"commands {seq} dropped {ep.decoder.dropped_total}", flush=True)
+print(f"commands {seq} seqs {','.join(map(str, sorted(seqs)))} dropped {ep.decoder.dropped_total}",
+      flush=True)
 time.sleep(0.5)  # let the last state leave before the session closes
 ep.close()
 """
@@ -273,6 +276,14 @@ def exchange(master: ZenohEndpoint, n: int, timeout_s: float = 20.0) -> set[int]
                 echoed.add(rec.message.executed_command_seq)
     master.send(command(n, mode="hold"))
     return echoed
+
+
+def received(out: str) -> tuple[set[int], int]:
+    """The distinct command seqs the site received and its decoder's drops, from its last
+    line. Distinct, not counted: under load the master resends a command until it is echoed."""
+    words = out.splitlines()[-1].split()
+    assert words[0] == "commands" and words[2] == "seqs" and words[4] == "dropped", out
+    return {int(x) for x in words[3].split(",") if x}, int(words[5])
 
 
 def stop(proc: subprocess.Popen[str]) -> str:
@@ -369,7 +380,7 @@ def test_a_wrong_password_is_refused_at_connect_and_the_right_one_exchanges(
         assert exchange(master, 3) == {0, 1, 2}
         out = stop(site)
     assert "Invalid password" in out
-    assert out.splitlines()[-1] == "commands 4 dropped 0"
+    assert received(out) == ({0, 1, 2, 3}, 0)
 
 
 @pytest.mark.slow  # a site in its own OS process
@@ -451,7 +462,7 @@ def test_acl_lets_only_the_commander_command_and_the_observer_only_watch(
         }
         assert guest.receive() == []  # the guest may not even watch
     # The site received exactly the commander's 3 commands and its "hold": nothing else.
-    assert out.splitlines()[-1] == "commands 4 dropped 0"
+    assert received(out) == ({0, 1, 2, 3}, 0)
     assert watched and watched <= {0, 1, 2, 3}  # the observer saw the commander's echoes
 
 
@@ -486,4 +497,4 @@ def test_over_tls_a_master_with_the_deployments_certificates_commands_and_anothe
         with connect_master(site_ep, tls_dir=deployment, timeout_s=20.0, **connect) as master:
             assert exchange(master, 2) == {0, 1}
             out = stop(site)
-        assert out.splitlines()[-1] == "commands 3 dropped 0", (site_ep, out)
+        assert received(out) == ({0, 1, 2}, 0), (site_ep, out)
