@@ -86,9 +86,11 @@ def sites() -> Iterator[list[Site]]:
         s.kill()
 
 
-def _master(endpoint: str, name: str, **kw) -> RemoteSession:
+def _master(endpoint: str, name: str, note=None, **kw) -> RemoteSession:
     site = RemoteSite(endpoint, site_id="t", name=name, connect_timeout_s=30.0, **kw)
-    return RemoteSession(load_world("smoke-lever"), site, seed=0, config=SessionConfig(delay_s=0.1))
+    return RemoteSession(
+        load_world("smoke-lever"), site, seed=0, config=SessionConfig(delay_s=0.1), note=note
+    )
 
 
 def _drive(masters: list[RemoteSession], seconds: float, *, to=None, by=None) -> None:
@@ -110,14 +112,23 @@ def _tcp(m: RemoteSession) -> np.ndarray:
 
 def test_one_master_commands_the_other_observes_until_control_is_handed_over(sites) -> None:
     sites.append(site := Site("smoke-lever", free_port()))
-    ann = _master(site.endpoint, "ann")
-    bo = _master(site.endpoint, "bo")
+    said_ann: list[str] = []
+    said_bo: list[str] = []
+    ann = _master(site.endpoint, "ann", note=said_ann.append)
+    bo = _master(site.endpoint, "bo", note=said_bo.append)
     try:
         ann.start()
         assert ann.station.commanding
+        # What the operator reads while it connects (a remote demo was silent for seconds).
+        assert said_ann == [
+            f"connecting to the site at {site.endpoint} (waiting up to 30 s)",
+            "connected: asking the site for control",
+            "commanding the site; comparing the two clocks",
+        ]
         with pytest.raises(LinkError, match="commanded by 'ann'"):
             bo.start()  # it may not take control from a live commander ...
         bo.start(take_control=False)  # ... it observes
+        assert said_bo[-1] == "connected: observing the site"
         assert bo.station.control is not None and bo.station.control.commander is not None
         assert bo.station.control.commander.name == "ann" and not bo.station.commanding
         home = ann.world.scene.robot.home_tcp_world()

@@ -131,6 +131,8 @@ class RemoteSession(SessionSteps):
         self._sleep = sleep
         self._note = note or (lambda _text: None)
         self.name = site.master_name()
+        wait_s = site.connect_timeout_s
+        self._note(f"connecting to the site at {site.endpoint} (waiting up to {wait_s:g} s)")
         self.zenoh: ZenohEndpoint = connect_master(
             site.endpoint,
             site_id=site.site_id,
@@ -203,9 +205,12 @@ class RemoteSession(SessionSteps):
         self._wait(lambda: self.station.control is not None, timeout_s, "said who commands")
         if not take_control:
             self._wait(lambda: self.station.state is not None, timeout_s, "sent its state")
+            self._note("connected: observing the site")
             return
         if not self.station.commanding:
+            self._note("connected: asking the site for control")
             self._wait(self._ask_control, timeout_s, "granted control to this master")
+        self._note("commanding the site; comparing the two clocks")
         self._wait(self._clocks_compared, timeout_s, "compared its clock with this master's")
         self._wait(lambda: self.station.state is not None, timeout_s, "sent its state")
         if self._eval is not None:
