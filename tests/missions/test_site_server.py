@@ -465,12 +465,9 @@ def _heard_integers(s: Session) -> list[int]:
     )
 
 
-def test_a_second_master_cannot_command_or_release_with_what_the_site_announces() -> None:
-    # Every master hears who commands; a second authenticated master (allowed to put on the
-    # command keys, not granted control) must learn nothing from it that makes the site take
-    # its commands or its release as the commander's.
-    from teletwin.link import CONTROL_RELEASE, Event
-
+def _ann_commanding_toward_a() -> tuple[Session, np.ndarray, np.ndarray]:
+    """An explicit site whose commander "ann" has driven 1 s toward p_a; p_a and p_b, 6 cm
+    either side of home."""
     s = _explicit_session()
     st = s.station
     home = s.world.scene.robot.home_tcp_world()
@@ -479,6 +476,17 @@ def test_a_second_master_cannot_command_or_release_with_what_the_site_announces(
     assert st.request_control("ann")
     s.run_for(0.2)
     _command_for(s, st, p_a, 1.0)
+    return s, p_a, p_b
+
+
+def test_a_second_master_cannot_command_or_release_with_what_the_site_announces() -> None:
+    # Every master hears who commands; a second authenticated master (allowed to put on the
+    # command keys, not granted control) must learn nothing from it that makes the site take
+    # its commands or its release as the commander's.
+    from teletwin.link import CONTROL_RELEASE, Event
+
+    s, p_a, p_b = _ann_commanding_toward_a()
+    st = s.station
     heard = _heard_integers(s)
     assert len(heard) >= 2  # the commander's identity and the epoch
     arbiter = s.server.arbiter
@@ -602,14 +610,8 @@ def test_a_commander_that_released_and_asks_again_commands_but_nothing_from_befo
     # move the arm (they were all dropped as old_session: "you command" and the arm never
     # moved). A command it stamped before it asked again (one still in flight) must not run
     # after the grant, nor any it sends before it asks.
-    s = _explicit_session()
+    s, p_a, p_b = _ann_commanding_toward_a()
     st = s.station
-    home = s.world.scene.robot.home_tcp_world()
-    p_a, p_b = home + np.array([0.0, 0.06, 0.0]), home + np.array([0.0, -0.06, 0.0])
-    s.run_for(0.2)
-    assert st.request_control("ann")
-    s.run_for(0.2)
-    _command_for(s, st, p_a, 1.0)
     if how == "released":
         st.release_control()
     else:
