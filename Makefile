@@ -23,13 +23,19 @@ $(VENV)/.stamp-base: pyproject.toml | $(PY)
 demo: $(VENV)/.stamp-base
 	$(VENV)/bin/teletwin demo
 
+# Two pytest-xdist workers, each test file on one worker (its module fixtures made once): the
+# missions and sites are one core each, the two-process and browser tests mostly wait.
+# `make test PYTEST_WORKERS=0` runs it in one process.
+PYTEST_WORKERS ?= 2
+PYTEST_XDIST   := -n $(PYTEST_WORKERS) --dist loadfile
+
 # Everything, the end-to-end missions and the browser tests included (what CI runs).
 test: $(VENV)/.stamp-test,console
-	$(PY) -m pytest
+	$(PY) -m pytest $(PYTEST_XDIST)
 
 # Without the tests marked slow (whole missions, a real browser): under a minute.
 test-fast: $(VENV)/.stamp-test,console
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest $(PYTEST_XDIST) -m "not slow"
 
 bench: $(VENV)/.stamp-bench
 	$(PY) -m bench
