@@ -23,19 +23,21 @@ $(VENV)/.stamp-base: pyproject.toml | $(PY)
 demo: $(VENV)/.stamp-base
 	$(VENV)/bin/teletwin demo
 
-# Two pytest-xdist workers, each test file on one worker (its module fixtures made once): the
-# missions and sites are one core each, the two-process and browser tests mostly wait.
-# `make test PYTEST_WORKERS=0` runs it in one process.
-PYTEST_WORKERS ?= 2
-PYTEST_XDIST   := -n $(PYTEST_WORKERS) --dist loadfile
+# pytest-xdist workers, each test file on one worker (its module fixtures made once).
+# `make test` (what CI runs) is one process by default: its two-process, browser and
+# real-time tests hold 1 s liveliness leases and 1 kHz loops, and beside a second worker's
+# mission on 2 cores a lease can lapse. `make test PYTEST_WORKERS=2` takes about 6 min
+# instead of 11 on a quiet 2-core machine; `make test-fast` (none of those tests) uses 2.
+PYTEST_WORKERS ?= 0
+PYTEST_XDIST    = -n $(1) --dist loadfile
 
 # Everything, the end-to-end missions and the browser tests included (what CI runs).
 test: $(VENV)/.stamp-test,console
-	$(PY) -m pytest $(PYTEST_XDIST)
+	$(PY) -m pytest $(call PYTEST_XDIST,$(PYTEST_WORKERS))
 
 # Without the tests marked slow (whole missions, a real browser): under a minute.
 test-fast: $(VENV)/.stamp-test,console
-	$(PY) -m pytest $(PYTEST_XDIST) -m "not slow"
+	$(PY) -m pytest $(call PYTEST_XDIST,2) -m "not slow"
 
 bench: $(VENV)/.stamp-bench
 	$(PY) -m bench
