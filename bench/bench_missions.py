@@ -95,6 +95,22 @@ def _by_kind(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _findings(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Change detection's findings per seed: all of the first frame's (the object's parts and
+    anything else), and the "unmodelled" ones after the move, when the object is in the twin
+    (every one of those is spurious: the floor, the arm, or noise)."""
+    first = [len(r.get("changes_first_frame", [])) for r in runs]
+    after = [
+        sum("unmodelled" in f for f in (r.get("moved_object") or {}).get("findings", []))
+        for r in runs
+    ]
+    return {
+        "first_frame_findings_per_seed": first,
+        "unmodelled_after_the_move_per_seed": after,
+        "unmodelled_after_the_move_total": sum(after),
+    }
+
+
 def unknown_object_main(seeds: int = 20) -> dict[str, Any]:
     """Issue 14's mission over ``seeds`` seeded worlds, with and without live updating."""
     rng = range(seeds)
@@ -116,6 +132,7 @@ def unknown_object_main(seeds: int = 20) -> dict[str, Any]:
         },
         "summary": summary,
         "force_by_kind": {k: _by_kind(v) for k, v in groups.items()},
+        "findings": {k: _findings(v) for k, v in groups.items()},
         "felt_width_mm": {
             str(r["seed"]): (r.get("felt") or {}).get("width_m") and 1000 * r["felt"]["width_m"]
             for r in live
