@@ -586,7 +586,8 @@ def _self_agreement(pcl_mm: list[float], ours_mm: list[float]) -> dict[str, Any]
 
     PCL's first draw is the tutorial's own order (the number the goal compares with); the
     others are the same cloud shuffled. Ours are seeds on the same cloud, compared with seed 0
-    (as PCL's with its own order) and with their median. Draws more than 5 mm from their side's median are counted apart (10× the tolerance).
+    (as PCL's with its own order) and with their median. Draws more than 5 mm from their
+    side's median are counted apart (10× the tolerance).
     """
     p, o = np.asarray(pcl_mm), np.asarray(ours_mm)
     tol = RADIUS_AGREEMENT_MM
