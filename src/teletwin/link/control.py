@@ -26,6 +26,7 @@ Pure logic on times passed in, like :class:`~teletwin.link.guard.CommandGuard`.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import secrets
 from collections import Counter
@@ -59,13 +60,15 @@ expired one and drops them)."""
 NO_SESSION = -1
 
 
+@functools.lru_cache(maxsize=16)
 def commander_tag(session_id: int, site_epoch: int) -> int:
     """What the site announces for the commander's session: a digest in [0, 2**63).
 
     BLAKE2b of the session id keyed with the site's epoch: equal for equal inputs, and it
     does not give the session id back (finding one that matches is a search of 2**63), so
     hearing it does not let another master send in the commander's name. Keyed with the
-    epoch, the tag of one session differs from one site process to the next.
+    epoch, the tag of one session differs from one site process to the next. Cached: a
+    station asks whether it commands on every command of its 1 kHz loop (0.9 µs a digest).
     """
     key = (int(site_epoch) % 2**64).to_bytes(8, "big")
     msg = (int(session_id) % 2**64).to_bytes(8, "big")
